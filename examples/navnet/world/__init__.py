@@ -1,0 +1,56 @@
+"""The NavNet world: random floor plans, a pybullet scene, the three tasks and gymnasium envs.
+
+Importing this package registers the gymnasium ids ``NavNet-A-v0``, ``NavNet-B-v0`` and
+``NavNet-C-v0`` (when gymnasium is installed).
+"""
+
+from .grid import (
+    ACTION_NAMES,
+    FORWARD,
+    GRID_SIZE,
+    HEADINGS,
+    IMAGE_SHAPE,
+    NUM_ACTIONS,
+    NUM_ORIENTATIONS,
+    STAY,
+    TURN_LEFT,
+    TURN_RIGHT,
+    Pose,
+    bfs_distances,
+    is_connected,
+    step_pose,
+    validate_pose,
+)
+from .layout import FURNITURE, PATTERNS, Layout, PlacedObject, TextureParams, generate_layout
+from .tasks import MAX_STEPS, TASKS, collision_grid, floor_map, goal_map, sample_start, validate_task
+
+__all__ = [
+    "ACTION_NAMES",
+    "FORWARD",
+    "GRID_SIZE",
+    "HEADINGS",
+    "IMAGE_SHAPE",
+    "NUM_ACTIONS",
+    "NUM_ORIENTATIONS",
+    "STAY",
+    "TURN_LEFT",
+    "TURN_RIGHT",
+    "Pose",
+    "bfs_distances",
+    "is_connected",
+    "step_pose",
+    "validate_pose",
+    "FURNITURE",
+    "PATTERNS",
+    "Layout",
+    "PlacedObject",
+    "TextureParams",
+    "generate_layout",
+    "MAX_STEPS",
+    "TASKS",
+    "collision_grid",
+    "floor_map",
+    "goal_map",
+    "sample_start",
+    "validate_task",
+]
