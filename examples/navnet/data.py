@@ -1,0 +1,336 @@
+"""On-disk demonstration datasets: sharded, compressed, read lazily by a torch ``Dataset``.
+
+Layout of a dataset directory (written by ``python -m examples.navnet.generate``)::
+
+    DIR/manifest.json                 task, seeds, code version, counts, list of shards
+    DIR/shards/shard-000042.npz       the environments of seed block 42
+
+Shard ``k`` holds environments ``k * envs_per_shard ... (k + 1) * envs_per_shard - 1``
+(offset by ``seed_offset``), so a shard is a pure function of its block: an interrupted run
+resumes by skipping complete shards, and ``--shard I/N`` jobs write disjoint blocks that merge
+into one dataset. A shard is a ``numpy.savez_compressed`` zip (deflate) with members
+
+* ``env_seeds (E,) int64``, ``env_maps (E, M, N) uint8`` floor maps, ``env_goals (E, 2) int64``;
+* per kept trajectory: ``traj_env (n,)`` index into the env arrays, ``traj_attempt (n,)``,
+  ``offsets (n + 1,)`` into the step arrays ``observations (S, 9) uint8``,
+  ``actions (S,) uint8``, ``poses (S, 3) int16``;
+* ``images_<t> (T, 60, 80, 3) uint8``, one member per trajectory (only when images are stored):
+  zip members decompress independently, so reading one trajectory never inflates the shard;
+* ``meta``: JSON with the shard's counts (attempted, kept, dropped) and its seed block.
+
+Seed ranges of the splits are disjoint (``SPLIT_OFFSETS``): training environments come from
+``[0, 1e6)``, validation from ``[1e6, 2e6)``, test from ``[2e6, 3e6)``.
+
+Example:
+    >>> import tempfile, numpy as np
+    >>> root = tempfile.mkdtemp()
+    >>> traj = dict(observations=np.zeros((3, 9), np.float32), actions=np.array([0, 1, 0]),
+    ...             poses=np.array([[1, 1, 0], [1, 2, 0], [1, 2, 1]]), attempt=0)
+    >>> env = dict(seed=7, floor_map=np.zeros((19, 19), np.float32), goal=(1, 3), trajectories=[traj], attempted=1)
+    >>> _ = write_shard(root, 0, [env], block=(7, 8))
+    >>> _ = write_manifest(root, {"task": "grid", "images": False, "envs_per_shard": 1})
+    >>> ds = TrajectoryDataset(root)
+    >>> len(ds), ds[0]["actions"].tolist(), ds[0]["seed"], "images" in ds[0]
+    (1, [0, 1, 0], 7, False)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import zipfile
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+__all__ = [
+    "SPLIT_OFFSETS",
+    "SPLIT_SIZE",
+    "MANIFEST",
+    "SHARD_DIR",
+    "FORMAT_VERSION",
+    "shard_path",
+    "write_shard",
+    "read_shard_meta",
+    "complete_shards",
+    "write_manifest",
+    "read_manifest",
+    "TrajectoryDataset",
+    "collate_trajectories",
+]
+
+#: First environment seed of each split; a split spans ``SPLIT_SIZE`` seeds, so splits never overlap.
+SPLIT_OFFSETS = {"train": 0, "val": 1_000_000, "test": 2_000_000}
+SPLIT_SIZE = 1_000_000
+MANIFEST = "manifest.json"
+SHARD_DIR = "shards"
+FORMAT_VERSION = 1
+_SHARD_RE = re.compile(r"^shard-(\d{6})\.npz$")
+
+
+def shard_path(root, index: int) -> Path:
+    """Path of shard ``index`` under ``root``."""
+    return Path(root) / SHARD_DIR / f"shard-{int(index):06d}.npz"
+
+
+def write_shard(root, index: int, envs: Sequence[dict], *, block: tuple[int, int], images: bool = False) -> dict:
+    """Write one shard atomically (temporary file, then ``os.replace``).
+
+    Args:
+        root: dataset directory.
+        index: shard index.
+        envs: one dict per environment of the block: "seed", "floor_map" (M, N), "goal" (i, j),
+            "attempted" (int) and "trajectories": list of dicts with "observations" (T, 9),
+            "actions" (T,), "poses" (T, 3), "attempt" and, if ``images``, "images" (T, H, W, 3).
+        block: ``(first_seed, end_seed)`` of the block (for the shard's metadata).
+        images: store the trajectories' images.
+
+    Returns:
+        The shard's metadata dict.
+    """
+    path = shard_path(root, index)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays: dict[str, np.ndarray] = {}
+    trajs = [(e, t) for e, env in enumerate(envs) for t in env["trajectories"]]
+    lengths = [len(t["actions"]) for _, t in trajs]
+    arrays["env_seeds"] = np.array([env["seed"] for env in envs], dtype=np.int64)
+    m = np.asarray(envs[0]["floor_map"]).shape if envs else (0, 0)
+    arrays["env_maps"] = np.array([np.asarray(env["floor_map"]) > 0.5 for env in envs], dtype=np.uint8).reshape(-1, *m)
+    arrays["env_goals"] = np.array([env["goal"] for env in envs], dtype=np.int64).reshape(-1, 2)
+    arrays["traj_env"] = np.array([e for e, _ in trajs], dtype=np.int64)
+    arrays["traj_attempt"] = np.array([t["attempt"] for _, t in trajs], dtype=np.int64)
+    arrays["offsets"] = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    cat = lambda key, shape, dtype: (  # noqa: E731
+        np.concatenate([np.asarray(t[key]) for _, t in trajs]).astype(dtype) if trajs else np.zeros(shape, dtype)
+    )
+    arrays["observations"] = cat("observations", (0, 9), np.uint8)
+    arrays["actions"] = cat("actions", (0,), np.uint8)
+    arrays["poses"] = cat("poses", (0, 3), np.int16)
+    if images:
+        for k, (_, t) in enumerate(trajs):
+            arrays[f"images_{k}"] = np.asarray(t["images"], dtype=np.uint8)
+    attempted = int(sum(env["attempted"] for env in envs))
+    meta = {
+        "index": int(index),
+        "block": [int(block[0]), int(block[1])],
+        "envs": len(envs),
+        "attempted": attempted,
+        "kept": len(trajs),
+        "dropped": attempted - len(trajs),
+        "steps": int(sum(lengths)),
+        "images": bool(images),
+    }
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)  # atomic: a shard either exists complete or not at all
+    meta["bytes"] = path.stat().st_size
+    return meta
+
+
+def read_shard_meta(path) -> dict:
+    """The metadata of a shard file (raises ValueError if it is not a readable shard)."""
+    try:
+        with np.load(path) as z:
+            meta = json.loads(bytes(z["meta"]).decode())
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile, EOFError) as err:
+        raise ValueError(f"{path} is not a readable shard: {err}") from None
+    meta["bytes"] = Path(path).stat().st_size
+    return meta
+
+
+def complete_shards(root) -> dict[int, dict]:
+    """Metadata of every complete shard under ``root`` keyed by index (temporary files ignored)."""
+    out = {}
+    folder = Path(root) / SHARD_DIR
+    if folder.is_dir():
+        for p in sorted(folder.iterdir()):
+            match = _SHARD_RE.match(p.name)
+            if match:
+                out[int(match.group(1))] = read_shard_meta(p)
+    return out
+
+
+def write_manifest(root, config: dict, shards: dict[int, dict] | None = None, *, name: str = MANIFEST) -> dict:
+    """Write ``manifest.json`` (atomically) from ``config`` and the shards present.
+
+    Args:
+        root: dataset directory.
+        config: generation settings (task, seeds, code version, ...), stored verbatim.
+        shards: shard metadata by index (default: scan ``root``).
+        name: file name (parts of a split generation write their own part manifests).
+
+    Returns:
+        The manifest dict.
+    """
+    shards = complete_shards(root) if shards is None else shards
+    metas = [shards[k] for k in sorted(shards)]
+    manifest = {
+        "format_version": FORMAT_VERSION,
+        **config,
+        "counts": {
+            key: int(sum(m[key] for m in metas)) for key in ("envs", "attempted", "kept", "dropped", "steps", "bytes")
+        },
+        "shards": [
+            {"file": shard_path("", m["index"]).as_posix(), **{k: m[k] for k in ("index", "block", "envs", "kept", "dropped", "steps", "bytes")}}
+            for m in metas
+        ],
+    }
+    path = Path(root) / name
+    tmp = path.with_name(f".{name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(manifest, indent=1) + "\n")
+    os.replace(tmp, path)
+    return manifest
+
+
+def read_manifest(root) -> dict:
+    """Read ``root/manifest.json`` (FileNotFoundError / ValueError with the path if missing or bad)."""
+    path = Path(root) / MANIFEST
+    if not path.is_file():
+        raise FileNotFoundError(f"no {MANIFEST} in {root}: not a dataset directory (run examples.navnet.generate)")
+    try:
+        manifest = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path} is not valid JSON: {err}") from None
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise ValueError(f"{path}: format_version {manifest.get('format_version')!r}, expected {FORMAT_VERSION}")
+    return manifest
+
+
+class TrajectoryDataset(Dataset):
+    """Kept expert trajectories of a dataset directory, one item per trajectory.
+
+    Shards are opened lazily (per process, so ``DataLoader`` workers each open their own
+    handles); a trajectory's step arrays come from a per-shard cache and its images member is
+    inflated only when the item is read.
+
+    Args:
+        root: directory written by ``examples.navnet.generate`` (with ``manifest.json``).
+
+    Items are dicts: "map" float32 ``(M, N)``; "goal" float32 ``(M, N)`` one-hot;
+    "observations" float32 ``(T, 9)``; "actions" int64 ``(T,)``; "poses" int64 ``(T, 3)``;
+    "images" uint8 ``(T, 60, 80, 3)`` (only when the dataset stores images); "seed" int;
+    "attempt" int; "task" str.
+    """
+
+    def __init__(self, root) -> None:
+        self.root = Path(root)
+        self.manifest = read_manifest(self.root)
+        self.task = self.manifest["task"]
+        self.has_images = bool(self.manifest.get("images", False))
+        self._files = [self.root / s["file"] for s in self.manifest["shards"]]
+        counts = np.array([s["kept"] for s in self.manifest["shards"]], dtype=np.int64)
+        self._starts = np.concatenate([[0], np.cumsum(counts)])
+        self._handles: dict[int, object] = {}
+        self._arrays: dict[int, dict] = {}
+        self._pid = os.getpid()
+
+    def __len__(self) -> int:
+        return int(self._starts[-1])
+
+    def _shard(self, s: int):
+        if self._pid != os.getpid():  # forked into a DataLoader worker: do not share handles
+            self._handles, self._arrays, self._pid = {}, {}, os.getpid()
+        if s not in self._handles:
+            z = np.load(self._files[s])
+            self._handles[s] = z
+            self._arrays[s] = {
+                k: z[k]
+                for k in ("env_seeds", "env_maps", "env_goals", "traj_env", "traj_attempt", "offsets", "observations", "actions", "poses")
+            }
+            if len(self._arrays[s]["traj_env"]) != self.manifest["shards"][s]["kept"]:
+                raise ValueError(f"{self._files[s]} does not match the manifest (rebuild it with generate --merge)")
+        return self._handles[s], self._arrays[s]
+
+    def __getitem__(self, index: int) -> dict:
+        n = len(self)
+        if not -n <= index < n:
+            raise IndexError(f"index {index} out of range for a dataset of {n} trajectories")
+        index = int(index) % n
+        s = int(np.searchsorted(self._starts, index, side="right") - 1)
+        k = index - int(self._starts[s])
+        z, a = self._shard(s)
+        e = int(a["traj_env"][k])
+        lo, hi = int(a["offsets"][k]), int(a["offsets"][k + 1])
+        floor = a["env_maps"][e].astype(np.float32)
+        goal = np.zeros_like(floor)
+        goal[tuple(a["env_goals"][e])] = 1.0
+        item = {
+            "map": floor,
+            "goal": goal,
+            "observations": a["observations"][lo:hi].astype(np.float32),
+            "actions": a["actions"][lo:hi].astype(np.int64),
+            "poses": a["poses"][lo:hi].astype(np.int64),
+            "seed": int(a["env_seeds"][e]),
+            "attempt": int(a["traj_attempt"][k]),
+            "task": self.task,
+        }
+        if self.has_images:
+            item["images"] = z[f"images_{k}"]
+        return item
+
+    def __getstate__(self):  # picklable for spawn-based DataLoader workers
+        state = dict(self.__dict__)
+        state["_handles"], state["_arrays"] = {}, {}
+        return state
+
+
+def collate_trajectories(items: Sequence[dict]) -> dict:
+    """Pad trajectories to the longest one and stack them.
+
+    Args:
+        items: dataset items (see ``TrajectoryDataset``).
+
+    Returns:
+        dict of tensors: "map", "goal" ``(B, M, N)`` float32; "observations" ``(B, T, 9)``;
+        "actions" ``(B, T)`` int64; "poses" ``(B, T, 3)`` int64; "images" ``(B, T, 60, 80, 3)``
+        uint8 (when the items have images); "mask" ``(B, T)`` bool (True on real steps);
+        "lengths" ``(B,)`` int64; "seed" ``(B,)`` int64; "task": list of str. Padded steps are 0.
+
+    Example:
+        >>> a = {"map": np.zeros((2, 2), np.float32), "goal": np.zeros((2, 2), np.float32),
+        ...      "observations": np.ones((2, 9), np.float32), "actions": np.array([1, 2]),
+        ...      "poses": np.zeros((2, 3), np.int64), "seed": 0, "task": "grid"}
+        >>> b = dict(a, actions=np.array([3]), observations=np.ones((1, 9), np.float32), poses=np.zeros((1, 3), np.int64), seed=1)
+        >>> batch = collate_trajectories([a, b])
+        >>> batch["actions"].tolist(), batch["mask"].tolist()
+        [[1, 2], [3, 0]], [[True, True], [True, False]]
+    """
+    items = list(items)
+    if not items:
+        raise ValueError("items must contain at least one trajectory")
+    lengths = torch.tensor([len(it["actions"]) for it in items], dtype=torch.int64)
+    t_max = int(lengths.max())
+
+    def pad(key, dtype):
+        first = np.asarray(items[0][key])
+        out = torch.zeros((len(items), t_max, *first.shape[1:]), dtype=dtype)
+        for b, it in enumerate(items):
+            x = torch.as_tensor(np.asarray(it[key]))
+            out[b, : len(x)] = x.to(dtype)
+        return out
+
+    batch = {
+        "map": torch.stack([torch.as_tensor(it["map"], dtype=torch.float32) for it in items]),
+        "goal": torch.stack([torch.as_tensor(it["goal"], dtype=torch.float32) for it in items]),
+        "observations": pad("observations", torch.float32),
+        "actions": pad("actions", torch.int64),
+        "poses": pad("poses", torch.int64),
+        "mask": torch.arange(t_max)[None, :] < lengths[:, None],
+        "lengths": lengths,
+        "seed": torch.tensor([int(it["seed"]) for it in items], dtype=torch.int64),
+        "task": [it["task"] for it in items],
+    }
+    with_images = ["images" in it and len(it["images"]) > 0 for it in items]
+    if any(with_images):
+        if not all(with_images):
+            raise ValueError("either all items or none must carry images")
+        batch["images"] = pad("images", torch.uint8)
+    return batch

@@ -1,0 +1,375 @@
+"""Generate a demonstration dataset with the clairvoyant QMDP expert.
+
+Usage::
+
+    python -m examples.navnet.generate --task A --envs 10000 --trajectories 5 --out data/navnet-A
+    python -m examples.navnet.generate --task grid --envs 10000 --out data/navnet-grid --workers 2
+    # split one generation over machines, then merge the parts into one dataset
+    python -m examples.navnet.generate --task B --envs 10000 --out part0 --shard 0/2   # machine 0
+    python -m examples.navnet.generate --task B --envs 10000 --out part1 --shard 1/2   # machine 1
+    python -m examples.navnet.generate --merge data/navnet-B part0 part1
+
+Per environment the expert attempts ``--trajectories`` episodes from random start poses;
+only successful ones are kept (the dropped ones are counted in the manifest). Environments
+are processed in fixed seed blocks of ``--envs-per-shard``, one shard file each, written
+atomically: rerunning the same command after an interruption skips the complete shards and
+regenerates only the missing ones, bit for bit as they would have been.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import multiprocessing as mp
+import os
+import shutil
+import subprocess
+import sys
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from examples.navnet import data
+from examples.navnet.episodes import ALL_TASKS, GRID_TASK, make_layout, sample_start, task_maps
+from examples.navnet.world.tasks import MAX_STEPS
+
+__all__ = ["main", "build_parser", "generate_block", "code_version", "merge"]
+
+#: Files whose content determines the generated data (hashed into the manifest).
+SOURCE_FILES = (
+    "examples/navnet/sensing.py",
+    "examples/navnet/expert.py",
+    "examples/navnet/episodes.py",
+    "examples/navnet/rollout.py",
+    "examples/navnet/data.py",
+    "examples/navnet/generate.py",
+    "examples/navnet/world/grid.py",
+    "examples/navnet/world/layout.py",
+    "examples/navnet/world/tasks.py",
+    "examples/navnet/world/scene.py",
+    "examples/navnet/world/textures.py",
+)
+REPO_ROOT = Path(__file__).resolve().parents[2]
+# Settings that must agree between a resumed run, the parts of a split run and a merge.
+_CONFIG_KEYS = ("task", "split", "seed_offset", "envs", "trajectories", "envs_per_shard", "images", "max_steps", "expert", "code_version")
+
+
+def code_version() -> dict:
+    """``git describe`` of the checkout (if any), the package version and a hash of the sources."""
+    digest = hashlib.sha256()
+    for rel in SOURCE_FILES:
+        p = REPO_ROOT / rel
+        if p.is_file():
+            digest.update(rel.encode() + b"\0" + p.read_bytes())
+    try:
+        describe = subprocess.run(
+            ["git", "describe", "--always", "--dirty", "--tags"], cwd=REPO_ROOT, capture_output=True, text=True, timeout=10
+        ).stdout.strip() or None
+    except (OSError, subprocess.SubprocessError):
+        describe = None
+    try:
+        from importlib.metadata import version
+
+        package = version("algoprior")
+    except Exception:  # not installed: running from a checkout
+        package = None
+    return {"git": describe, "package": package, "source_sha256": digest.hexdigest()[:16]}
+
+
+# ------------------------------------------------------------------ workers
+
+
+def _worker_init() -> None:
+    import torch
+
+    torch.set_num_threads(1)  # one process per core; no oversubscription
+
+
+def _open_renderer(layout, task):
+    from examples.navnet.world.scene import Scene
+
+    return Scene(layout, task)
+
+
+def generate_block(job: dict) -> dict:
+    """Generate and write one shard: the environments of one seed block.
+
+    Args:
+        job: dict with "root", "index", "seeds" (list of int), "task", "trajectories",
+            "max_steps", "images" (bool), "expert" (ExpertConfig fields).
+
+    Returns:
+        The shard's metadata.
+    """
+    from examples.navnet.expert import ClairvoyantExpert, ExpertConfig
+    from examples.navnet.rollout import run_episode
+
+    task = job["task"]
+    expert = ClairvoyantExpert(ExpertConfig(**job["expert"]))
+    envs = []
+    for seed in job["seeds"]:
+        layout = make_layout(task, seed)
+        floor, _ = task_maps(layout, task)
+        kept = []
+        for attempt in range(job["trajectories"]):
+            rng = np.random.default_rng([seed, attempt])  # start pose: a function of (seed, attempt) only
+            result = run_episode(layout, task, expert, sample_start(layout, task, rng), max_steps=job["max_steps"])
+            if result.success:
+                kept.append(
+                    {"observations": result.observations, "actions": result.actions, "poses": result.poses, "attempt": attempt}
+                )
+        if kept and job["images"]:
+            # Render only the kept trajectories, after the fact: the expert never looks at images.
+            scene = _open_renderer(layout, task)
+            try:
+                for traj in kept:
+                    traj["images"] = np.stack([scene.render(tuple(int(v) for v in p)) for p in traj["poses"]])
+            finally:
+                close = getattr(scene, "close", None)
+                if close is not None:
+                    close()
+        envs.append({"seed": seed, "floor_map": floor, "goal": layout.goal, "trajectories": kept, "attempted": job["trajectories"]})
+    block = (job["seeds"][0], job["seeds"][-1] + 1)
+    return data.write_shard(job["root"], job["index"], envs, block=block, images=job["images"])
+
+
+# ------------------------------------------------------------------ CLI
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer (>= 1), got {value}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
+    return value
+
+
+def _shard_spec(text: str) -> tuple[int, int]:
+    try:
+        i, n = (int(v) for v in text.split("/"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected I/N (e.g. 0/4), got {text!r}") from None
+    if n < 1 or not 0 <= i < n:
+        raise argparse.ArgumentTypeError(f"expected I/N with 0 <= I < N, got {text!r}")
+    return i, n
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command-line parser."""
+    p = argparse.ArgumentParser(
+        prog="python -m examples.navnet.generate",
+        description="Generate NavNet demonstration datasets with the clairvoyant QMDP expert.",
+        epilog="Rerun the same command to resume an interrupted generation. "
+        "Merge --shard parts with: --merge OUT PART_DIR [PART_DIR ...].",
+    )
+    p.add_argument("--task", choices=ALL_TASKS, help="task: 'grid' (synthetic, observations only) or A, B, C")
+    p.add_argument("--envs", type=_positive_int, help="number of environments")
+    p.add_argument("--trajectories", type=_positive_int, default=5, help="expert attempts per environment (default 5)")
+    p.add_argument("--out", type=Path, help="output dataset directory")
+    p.add_argument("--workers", type=_positive_int, default=1, help="worker processes (default 1)")
+    p.add_argument("--shard", type=_shard_spec, default=(0, 1), metavar="I/N", help="generate part I of N (default 0/1)")
+    p.add_argument("--split", choices=tuple(data.SPLIT_OFFSETS), default="train", help="seed range (default train)")
+    p.add_argument(
+        "--seed-offset", type=_non_negative_int, default=0, help="first environment index inside the split's seed range"
+    )
+    p.add_argument("--envs-per-shard", type=_positive_int, default=50, help="environments per shard file (default 50)")
+    p.add_argument(
+        "--images",
+        choices=("auto", "store", "none"),
+        default="auto",
+        help="store rendered camera images (auto: store for A-C, none for grid)",
+    )
+    p.add_argument("--max-steps", type=_positive_int, default=MAX_STEPS, help=f"episode step limit (default {MAX_STEPS})")
+    p.add_argument(
+        "--expert-sensing",
+        choices=("collision", "floor"),
+        default="collision",
+        help="map of the expert's observation model: true occupancy (default) or the robot's floor map",
+    )
+    p.add_argument("--merge", nargs="+", type=Path, metavar="DIR", help="merge: OUT PART_DIR [PART_DIR ...] (other options ignored)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def _check_writable(parser, out: Path) -> None:
+    try:
+        (out / data.SHARD_DIR).mkdir(parents=True, exist_ok=True)
+        probe = out / f".write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as err:
+        parser.error(f"--out {out}: output directory is not writable ({err.strerror or err})")
+
+
+def _config_of(manifest: dict) -> dict:
+    return {k: manifest.get(k) for k in _CONFIG_KEYS}
+
+
+def _manifest_name(part: tuple[int, int]) -> str:
+    return data.MANIFEST if part[1] == 1 else f"manifest-part-{part[0]}-of-{part[1]}.json"
+
+
+def _write_part_manifest(root: Path, config: dict, part: tuple[int, int], blocks: list[int]) -> dict:
+    shards = {k: m for k, m in data.complete_shards(root).items() if k in set(blocks)}
+    # Parts sharing a directory must not overwrite each other's manifest: each writes its own.
+    return data.write_manifest(
+        root,
+        {**config, "part": None if part[1] == 1 else list(part), "complete": len(shards) == len(blocks)},
+        shards,
+        name=_manifest_name(part),
+    )
+
+
+def merge(out: Path, parts: list[Path]) -> dict:
+    """Merge ``--shard`` parts into ``out`` and write its ``manifest.json``.
+
+    Every part's manifest (``manifest.json`` or ``manifest-part-*.json``) must describe the same
+    generation; shards are copied into ``out`` (a shard present twice must be identical).
+
+    Returns:
+        The merged manifest; ``manifest["complete"]`` says whether every seed block is present.
+    """
+    out = Path(out)
+    (out / data.SHARD_DIR).mkdir(parents=True, exist_ok=True)
+    configs = []
+    for root in [out, *parts]:
+        for mf in sorted(Path(root).glob("manifest*.json")):
+            configs.append((mf, _config_of(json.loads(mf.read_text()))))
+    if not configs:
+        raise ValueError(f"no manifest found in {[str(p) for p in [out, *parts]]}")
+    first_path, config = configs[0]
+    for mf, other in configs[1:]:
+        diff = sorted(k for k in _CONFIG_KEYS if other[k] != config[k])
+        if diff:
+            raise ValueError(f"{mf} and {first_path} describe different generations (differ in {diff})")
+    for root in parts:
+        if Path(root).resolve() == out.resolve():
+            continue
+        for index, _ in data.complete_shards(root).items():
+            src, dst = data.shard_path(root, index), data.shard_path(out, index)
+            if dst.exists():
+                if dst.read_bytes() != src.read_bytes():
+                    raise ValueError(f"shard {index} differs between {src} and {dst}")
+                continue
+            tmp = dst.with_name(f".{dst.name}.tmp-{os.getpid()}")
+            shutil.copyfile(src, tmp)
+            os.replace(tmp, dst)
+    for stale in (out / data.SHARD_DIR).glob(".shard-*.tmp-*"):
+        stale.unlink()  # left by killed runs; complete shards never have this name
+    n_blocks = math.ceil(config["envs"] / config["envs_per_shard"])
+    shards = {k: m for k, m in data.complete_shards(out).items() if k < n_blocks}
+    missing = sorted(set(range(n_blocks)) - set(shards))
+    return data.write_manifest(out, {**config, "part": None, "complete": not missing, "missing_shards": missing}, shards)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the CLI (returns the exit status)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.merge:
+        if len(args.merge) < 1:
+            parser.error("--merge needs OUT [PART_DIR ...]")
+        try:
+            manifest = merge(args.merge[0], args.merge[1:])
+        except ValueError as err:
+            parser.error(str(err))
+        print(json.dumps({"out": str(args.merge[0]), "complete": manifest["complete"], **manifest["counts"]}))
+        return 0
+    for name in ("task", "envs", "out"):
+        if getattr(args, name) is None:
+            parser.error(f"--{name} is required (or use --merge)")
+    if args.seed_offset + args.envs > data.SPLIT_SIZE:
+        parser.error(f"--seed-offset + --envs must stay within the split's {data.SPLIT_SIZE} seeds")
+    images = {"auto": args.task != GRID_TASK, "store": True, "none": False}[args.images]
+    if images and args.task == GRID_TASK:
+        parser.error("--images store: the synthetic grid task has no camera images")
+    out: Path = args.out
+    if out.exists() and not out.is_dir():
+        parser.error(f"--out {out} exists and is not a directory")
+    _check_writable(parser, out)
+
+    from examples.navnet.expert import ExpertConfig
+
+    first_seed = data.SPLIT_OFFSETS[args.split] + args.seed_offset
+    config = {
+        "task": args.task,
+        "split": args.split,
+        "seed_offset": args.seed_offset,
+        "seeds": {"first": first_seed, "end": first_seed + args.envs},
+        "envs": args.envs,
+        "trajectories": args.trajectories,
+        "envs_per_shard": args.envs_per_shard,
+        "images": images,
+        "max_steps": args.max_steps,
+        "expert": asdict(ExpertConfig(sensing_map=args.expert_sensing)),
+        "code_version": code_version(),
+    }
+    previous = out / _manifest_name(args.shard)
+    if previous.is_file():
+        old = _config_of(json.loads(previous.read_text()))
+        diff = sorted(k for k in _CONFIG_KEYS if old[k] != _config_of(config)[k])
+        if diff:
+            parser.error(f"--out {out} already holds a generation with other settings (differ in {diff}); use a new directory")
+    n_blocks = math.ceil(args.envs / args.envs_per_shard)
+    i, n = args.shard
+    blocks = [k for k in range(n_blocks) if k % n == i]
+    done = data.complete_shards(out)
+    todo = [k for k in blocks if k not in done]
+    _write_part_manifest(out, config, args.shard, blocks)  # records the settings before any work
+    jobs = [
+        {
+            "root": str(out),
+            "index": k,
+            "seeds": list(range(first_seed + k * args.envs_per_shard, first_seed + min(args.envs, (k + 1) * args.envs_per_shard))),
+            "task": args.task,
+            "trajectories": args.trajectories,
+            "max_steps": args.max_steps,
+            "images": images,
+            "expert": config["expert"],
+        }
+        for k in todo
+    ]
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(blocks), initial=len(blocks) - len(todo), unit="shard", disable=args.no_progress, file=sys.stderr)
+    kept = dropped = 0
+    try:
+        if args.workers == 1 or len(jobs) <= 1:
+            _worker_init()
+            results = map(generate_block, jobs)
+            pool = None
+        else:
+            pool = mp.get_context("spawn").Pool(min(args.workers, len(jobs)), initializer=_worker_init)
+            results = pool.imap_unordered(generate_block, jobs)
+        for meta in results:
+            kept += meta["kept"]
+            dropped += meta["dropped"]
+            bar.update(1)
+            bar.set_postfix(kept=kept, dropped=dropped)
+        if pool is not None:
+            pool.close()
+            pool.join()
+    finally:
+        bar.close()
+    manifest = _write_part_manifest(out, config, args.shard, blocks)
+    print(json.dumps({"out": str(out), "part": f"{i}/{n}", "complete": manifest["complete"], **manifest["counts"]}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
