@@ -148,7 +148,7 @@ class Layout:
     floor_texture: TextureParams = field(
         default_factory=lambda: TextureParams("checker", (0.7, 0.7, 0.65), (0.5, 0.5, 0.45), 1, 0)
     )
-    wall_height: float = 1.0
+    wall_height: float = 1.6
 
     def __post_init__(self) -> None:
         walls = np.asarray(self.walls)
@@ -385,7 +385,7 @@ def generate_layout(seed: int, size: int = GRID_SIZE) -> Layout:
     goal = _choose_goal(occupied, rng)
     wall_texture = _random_texture(rng, ("plain", "stripes", "bricks", "checker", "noise", "dots"), (0.45, 0.95))
     floor_texture = _random_texture(rng, ("checker", "planks", "noise", "plain", "stripes"), (0.3, 0.8))
-    wall_height = round(float(0.9 + 0.5 * rng.random()), 4)
+    wall_height = round(float(1.4 + 0.6 * rng.random()), 4)
     return Layout(int(seed), walls, objects, goal, wall_texture, floor_texture, wall_height)
 
 

@@ -1,0 +1,407 @@
+"""A pybullet scene of one NavNet layout and its first-person camera.
+
+The scene is visual only: collisions are decided on the grid (``grid.step_pose``), so
+no collision shapes are created. Geometry is merged into one textured mesh per
+material (walls, floor, ceiling, each furniture colour), which keeps the body count
+and the per-frame cost of pybullet's renderer low.
+
+World frame: one grid cell = 1 m; cell ``(i, j)`` is centred at ``x = j, y = -i``;
+``+z`` up; orientation ``l`` looks along yaw ``l * pi / 2`` (0 = east = ``+x``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from typing import Optional, Sequence
+
+import numpy as np
+import pybullet
+
+from .furniture import MAIN_COLOR_SCALE, Part, furniture_parts
+from .grid import HEADINGS, IMAGE_SHAPE, validate_pose
+from .layout import Layout
+from .textures import grain_tile, texture_tile
+
+__all__ = ["Scene", "RENDERERS", "egl_available"]
+
+RENDERERS = ("tiny", "egl")
+
+_FIXED_COLORS = {
+    "dark": (0.18, 0.18, 0.2),
+    "white": (0.93, 0.93, 0.91),
+    "black": (0.08, 0.08, 0.09),
+    "metal": (0.72, 0.73, 0.76),
+    "glass": (0.62, 0.74, 0.82),
+    "screen": (0.1, 0.14, 0.24),
+    "sheet": (0.93, 0.91, 0.86),
+    "shade": (0.96, 0.9, 0.72),
+}
+# role -> (colour factor applied to the object's main colour, detail texture)
+_ROLE_SCALES = {
+    "main": (1.0, None),
+    "wood": (1.0, "wood"),
+    "wood_light": (1.25, "wood"),
+    "wood_dark": (0.68, "wood"),
+    "fabric": (1.0, "fabric"),
+    "cushion": (1.12, "fabric"),
+}
+
+
+class _Mesh:
+    """Triangle soup with normals and texture coordinates for one material."""
+
+    def __init__(self) -> None:
+        self.vertices: list[list[float]] = []
+        self.normals: list[list[float]] = []
+        self.uvs: list[list[float]] = []
+        self.indices: list[int] = []
+
+    def quad(self, corners: np.ndarray, normal: np.ndarray, uvs: Sequence[Sequence[float]]) -> None:
+        """Add a quad; ``corners`` (4, 3) counter-clockwise seen from the side ``normal`` points to."""
+        base = len(self.vertices)
+        self.vertices += corners.tolist()
+        self.normals += [normal.tolist()] * 4
+        self.uvs += [list(uv) for uv in uvs]
+        self.indices += [base, base + 1, base + 2, base, base + 2, base + 3]
+
+    def triangles(self, verts: np.ndarray, normals: np.ndarray, uvs: np.ndarray, tris: np.ndarray) -> None:
+        base = len(self.vertices)
+        self.vertices += verts.tolist()
+        self.normals += normals.tolist()
+        self.uvs += uvs.tolist()
+        self.indices += (tris.reshape(-1) + base).tolist()
+
+
+def _rotation(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+_BOX_FACES = []  # (normal, u axis, v axis) with u x v = normal
+for _k in range(3):
+    for _s in (1.0, -1.0):
+        _n = np.zeros(3)
+        _n[_k] = _s
+        _u = np.zeros(3)
+        _u[(_k + 1) % 3] = 1.0
+        _v = np.cross(_n, _u)
+        _BOX_FACES.append((_n, _u, _v))
+
+
+def _add_part(mesh: _Mesh, part: Part, origin: np.ndarray, rot: np.ndarray, uv_scale: float = 0.35) -> None:
+    """Append a primitive (in the object's frame) to a world-frame mesh."""
+    center = np.asarray(part.center, dtype=float)
+    if part.shape == "box":
+        half = np.asarray(part.size, dtype=float)
+        for n, u, v in _BOX_FACES:
+            hu, hv = float(np.abs(u) @ half), float(np.abs(v) @ half)
+            fc = center + n * (np.abs(n) @ half)
+            local = np.array([fc - u * hu - v * hv, fc + u * hu - v * hv, fc + u * hu + v * hv, fc - u * hu + v * hv])
+            world = local @ rot.T + origin
+            su, sv = 2 * hu / uv_scale, 2 * hv / uv_scale
+            mesh.quad(world, rot @ n, [(0, 0), (su, 0), (su, sv), (0, sv)])
+        return
+    if part.shape == "cylinder":
+        radius, half_len = float(part.size[0]), float(part.size[1])
+        segments = 14 if radius > 0.06 else 8
+        ang = np.linspace(0, 2 * np.pi, segments + 1)[:-1]
+        ring = np.stack([np.cos(ang), np.sin(ang)], axis=1)  # (S, 2)
+        # local frame of the cylinder: axis a, ring axes (p, q) with p x q = a
+        axis = {"x": 0, "y": 1, "z": 2}[part.axis]
+        a = np.eye(3)[axis]
+        p, q = np.eye(3)[(axis + 1) % 3], np.eye(3)[(axis + 2) % 3]
+        radial = ring[:, :1] * p + ring[:, 1:] * q  # (S, 3)
+        bottom = center - a * half_len + radius * radial
+        top = center + a * half_len + radius * radial
+        verts = np.concatenate([bottom, top]) @ rot.T + origin
+        normals = np.concatenate([radial, radial]) @ rot.T
+        u = np.concatenate([ang, ang]) * radius / uv_scale
+        v = np.concatenate([np.zeros(segments), np.full(segments, 2 * half_len / uv_scale)])
+        idx = np.arange(segments)
+        nxt = (idx + 1) % segments
+        tris = np.concatenate([np.stack([idx, nxt, nxt + segments], 1), np.stack([idx, nxt + segments, idx + segments], 1)])
+        mesh.triangles(verts, normals, np.stack([u, v], 1), tris)
+        for sign, ring_pts in ((1.0, top), (-1.0, bottom)):
+            cap_c = center + sign * a * half_len
+            cverts = np.concatenate([cap_c[None], ring_pts]) @ rot.T + origin
+            cn = np.repeat((rot @ (sign * a))[None], segments + 1, 0)
+            cuv = np.concatenate([[[0.5, 0.5]], 0.5 + 0.5 * ring])
+            fan = np.stack([np.zeros(segments, int), idx + 1, nxt + 1], 1)
+            if sign < 0:
+                fan = fan[:, [0, 2, 1]]
+            mesh.triangles(cverts, cn, cuv, fan)
+        return
+    if part.shape == "sphere":
+        radius = float(part.size[0])
+        lat, lon = 6, 10
+        th = np.linspace(0, np.pi, lat + 1)
+        ph = np.linspace(0, 2 * np.pi, lon + 1)
+        tt, pp = np.meshgrid(th, ph, indexing="ij")
+        dirs = np.stack([np.sin(tt) * np.cos(pp), np.sin(tt) * np.sin(pp), np.cos(tt)], -1).reshape(-1, 3)
+        verts = (center + radius * dirs) @ rot.T + origin
+        uv = np.stack([pp.reshape(-1) / np.pi, tt.reshape(-1) / np.pi], 1)
+        tris = []
+        for r in range(lat):
+            for c in range(lon):
+                k0, k1 = r * (lon + 1) + c, (r + 1) * (lon + 1) + c
+                tris += [[k0, k1, k1 + 1], [k0, k1 + 1, k0 + 1]]
+        mesh.triangles(verts, dirs @ rot.T, uv, np.array(tris))
+        return
+    raise ValueError(f"part shape must be 'box', 'cylinder' or 'sphere', got {part.shape!r}")
+
+
+def _resolve(material, main: tuple[float, float, float]) -> tuple[tuple[float, float, float], Optional[str]]:
+    """Material -> (RGB, detail texture name or None)."""
+    factor = 1.0
+    if isinstance(material, tuple) and len(material) == 2 and isinstance(material[0], str):
+        material, factor = material
+    if isinstance(material, str):
+        if material in _FIXED_COLORS:
+            rgb, tex = np.array(_FIXED_COLORS[material]), ("fabric" if material == "sheet" else None)
+        elif material in _ROLE_SCALES:
+            scale, tex = _ROLE_SCALES[material]
+            rgb = np.asarray(main) * scale
+        else:
+            raise ValueError(f"unknown material role {material!r}")
+    else:
+        rgb, tex = np.asarray(material, dtype=float), None
+    rgb = np.clip(rgb * factor, 0.0, 1.0)
+    return tuple(round(float(c), 3) for c in rgb), tex
+
+
+def egl_available() -> bool:
+    """Whether pybullet's EGL renderer plugin can be loaded here (needs a GPU / EGL driver)."""
+    try:
+        import pkgutil
+
+        loader = pkgutil.get_loader("eglRenderer")
+        if loader is None:
+            return False
+        cid = pybullet.connect(pybullet.DIRECT)
+        try:
+            return pybullet.loadPlugin(loader.get_filename(), "_eglRendererPlugin", physicsClientId=cid) >= 0
+        finally:
+            pybullet.disconnect(physicsClientId=cid)
+    except Exception:  # noqa: BLE001 - any failure means "not available"
+        return False
+
+
+class Scene:
+    """The 3-D scene of a layout in its own pybullet DIRECT client.
+
+    Args:
+        layout: the environment to build.
+        hfov: horizontal field of view in degrees.
+        eye_height: camera height in metres (walls are ``layout.wall_height`` tall).
+        pitch: camera pitch in degrees (negative looks down).
+        image_shape: ``(H, W, 3)`` of rendered images.
+        supersample: render at ``supersample`` times the resolution and average down
+            (anti-aliasing at ``supersample**2`` times the cost).
+        renderer: ``"tiny"`` (pybullet's CPU TinyRenderer, everywhere) or ``"egl"``
+            (hardware OpenGL through the EGL plugin, needs a GPU driver).
+
+    Use as a context manager (or call ``close()``) to free the pybullet client.
+
+    Example:
+        >>> from examples.navnet.world.layout import generate_layout
+        >>> with Scene(generate_layout(0)) as scene:
+        ...     image = scene.render((1, 1, 0))
+        >>> image.shape, image.dtype.name
+        ((60, 80, 3), 'uint8')
+    """
+
+    def __init__(
+        self,
+        layout: Layout,
+        *,
+        hfov: float = 70.0,
+        eye_height: float = 0.95,
+        pitch: float = -15.0,
+        image_shape: tuple[int, int, int] = IMAGE_SHAPE,
+        supersample: int = 1,
+        renderer: str = "tiny",
+    ) -> None:
+        if not isinstance(layout, Layout):
+            raise TypeError(f"layout must be a Layout, got {type(layout).__name__}")
+        if renderer not in RENDERERS:
+            raise ValueError(f"renderer must be one of {RENDERERS}, got {renderer!r}")
+        if not 10.0 <= float(hfov) <= 150.0:
+            raise ValueError(f"hfov must be in [10, 150] degrees, got {hfov}")
+        if len(image_shape) != 3 or image_shape[2] != 3 or min(image_shape[:2]) < 1:
+            raise ValueError(f"image_shape must be (H, W, 3), got {image_shape!r}")
+        if isinstance(supersample, bool) or not isinstance(supersample, int) or supersample < 1:
+            raise ValueError(f"supersample must be an int >= 1, got {supersample!r}")
+        if not 0.0 < float(eye_height) < float(layout.wall_height):
+            raise ValueError(f"eye_height must be in (0, wall_height={layout.wall_height}), got {eye_height}")
+        self.layout = layout
+        self.image_shape = tuple(int(v) for v in image_shape)
+        self.supersample = supersample
+        self.eye_height = float(eye_height)
+        self.renderer = renderer
+        self._pitch = math.radians(float(pitch))
+        height, width = self.image_shape[:2]
+        vfov = math.degrees(2 * math.atan(math.tan(math.radians(hfov) / 2) * height / width))
+        self.hfov, self.vfov = float(hfov), vfov
+        self._projection = pybullet.computeProjectionMatrixFOV(vfov, width / height, 0.03, 40.0)
+        self._client = pybullet.connect(pybullet.DIRECT)
+        try:
+            self._renderer_flag = pybullet.ER_TINY_RENDERER
+            if renderer == "egl":
+                self._load_egl()
+            self._build()
+        except BaseException:
+            self.close()
+            raise
+
+    # ------------------------------------------------------------ building
+    def _load_egl(self) -> None:
+        import pkgutil
+
+        loader = pkgutil.get_loader("eglRenderer")
+        plugin = -1
+        if loader is not None:
+            plugin = pybullet.loadPlugin(loader.get_filename(), "_eglRendererPlugin", physicsClientId=self._client)
+        if plugin < 0:
+            raise RuntimeError("renderer='egl' needs pybullet's eglRenderer plugin and an EGL driver (GPU); use 'tiny'")
+        self._renderer_flag = pybullet.ER_BULLET_HARDWARE_OPENGL
+
+    def _build(self) -> None:
+        layout = self.layout
+        cid = self._client
+        meshes: dict[tuple, _Mesh] = {}
+
+        def mesh(key: tuple) -> _Mesh:
+            return meshes.setdefault(key, _Mesh())
+
+        m, n = layout.shape
+        walls, h = layout.walls, float(layout.wall_height)
+        wall_mesh = mesh(((1.0, 1.0, 1.0), "wall"))
+        for i, j in np.argwhere(walls):
+            for di, dj in HEADINGS:
+                ni, nj = i + di, j + dj
+                if not (0 <= ni < m and 0 <= nj < n) or walls[ni, nj]:
+                    continue
+                normal = np.array([dj, -di, 0.0])
+                c = np.array([j, -i, 0.0]) + 0.5 * normal
+                t = np.array([-normal[1], normal[0], 0.0])  # t x z = normal
+                z = np.array([0.0, 0.0, 1.0])
+                corners = np.array([c - 0.5 * t, c + 0.5 * t, c + 0.5 * t + h * z, c - 0.5 * t + h * z])
+                wall_mesh.quad(corners, normal, [(0, 0), (1, 0), (1, h), (0, h)])
+        x0, x1, y0, y1 = -0.5, n - 0.5, -(m - 0.5), 0.5
+        floor = np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0]], dtype=float)
+        mesh(((1.0, 1.0, 1.0), "floor")).quad(floor, np.array([0, 0, 1.0]), [(0, 0), (n, 0), (n, m), (0, m)])
+        ceiling = floor[::-1] + np.array([0, 0, h])
+        ceil_rgb = tuple(round(0.85 + 0.1 * c, 3) for c in layout.wall_texture.color_a)
+        mesh((ceil_rgb, None)).quad(ceiling, np.array([0, 0, -1.0]), [(0, 0)] * 4)
+        for k, obj in enumerate(layout.objects):
+            main = tuple(float(c) * MAIN_COLOR_SCALE.get(obj.kind, 1.0) for c in obj.color)
+            origin = np.array([obj.cell[1], -obj.cell[0], 0.0])
+            rot = _rotation(obj.yaw)
+            for part in furniture_parts(obj.kind, seed=layout.seed * 1000 + k):
+                rgb, tex = _resolve(part.material, main)
+                _add_part(mesh((rgb, tex)), part, origin, rot)
+
+        with tempfile.TemporaryDirectory(prefix="navnet_tex_") as tmp:
+            from PIL import Image
+
+            tiles = {
+                "wall": texture_tile(layout.wall_texture),
+                "floor": texture_tile(layout.floor_texture),
+                "wood": grain_tile("wood", layout.floor_texture.seed + 1),
+                "fabric": grain_tile("fabric", layout.wall_texture.seed + 2),
+            }
+            texture_ids = {}
+            for name, tile in tiles.items():
+                if not any(key[1] == name for key in meshes):
+                    continue
+                path = os.path.join(tmp, f"{name}.png")
+                Image.fromarray(tile).save(path)
+                texture_ids[name] = pybullet.loadTexture(path, physicsClientId=cid)
+            self.body_ids = []
+            for (rgb, tex), mm in meshes.items():
+                shape = pybullet.createVisualShape(
+                    pybullet.GEOM_MESH,
+                    vertices=mm.vertices,
+                    indices=mm.indices,
+                    uvs=mm.uvs,
+                    normals=mm.normals,
+                    rgbaColor=[*rgb, 1.0],
+                    physicsClientId=cid,
+                )
+                body = pybullet.createMultiBody(baseMass=0, baseVisualShapeIndex=shape, physicsClientId=cid)
+                if tex is not None:
+                    pybullet.changeVisualShape(body, -1, textureUniqueId=texture_ids[tex], physicsClientId=cid)
+                self.body_ids.append(body)
+        self.num_triangles = sum(len(mm.indices) // 3 for mm in meshes.values())
+
+    # ------------------------------------------------------------ rendering
+    def view_matrix(self, pose: Sequence[int]) -> tuple:
+        """pybullet view matrix of the camera at a pose (cell centre, looking along ``l``)."""
+        i, j, l = validate_pose(pose, self.layout.shape)
+        yaw = l * math.pi / 2
+        eye = [float(j), float(-i), self.eye_height]
+        d = [math.cos(yaw) * math.cos(self._pitch), math.sin(yaw) * math.cos(self._pitch), math.sin(self._pitch)]
+        target = [eye[0] + d[0], eye[1] + d[1], eye[2] + d[2]]
+        return pybullet.computeViewMatrix(eye, target, [0.0, 0.0, 1.0], physicsClientId=self._client)
+
+    def render(self, pose: Sequence[int]) -> np.ndarray:
+        """First-person camera image at a pose.
+
+        Args:
+            pose: ``(i, j, l)`` inside the grid.
+
+        Returns:
+            ``(H, W, 3)`` uint8 RGB, ``(60, 80, 3)`` by default.
+
+        Raises:
+            ValueError: on a bad pose. RuntimeError: after ``close()``.
+        """
+        if self._client is None:
+            raise RuntimeError("the scene is closed")
+        height, width = self.image_shape[:2]
+        s = self.supersample
+        _, _, rgba, _, _ = pybullet.getCameraImage(
+            width * s,
+            height * s,
+            self.view_matrix(pose),
+            self._projection,
+            lightDirection=[0.45, 0.3, 1.0],
+            lightColor=[1.0, 1.0, 1.0],
+            lightAmbientCoeff=0.6,
+            lightDiffuseCoeff=0.5,
+            lightSpecularCoeff=0.05,
+            shadow=0,
+            renderer=self._renderer_flag,
+            flags=pybullet.ER_NO_SEGMENTATION_MASK,
+            physicsClientId=self._client,
+        )
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(height * s, width * s, 4)[..., :3]
+        if s > 1:
+            rgb = rgb.reshape(height, s, width, s, 3).mean(axis=(1, 3)).round().astype(np.uint8)
+        return np.ascontiguousarray(rgb)
+
+    # ------------------------------------------------------------ lifetime
+    @property
+    def client_id(self) -> Optional[int]:
+        """The pybullet client id, None once closed."""
+        return self._client
+
+    def close(self) -> None:
+        """Disconnect the pybullet client (idempotent)."""
+        client, self._client = getattr(self, "_client", None), None
+        if client is not None:
+            try:
+                pybullet.disconnect(physicsClientId=client)
+            except pybullet.error:  # already gone
+                pass
+
+    def __enter__(self) -> "Scene":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        self.close()
