@@ -24,7 +24,23 @@ from .grid import (
 from .layout import FURNITURE, PATTERNS, Layout, PlacedObject, TextureParams, generate_layout
 from .tasks import MAX_STEPS, TASKS, collision_grid, floor_map, goal_map, sample_start, validate_task
 
+ENV_IDS = ("NavNet-A-v0", "NavNet-B-v0", "NavNet-C-v0")
+
+
+def _register_envs() -> None:
+    try:
+        import gymnasium
+    except ImportError:  # the world works without gymnasium; only the env ids need it
+        return
+    for env_id, task in zip(ENV_IDS, TASKS):
+        if env_id not in gymnasium.registry:
+            gymnasium.register(id=env_id, entry_point="examples.navnet.world.env:NavNetEnv", kwargs={"task": task})
+
+
+_register_envs()
+
 __all__ = [
+    "ENV_IDS",
     "ACTION_NAMES",
     "FORWARD",
     "GRID_SIZE",
