@@ -35,6 +35,7 @@ __all__ = [
     "step_pose",
     "bfs_distances",
     "is_connected",
+    "all_pairs_distances",
 ]
 
 GRID_SIZE = 19
@@ -155,18 +156,57 @@ def bfs_distances(occupied: np.ndarray, source: tuple[int, int]) -> np.ndarray:
     si, sj = int(source[0]), int(source[1])
     if not (0 <= si < m and 0 <= sj < n) or occupied[si, sj]:
         raise ValueError(f"source {source!r} must be a free cell of the {m} x {n} grid")
-    dist = np.full((m, n), -1, dtype=np.int64)
-    dist[si, sj] = 0
+    # Plain Python lists: element access on numpy arrays is several times slower here.
+    occ = occupied.tolist()
+    dist = [[-1] * n for _ in range(m)]
+    dist[si][sj] = 0
     queue = deque([(si, sj)])
     while queue:
         ci, cj = queue.popleft()
-        d = dist[ci, cj] + 1
+        d = dist[ci][cj] + 1
         for di, dj in HEADINGS:
             ni, nj = ci + di, cj + dj
-            if 0 <= ni < m and 0 <= nj < n and not occupied[ni, nj] and dist[ni, nj] < 0:
-                dist[ni, nj] = d
+            if 0 <= ni < m and 0 <= nj < n and not occ[ni][nj] and dist[ni][nj] < 0:
+                dist[ni][nj] = d
                 queue.append((ni, nj))
-    return dist
+    return np.array(dist, dtype=np.int64)
+
+
+def all_pairs_distances(occupied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Shortest 4-connected path lengths between all free cells.
+
+    Args:
+        occupied: ``(M, N)`` bool grid, True = blocked.
+
+    Returns:
+        ``(cells, dist)``: ``cells (F, 2)`` int64 free cells in row-major order and
+        ``dist (F, F)`` int64 path lengths, -1 where unreachable.
+
+    Example:
+        >>> occ = np.zeros((2, 2), bool); occ[0, 1] = True
+        >>> cells, dist = all_pairs_distances(occ)
+        >>> dist.tolist()
+        [[0, 1, 2], [1, 0, 1], [2, 1, 0]]
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import shortest_path
+
+    occupied = _as_occupied(occupied)
+    m, n = occupied.shape
+    free = ~occupied
+    index = np.full((m, n), -1, dtype=np.int64)
+    cells = np.argwhere(free)
+    index[free] = np.arange(len(cells))
+    rows, cols = [], []
+    for a, b in ((index[:, :-1], index[:, 1:]), (index[:-1, :], index[1:, :])):
+        both = (a >= 0) & (b >= 0)
+        rows.append(a[both])
+        cols.append(b[both])
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    graph = coo_matrix((np.ones(len(r)), (r, c)), shape=(len(cells), len(cells))).tocsr()
+    dist = shortest_path(graph, method="D", directed=False, unweighted=True)
+    dist = np.where(np.isinf(dist), -1, dist).astype(np.int64)
+    return cells.astype(np.int64), dist
 
 
 def is_connected(occupied: np.ndarray) -> bool:
@@ -178,8 +218,9 @@ def is_connected(occupied: np.ndarray) -> bool:
         False
     """
     occupied = _as_occupied(occupied)
-    free = np.argwhere(~occupied)
-    if len(free) == 0:
+    if occupied.all():
         return False
-    dist = bfs_distances(occupied, tuple(free[0]))
-    return bool((dist[~occupied] >= 0).all())
+    from scipy.ndimage import label
+
+    _, count = label(~occupied)  # default structure: 4-connectivity
+    return count == 1

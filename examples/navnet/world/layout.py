@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .grid import GRID_SIZE, HEADINGS, bfs_distances, is_connected
+from .grid import GRID_SIZE, HEADINGS, all_pairs_distances, is_connected
 
 __all__ = [
     "FURNITURE",
@@ -312,22 +312,26 @@ def _place_objects(walls: np.ndarray, rng: np.random.Generator) -> tuple[PlacedO
     count = int(rng.integers(10, 21))
     occupied = walls.copy()
     objects: list[PlacedObject] = []
+    # wall_next[l, i, j]: the neighbour of (i, j) in direction l is a wall (border cells are walls).
+    padded = np.pad(walls, 1, constant_values=True)
+    wall_next = np.stack([padded[1 + di : 1 + di + m, 1 + dj : 1 + dj + n] for di, dj in HEADINGS])
+    against_wall = wall_next.any(axis=0)
     for _ in range(count * 4):  # bounded number of attempts
         if len(objects) == count:
             break
         free = np.argwhere(~occupied)
-        wall_dirs = [[l for l, (di, dj) in enumerate(HEADINGS) if walls[i + di, j + dj]] for i, j in free]
         # Furniture stands against walls three times as often as in the open.
-        weights = np.array([3.0 if dirs else 1.0 for dirs in wall_dirs])
+        weights = np.where(against_wall[free[:, 0], free[:, 1]], 3.0, 1.0)
         k = int(rng.choice(len(free), p=weights / weights.sum()))
         i, j = int(free[k][0]), int(free[k][1])
+        wall_dirs = [l for l in range(4) if wall_next[l, i, j]]
         trial = occupied.copy()
         trial[i, j] = True
         if not is_connected(trial):
             continue
         kind = FURNITURE[int(rng.integers(len(FURNITURE)))]
-        if wall_dirs[k]:  # back to the wall: face the opposite way
-            back = wall_dirs[k][int(rng.integers(len(wall_dirs[k])))]
+        if wall_dirs:  # back to the wall: face the opposite way
+            back = wall_dirs[int(rng.integers(len(wall_dirs)))]
             facing = (back + 2) % 4
         else:
             facing = int(rng.integers(4))
@@ -338,14 +342,13 @@ def _place_objects(walls: np.ndarray, rng: np.random.Generator) -> tuple[PlacedO
 
 
 def _choose_goal(occupied: np.ndarray, rng: np.random.Generator) -> tuple[int, int]:
-    free = [tuple(int(v) for v in c) for c in np.argwhere(~occupied)]
-    mean_dist = np.empty(len(free))
-    for k, cell in enumerate(free):
-        d = bfs_distances(occupied, cell)
-        mean_dist[k] = d[~occupied].mean()
-    threshold = np.quantile(mean_dist, 0.75)
-    far = [c for c, md in zip(free, mean_dist) if md >= threshold]
-    return far[int(rng.integers(len(far)))]
+    cells, dist = all_pairs_distances(occupied)
+    # Integer sums rank like means and compare exactly on every machine.
+    total = dist.sum(axis=1)
+    threshold = np.quantile(total, 0.75)
+    far = cells[total >= threshold]
+    i, j = far[int(rng.integers(len(far)))]
+    return (int(i), int(j))
 
 
 def generate_layout(seed: int, size: int = GRID_SIZE) -> Layout:
