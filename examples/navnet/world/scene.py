@@ -50,28 +50,42 @@ _ROLE_SCALES = {
 
 
 class _Mesh:
-    """Triangle soup with normals and texture coordinates for one material."""
+    """Triangle soup with normals and texture coordinates for one material (numpy chunks)."""
 
     def __init__(self) -> None:
-        self.vertices: list[list[float]] = []
-        self.normals: list[list[float]] = []
-        self.uvs: list[list[float]] = []
-        self.indices: list[int] = []
+        self._verts: list[np.ndarray] = []
+        self._normals: list[np.ndarray] = []
+        self._uvs: list[np.ndarray] = []
+        self._tris: list[np.ndarray] = []
+        self._count = 0
 
     def quad(self, corners: np.ndarray, normal: np.ndarray, uvs: Sequence[Sequence[float]]) -> None:
         """Add a quad; ``corners`` (4, 3) counter-clockwise seen from the side ``normal`` points to."""
-        base = len(self.vertices)
-        self.vertices += corners.tolist()
-        self.normals += [normal.tolist()] * 4
-        self.uvs += [list(uv) for uv in uvs]
-        self.indices += [base, base + 1, base + 2, base, base + 2, base + 3]
+        self.triangles(np.asarray(corners, float), np.repeat(np.asarray(normal, float)[None], 4, 0),
+                       np.asarray(uvs, float), _QUAD_TRIS)
 
     def triangles(self, verts: np.ndarray, normals: np.ndarray, uvs: np.ndarray, tris: np.ndarray) -> None:
-        base = len(self.vertices)
-        self.vertices += verts.tolist()
-        self.normals += normals.tolist()
-        self.uvs += uvs.tolist()
-        self.indices += (tris.reshape(-1) + base).tolist()
+        self._verts.append(verts)
+        self._normals.append(normals)
+        self._uvs.append(uvs)
+        self._tris.append(np.asarray(tris).reshape(-1, 3) + self._count)
+        self._count += len(verts)
+
+    def arrays(self) -> tuple[list, list, list, list]:
+        """vertices, normals, uvs, flat indices as Python lists (what pybullet takes)."""
+        return (
+            np.concatenate(self._verts).tolist(),
+            np.concatenate(self._normals).tolist(),
+            np.concatenate(self._uvs).tolist(),
+            np.concatenate(self._tris).reshape(-1).tolist(),
+        )
+
+    @property
+    def num_triangles(self) -> int:
+        return sum(len(t) for t in self._tris)
+
+
+_QUAD_TRIS = np.array([[0, 1, 2], [0, 2, 3]])
 
 
 def _rotation(yaw: float) -> np.ndarray:
@@ -79,15 +93,28 @@ def _rotation(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-_BOX_FACES = []  # (normal, u axis, v axis) with u x v = normal
-for _k in range(3):
-    for _s in (1.0, -1.0):
-        _n = np.zeros(3)
-        _n[_k] = _s
-        _u = np.zeros(3)
-        _u[(_k + 1) % 3] = 1.0
-        _v = np.cross(_n, _u)
-        _BOX_FACES.append((_n, _u, _v))
+def _box_template() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Unit box: corner signs (24, 3), normals (24, 3), (u, v) axes per corner (24, 2, 3), triangles (12, 3)."""
+    signs, normals, axes, tris = [], [], [], []
+    for k in range(3):
+        for s in (1.0, -1.0):
+            n = np.zeros(3)
+            n[k] = s
+            u = np.zeros(3)
+            u[(k + 1) % 3] = 1.0
+            v = np.cross(n, u)  # u x v = n: counter-clockwise seen from outside
+            base = len(signs)
+            for cu, cv in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+                signs.append(n + cu * u + cv * v)
+                normals.append(n)
+                axes.append((np.abs(u), np.abs(v)))
+            tris += [[base, base + 1, base + 2], [base, base + 2, base + 3]]
+    return np.array(signs), np.array(normals), np.array(axes), np.array(tris)
+
+
+_BOX_SIGNS, _BOX_NORMALS, _BOX_AXES, _BOX_TRIS = _box_template()
+# corner position along the face's (u, v) axes in {0, 1}: u grows from corner 0 to 1, v from 1 to 2
+_BOX_UV01 = np.tile(np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float), (6, 1))
 
 
 def _add_part(mesh: _Mesh, part: Part, origin: np.ndarray, rot: np.ndarray, uv_scale: float = 0.35) -> None:
@@ -95,13 +122,9 @@ def _add_part(mesh: _Mesh, part: Part, origin: np.ndarray, rot: np.ndarray, uv_s
     center = np.asarray(part.center, dtype=float)
     if part.shape == "box":
         half = np.asarray(part.size, dtype=float)
-        for n, u, v in _BOX_FACES:
-            hu, hv = float(np.abs(u) @ half), float(np.abs(v) @ half)
-            fc = center + n * (np.abs(n) @ half)
-            local = np.array([fc - u * hu - v * hv, fc + u * hu - v * hv, fc + u * hu + v * hv, fc - u * hu + v * hv])
-            world = local @ rot.T + origin
-            su, sv = 2 * hu / uv_scale, 2 * hv / uv_scale
-            mesh.quad(world, rot @ n, [(0, 0), (su, 0), (su, sv), (0, sv)])
+        local = center + _BOX_SIGNS * half
+        extent = 2 * (_BOX_AXES @ half) / uv_scale  # (24, 2) face size along u, v in texture repeats
+        mesh.triangles(local @ rot.T + origin, _BOX_NORMALS @ rot.T, _BOX_UV01 * extent, _BOX_TRIS)
         return
     if part.shape == "cylinder":
         radius, half_len = float(part.size[0]), float(part.size[1])
@@ -321,12 +344,13 @@ class Scene:
                 texture_ids[name] = pybullet.loadTexture(path, physicsClientId=cid)
             self.body_ids = []
             for (rgb, tex), mm in meshes.items():
+                vertices, normals, uvs, indices = mm.arrays()
                 shape = pybullet.createVisualShape(
                     pybullet.GEOM_MESH,
-                    vertices=mm.vertices,
-                    indices=mm.indices,
-                    uvs=mm.uvs,
-                    normals=mm.normals,
+                    vertices=vertices,
+                    indices=indices,
+                    uvs=uvs,
+                    normals=normals,
                     rgbaColor=[*rgb, 1.0],
                     physicsClientId=cid,
                 )
@@ -334,7 +358,7 @@ class Scene:
                 if tex is not None:
                     pybullet.changeVisualShape(body, -1, textureUniqueId=texture_ids[tex], physicsClientId=cid)
                 self.body_ids.append(body)
-        self.num_triangles = sum(len(mm.indices) // 3 for mm in meshes.values())
+        self.num_triangles = sum(mm.num_triangles for mm in meshes.values())
 
     # ------------------------------------------------------------ rendering
     def view_matrix(self, pose: Sequence[int]) -> tuple:
