@@ -148,8 +148,9 @@ stderr = discounted_return.std().item() / batch**0.5
 print(f"\nreturn of the filter + QMDP loop from the uniform belief: {mean:.2f} +- {stderr:.2f} "
       f"(simulated, {batch} runs), exact {exact_value:.2f}")
 print(f"QMDP's own estimate at the uniform belief, q(listen) = {q_star[LISTEN] @ [0.5, 0.5]:.2f}")
-# The 200-step horizon cuts off at most 0.95^200 * 200 < 0.01.
-assert abs(mean - exact_value) < 4 * stderr + 0.01
+# The horizon cuts off at most gamma^horizon * max|R| / (1 - gamma) = 0.07 of each return.
+truncation = GAMMA**horizon * 100 / (1 - GAMMA)
+assert abs(mean - exact_value) < 4 * stderr + truncation
 
 # --- The limitation ----------------------------------------------------------------------
 # Q_MDP never looks at the observation model: the values are the same for any listening
