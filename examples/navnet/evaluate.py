@@ -1,0 +1,349 @@
+"""Closed-loop evaluation on held-out environments, in the layout of the paper's Table I.
+
+Each trained network (and the clairvoyant QMDP expert) drives the robot in the simulator on
+test environments (seeds ``data.SPLIT_OFFSETS["test"] + [offset, offset + envs)``, never
+used for training or validation), from the same start poses for every policy::
+
+    python -m examples.navnet.evaluate --checkpoint A=runs/A/best.pt --checkpoint B=runs/B/best.pt \\
+        --checkpoint C=runs/C/best.pt --envs 200 --out results/
+
+Outputs in ``--out``: ``results.json`` (every metric and setting), ``table.md`` (also printed),
+and episode pictures ``episode_<task>_<k>.gif`` / ``.png`` (camera view, map with the path,
+belief heatmap).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Optional, Sequence
+
+import numpy as np
+import torch
+
+from examples.navnet.data import SPLIT_OFFSETS, SPLIT_SIZE
+from examples.navnet.episodes import ALL_TASKS, GRID_TASK, make_layout, sample_start, task_maps
+from examples.navnet.model import NavNetPolicy, load_model
+from examples.navnet.rollout import EpisodeResult, run_episode, summarize
+from examples.navnet.world.tasks import MAX_STEPS
+
+__all__ = ["build_parser", "main", "evaluate", "start_pose", "test_seeds", "format_table", "episode_frames",
+           "PAPER_TABLE"]
+
+#: The paper's Table I (percentages and steps), for side-by-side reports.
+PAPER_TABLE = {
+    "A": {"navnet": (97.5, 97.0, 1.5, 37.7), "expert": (81.1, None, 0.0, 32.8)},
+    "B": {"navnet": (96.5, 95.5, 1.5, 34.4), "expert": (84.1, None, 0.0, 31.1)},
+    "C": {"navnet": (91.5, 83.0, 14.5, 36.5), "expert": (62.6, None, 0.0, 32.1)},
+}
+
+
+def test_seeds(envs: int, offset: int = 0) -> list[int]:
+    """Seeds of the held-out test environments."""
+    if envs < 1 or offset < 0 or offset + envs > SPLIT_SIZE:
+        raise ValueError(f"envs must be >= 1 and offset >= 0 with offset + envs <= {SPLIT_SIZE}, got {envs}, {offset}")
+    return [SPLIT_OFFSETS["test"] + offset + k for k in range(envs)]
+
+
+def start_pose(layout, task: str, seed: int, episode: int) -> tuple[int, int, int]:
+    """The start pose of episode ``episode`` in environment ``seed`` (the same for every policy)."""
+    rng = np.random.default_rng([int(seed), 0x74657374, int(episode)])
+    return sample_start(layout, task, rng)
+
+
+def _open_scene(layout, task):
+    from examples.navnet.world.scene import Scene
+
+    return Scene(layout)
+
+
+def evaluate(make_policy: Callable[[], object], task: str, seeds: Sequence[int], *, episodes_per_env: int = 1,
+             render: bool = True, max_steps: int = MAX_STEPS, progress: bool = True, desc: str = "",
+             on_episode: Optional[Callable[[int, object, EpisodeResult, object], None]] = None) -> list[EpisodeResult]:
+    """Run a policy on every (environment, episode) pair.
+
+    Args:
+        make_policy: returns the policy (called once).
+        task: "grid", "A", "B" or "C".
+        seeds: environment seeds.
+        episodes_per_env: start poses per environment.
+        render: render camera images (needed by image-based networks).
+        max_steps: step limit.
+        progress: show a progress bar.
+        desc: progress-bar label.
+        on_episode: optional callback ``(index, layout, result, policy)`` after each episode.
+
+    Returns:
+        One ``EpisodeResult`` per episode, environment-major.
+    """
+    from tqdm.auto import tqdm
+
+    policy = make_policy()
+    results = []
+    total = len(seeds) * episodes_per_env
+    bar = tqdm(total=total, desc=desc or task, unit="ep", disable=not progress, dynamic_ncols=True, leave=False)
+    for seed in seeds:
+        layout = make_layout(task, seed)
+        scene = _open_scene(layout, task) if render and task != GRID_TASK else None
+        try:
+            for e in range(episodes_per_env):
+                result = run_episode(layout, task, policy, start_pose(layout, task, seed, e), max_steps=max_steps,
+                                     render=scene.render if scene is not None else None)
+                if on_episode is not None:
+                    on_episode(len(results), layout, result, policy)
+                results.append(result)
+                bar.update(1)
+        finally:
+            if scene is not None and hasattr(scene, "close"):
+                scene.close()
+    bar.close()
+    return results
+
+
+# --------------------------------------------------------------------------- pictures
+def _upscale(image: np.ndarray, factor: int) -> np.ndarray:
+    return np.repeat(np.repeat(image, factor, axis=0), factor, axis=1)
+
+
+def episode_frames(floor_map: np.ndarray, goal: tuple[int, int], result: EpisodeResult,
+                   beliefs: Sequence[np.ndarray], cell: int = 10) -> list[np.ndarray]:
+    """RGB frames of an episode: camera view | map with path and pose | belief heatmap.
+
+    Args:
+        floor_map: ``(M, N)`` robot map.
+        goal: goal cell.
+        result: the episode (with images when rendered).
+        beliefs: one ``(L, M, N)`` belief per step (may be empty).
+        cell: pixels per grid cell.
+
+    Returns:
+        uint8 frames ``(H, W, 3)``, one per step.
+    """
+    from matplotlib import colormaps
+
+    cmap = colormaps["viridis"]
+    m, n = floor_map.shape
+    frames = []
+    base = np.where(floor_map[..., None] > 0.5, 40, 235).astype(np.uint8).repeat(3, axis=2)
+    for t in range(result.steps):
+        panel_map = base.copy()
+        for (i, j, _) in result.poses[: t + 1]:
+            panel_map[i, j] = (120, 170, 255)
+        panel_map[goal[0], goal[1]] = (0, 200, 0)
+        i, j, _ = result.poses[t]
+        panel_map[i, j] = (230, 30, 30)
+        panel_map = _upscale(panel_map, cell)
+        if t < len(beliefs):
+            heat = beliefs[t].sum(0)
+            heat = heat / max(float(heat.max()), 1e-12)
+            panel_belief = (cmap(heat)[..., :3] * 255).astype(np.uint8)
+            panel_belief[i, j] = (230, 30, 30)
+            panel_belief = _upscale(panel_belief, cell)
+        else:
+            panel_belief = np.zeros_like(panel_map)
+        height = panel_map.shape[0]
+        if result.images is not None:
+            cam = result.images[t]
+            factor = max(1, height // cam.shape[0])
+            cam = _upscale(cam, factor)
+        else:
+            cam = np.zeros((height, height * 4 // 3, 3), np.uint8)
+        canvas_h = max(height, cam.shape[0])
+        pad = lambda x: np.pad(x, ((0, canvas_h - x.shape[0]), (0, 4), (0, 0)), constant_values=255)  # noqa: E731
+        frames.append(np.concatenate([pad(cam), pad(panel_map), pad(panel_belief)], axis=1))
+    return frames
+
+
+def _save_pictures(out: Path, name: str, frames: list[np.ndarray]) -> list[str]:
+    import imageio.v2 as imageio
+
+    if not frames:
+        return []
+    gif, png = out / f"{name}.gif", out / f"{name}.png"
+    imageio.mimsave(gif, frames, duration=0.25, loop=0)
+    imageio.imwrite(png, frames[-1])
+    return [gif.name, png.name]
+
+
+# --------------------------------------------------------------------------- table
+def _pct(x: Optional[float]) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}%"
+
+
+def _num(x: Optional[float]) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.1f}"
+
+
+def format_table(results: dict, *, paper: bool = False) -> str:
+    """Markdown table in the layout of Table I from ``{task: {"navnet": summary, "expert": summary}}``.
+
+    Example:
+        >>> s = {"success_rate": 0.5, "success_rate_no_collision": 0.5, "collision_rate": 0.0, "mean_steps": 30.0}
+        >>> print(format_table({"A": {"navnet": s, "expert": s}}).splitlines()[2])
+        | NavNet success rate | 50.0% |
+    """
+    tasks = list(results)
+    header = "| | " + " | ".join(f"Task {t}" if t != GRID_TASK else "grid" for t in tasks) + " |"
+    lines = [header, "|---" * (len(tasks) + 1) + "|"]
+    rows = [
+        ("NavNet success rate", "navnet", "success_rate", _pct, 0),
+        ("(excluding collisions)", "navnet", "success_rate_no_collision", _pct, 1),
+        ("NavNet collision rate", "navnet", "collision_rate", _pct, 2),
+        ("NavNet steps to goal", "navnet", "mean_steps", _num, 3),
+        ("QMDP success rate", "expert", "success_rate", _pct, 0),
+        ("QMDP collision rate", "expert", "collision_rate", _pct, 2),
+        ("QMDP steps to goal", "expert", "mean_steps", _num, 3),
+    ]
+    for label, who, key, fmt, col in rows:
+        if not any(who in results[t] for t in tasks):
+            continue
+        cells = []
+        for t in tasks:
+            cell = fmt(results[t][who][key]) if who in results[t] else "-"
+            if paper and t in PAPER_TABLE and PAPER_TABLE[t][who][col] is not None:
+                ref = PAPER_TABLE[t][who][col]
+                cell += f" (paper {ref:.1f}{'%' if fmt is _pct else ''})"
+            cells.append(cell)
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- CLI
+def _checkpoint_spec(text: str) -> tuple[str, Path]:
+    if "=" in text:
+        task, path = text.split("=", 1)
+    else:
+        task, path = "", text
+    if task and task not in ALL_TASKS:
+        raise argparse.ArgumentTypeError(f"task must be one of {ALL_TASKS}, got {task!r} in {text!r}")
+    return task, Path(path)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command-line interface."""
+    p = argparse.ArgumentParser(
+        prog="python -m examples.navnet.evaluate",
+        description="Closed-loop evaluation of NavNet checkpoints and the clairvoyant QMDP expert (Table I).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--checkpoint", action="append", type=_checkpoint_spec, default=[], metavar="[TASK=]PATH",
+                   help="a trained network (repeat for several tasks); TASK defaults to the checkpoint's task")
+    p.add_argument("--tasks", nargs="+", choices=ALL_TASKS, default=None,
+                   help="tasks to evaluate (default: those of the checkpoints; the expert alone needs this)")
+    p.add_argument("--envs", type=_positive_int, default=200, help="number of test environments")
+    p.add_argument("--seed-offset", type=_non_negative_int, default=0,
+                   help="first test environment inside the test seed range")
+    p.add_argument("--episodes-per-env", type=_positive_int, default=1, help="start poses per environment")
+    p.add_argument("--max-steps", type=_positive_int, default=MAX_STEPS, help="episode step limit")
+    p.add_argument("--no-expert", action="store_true", help="skip the clairvoyant QMDP expert")
+    p.add_argument("--pictures", type=_non_negative_int, default=2, help="episodes per task drawn as GIF + PNG")
+    p.add_argument("--sample", action="store_true", help="sample actions instead of the argmax")
+    p.add_argument("--paper", action="store_true", help="show the paper's numbers beside ours in the table")
+    p.add_argument("--out", type=Path, default=None, help="output directory (results.json, table.md, pictures)")
+    p.add_argument("--threads", type=_positive_int, default=1, help="torch threads")
+    p.add_argument("--device", default="cpu", help="torch device of the networks")
+    p.add_argument("--no-progress", action="store_true", help="disable progress bars")
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> dict:
+    """Entry point; returns the results dict (also written to OUT/results.json)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    wall = time.perf_counter()
+    models = {}
+    for task, path in args.checkpoint:
+        if not path.is_file():
+            parser.error(f"--checkpoint {path}: no such file")
+        model, ckpt = load_model(path, map_location=args.device)
+        task = task or ckpt["task"]
+        if task in models:
+            parser.error(f"two checkpoints for task {task}")
+        models[task] = (model, path, ckpt)
+    tasks = args.tasks or list(models)
+    if not tasks:
+        parser.error("give at least one --checkpoint, or --tasks for the expert alone")
+    missing = [t for t in tasks if t not in models]
+    if missing and args.no_expert:
+        parser.error(f"no checkpoint for tasks {missing} and --no-expert: nothing to evaluate there")
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+    seeds = test_seeds(args.envs, args.seed_offset)
+    progress = not args.no_progress
+    out: dict = {
+        "seeds": [seeds[0], seeds[-1] + 1], "envs": args.envs, "episodes_per_env": args.episodes_per_env,
+        "max_steps": args.max_steps, "tasks": {}, "checkpoints": {t: str(m[1]) for t, m in models.items()},
+        "pictures": {},
+    }
+    for task in tasks:
+        entry: dict = {}
+        if task in models:
+            model, path, ckpt = models[task]
+            pictures = []
+
+            def on_episode(k, layout, result, policy, task=task, pictures=pictures):
+                if args.out is None or k >= args.pictures:
+                    return
+                floor, _ = task_maps(layout, task)
+                frames = episode_frames(floor, tuple(layout.goal), result, policy.beliefs)
+                pictures.extend(_save_pictures(args.out, f"episode_{task}_{k}", frames))
+
+            make = lambda model=model: NavNetPolicy(model, args.device, sample=args.sample,  # noqa: E731
+                                                    record=args.out is not None and args.pictures > 0)
+            start = time.perf_counter()
+            results = evaluate(make, task, seeds, episodes_per_env=args.episodes_per_env,
+                               render=model.config.observation == "image", max_steps=args.max_steps,
+                               progress=progress, desc=f"NavNet {task}", on_episode=on_episode)
+            seconds = time.perf_counter() - start
+            entry["navnet"] = dict(summarize(results), seconds=seconds, episodes_per_second=len(results) / seconds,
+                                   checkpoint=str(path), trained_epochs=int(ckpt.get("epoch", 0)))
+            out["pictures"][task] = pictures
+        if not args.no_expert:
+            from examples.navnet.expert import ClairvoyantExpert
+
+            start = time.perf_counter()
+            results = evaluate(ClairvoyantExpert, task, seeds, episodes_per_env=args.episodes_per_env, render=False,
+                               max_steps=args.max_steps, progress=progress, desc=f"QMDP {task}")
+            seconds = time.perf_counter() - start
+            entry["expert"] = dict(summarize(results), seconds=seconds, episodes_per_second=len(results) / seconds)
+        out["tasks"][task] = entry
+    out["wall_seconds"] = time.perf_counter() - wall
+    table = format_table(out["tasks"], paper=args.paper)
+    out["table_markdown"] = table
+    print(table)
+    if args.out is not None:
+        (args.out / "table.md").write_text(table + "\n")
+        tmp = args.out / ".results.json.tmp"
+        tmp.write_text(json.dumps(out, indent=1) + "\n")
+        os.replace(tmp, args.out / "results.json")
+    return out
+
+
+if __name__ == "__main__":
+    main()

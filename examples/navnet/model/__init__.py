@@ -1,0 +1,41 @@
+"""NavNet network: config, blocks, the recurrent network, the closed-loop policy, checkpoints."""
+
+from .actor import HistoryActor, LinearActor, action_history, value_history
+from .checkpoint import (
+    CHECKPOINT_FORMAT,
+    CHECKPOINT_VERSION,
+    CheckpointError,
+    load_checkpoint,
+    load_model,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+from .config import NavNetConfig, config_for_task
+from .encoders import ConeEncoder, ImageEncoder, MapEncoder, RewardModel, images_to_float
+from .navnet import NavNet
+from .policy import NavNetPolicy
+
+__all__ = [
+    "NavNetConfig",
+    "config_for_task",
+    "NavNet",
+    "NavNetPolicy",
+    "ImageEncoder",
+    "ConeEncoder",
+    "MapEncoder",
+    "RewardModel",
+    "images_to_float",
+    "LinearActor",
+    "HistoryActor",
+    "action_history",
+    "value_history",
+    "CHECKPOINT_FORMAT",
+    "CHECKPOINT_VERSION",
+    "CheckpointError",
+    "save_checkpoint",
+    "load_checkpoint",
+    "load_model",
+    "rng_state",
+    "set_rng_state",
+]

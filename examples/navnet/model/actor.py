@@ -1,0 +1,111 @@
+"""Actor components: q(a) (plus history and an image for Task C) -> action logits."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+from .encoders import ImageEncoder
+
+__all__ = ["LinearActor", "HistoryActor", "action_history", "value_history"]
+
+
+class LinearActor(nn.Module):
+    """Tasks A, B and the grid stage: one fully connected layer on q(a).
+
+    Shape:
+        - Input: ``q (B, T, A)``.
+        - Output: logits ``(B, T, A)``.
+
+    Example:
+        >>> LinearActor(4)(torch.zeros(2, 5, 4)).shape
+        torch.Size([2, 5, 4])
+    """
+
+    def __init__(self, num_actions: int = 4) -> None:
+        super().__init__()
+        self.fc = nn.Linear(num_actions, num_actions)
+
+    def forward(self, q_values: torch.Tensor, **_: torch.Tensor) -> torch.Tensor:
+        return self.fc(q_values)
+
+
+def value_history(q_values: torch.Tensor, history: int) -> torch.Tensor:
+    """Stack ``q_t, q_{t-1}, ..., q_{t-history}`` along the last dim (zeros before ``t = 0``).
+
+    Args:
+        q_values: ``(B, T, A)``.
+        history: number of past steps.
+
+    Returns:
+        ``(B, T, (history + 1) * A)``.
+
+    Example:
+        >>> q = torch.arange(3.0).view(1, 3, 1)
+        >>> value_history(q, 2)[0].tolist()
+        [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 1.0, 0.0]]
+    """
+    b, t, a = q_values.shape
+    padded = torch.cat([q_values.new_zeros(b, history, a), q_values], dim=1)
+    return torch.cat([padded[:, history - tau : history - tau + t] for tau in range(history + 1)], dim=2)
+
+
+def action_history(actions: torch.Tensor, num_actions: int, history: int) -> torch.Tensor:
+    """One-hot previous actions ``u_{t-1}, ..., u_{t-history}`` for every step (zeros before the start).
+
+    Args:
+        actions: int64 ``(B, T)``, ``actions[:, t]`` is the action taken at step ``t``.
+        num_actions: ``|A|``.
+        history: number of previous actions.
+
+    Returns:
+        ``(B, T, history * num_actions)``.
+
+    Example:
+        >>> action_history(torch.tensor([[1, 0, 2]]), 3, 1)[0].tolist()
+        [[0.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]
+    """
+    b, t = actions.shape
+    onehot = F.one_hot(actions.clamp(0, num_actions - 1), num_actions).float()
+    padded = torch.cat([onehot.new_zeros(b, history, num_actions), onehot], dim=1)
+    return torch.cat([padded[:, history - tau : history - tau + t] for tau in range(1, history + 1)], dim=2)
+
+
+class HistoryActor(nn.Module):
+    """Task C actor (Fig. 5): its own image CNN F_o plus pi_t into fc layers.
+
+    pi_t holds the current and ``history`` past action-value vectors ``q_{t-tau}`` and the
+    ``history`` previous actions ``u_{t-tau}`` (one-hot). The image CNN has the structure of
+    f_Z's F_o, with separate weights.
+
+    Shape:
+        - Input: ``q (B, T, A)``, ``image_features (B, T, F)`` from :attr:`image_encoder`,
+          ``prev_actions`` int64 ``(B, T)`` (the action taken at each step; shifted inside).
+        - Output: logits ``(B, T, A)``.
+
+    Example:
+        >>> actor = HistoryActor(4, 2, 16, image_encoder=ImageEncoder((60, 80, 3), (4, 4, 4), 8), features=8)
+        >>> actor(torch.zeros(1, 3, 4), image_features=torch.zeros(1, 3, 8),
+        ...       actions=torch.zeros(1, 3, dtype=torch.long)).shape
+        torch.Size([1, 3, 4])
+    """
+
+    def __init__(self, num_actions: int, history: int, hidden: int, *, image_encoder: ImageEncoder,
+                 features: int) -> None:
+        super().__init__()
+        self.num_actions = num_actions
+        self.history = history
+        self.image_encoder = image_encoder
+        plan_size = (history + 1) * num_actions + history * num_actions
+        self.plan_fc = nn.Sequential(nn.Linear(plan_size, hidden), nn.ReLU(inplace=True))
+        self.head = nn.Sequential(
+            nn.Linear(hidden + features, hidden), nn.ReLU(inplace=True),
+            nn.Linear(hidden, num_actions),
+        )
+
+    def forward(self, q_values: torch.Tensor, *, image_features: torch.Tensor, actions: torch.Tensor,
+                **_: torch.Tensor) -> torch.Tensor:
+        pi = torch.cat([value_history(q_values, self.history),
+                        action_history(actions, self.num_actions, self.history)], dim=2)
+        return self.head(torch.cat([self.plan_fc(pi), image_features], dim=2))

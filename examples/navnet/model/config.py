@@ -1,0 +1,143 @@
+"""Hyper-parameters of a NavNet, one frozen dataclass per network.
+
+The curriculum uses three network variants that differ only in the observation encoder
+and the actor:
+
+=======  =========================  ==========================================
+task     observation encoder        actor
+=======  =========================  ==========================================
+grid     9-bit cone (MLP)           one fully connected layer on q(a)
+A, B     camera image (CNN F_o)     one fully connected layer on q(a)
+C        camera image (CNN F_o)     Fig. 5: own image CNN + pi_t history, fc layers
+=======  =========================  ==========================================
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["NavNetConfig", "OBSERVATIONS", "ACTORS", "config_for_task"]
+
+OBSERVATIONS = ("cone", "image")
+ACTORS = ("linear", "history")
+_BACKWARDS = ("unrolled", "checkpoint", "implicit")
+
+
+@dataclass(frozen=True)
+class NavNetConfig:
+    """Architecture of a NavNet.
+
+    Attributes:
+        observation: ``"cone"`` (9-bit binary cone reading) or ``"image"`` (RGB camera image).
+        actor: ``"linear"`` (one fc layer on q(a), Tasks A/B) or ``"history"`` (Fig. 5, Task C).
+        grid_size: ``M = N`` of the grid.
+        num_orientations: ``L``.
+        num_actions: ``|A|``.
+        cone_bits: length of the binary cone observation.
+        image_shape: ``(H, W, 3)`` of camera images.
+        match_channels: ``C``, size of the embeddings matched between observation and map
+            states in f_Z: ``log z(s) = <phi(o), psi(map)[s]>``.
+        map_channels: hidden channels of the map CNN of f_Z.
+        image_channels: filters of the three conv layers of F_o.
+        image_features: size of the feature vector F_o produces.
+        reward_channels: hidden channels of the two-layer reward CNN f_R.
+        transition_kernel: spatial size ``k`` of the learned ``GridTransition``.
+        gamma: discount of value iteration.
+        planning_steps: ``K`` value-iteration steps.
+        backward: value-iteration backward mode (``"unrolled"``, ``"checkpoint"``, ``"implicit"``).
+        log_space: run the histogram filter in log space.
+        history: steps of past action values and actions fed to the history actor.
+        actor_hidden: hidden units of the history actor's fc layers.
+    """
+
+    observation: str = "image"
+    actor: str = "linear"
+    grid_size: int = 19
+    num_orientations: int = 4
+    num_actions: int = 4
+    cone_bits: int = 9
+    image_shape: tuple[int, int, int] = (60, 80, 3)
+    match_channels: int = 32
+    map_channels: int = 32
+    image_channels: tuple[int, int, int] = (16, 32, 32)
+    image_features: int = 64
+    reward_channels: int = 32
+    transition_kernel: int = 3
+    gamma: float = 0.99
+    planning_steps: int = 60
+    backward: str = "unrolled"
+    log_space: bool = False
+    history: int = 4
+    actor_hidden: int = 128
+
+    def __post_init__(self) -> None:
+        if self.observation not in OBSERVATIONS:
+            raise ValueError(f"observation must be one of {OBSERVATIONS}, got {self.observation!r}")
+        if self.actor not in ACTORS:
+            raise ValueError(f"actor must be one of {ACTORS}, got {self.actor!r}")
+        if self.actor == "history" and self.observation != "image":
+            raise ValueError("actor='history' needs observation='image' (its F_o reads camera images)")
+        if self.backward not in _BACKWARDS:
+            raise ValueError(f"backward must be one of {_BACKWARDS}, got {self.backward!r}")
+        if not 0.0 <= float(self.gamma) < 1.0:
+            raise ValueError(f"gamma must be in [0, 1), got {self.gamma}")
+        for name in ("grid_size", "num_orientations", "num_actions", "cone_bits", "match_channels",
+                     "map_channels", "image_features", "reward_channels", "planning_steps",
+                     "history", "actor_hidden"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be a positive int, got {value!r}")
+        if self.transition_kernel < 1 or self.transition_kernel % 2 == 0:
+            raise ValueError(f"transition_kernel must be a positive odd int, got {self.transition_kernel}")
+        # Tuples survive a JSON round trip as lists; normalise them back.
+        object.__setattr__(self, "image_shape", tuple(int(v) for v in self.image_shape))
+        object.__setattr__(self, "image_channels", tuple(int(v) for v in self.image_channels))
+        if len(self.image_shape) != 3 or self.image_shape[2] != 3:
+            raise ValueError(f"image_shape must be (H, W, 3), got {self.image_shape}")
+        if len(self.image_channels) != 3:
+            raise ValueError(f"image_channels must hold 3 ints, got {self.image_channels}")
+
+    @property
+    def state_shape(self) -> tuple[int, int, int]:
+        """``(L, M, N)``."""
+        return (self.num_orientations, self.grid_size, self.grid_size)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-Python form (JSON and ``torch.load(weights_only=True)`` safe)."""
+        out = dataclasses.asdict(self)
+        out["image_shape"] = list(self.image_shape)
+        out["image_channels"] = list(self.image_channels)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "NavNetConfig":
+        """Inverse of :meth:`to_dict`; unknown keys raise ValueError."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown NavNetConfig fields: {sorted(unknown)}")
+        return cls(**data)
+
+    def replace(self, **changes: Any) -> "NavNetConfig":
+        """A copy with some fields changed."""
+        return dataclasses.replace(self, **changes)
+
+
+def config_for_task(task: str, **overrides: Any) -> NavNetConfig:
+    """The network variant the curriculum uses for ``task`` (``"grid"``, ``"A"``, ``"B"``, ``"C"``).
+
+    Example:
+        >>> config_for_task("grid").observation, config_for_task("C").actor
+        ('cone', 'history')
+    """
+    variants = {
+        "grid": dict(observation="cone", actor="linear"),
+        "A": dict(observation="image", actor="linear"),
+        "B": dict(observation="image", actor="linear"),
+        "C": dict(observation="image", actor="history"),
+    }
+    if task not in variants:
+        raise ValueError(f"task must be one of {tuple(variants)}, got {task!r}")
+    return NavNetConfig(**{**variants[task], **overrides})

@@ -1,0 +1,201 @@
+"""The NavNet: histogram filter + QMDP planner + actor, all learned end to end.
+
+Data flow for one trajectory of ``T`` steps (paper Figs. 3-5, eqs. 1-5)::
+
+    map, goal --f_R--> R (B, A, L, M, N) --QMDPLayer.plan (K steps)--> Q (B, A, L, M, N)   once
+    map --psi--> (B, L, C, M, N);  o_t --F_o--> phi_t (B, C)
+    log z_t(s) = <phi_t, psi(s)>                                            every step
+    b_0 = eta z_0 b_init,  b_t = HistogramFilter(b_{t-1}, a_{t-1}, z_t)     every step
+    q_t(a) = QMDPLayer.readout(b_t, Q)  --actor-->  logits_t                every step
+
+``b_init`` is uniform over the free cells of the floor map (every orientation). The filter
+and the planner share one learned ``GridTransition`` f_T.
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import torch
+from torch import nn
+
+from algoprior import GridTransition, HistogramFilter, QMDPLayer, histogram_update, log_histogram_update
+
+from .actor import HistoryActor, LinearActor
+from .config import NavNetConfig
+from .encoders import ConeEncoder, ImageEncoder, MapEncoder, RewardModel
+
+__all__ = ["NavNet", "LIKELIHOOD_FLOOR"]
+
+#: Added to z(s) = exp(log z - max log z) so the belief update never divides by zero.
+LIKELIHOOD_FLOOR = 1e-12
+
+
+class NavNet(nn.Module):
+    """A Navigation Network for the grid stage or Tasks A, B, C (see :class:`NavNetConfig`).
+
+    Submodules (the names the curriculum copies weights by):
+
+    - ``map_encoder`` (psi) and ``observation_encoder`` (F_o) + ``observation_head`` (phi): f_Z
+    - ``transition``: f_T, a learned ``GridTransition`` shared by ``filter`` and ``planner``
+    - ``reward_model``: f_R
+    - ``filter``: ``HistogramFilter``; ``planner``: ``QMDPLayer``
+    - ``actor``: ``LinearActor`` or ``HistoryActor`` (with ``actor.image_encoder``)
+
+    Example:
+        >>> from examples.navnet.model.config import config_for_task
+        >>> net = NavNet(config_for_task("grid", planning_steps=3))
+        >>> B, T = 2, 5
+        >>> out = net(torch.zeros(B, 19, 19), torch.zeros(B, 19, 19), torch.zeros(B, T, 9),
+        ...           torch.zeros(B, T, dtype=torch.long))
+        >>> out.shape
+        torch.Size([2, 5, 4])
+    """
+
+    def __init__(self, config: NavNetConfig) -> None:
+        super().__init__()
+        if not isinstance(config, NavNetConfig):
+            raise TypeError(f"config must be a NavNetConfig, got {type(config).__name__}")
+        self.config = config
+        c = config
+        self.map_encoder = MapEncoder(c.num_orientations, c.match_channels, c.map_channels)
+        if c.observation == "image":
+            self.observation_encoder = ImageEncoder(c.image_shape, c.image_channels, c.image_features)
+        else:
+            self.observation_encoder = ConeEncoder(c.cone_bits, c.image_features)
+        self.observation_head = nn.Linear(c.image_features, c.match_channels)
+        self.transition = GridTransition(c.num_actions, c.num_orientations, kernel_size=c.transition_kernel)
+        self.reward_model = RewardModel(c.num_actions, c.num_orientations, c.reward_channels)
+        self.filter = HistogramFilter(self.transition, log_space=c.log_space, zero_mass="uniform")
+        self.planner = QMDPLayer(self.transition, gamma=c.gamma, num_iterations=c.planning_steps,
+                                 backward=c.backward)
+        if c.actor == "linear":
+            self.actor = LinearActor(c.num_actions)
+        else:
+            self.actor = HistoryActor(
+                c.num_actions, c.history, c.actor_hidden,
+                image_encoder=ImageEncoder(c.image_shape, c.image_channels, c.image_features),
+                features=c.image_features,
+            )
+
+    # ----------------------------------------------------------------- per environment
+    def initial_belief(self, floor_map: torch.Tensor) -> torch.Tensor:
+        """Uniform belief over the free cells of the map, every orientation: ``(B, L, M, N)``."""
+        free = (floor_map < 0.5).float()
+        empty = free.flatten(1).sum(1) == 0
+        free = torch.where(empty.view(-1, 1, 1), torch.ones_like(free), free)  # no free cell: uniform
+        belief = free.unsqueeze(1).expand(-1, self.config.num_orientations, -1, -1)
+        return belief / belief.flatten(1).sum(1).view(-1, 1, 1, 1)
+
+    def plan(self, floor_map: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """f_R then K steps of value iteration: Q ``(B, A, L, M, N)`` (once per environment)."""
+        return self.planner.plan(self.reward_model(floor_map, goal))
+
+    # ----------------------------------------------------------------- per step
+    def encode_observations(self, observations: torch.Tensor) -> torch.Tensor:
+        """F_o on a flat batch: images uint8 ``(n, H, W, 3)`` or cones ``(n, bits)`` -> ``(n, F)``."""
+        return self.observation_encoder(observations)
+
+    def log_likelihood(self, map_embedding: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+        """Unnormalised ``log z(s)``: ``(B, L, C, M, N)`` x ``(B, T, F)`` -> ``(B, T, L, M, N)``."""
+        phi = self.observation_head(features)
+        return torch.einsum("btc,blcmn->btlmn", phi, map_embedding)
+
+    def likelihood_input(self, log_z: torch.Tensor) -> torch.Tensor:
+        """What the filter multiplies in: ``log z`` (log space) or ``z`` scaled to max 1 (plus a floor)."""
+        if self.config.log_space:
+            return log_z
+        shift = log_z.detach().flatten(-3).amax(-1)[..., None, None, None]
+        return torch.exp(log_z - shift) + LIKELIHOOD_FLOOR
+
+    def first_update(self, initial_belief: torch.Tensor, z0: torch.Tensor) -> torch.Tensor:
+        """``b_0 = eta z_0 b_init`` (no prediction before the first observation)."""
+        if self.config.log_space:
+            return log_histogram_update(torch.log(initial_belief.clamp_min(1e-30)), z0, zero_mass="uniform")
+        return histogram_update(initial_belief, z0, zero_mass="uniform")
+
+    def belief_probabilities(self, belief: torch.Tensor) -> torch.Tensor:
+        """Filter state -> probabilities (``exp`` in log space)."""
+        return belief.exp() if self.config.log_space else belief
+
+    def act_logits(self, q_values: torch.Tensor, image_features: Optional[torch.Tensor],
+                   actions: torch.Tensor) -> torch.Tensor:
+        """Actor: ``q (B, T, A)`` -> logits ``(B, T, A)``."""
+        return self.actor(q_values, image_features=image_features, actions=actions)
+
+    # ----------------------------------------------------------------- whole sequences
+    def forward(self, floor_map: torch.Tensor, goal: torch.Tensor, observations: torch.Tensor,
+                actions: torch.Tensor, mask: Optional[torch.Tensor] = None, *,
+                tbptt: Optional[int] = None, return_beliefs: bool = False):
+        """Action logits for demonstrated trajectories (teacher forcing on the actions).
+
+        Args:
+            floor_map: ``(B, M, N)``, 1 = occupied.
+            goal: ``(B, M, N)`` one-hot goal cell.
+            observations: uint8 images ``(B, T, H, W, 3)`` or cone readings ``(B, T, bits)``.
+            actions: int64 ``(B, T)`` demonstrated actions; ``a_{t-1}`` drives the filter's
+                prediction into step ``t`` and the history actor's pi_t.
+            mask: bool ``(B, T)``, True on real (not padding) steps; padding skips the image CNNs.
+            tbptt: if set, gradients through the belief are cut every ``tbptt`` steps.
+            return_beliefs: also return the beliefs ``(B, T, L, M, N)``.
+
+        Returns:
+            logits ``(B, T, A)`` (and beliefs if asked).
+        """
+        b, t = actions.shape
+        c = self.config
+        if floor_map.shape != (b, c.grid_size, c.grid_size) or goal.shape != floor_map.shape:
+            raise ValueError(f"floor_map and goal must have shape (B, M, N) = ({b}, {c.grid_size}, {c.grid_size}), "
+                             f"got {tuple(floor_map.shape)} and {tuple(goal.shape)}")
+        want = (b, t, *c.image_shape) if c.observation == "image" else (b, t, c.cone_bits)
+        if tuple(observations.shape) != want:
+            raise ValueError(f"observations must have shape {want} for observation={c.observation!r}, "
+                             f"got {tuple(observations.shape)}")
+        if mask is None:
+            mask = torch.ones(b, t, dtype=torch.bool, device=actions.device)
+        if mask.shape != (b, t):
+            raise ValueError(f"mask must have shape (B, T) = ({b}, {t}), got {tuple(mask.shape)}")
+        if tbptt is not None and (isinstance(tbptt, bool) or int(tbptt) < 1):
+            raise ValueError(f"tbptt must be a positive int or None, got {tbptt!r}")
+        actions = actions.clamp(0, c.num_actions - 1)  # padding may carry -1
+
+        flat_obs = observations.reshape(b * t, *observations.shape[2:])
+        index = mask.reshape(-1).nonzero().squeeze(1)
+        valid_obs = flat_obs.index_select(0, index)
+        features = self._scatter(self.encode_observations(valid_obs), index, b * t).view(b, t, -1)
+
+        q_values = self.plan(floor_map, goal)
+        log_z = self.log_likelihood(self.map_encoder(floor_map), features)  # (B, T, L, M, N)
+        z = self.likelihood_input(log_z).transpose(0, 1)  # time first for the filter
+        beliefs = self._filter(self.initial_belief(floor_map), actions.t(), z, tbptt)  # (T, B, L, M, N)
+
+        probabilities = self.belief_probabilities(beliefs)
+        q = torch.stack([self.planner.readout(probabilities[k], q_values) for k in range(t)], dim=1)
+
+        image_features = None
+        if c.actor == "history":
+            image_features = self._scatter(self.actor.image_encoder(valid_obs), index, b * t).view(b, t, -1)
+        logits = self.act_logits(q, image_features, actions)
+        if return_beliefs:
+            return logits, probabilities.transpose(0, 1)
+        return logits
+
+    def _filter(self, initial_belief, actions_tb, z_tb, tbptt):
+        t = z_tb.shape[0]
+        first = self.first_update(initial_belief, z_tb[0])
+        chunks = [first.unsqueeze(0)]
+        window = t if tbptt is None else int(tbptt)
+        belief, start = first, 1
+        while start < t:
+            stop = min(start + window, t)
+            if tbptt is not None and start > 1:
+                belief = belief.detach()
+            seq = self.filter.forward_sequence(belief, actions_tb[start - 1 : stop - 1], z_tb[start:stop])
+            chunks.append(seq)
+            belief, start = seq[-1], stop
+        return torch.cat(chunks, dim=0)
+
+    @staticmethod
+    def _scatter(values: torch.Tensor, index: torch.Tensor, size: int) -> torch.Tensor:
+        out = values.new_zeros(size, values.shape[1])
+        return out.index_copy(0, index, values)

@@ -1,0 +1,123 @@
+"""Closed-loop NavNet policy implementing the rollout ``Policy`` protocol.
+
+It runs exactly the computations of :meth:`NavNet.forward`, one step at a time: plan once on
+``reset`` (f_R + K value-iteration steps), then every step encode the observation, update
+the belief (predicting with the action the policy itself took last), read out q(a) and act.
+"""
+
+from __future__ import annotations
+
+from typing import Optional, Union
+
+import numpy as np
+import torch
+
+from .navnet import NavNet
+
+__all__ = ["NavNetPolicy"]
+
+
+class NavNetPolicy:
+    """Greedy (argmax) or sampled actions from a trained :class:`NavNet`.
+
+    Args:
+        model: the network (put in eval mode here).
+        device: where to run.
+        sample: sample from the action distribution instead of taking the argmax.
+        seed: seed of the sampling generator.
+        record: keep every belief (for episode pictures) in :attr:`beliefs`.
+
+    The observation dict must hold ``"image"`` (uint8 ``(60, 80, 3)``) for image models and
+    ``"cone"`` (``(9,)``) for the grid-stage model; ``info`` is not read (no ground truth).
+
+    Example:
+        >>> from examples.navnet.model.config import config_for_task
+        >>> import numpy as np
+        >>> policy = NavNetPolicy(NavNet(config_for_task("grid", planning_steps=2)))
+        >>> walls = np.zeros((19, 19), np.float32); walls[0] = walls[-1] = walls[:, 0] = walls[:, -1] = 1
+        >>> goal = np.zeros((19, 19), np.float32); goal[5, 5] = 1
+        >>> policy.reset(None, "grid", walls, goal)
+        >>> policy.act({"cone": np.zeros(9, np.float32)}, {}) in range(4)
+        True
+    """
+
+    def __init__(self, model: NavNet, device: Union[str, torch.device] = "cpu", *, sample: bool = False,
+                 seed: int = 0, record: bool = False) -> None:
+        if not isinstance(model, NavNet):
+            raise TypeError(f"model must be a NavNet, got {type(model).__name__}")
+        self.model = model.to(device).eval()
+        self.device = torch.device(device)
+        self.sample = bool(sample)
+        self.record = bool(record)
+        self.generator = torch.Generator().manual_seed(int(seed))
+        self.beliefs: list[np.ndarray] = []
+        #: Action logits ``(A,)`` of the latest step.
+        self.last_logits: Optional[torch.Tensor] = None
+        self._state: Optional[dict] = None
+
+    @torch.no_grad()
+    def reset(self, layout, task: str, floor_map: np.ndarray, goal: np.ndarray) -> None:
+        """Plan once for the environment; the layout itself is never read (no privileged state)."""
+        m = self.model
+        n = m.config.grid_size
+        floor = torch.as_tensor(np.asarray(floor_map, np.float32), device=self.device)
+        goal_t = torch.as_tensor(np.asarray(goal, np.float32), device=self.device)
+        if floor.shape != (n, n) or goal_t.shape != (n, n):
+            raise ValueError(f"floor_map and goal must have shape ({n}, {n}), got {tuple(floor.shape)} "
+                             f"and {tuple(goal_t.shape)}")
+        floor, goal_t = floor[None], goal_t[None]
+        self._state = {
+            "q_values": m.plan(floor, goal_t),
+            "map_embedding": m.map_encoder(floor),
+            "initial": m.initial_belief(floor),
+            "belief": None,
+            "q_history": [],
+            "action_history": [],
+            "image_history": [],
+        }
+        self.beliefs = []
+
+    @torch.no_grad()
+    def act(self, observation: dict, info: Optional[dict] = None) -> int:
+        """One filter step, readout and actor; returns the action in ``[0, A)``."""
+        if self._state is None:
+            raise RuntimeError("call reset() before act()")
+        m, s = self.model, self._state
+        key = "image" if m.config.observation == "image" else "cone"
+        if key not in observation:
+            raise ValueError(f"observation must contain {key!r} for a {m.config.observation!r} model, "
+                             f"got keys {sorted(observation)}")
+        obs = torch.as_tensor(np.asarray(observation[key]), device=self.device)[None]
+        if key == "cone":
+            obs = obs.float()
+        features = m.encode_observations(obs)  # (1, F)
+        z = m.likelihood_input(m.log_likelihood(s["map_embedding"], features[:, None]))[:, 0]
+        if s["belief"] is None:
+            belief = m.first_update(s["initial"], z)
+        else:
+            action = torch.tensor([s["action_history"][-1]], device=self.device)
+            belief = m.filter(s["belief"], action, z)
+        s["belief"] = belief
+        probabilities = m.belief_probabilities(belief)
+        if self.record:
+            self.beliefs.append(probabilities[0].cpu().numpy())
+        q = m.planner.readout(probabilities, s["q_values"])  # (1, A)
+
+        keep = m.config.history + 1
+        s["q_history"] = (s["q_history"] + [q])[-keep:]
+        image_features = None
+        if m.config.actor == "history":
+            s["image_history"] = (s["image_history"] + [m.actor.image_encoder(obs)])[-keep:]
+            image_features = torch.stack(s["image_history"], dim=1)
+        q_seq = torch.stack(s["q_history"], dim=1)  # (1, t', A)
+        # The actor sees previous actions; the one of the current step is a placeholder (shifted out).
+        past = s["action_history"][-(q_seq.shape[1] - 1):] if q_seq.shape[1] > 1 else []
+        actions = torch.tensor([past + [0]], dtype=torch.long, device=self.device)
+        logits = m.act_logits(q_seq, image_features, actions)[0, -1]
+        self.last_logits = logits
+        if self.sample:
+            action = int(torch.multinomial(torch.softmax(logits.cpu(), -1), 1, generator=self.generator))
+        else:
+            action = int(torch.argmax(logits))
+        s["action_history"].append(action)
+        return action

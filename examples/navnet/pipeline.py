@@ -1,0 +1,199 @@
+"""The whole NavNet experiment in one command: generate -> train (curriculum) -> evaluate.
+
+::
+
+    python -m examples.navnet.pipeline                      # small preset, minutes on 2 CPU cores
+    python -m examples.navnet.pipeline --preset paper --out runs/paper   # the paper's data scale
+    torchrun-free multi-process training: add --nproc 2     # DistributedDataParallel, gloo on CPU
+
+Steps (each resumable: rerunning the same command skips finished work):
+
+1. ``examples.navnet.generate`` for every stage (grid, A, B, C): training environments from the
+   train seed range, validation environments from the validation seed range;
+2. ``examples.navnet.train`` stage by stage: grid; A from grid; B from A; C with the planner and
+   filter from A and the actor's visual block from B (paper footnote);
+3. ``examples.navnet.evaluate`` on held-out test environments for the A, B, C networks and the
+   clairvoyant QMDP expert; prints the Table I layout and writes ``OUT/eval/results.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Optional, Sequence
+
+from examples.navnet.presets import PRESETS, STAGES, Preset, get_preset
+
+__all__ = ["build_parser", "main", "run_pipeline", "stage_commands"]
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command-line interface."""
+    p = argparse.ArgumentParser(
+        prog="python -m examples.navnet.pipeline",
+        description="Generate demonstrations, train the NavNet curriculum (grid -> A -> B -> C) and evaluate (Table I).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--preset", choices=tuple(PRESETS), default="small", help="scale (see examples/navnet/presets.py)")
+    p.add_argument("--out", type=Path, default=None, help="run directory (default runs/navnet-<preset>)")
+    p.add_argument("--stages", nargs="+", choices=STAGES, default=list(STAGES),
+                   help="curriculum stages to run (later stages need the earlier checkpoints)")
+    p.add_argument("--envs", type=_positive_int, default=None, help="override the preset's training environments")
+    p.add_argument("--test-envs", type=_positive_int, default=None, help="override the preset's test environments")
+    p.add_argument("--epochs", type=_positive_int, default=None, help="override the epochs of every stage")
+    p.add_argument("--nproc", type=_positive_int, default=1, help="training processes (torchrun + DDP when > 1)")
+    p.add_argument("--workers", type=_positive_int, default=None, help="data-generation processes")
+    p.add_argument("--threads", type=_positive_int, default=None, help="torch threads per training process")
+    p.add_argument("--seed", type=int, default=0, help="training seed")
+    p.add_argument("--device", default="auto", help="training device ('auto', 'cpu', 'cuda')")
+    p.add_argument("--skip-eval", action="store_true", help="stop after training")
+    p.add_argument("--no-progress", action="store_true", help="disable progress bars")
+    return p
+
+
+def _data_dir(out: Path, task: str, split: str) -> Path:
+    return out / "data" / f"{task}-{split}"
+
+
+def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, nproc: int = 1,
+                   threads: Optional[int] = None, seed: int = 0, device: str = "auto", workers: Optional[int] = None,
+                   progress: bool = True) -> dict[str, list[list[str]]]:
+    """The argument lists of every step: ``{"generate": [...], "train": [...], "evaluate": [...]}``.
+
+    Example:
+        >>> cmds = stage_commands(get_preset("tiny"), Path("runs/t"), stages=("grid", "A"))
+        >>> cmds["train"][1][cmds["train"][1].index("--init") + 1]
+        'runs/t/train/grid/best.pt'
+    """
+    gen, train, evaluate = [], [], []
+    workers = workers or preset.generate_workers
+    quiet = [] if progress else ["--no-progress"]
+    for task in stages:
+        for split, envs in (("train", preset.envs), ("val", preset.val_envs)):
+            gen.append(["--task", task, "--envs", str(envs), "--trajectories", str(preset.trajectories),
+                        "--split", split, "--out", str(_data_dir(out, task, split)), "--workers", str(workers),
+                        "--max-steps", str(preset.max_steps), "--envs-per-shard", str(max(1, min(50, envs)))] + quiet)
+    ckpt = lambda task: str(out / "train" / task / "best.pt")  # noqa: E731
+    for task in stages:
+        args = ["--task", task, "--data", str(_data_dir(out, task, "train")),
+                "--val-data", str(_data_dir(out, task, "val")), "--out", str(out / "train" / task),
+                "--epochs", str(preset.epochs[task]), "--batch-size", str(preset.batch_size), "--lr", str(preset.lr),
+                "--planning-steps", str(preset.planning_steps), "--width", str(preset.width), "--seed", str(seed),
+                "--device", device, "--resume"] + quiet
+        if preset.tbptt:
+            args += ["--tbptt", str(preset.tbptt)]
+        if threads:
+            args += ["--threads", str(threads)]
+        if task == "A" and "grid" in stages:
+            args += ["--init", ckpt("grid")]
+        elif task == "B" and "A" in stages:
+            args += ["--init", ckpt("A")]
+        elif task == "C":
+            if "A" in stages:
+                args += ["--init", ckpt("A")]
+            if "B" in stages:
+                args += ["--init-actor-visual", ckpt("B")]
+        train.append(args)
+    evaluated = [t for t in stages if t != "grid"]
+    if evaluated:
+        ev = ["--envs", str(preset.test_envs), "--episodes-per-env", str(preset.episodes_per_env),
+              "--max-steps", str(preset.max_steps), "--pictures", str(preset.pictures), "--paper",
+              "--out", str(out / "eval")] + quiet
+        for task in evaluated:
+            ev += ["--checkpoint", f"{task}={ckpt(task)}"]
+        evaluate.append(ev)
+    return {"generate": gen, "train": train, "evaluate": evaluate}
+
+
+def _run_train(args: list[str], nproc: int) -> None:
+    if nproc == 1:
+        from examples.navnet import train
+
+        train.main(args)
+        return
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", str(nproc),
+           "-m", "examples.navnet.train", *args]
+    subprocess.run(cmd, check=True)
+
+
+def run_pipeline(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, nproc: int = 1,
+                 threads: Optional[int] = None, seed: int = 0, device: str = "auto", workers: Optional[int] = None,
+                 progress: bool = True, evaluate: bool = True) -> dict:
+    """Run every step; returns ``{"seconds": {...}, "results": evaluate's dict or None}``."""
+    from examples.navnet import evaluate as evaluate_mod
+    from examples.navnet import generate
+
+    cmds = stage_commands(preset, out, stages=stages, nproc=nproc, threads=threads, seed=seed, device=device,
+                          workers=workers, progress=progress)
+    seconds: dict[str, float] = {}
+    start = time.perf_counter()
+    for args in cmds["generate"]:
+        print(f"[pipeline] generate {' '.join(args)}", file=sys.stderr)
+        rc = generate.main(args)
+        if rc not in (0, None):
+            raise RuntimeError(f"generate failed with exit status {rc}: {' '.join(args)}")
+    seconds["generate"] = time.perf_counter() - start
+    start = time.perf_counter()
+    for args in cmds["train"]:
+        print(f"[pipeline] train {' '.join(args)}", file=sys.stderr)
+        _run_train(args, nproc)
+    seconds["train"] = time.perf_counter() - start
+    results = None
+    if evaluate and cmds["evaluate"]:
+        start = time.perf_counter()
+        for args in cmds["evaluate"]:
+            print(f"[pipeline] evaluate {' '.join(args)}", file=sys.stderr)
+            results = evaluate_mod.main(args)
+        seconds["evaluate"] = time.perf_counter() - start
+    seconds["total"] = sum(seconds.values())
+    summary = {"preset": preset.name, "stages": list(stages), "nproc": nproc, "seconds": seconds,
+               "commands": cmds}
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / ".pipeline.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=1) + "\n")
+    os.replace(tmp, out / "pipeline.json")
+    summary["results"] = results
+    return summary
+
+
+def main(argv: Optional[Sequence[str]] = None) -> dict:
+    """Entry point."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    preset = get_preset(args.preset)
+    changes = {}
+    if args.envs is not None:
+        changes["envs"] = args.envs
+    if args.test_envs is not None:
+        changes["test_envs"] = args.test_envs
+    if args.epochs is not None:
+        changes["epochs"] = {t: args.epochs for t in STAGES}
+    preset = preset.replace(**changes) if changes else preset
+    stages = [t for t in STAGES if t in args.stages]
+    out = args.out or Path("runs") / f"navnet-{preset.name}"
+    summary = run_pipeline(preset, out, stages=stages, nproc=args.nproc, threads=args.threads, seed=args.seed,
+                           device=args.device, workers=args.workers, progress=not args.no_progress,
+                           evaluate=not args.skip_eval)
+    s = summary["seconds"]
+    print(f"[pipeline] preset {preset.name}: generate {s['generate']:.0f} s, train {s['train']:.0f} s, "
+          f"evaluate {s.get('evaluate', 0):.0f} s, total {s['total']:.0f} s; outputs in {out}", file=sys.stderr)
+    return summary
+
+
+if __name__ == "__main__":
+    main()

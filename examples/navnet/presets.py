@@ -1,0 +1,88 @@
+"""Scales of the end-to-end pipeline (``python -m examples.navnet.pipeline --preset NAME``).
+
+=========  =================  ===========  ======  ==========  ==============================
+preset     train envs x traj  val envs     epochs  test envs   meant for
+=========  =================  ===========  ======  ==========  ==============================
+tiny       4 x 2              2            1       2           tests (seconds)
+small      40 x 5             10           3       20          the README command (minutes, 2 CPU cores)
+medium     1000 x 5           100          8       200         a few hours on a CPU
+paper      10000 x 5          500          15      200         the paper's data scale (Table I)
+=========  =================  ===========  ======  ==========  ==============================
+
+The grid stage uses the same counts (its episodes are cheap: no rendering).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+__all__ = ["Preset", "PRESETS", "get_preset", "STAGES"]
+
+#: Curriculum order (paper Sec. V): synthetic grids, then Tasks A, B, C.
+STAGES = ("grid", "A", "B", "C")
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Everything the pipeline needs to know about a scale.
+
+    Attributes:
+        name: preset name.
+        envs: training environments per task.
+        trajectories: expert attempts per environment (only successful ones are kept).
+        val_envs: validation environments per task (the validation seed range).
+        test_envs: held-out test environments for the closed-loop evaluation.
+        epochs: training epochs per stage.
+        batch_size: trajectories per batch.
+        lr: Adam learning rate.
+        planning_steps: K value-iteration steps of the network.
+        width: channel multiplier of the CNNs.
+        tbptt: truncated-BPTT window (None = full BPTT).
+        episodes_per_env: start poses per test environment.
+        pictures: episodes per task drawn as GIF/PNG.
+        generate_workers: processes for data generation.
+        max_steps: episode step limit.
+    """
+
+    name: str
+    envs: int
+    trajectories: int
+    val_envs: int
+    test_envs: int
+    epochs: dict = field(default_factory=dict)
+    batch_size: int = 16
+    lr: float = 1e-3
+    planning_steps: int = 60
+    width: float = 1.0
+    tbptt: int | None = None
+    episodes_per_env: int = 1
+    pictures: int = 2
+    generate_workers: int = 1
+    max_steps: int = 100
+
+    def replace(self, **changes) -> "Preset":
+        return dataclasses.replace(self, **changes)
+
+
+def _epochs(grid: int, a: int, b: int, c: int) -> dict:
+    return {"grid": grid, "A": a, "B": b, "C": c}
+
+
+PRESETS = {
+    "tiny": Preset("tiny", envs=4, trajectories=2, val_envs=2, test_envs=2, epochs=_epochs(1, 1, 1, 1),
+                   batch_size=4, planning_steps=8, width=0.25, pictures=1, max_steps=30),
+    "small": Preset("small", envs=40, trajectories=5, val_envs=10, test_envs=20, epochs=_epochs(4, 3, 2, 2),
+                    batch_size=16, planning_steps=40, width=0.5, pictures=2),
+    "medium": Preset("medium", envs=1000, trajectories=5, val_envs=100, test_envs=200, epochs=_epochs(10, 8, 6, 6),
+                     batch_size=16, planning_steps=60, width=1.0, generate_workers=2),
+    "paper": Preset("paper", envs=10000, trajectories=5, val_envs=500, test_envs=200, epochs=_epochs(15, 15, 10, 10),
+                    batch_size=32, planning_steps=60, width=1.0, generate_workers=2),
+}
+
+
+def get_preset(name: str) -> Preset:
+    """Look up a preset by name (ValueError naming the choices)."""
+    if name not in PRESETS:
+        raise ValueError(f"preset must be one of {tuple(PRESETS)}, got {name!r}")
+    return PRESETS[name]

@@ -1,0 +1,560 @@
+"""Train a NavNet from expert demonstrations (behaviour cloning through time).
+
+Backpropagation through time over whole trajectories (optionally truncated), cross-entropy
+between the predicted and the demonstrated actions on the real (unpadded) steps. One run
+trains one curriculum stage; the next stage starts from its checkpoint::
+
+    python -m examples.navnet.train --task grid --data data/grid --out runs/grid
+    python -m examples.navnet.train --task A --data data/A --out runs/A --init runs/grid/best.pt
+    python -m examples.navnet.train --task B --data data/B --out runs/B --init runs/A/best.pt
+    python -m examples.navnet.train --task C --data data/C --out runs/C \\
+        --init runs/A/best.pt --init-actor-visual runs/B/best.pt      # the paper's Task C init
+
+Multi-process (DistributedDataParallel; gloo on CPU, nccl on GPU; only rank 0 writes)::
+
+    torchrun --nproc_per_node 2 -m examples.navnet.train --task A --data data/A --out runs/A
+
+Outputs in ``--out``: ``last.pt`` (every epoch, atomic), ``best.pt`` (lowest validation
+loss), ``log.csv``, ``curve.png``, ``summary.json``. ``--resume`` continues from ``last.pt``
+exactly (weights, optimiser, scheduler, epoch, RNG states; the data order is a function of
+the seed and the epoch).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import random
+import sys
+import time
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch.nn import functional as F
+from torch.utils.data import DataLoader, Subset
+from torch.utils.data.distributed import DistributedSampler
+
+from examples.navnet.data import TrajectoryDataset, collate_trajectories
+from examples.navnet.model import (
+    CheckpointError,
+    NavNet,
+    NavNetConfig,
+    config_for_task,
+    load_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+
+__all__ = ["build_parser", "main", "train", "split_by_seed", "trajectory_seeds", "initialise_from",
+           "masked_loss", "batch_inputs", "seed_everything", "TASKS"]
+
+TASKS = ("grid", "A", "B", "C")
+LOG_FIELDS = ("epoch", "train_loss", "train_accuracy", "val_loss", "val_accuracy", "lr", "epoch_seconds",
+              "train_steps_per_second")
+
+
+# --------------------------------------------------------------------------- arguments
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not value > 0 or not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a positive finite number, got {value}")
+    return value
+
+
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1), got {text!r}") from None
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1), got {value}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command-line interface (``--help`` lists every option)."""
+    p = argparse.ArgumentParser(
+        prog="python -m examples.navnet.train",
+        description="Train one NavNet curriculum stage (grid, A, B or C) from expert demonstrations.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--task", required=True, choices=TASKS, help="curriculum stage / network variant")
+    p.add_argument("--data", required=True, type=Path, help="training dataset directory (examples.navnet.generate)")
+    p.add_argument("--val-data", type=Path, default=None,
+                   help="validation dataset directory; without it --val-fraction of the training environments are held out")
+    p.add_argument("--val-fraction", type=_fraction, default=0.1,
+                   help="fraction of training environments (split by environment seed) used for validation")
+    p.add_argument("--out", required=True, type=Path, help="run directory (checkpoints, logs)")
+    p.add_argument("--epochs", type=_positive_int, default=10, help="total number of epochs")
+    p.add_argument("--batch-size", type=_positive_int, default=16, help="trajectories per batch (per process)")
+    p.add_argument("--lr", type=_positive_float, default=1e-3, help="Adam learning rate")
+    p.add_argument("--weight-decay", type=float, default=0.0, help="Adam weight decay")
+    p.add_argument("--grad-clip", type=float, default=10.0, help="max gradient norm (0 = off)")
+    p.add_argument("--lr-patience", type=_non_negative_int, default=2,
+                   help="halve the learning rate after this many epochs without validation improvement")
+    p.add_argument("--tbptt", type=_positive_int, default=None,
+                   help="truncate backpropagation through the belief every TBPTT steps (default: full BPTT)")
+    p.add_argument("--max-train-trajectories", type=_positive_int, default=None,
+                   help="use only the first N training trajectories (after the split)")
+    p.add_argument("--planning-steps", type=_positive_int, default=None, help="K value-iteration steps")
+    p.add_argument("--gamma", type=float, default=None, help="planning discount in [0, 1)")
+    p.add_argument("--backward", choices=("unrolled", "checkpoint", "implicit"), default=None,
+                   help="value-iteration backward mode")
+    p.add_argument("--log-space", action="store_true", help="run the histogram filter in log space")
+    p.add_argument("--width", type=float, default=1.0,
+                   help="scale the channel counts of every CNN (0.5 = half as wide, faster)")
+    p.add_argument("--init", type=Path, default=None,
+                   help="initialise every matching weight from this checkpoint (previous curriculum stage)")
+    p.add_argument("--init-actor-visual", type=Path, default=None,
+                   help="Task C: initialise the actor's image CNN from this checkpoint's f_Z image CNN (Task B)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt if it exists")
+    p.add_argument("--seed", type=_non_negative_int, default=0, help="seed of weights, data order and splits")
+    p.add_argument("--threads", type=_positive_int, default=None,
+                   help="torch intra-op threads per process (default: cores / processes)")
+    p.add_argument("--workers", type=_non_negative_int, default=0, help="DataLoader worker processes")
+    p.add_argument("--device", default="auto", help="'auto', 'cpu', 'cuda' or 'cuda:N'")
+    p.add_argument("--no-progress", action="store_true", help="disable progress bars")
+    return p
+
+
+# --------------------------------------------------------------------------- helpers
+def seed_everything(seed: int) -> None:
+    """Seed Python, numpy and torch."""
+    random.seed(seed)
+    np.random.seed(seed % (2**32))
+    torch.manual_seed(seed)
+
+
+def trajectory_seeds(dataset: TrajectoryDataset) -> np.ndarray:
+    """Environment seed of every trajectory, read from the shards' small index arrays (no images)."""
+    seeds = []
+    for shard in dataset.manifest["shards"]:
+        with np.load(dataset.root / shard["file"]) as z:
+            seeds.append(np.asarray(z["env_seeds"])[np.asarray(z["traj_env"])])
+    return np.concatenate(seeds) if seeds else np.zeros(0, np.int64)
+
+
+def split_by_seed(seeds: np.ndarray, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Split trajectory indices into (train, val) so that no environment lies in both.
+
+    Example:
+        >>> tr, va = split_by_seed(np.array([0, 0, 1, 1, 2, 2, 3, 3]), 0.25, seed=0)
+        >>> len(va), len(set(np.array([0, 0, 1, 1, 2, 2, 3, 3])[va]))
+        (2, 1)
+    """
+    envs = np.unique(seeds)
+    n_val = int(round(fraction * len(envs)))
+    if fraction > 0 and n_val == 0 and len(envs) > 1:
+        n_val = 1
+    rng = np.random.default_rng([seed, 0x76616C])
+    val_envs = set(rng.permutation(envs)[:n_val].tolist())
+    is_val = np.array([s in val_envs for s in seeds.tolist()], dtype=bool)
+    return np.flatnonzero(~is_val), np.flatnonzero(is_val)
+
+
+def batch_inputs(batch: dict, config: NavNetConfig) -> tuple[torch.Tensor, ...]:
+    """(map, goal, observations, actions, mask) of a collated batch for ``config``'s observation type."""
+    if config.observation == "image":
+        if "images" not in batch:
+            raise ValueError("the network reads camera images but the dataset has none "
+                             "(generate it for task A, B or C, or train --task grid)")
+        obs = batch["images"]
+    else:
+        obs = batch["observations"]
+    return batch["map"], batch["goal"], obs, batch["actions"], batch["mask"]
+
+
+def masked_loss(logits: torch.Tensor, actions: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Mean cross-entropy over real steps, number of correct argmax actions, number of steps."""
+    picked = logits[mask]
+    target = actions[mask]
+    loss = F.cross_entropy(picked, target)
+    correct = (picked.argmax(-1) == target).sum()
+    return loss, correct, target.new_tensor(target.numel())
+
+
+def initialise_from(model: NavNet, path: Path, *, actor_visual: bool = False) -> dict[str, int]:
+    """Copy weights from a checkpoint into ``model`` (curriculum initialisation).
+
+    Without ``actor_visual``: every parameter/buffer whose name and shape match, except the
+    observation encoder and head when the source reads another observation type (cone vs
+    image), and except the actor when its architecture differs. With ``actor_visual``: the
+    source's f_Z image CNN (``observation_encoder.*``) into ``actor.image_encoder.*`` (the
+    paper's Task C footnote: the actor's visual block starts from Task B).
+
+    Returns:
+        ``{"loaded": n, "skipped": m}``.
+    """
+    data = load_checkpoint(path)
+    source = data["model"]
+    src_config = data["config"]
+    target = model.state_dict()
+    updates: dict[str, torch.Tensor] = {}
+    skipped = 0
+    if actor_visual:
+        if model.config.actor != "history":
+            raise ValueError("--init-actor-visual needs a network with the history actor (task C)")
+        if src_config.get("observation") != "image":
+            raise ValueError(f"--init-actor-visual: {path} has no image CNN (observation={src_config.get('observation')!r})")
+        for key, value in source.items():
+            if key.startswith("observation_encoder."):
+                name = "actor.image_encoder." + key[len("observation_encoder."):]
+                if name in target and target[name].shape == value.shape:
+                    updates[name] = value
+                else:
+                    skipped += 1
+        if not updates:
+            raise ValueError(f"--init-actor-visual: no image-CNN weight of {path} fits the actor")
+    else:
+        same_obs = src_config.get("observation") == model.config.observation
+        same_actor = src_config.get("actor") == model.config.actor
+        for key, value in source.items():
+            if not same_obs and key.startswith(("observation_encoder.", "observation_head.")):
+                skipped += 1
+                continue
+            if not same_actor and key.startswith("actor."):
+                skipped += 1
+                continue
+            if key in target and target[key].shape == value.shape:
+                updates[key] = value
+            else:
+                skipped += 1
+        if not updates:
+            raise ValueError(f"--init: no weight of {path} fits this network")
+    target.update(updates)
+    model.load_state_dict(target)
+    return {"loaded": len(updates), "skipped": skipped}
+
+
+def _scaled(config: NavNetConfig, width: float) -> NavNetConfig:
+    if width == 1.0:
+        return config
+    s = lambda v: max(4, int(round(v * width)))  # noqa: E731
+    return config.replace(match_channels=s(config.match_channels), map_channels=s(config.map_channels),
+                          image_channels=tuple(s(v) for v in config.image_channels),
+                          image_features=s(config.image_features), reward_channels=s(config.reward_channels),
+                          actor_hidden=s(config.actor_hidden))
+
+
+def model_config(args: argparse.Namespace) -> NavNetConfig:
+    """The network config implied by the command line."""
+    overrides: dict[str, Any] = {}
+    if args.planning_steps is not None:
+        overrides["planning_steps"] = args.planning_steps
+    if args.gamma is not None:
+        overrides["gamma"] = args.gamma
+    if args.backward is not None:
+        overrides["backward"] = args.backward
+    if args.log_space:
+        overrides["log_space"] = True
+    return _scaled(config_for_task(args.task, **overrides), args.width)
+
+
+class _Dist:
+    """Process-group bookkeeping (a single process when not launched by torchrun)."""
+
+    def __init__(self, device_arg: str) -> None:
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        self.local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+        if device_arg == "auto":
+            device_arg = "cuda" if torch.cuda.is_available() else "cpu"
+        if device_arg.startswith("cuda"):
+            if not torch.cuda.is_available():
+                raise ValueError(f"--device {device_arg}: CUDA is not available")
+            self.device = torch.device("cuda", self.local_rank) if device_arg == "cuda" else torch.device(device_arg)
+            torch.cuda.set_device(self.device)
+        elif device_arg == "cpu":
+            self.device = torch.device("cpu")
+        else:
+            raise ValueError(f"--device must be 'auto', 'cpu', 'cuda' or 'cuda:N', got {device_arg!r}")
+        self.enabled = self.world > 1
+        if self.enabled and not dist.is_initialized():
+            dist.init_process_group(backend="nccl" if self.device.type == "cuda" else "gloo")
+        self.main = self.rank == 0
+
+    def sum(self, *values: float) -> list[float]:
+        t = torch.tensor(values, dtype=torch.float64, device=self.device)
+        if self.enabled:
+            dist.all_reduce(t)
+        return t.tolist()
+
+    def barrier(self) -> None:
+        if self.enabled:
+            dist.barrier()
+
+    def close(self) -> None:
+        if self.enabled and dist.is_initialized():
+            dist.destroy_process_group()
+
+
+def _to(batch: dict, device: torch.device) -> dict:
+    return {k: (v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
+
+
+def _write_log(out: Path, history: list[dict]) -> None:
+    tmp = out / ".log.csv.tmp"
+    with open(tmp, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=LOG_FIELDS)
+        writer.writeheader()
+        for row in history:
+            writer.writerow({k: row.get(k) for k in LOG_FIELDS})
+    os.replace(tmp, out / "log.csv")
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:  # plotting is optional
+        return
+    epochs = [r["epoch"] for r in history]
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+    for key, style in (("train", "-o"), ("val", "--s")):
+        loss = [r.get(f"{key}_loss") for r in history]
+        acc = [r.get(f"{key}_accuracy") for r in history]
+        if any(v is not None and not math.isnan(v) for v in loss):
+            axes[0].plot(epochs, loss, style, label=key)
+            axes[1].plot(epochs, acc, style, label=key)
+    axes[0].set(xlabel="epoch", ylabel="cross-entropy", title="loss")
+    axes[1].set(xlabel="epoch", ylabel="expert action accuracy", title="accuracy")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    tmp_png = out / ".curve.png.tmp"
+    fig.savefig(tmp_png, format="png", dpi=100)
+    plt.close(fig)
+    os.replace(tmp_png, out / "curve.png")
+
+
+def _progress(iterable, enabled: bool, **kwargs):
+    if not enabled:
+        return iterable
+    from tqdm.auto import tqdm
+
+    return tqdm(iterable, dynamic_ncols=True, leave=False, **kwargs)
+
+
+# --------------------------------------------------------------------------- training
+def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=None, device, progress, desc, dist_):
+    training = optimizer is not None
+    model.train(training)
+    total_loss = total_correct = total_steps = 0.0
+    start = time.perf_counter()
+    bar = _progress(loader, progress, desc=desc, unit="batch")
+    with torch.set_grad_enabled(training):
+        for batch in bar:
+            floor, goal, obs, actions, mask = (t.to(device) for t in batch_inputs(batch, config))
+            logits = model(floor, goal, obs, actions, mask, tbptt=tbptt if training else None)
+            loss, correct, steps = masked_loss(logits, actions, mask)
+            if training:
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                if grad_clip > 0:
+                    torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+                optimizer.step()
+            n = float(steps)
+            total_loss += float(loss.detach()) * n
+            total_correct += float(correct)
+            total_steps += n
+            if progress:
+                bar.set_postfix(loss=f"{total_loss / max(total_steps, 1):.3f}",
+                                acc=f"{total_correct / max(total_steps, 1):.3f}")
+    elapsed = time.perf_counter() - start
+    total_loss, total_correct, total_steps = dist_.sum(total_loss, total_correct, total_steps)
+    if total_steps == 0:
+        return float("nan"), float("nan"), elapsed, 0.0
+    return total_loss / total_steps, total_correct / total_steps, elapsed, total_steps
+
+
+def train(args: argparse.Namespace) -> dict:
+    """Run training as configured by parsed ``args``; returns the summary dict (also written to OUT/summary.json)."""
+    wall = time.perf_counter()
+    dist_ = _Dist(args.device)
+    try:
+        return _train(args, dist_, wall)
+    finally:
+        dist_.close()
+
+
+def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
+    threads = args.threads or max(1, (os.cpu_count() or 1) // dist_.world)
+    torch.set_num_threads(threads)
+    device = dist_.device
+    out: Path = args.out
+    if dist_.main:
+        out.mkdir(parents=True, exist_ok=True)
+    progress = dist_.main and not args.no_progress
+    if args.gamma is not None and not 0.0 <= args.gamma < 1.0:
+        raise ValueError(f"--gamma must be in [0, 1), got {args.gamma}")
+    if not args.width > 0:
+        raise ValueError(f"--width must be positive, got {args.width}")
+
+    # Data: split by environment so validation environments are unseen.
+    dataset = TrajectoryDataset(args.data)
+    if dataset.task != args.task:
+        raise ValueError(f"--data {args.data} holds task {dataset.task!r} demonstrations, but --task is {args.task!r}")
+    if args.val_data is not None:
+        val_set = TrajectoryDataset(args.val_data)
+        if val_set.task != args.task:
+            raise ValueError(f"--val-data {args.val_data} holds task {val_set.task!r}, but --task is {args.task!r}")
+        train_idx = np.arange(len(dataset))
+    else:
+        train_idx, val_idx = split_by_seed(trajectory_seeds(dataset), args.val_fraction, args.seed)
+        val_set = Subset(dataset, val_idx.tolist())
+    if args.max_train_trajectories is not None:
+        train_idx = train_idx[: args.max_train_trajectories]
+    train_set = Subset(dataset, train_idx.tolist())
+    if len(train_set) == 0:
+        raise ValueError(f"no training trajectories in {args.data} (after the validation split)")
+
+    sampler = DistributedSampler(train_set, num_replicas=dist_.world, rank=dist_.rank, shuffle=True, seed=args.seed)
+    loader_kwargs = dict(batch_size=args.batch_size, collate_fn=collate_trajectories, num_workers=args.workers,
+                         persistent_workers=args.workers > 0)
+    train_loader = DataLoader(train_set, sampler=sampler, **loader_kwargs)
+    val_loader = None
+    if len(val_set) > 0:
+        val_sampler = DistributedSampler(val_set, num_replicas=dist_.world, rank=dist_.rank, shuffle=False)
+        val_loader = DataLoader(val_set, sampler=val_sampler, **loader_kwargs)
+
+    # Model, optimiser, scheduler.
+    seed_everything(args.seed)
+    config = model_config(args)
+    model = NavNet(config).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
+    scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, factor=0.5, patience=args.lr_patience)
+    history: list[dict] = []
+    start_epoch, best_val, init_report = 0, float("inf"), {}
+    last = out / "last.pt"
+    resumed = False
+    if args.resume and last.is_file():
+        ckpt = load_checkpoint(last, map_location=device)
+        if ckpt["task"] != args.task or NavNetConfig.from_dict(dict(ckpt["config"])) != config:
+            raise CheckpointError(f"{last} was written for another task or network (task {ckpt['task']!r}); "
+                                  f"refusing to resume with --task {args.task!r} and these network options")
+        model.load_state_dict(ckpt["model"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        scheduler.load_state_dict(ckpt["scheduler"])
+        start_epoch = int(ckpt["epoch"])
+        history = [dict(r) for r in ckpt.get("history", [])]
+        best_val = float(ckpt.get("best_val_loss", float("inf")))
+        set_rng_state(ckpt["rng"])
+        resumed = True
+    else:
+        if args.init is not None:
+            init_report["init"] = initialise_from(model, args.init)
+        if args.init_actor_visual is not None:
+            init_report["init_actor_visual"] = initialise_from(model, args.init_actor_visual, actor_visual=True)
+    if dist_.main and init_report:
+        print(f"[train] initialised from checkpoints: {init_report}", file=sys.stderr)
+    if dist_.main and resumed:
+        print(f"[train] resumed {last} at epoch {start_epoch}", file=sys.stderr)
+
+    net = model
+    if dist_.enabled:
+        ids = [device.index] if device.type == "cuda" else None
+        net = torch.nn.parallel.DistributedDataParallel(model, device_ids=ids)
+
+    epochs = _progress(range(start_epoch, args.epochs), progress, desc=f"task {args.task}", unit="epoch",
+                       initial=start_epoch, total=args.epochs)
+    for epoch in epochs:
+        sampler.set_epoch(epoch)
+        train_loss, train_acc, seconds, steps = _run_epoch(
+            net, train_loader, config, optimizer=optimizer, grad_clip=args.grad_clip, tbptt=args.tbptt,
+            device=device, progress=progress, desc=f"epoch {epoch + 1}", dist_=dist_)
+        if val_loader is not None:
+            val_loss, val_acc, _, _ = _run_epoch(net, val_loader, config, device=device, progress=False,
+                                                 desc="val", dist_=dist_)
+        else:
+            val_loss, val_acc = float("nan"), float("nan")
+        monitored = val_loss if not math.isnan(val_loss) else train_loss
+        scheduler.step(monitored)
+        row = {"epoch": epoch + 1, "train_loss": train_loss, "train_accuracy": train_acc, "val_loss": val_loss,
+               "val_accuracy": val_acc, "lr": optimizer.param_groups[0]["lr"], "epoch_seconds": seconds,
+               "train_steps_per_second": steps / seconds if seconds > 0 else float("nan")}
+        history.append(row)
+        improved = monitored < best_val
+        best_val = min(best_val, monitored)
+        if dist_.main:
+            payload = {
+                "task": args.task, "epoch": epoch + 1, "config": config.to_dict(), "model": model.state_dict(),
+                "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "rng": rng_state(),
+                "history": history, "best_val_loss": best_val,
+                "train_args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+            }
+            save_checkpoint(last, payload)
+            if improved:
+                save_checkpoint(out / "best.pt", payload)
+            _write_log(out, history)
+            if progress:
+                epochs.set_postfix(train=f"{train_loss:.3f}", val=f"{val_loss:.3f}", acc=f"{val_acc:.3f}")
+            print(f"[train] task {args.task} epoch {epoch + 1}/{args.epochs}: train loss {train_loss:.4f} "
+                  f"acc {train_acc:.3f} | val loss {val_loss:.4f} acc {val_acc:.3f} | "
+                  f"{row['train_steps_per_second']:.0f} steps/s", file=sys.stderr)
+        dist_.barrier()
+
+    summary = {
+        "task": args.task, "epochs": args.epochs, "train_trajectories": len(train_set),
+        "val_trajectories": len(val_set), "processes": dist_.world, "threads_per_process": threads,
+        "device": str(device), "best_val_loss": best_val, "final": history[-1] if history else None,
+        "wall_seconds": time.perf_counter() - wall, "config": config.to_dict(), "init": init_report,
+        "resumed_from_epoch": start_epoch if resumed else None,
+    }
+    if dist_.main:
+        tmp = out / ".summary.json.tmp"
+        tmp.write_text(json.dumps(summary, indent=1) + "\n")
+        os.replace(tmp, out / "summary.json")
+    return summary
+
+
+def main(argv: Optional[Sequence[str]] = None) -> dict:
+    """Entry point: parse ``argv`` and train."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    for name in ("data", "val_data"):
+        path = getattr(args, name)
+        if path is not None and not (path / "manifest.json").is_file():
+            parser.error(f"--{name.replace('_', '-')} {path}: no manifest.json (generate it with examples.navnet.generate)")
+    for name in ("init", "init_actor_visual"):
+        path = getattr(args, name)
+        if path is not None and not path.is_file():
+            parser.error(f"--{name.replace('_', '-')} {path}: no such checkpoint file")
+    if args.init_actor_visual is not None and args.task != "C":
+        parser.error("--init-actor-visual applies to --task C only (the history actor)")
+    if args.gamma is not None and not 0.0 <= args.gamma < 1.0:
+        parser.error(f"--gamma must be in [0, 1), got {args.gamma}")
+    return train(args)
+
+
+if __name__ == "__main__":
+    main()

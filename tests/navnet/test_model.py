@@ -1,0 +1,230 @@
+"""NavNet network: shapes, gradients into every component, closed loop == teacher forcing, checkpoints."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from examples.navnet.model import (
+    CheckpointError,
+    NavNet,
+    NavNetConfig,
+    NavNetPolicy,
+    config_for_task,
+    load_checkpoint,
+    load_model,
+    save_checkpoint,
+)
+
+SMALL = dict(planning_steps=4, match_channels=8, map_channels=8, image_channels=(4, 4, 4), image_features=8,
+             reward_channels=8, actor_hidden=16)
+
+
+def _net(task: str, **kw) -> NavNet:
+    torch.manual_seed(0)
+    return NavNet(config_for_task(task, **{**SMALL, **kw}))
+
+
+def _maps(b: int, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    floor = (torch.rand(b, 19, 19, generator=g) < 0.2).float()
+    floor[:, 0] = floor[:, -1] = floor[:, :, 0] = floor[:, :, -1] = 1.0
+    goal = torch.zeros(b, 19, 19)
+    goal[:, 9, 9] = 1.0
+    floor[:, 9, 9] = 0.0
+    return floor, goal
+
+
+def _obs(task: str, b: int, t: int, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    if task == "grid":
+        return (torch.rand(b, t, 9, generator=g) < 0.5).float()
+    return torch.randint(0, 256, (b, t, 60, 80, 3), generator=g, dtype=torch.uint8)
+
+
+@pytest.mark.parametrize("task", ["grid", "A", "C"])
+def test_forward_shapes_and_beliefs(task):
+    net = _net(task)
+    floor, goal = _maps(2)
+    actions = torch.randint(0, 4, (2, 5))
+    logits, beliefs = net(floor, goal, _obs(task, 2, 5), actions, return_beliefs=True)
+    assert logits.shape == (2, 5, 4)
+    assert beliefs.shape == (2, 5, 4, 19, 19)
+    assert torch.isfinite(logits).all()
+    torch.testing.assert_close(beliefs.flatten(2).sum(-1), torch.ones(2, 5))
+
+
+def test_initial_belief_uniform_over_free_cells():
+    net = _net("grid")
+    floor, _ = _maps(3)
+    belief = net.initial_belief(floor)
+    free = (floor < 0.5).unsqueeze(1).expand(-1, 4, -1, -1)
+    assert torch.all(belief[~free] == 0)
+    for b in range(3):
+        values = belief[b][free[b]]
+        torch.testing.assert_close(values, torch.full_like(values, 1.0 / free[b].sum().item()))
+
+
+COMPONENTS = {
+    "grid": ("map_encoder", "observation_encoder", "observation_head", "transition", "reward_model", "actor"),
+    "A": ("map_encoder", "observation_encoder", "observation_head", "transition", "reward_model", "actor"),
+    "C": ("map_encoder", "observation_encoder", "observation_head", "transition", "reward_model",
+          "actor.image_encoder", "actor.plan_fc", "actor.head"),
+}
+
+
+@pytest.mark.parametrize("task", ["grid", "A", "C"])
+def test_gradients_reach_every_component(task):
+    net = _net(task)
+    floor, goal = _maps(2)
+    actions = torch.randint(0, 4, (2, 6), generator=torch.Generator().manual_seed(1))
+    logits = net(floor, goal, _obs(task, 2, 6), actions)
+    torch.nn.functional.cross_entropy(logits.reshape(-1, 4), actions.reshape(-1)).backward()
+    for name, p in net.named_parameters():
+        assert p.grad is not None, f"no gradient reaches {name}"
+    for component in COMPONENTS[task]:
+        grads = [p.grad.abs().sum() for n, p in net.named_parameters() if n.startswith(component + ".")]
+        assert grads, f"component {component} has no parameters"
+        assert sum(grads) > 0, f"zero gradient for {component}"
+
+
+def test_transition_gradient_through_filter_alone():
+    # The filter path alone (a single step plans nothing new) must also train f_T.
+    net = _net("grid")
+    floor, goal = _maps(1)
+    q_values = net.plan(floor, goal).detach()
+    z = net.likelihood_input(net.log_likelihood(net.map_encoder(floor), net.encode_observations(_obs("grid", 1, 1)[:, 0])[:, None]))
+    b0 = net.first_update(net.initial_belief(floor), z[:, 0])
+    b1 = net.filter(b0, torch.tensor([0]), z[:, 0])
+    net.planner.readout(b1, q_values).sum().backward()
+    assert net.transition.logits.grad.abs().sum() > 0
+
+
+def test_padding_does_not_change_real_steps():
+    net = _net("A")
+    floor, goal = _maps(2)
+    obs = _obs("A", 2, 6)
+    actions = torch.randint(0, 4, (2, 6), generator=torch.Generator().manual_seed(2))
+    mask = torch.ones(2, 6, dtype=torch.bool)
+    mask[1, 4:] = False
+    ref = net(floor, goal, obs, actions, mask)
+    obs2 = obs.clone()
+    obs2[1, 4:] = 0
+    actions2 = actions.clone()
+    actions2[1, 4:] = -1
+    out = net(floor, goal, obs2, actions2, mask)
+    torch.testing.assert_close(out[mask], ref[mask])
+
+
+def test_tbptt_same_forward_as_full_bptt():
+    net = _net("grid")
+    floor, goal = _maps(2)
+    obs, actions = _obs("grid", 2, 9), torch.randint(0, 4, (2, 9))
+    torch.testing.assert_close(net(floor, goal, obs, actions, tbptt=3), net(floor, goal, obs, actions))
+
+
+@pytest.mark.parametrize("task", ["grid", "C"])
+def test_closed_loop_policy_matches_teacher_forcing(task):
+    """The policy's step-by-step logits equal forward() on the trajectory it produced."""
+    net = _net(task)
+    floor, goal = _maps(1)
+    obs = _obs(task, 1, 7)
+    policy = NavNetPolicy(net, record=True)
+    policy.reset(None, task, floor[0].numpy(), goal[0].numpy())
+    key = "cone" if task == "grid" else "image"
+    actions, logits = [], []
+    for t in range(7):
+        actions.append(policy.act({key: obs[0, t].numpy()}, {}))
+        logits.append(policy.last_logits)
+    expected = net(floor, goal, obs, torch.tensor([actions]))
+    torch.testing.assert_close(torch.stack(logits), expected[0], rtol=1e-4, atol=1e-5)
+    assert len(policy.beliefs) == 7 and policy.beliefs[0].shape == (4, 19, 19)
+
+
+def test_policy_rejects_missing_observation():
+    policy = NavNetPolicy(_net("A"))
+    floor, goal = _maps(1)
+    policy.reset(None, "A", floor[0].numpy(), goal[0].numpy())
+    with pytest.raises(ValueError, match="image"):
+        policy.act({"cone": np.zeros(9, np.float32)}, {})
+
+
+def test_config_validation_names_the_argument():
+    with pytest.raises(ValueError, match="observation"):
+        NavNetConfig(observation="lidar")
+    with pytest.raises(ValueError, match="gamma"):
+        NavNetConfig(gamma=1.0)
+    with pytest.raises(ValueError, match="planning_steps"):
+        NavNetConfig(planning_steps=0)
+    with pytest.raises(ValueError, match="history"):
+        NavNetConfig(observation="cone", actor="history")
+    config = config_for_task("C", planning_steps=7)
+    assert NavNetConfig.from_dict(config.to_dict()) == config
+
+
+def test_forward_rejects_bad_shapes():
+    net = _net("grid")
+    floor, goal = _maps(2)
+    with pytest.raises(ValueError, match="observations"):
+        net(floor, goal, torch.zeros(2, 5, 8), torch.zeros(2, 5, dtype=torch.long))
+    with pytest.raises(ValueError, match="floor_map"):
+        net(floor[:, :5], goal, torch.zeros(2, 5, 9), torch.zeros(2, 5, dtype=torch.long))
+
+
+# ------------------------------------------------------------------ checkpoints
+def _payload(net: NavNet) -> dict:
+    return {"task": "A", "epoch": 1, "config": net.config.to_dict(), "model": net.state_dict()}
+
+
+def test_checkpoint_round_trip(tmp_path):
+    net = _net("A")
+    path = save_checkpoint(tmp_path / "ck.pt", _payload(net))
+    model, data = load_model(path)
+    assert data["task"] == "A" and model.config == net.config
+    for (k, v), (k2, v2) in zip(net.state_dict().items(), model.state_dict().items()):
+        assert k == k2 and torch.equal(v, v2)
+    assert not list(tmp_path.glob(".*.tmp"))  # the temporary file was moved, not left behind
+
+
+def test_corrupted_checkpoint_gives_clear_error(tmp_path):
+    path = save_checkpoint(tmp_path / "ck.pt", _payload(_net("grid")))
+    raw = path.read_bytes()
+    path.write_bytes(raw[: len(raw) // 2])  # truncated
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        load_checkpoint(path)
+    path.write_bytes(b"\x00garbage" * 100)
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        load_checkpoint(path)
+
+
+def test_foreign_checkpoint_gives_clear_error(tmp_path):
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"state_dict": {"w": torch.zeros(2)}}, foreign)
+    with pytest.raises(CheckpointError, match="not a NavNet checkpoint"):
+        load_checkpoint(foreign)
+    torch.save(torch.zeros(3), foreign)
+    with pytest.raises(CheckpointError, match="not a NavNet checkpoint"):
+        load_checkpoint(foreign)
+    # Pickled code is refused (weights_only=True), not executed.
+    torch.save({"format": "navnet-checkpoint", "obj": NavNetConfig()}, foreign)
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        load_checkpoint(foreign)
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_checkpoint_version_and_weight_mismatch(tmp_path):
+    net = _net("grid")
+    path = tmp_path / "ck.pt"
+    save_checkpoint(path, _payload(net))
+    data = torch.load(path, weights_only=True)
+    data["version"] = 99
+    torch.save(data, path)
+    with pytest.raises(CheckpointError, match="version 99"):
+        load_checkpoint(path)
+    bad = _payload(net)
+    bad["config"] = _net("A").config.to_dict()  # weights of the grid network, config of the image one
+    save_checkpoint(path, bad)
+    with pytest.raises(CheckpointError, match="do not fit"):
+        load_model(path)

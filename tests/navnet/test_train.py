@@ -1,0 +1,184 @@
+"""Training CLI: outputs, exact resume, curriculum initialisation, argument validation, DDP."""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from examples.navnet import data, train
+from examples.navnet.model import CheckpointError, NavNet, config_for_task, load_checkpoint, load_model, save_checkpoint
+
+REPO = Path(__file__).resolve().parents[2]
+TINY = ["--planning-steps", "3", "--width", "0.25", "--batch-size", "3", "--threads", "1", "--no-progress",
+        "--device", "cpu"]
+
+
+def make_dataset(root: Path, task: str, envs: int = 4, trajs: int = 2, seed: int = 0, first_seed: int = 0) -> Path:
+    """A small synthetic demonstration dataset in the on-disk format of examples.navnet.data."""
+    rng = np.random.default_rng(seed)
+    images = task != "grid"
+    env_list = []
+    for e in range(envs):
+        floor = (rng.random((19, 19)) < 0.2).astype(np.float32)
+        floor[0] = floor[-1] = floor[:, 0] = floor[:, -1] = 1
+        floor[5, 5] = 0
+        trajectories = []
+        for k in range(trajs):
+            t = int(rng.integers(3, 7))
+            traj = {"observations": (rng.random((t, 9)) < 0.5).astype(np.float32),
+                    "actions": rng.integers(0, 4, t), "poses": rng.integers(1, 18, (t, 3)) % [19, 19, 4],
+                    "attempt": k}
+            if images:
+                traj["images"] = rng.integers(0, 256, (t, 60, 80, 3), dtype=np.uint8)
+            trajectories.append(traj)
+        env_list.append({"seed": first_seed + e, "floor_map": floor, "goal": (5, 5), "trajectories": trajectories,
+                         "attempted": trajs})
+    data.write_shard(root, 0, env_list, block=(first_seed, first_seed + envs), images=images)
+    data.write_manifest(root, {"task": task, "images": images, "envs_per_shard": envs})
+    return root
+
+
+@pytest.fixture(scope="module")
+def grid_data(tmp_path_factory):
+    return make_dataset(tmp_path_factory.mktemp("grid"), "grid", envs=5)
+
+
+def test_help_runs():
+    with pytest.raises(SystemExit) as info:
+        train.main(["--help"])
+    assert info.value.code == 0
+
+
+def test_train_writes_outputs(grid_data, tmp_path):
+    out = tmp_path / "run"
+    summary = train.main(["--task", "grid", "--data", str(grid_data), "--out", str(out), "--epochs", "2", *TINY])
+    for name in ("last.pt", "best.pt", "log.csv", "curve.png", "summary.json"):
+        assert (out / name).is_file(), name
+    rows = list(csv.DictReader(open(out / "log.csv")))
+    assert [int(r["epoch"]) for r in rows] == [1, 2]
+    assert all(np.isfinite(float(r["train_loss"])) and np.isfinite(float(r["val_loss"])) for r in rows)
+    assert summary["val_trajectories"] > 0 and summary["train_trajectories"] > 0
+    ckpt = load_checkpoint(out / "last.pt")
+    assert ckpt["epoch"] == 2 and ckpt["task"] == "grid"
+    model, _ = load_model(out / "best.pt")
+    assert isinstance(model, NavNet)
+
+
+def test_validation_split_is_by_environment(grid_data):
+    ds = data.TrajectoryDataset(grid_data)
+    seeds = train.trajectory_seeds(ds)
+    assert seeds.tolist() == [ds[i]["seed"] for i in range(len(ds))]
+    tr, va = train.split_by_seed(seeds, 0.4, seed=3)
+    assert len(va) > 0 and not set(seeds[tr]) & set(seeds[va])
+    assert sorted(tr.tolist() + va.tolist()) == list(range(len(ds)))
+
+
+def test_resume_is_exact(grid_data, tmp_path):
+    """2 epochs straight == 1 epoch, stop, resume for the 2nd: weights, optimiser, RNG, log."""
+    common = ["--task", "grid", "--data", str(grid_data), *TINY, "--seed", "5"]
+    straight, resumed = tmp_path / "straight", tmp_path / "resumed"
+    train.main([*common, "--out", str(straight), "--epochs", "2"])
+    train.main([*common, "--out", str(resumed), "--epochs", "1"])
+    train.main([*common, "--out", str(resumed), "--epochs", "2", "--resume"])
+    a, b = load_checkpoint(straight / "last.pt"), load_checkpoint(resumed / "last.pt")
+    assert a["epoch"] == b["epoch"] == 2
+    for key in a["model"]:
+        assert torch.equal(a["model"][key], b["model"][key]), key
+    for sa, sb in zip(a["optimizer"]["state"].values(), b["optimizer"]["state"].values()):
+        for key in sa:
+            assert torch.equal(torch.as_tensor(sa[key]), torch.as_tensor(sb[key])), key
+    assert torch.equal(a["rng"]["torch"], b["rng"]["torch"])
+    assert torch.equal(a["rng"]["numpy"]["keys"], b["rng"]["numpy"]["keys"])
+    assert a["rng"]["python"] == b["rng"]["python"]
+    assert [r["train_loss"] for r in a["history"]] == [r["train_loss"] for r in b["history"]]
+
+
+def test_resume_refuses_another_network(grid_data, tmp_path):
+    out = tmp_path / "run"
+    train.main(["--task", "grid", "--data", str(grid_data), "--out", str(out), "--epochs", "1", *TINY])
+    with pytest.raises(CheckpointError, match="another task or network"):
+        train.main(["--task", "grid", "--data", str(grid_data), "--out", str(out), "--epochs", "2", "--resume",
+                    *TINY, "--planning-steps", "5"])
+
+
+def test_resume_reports_corrupted_checkpoint(grid_data, tmp_path):
+    out = tmp_path / "run"
+    train.main(["--task", "grid", "--data", str(grid_data), "--out", str(out), "--epochs", "1", *TINY])
+    (out / "last.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="not a readable checkpoint"):
+        train.main(["--task", "grid", "--data", str(grid_data), "--out", str(out), "--epochs", "2", "--resume", *TINY])
+
+
+def test_curriculum_initialisation(tmp_path):
+    small = dict(planning_steps=3, match_channels=4, map_channels=4, image_channels=(4, 4, 4), image_features=4,
+                 reward_channels=4, actor_hidden=4)
+    nets = {t: NavNet(config_for_task(t, **small)) for t in ("grid", "A", "B", "C")}
+    for task, net in nets.items():
+        save_checkpoint(tmp_path / f"{task}.pt", {"task": task, "config": net.config.to_dict(), "model": net.state_dict()})
+    # grid -> A: everything but the observation encoder/head (cone vs image).
+    a = NavNet(config_for_task("A", **small))
+    train.initialise_from(a, tmp_path / "grid.pt")
+    assert torch.equal(a.transition.logits, nets["grid"].transition.logits)
+    assert torch.equal(a.map_encoder.net[0].weight, nets["grid"].map_encoder.net[0].weight)
+    assert torch.equal(a.actor.fc.weight, nets["grid"].actor.fc.weight)
+    assert not torch.equal(a.observation_head.weight, nets["grid"].observation_head.weight)
+    # Task C (paper footnote): filter + planner from A, the actor's visual block from B.
+    c = NavNet(config_for_task("C", **small))
+    train.initialise_from(c, tmp_path / "A.pt")
+    train.initialise_from(c, tmp_path / "B.pt", actor_visual=True)
+    for name, value in nets["A"].state_dict().items():
+        if not name.startswith("actor."):
+            assert torch.equal(c.state_dict()[name], value), name
+    for name, value in nets["B"].observation_encoder.state_dict().items():
+        assert torch.equal(c.actor.image_encoder.state_dict()[name], value), name
+    with pytest.raises(ValueError, match="history actor"):
+        train.initialise_from(NavNet(config_for_task("A", **small)), tmp_path / "B.pt", actor_visual=True)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--epochs", "0"], "positive integer"),
+    (["--val-fraction", "1.5"], "[0, 1)"),
+    (["--init", "missing.pt"], "no such checkpoint"),
+    (["--init-actor-visual", "x.pt"], ""),
+])
+def test_bad_arguments_exit_with_message(grid_data, tmp_path, capsys, argv, message):
+    with pytest.raises(SystemExit) as info:
+        train.main(["--task", "grid", "--data", str(grid_data), "--out", str(tmp_path / "r"), *argv])
+    assert info.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_missing_dataset_and_task_mismatch(grid_data, tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        train.main(["--task", "grid", "--data", str(tmp_path / "nothing"), "--out", str(tmp_path / "r")])
+    assert "manifest.json" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="holds task 'grid'"):
+        train.main(["--task", "A", "--data", str(grid_data), "--out", str(tmp_path / "r"), *TINY])
+
+
+def test_image_task_trains(tmp_path):
+    root = make_dataset(tmp_path / "c", "C", envs=3, trajs=1)
+    summary = train.main(["--task", "C", "--data", str(root), "--out", str(tmp_path / "run"), "--epochs", "1",
+                          "--val-fraction", "0.3", "--tbptt", "2", *TINY])
+    assert np.isfinite(summary["final"]["train_loss"])
+
+
+@pytest.mark.slow
+def test_torchrun_two_gloo_processes(grid_data, tmp_path):
+    out = tmp_path / "ddp"
+    env = dict(os.environ, PYTHONPATH=str(REPO), OMP_NUM_THREADS="1")
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+           "-m", "examples.navnet.train", "--task", "grid", "--data", str(grid_data), "--out", str(out),
+           "--epochs", "1", *TINY]
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = (out / "summary.json").read_text()
+    assert '"processes": 2' in summary
+    assert load_checkpoint(out / "last.pt")["epoch"] == 1
