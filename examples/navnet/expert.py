@@ -53,6 +53,9 @@ class ExpertConfig:
         collision_penalty: cost of a blocked forward move.
         gamma: discount.
         num_iterations: value-iteration steps K.
+        allow_stay: let the expert choose "stay". Staying never helps in a deterministic world,
+            yet QMDP picks it when the belief is split between hypotheses that need opposite
+            turns, and then it is stuck: the observation never changes. Off by default.
         sensing_map: map the filter's observation model is computed on: ``"collision"``
             (the true occupancy, fully clairvoyant) or ``"floor"`` (the robot's floor map; in
             Task C unmapped furniture then surprises the filter).
@@ -64,6 +67,7 @@ class ExpertConfig:
     collision_penalty: float = 10.0
     gamma: float = 0.99
     num_iterations: int = 120
+    allow_stay: bool = False
     sensing_map: str = "collision"
 
     def __post_init__(self) -> None:
@@ -159,6 +163,7 @@ class ClairvoyantExpert:
             raise TypeError("pass either config or keyword overrides, not both")
         self.config = config
         self._q = None
+        self._zero_action = torch.zeros(1, dtype=torch.int64)
 
     # ------------------------------------------------------------------ episodes
     def reset(self, layout, task: str, floor_map=None, goal=None) -> None:
@@ -195,9 +200,15 @@ class ClairvoyantExpert:
         key = (occ.tobytes(), occ.shape, goal)
         if self._q is None or key != self._key:
             cfg = self.config
-            self.transition = GridTransition.from_kernel(true_kernel(occ, goal))
+            kernel = true_kernel(occ, goal)
+            self.transition = GridTransition.from_kernel(kernel)
             self.planner = QMDPLayer(self.transition, gamma=cfg.gamma, num_iterations=cfg.num_iterations)
-            self.filter = HistogramFilter(self.transition, zero_mass="uniform")
+            # One filter per action over that action's slice of the same kernel: the filter
+            # only ever needs the executed action's prediction, a quarter of predict_all's work.
+            self.filters = [
+                HistogramFilter(GridTransition.from_kernel(kernel[:, a : a + 1]), zero_mass="uniform")
+                for a in range(NUM_ACTIONS)
+            ]
             with torch.no_grad():
                 self._q = self.planner.plan(true_reward(occ, goal, cfg))
             self._key = key
@@ -232,9 +243,11 @@ class ClairvoyantExpert:
             if self._last_action is None:
                 self.belief = histogram_update(self.belief, z, zero_mass="uniform")
             else:
-                action = torch.tensor([self._last_action], dtype=torch.int64)
-                self.belief = self.filter(self.belief, action, z)
+                self.belief = self.filters[self._last_action](self.belief, self._zero_action, z)
             q = belief_readout(self.belief, self._q)
         self.last_q = q[0]
+        if not self.config.allow_stay:
+            q = q.clone()
+            q[:, STAY] = -torch.inf
         self._last_action = int(torch.argmax(q[0]))
         return self._last_action

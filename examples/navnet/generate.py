@@ -91,7 +91,7 @@ def _worker_init() -> None:
 def _open_renderer(layout, task):
     from examples.navnet.world.scene import Scene
 
-    return Scene(layout, task)
+    return Scene(layout)  # the 3-D scene is the same in every task; only collisions differ
 
 
 def generate_block(job: dict) -> dict:
