@@ -194,6 +194,18 @@ def _resolve(material, main: tuple[float, float, float]) -> tuple[tuple[float, f
     return tuple(round(float(c), 3) for c in rgb), tex
 
 
+def _write_obj(path: str, vertices: list, normals: list, uvs: list, indices: list) -> None:
+    """Write a triangle mesh as a Wavefront OBJ file (1-based, shared v/vt/vn indices)."""
+    lines = [f"v {x:.5f} {y:.5f} {z:.5f}" for x, y, z in vertices]
+    lines += [f"vt {u:.5f} {v:.5f}" for u, v in uvs]
+    lines += [f"vn {x:.5f} {y:.5f} {z:.5f}" for x, y, z in normals]
+    for t in range(0, len(indices), 3):
+        a, b, c = (indices[t + q] + 1 for q in range(3))
+        lines.append(f"f {a}/{a}/{a} {b}/{b}/{b} {c}/{c}/{c}")
+    with open(path, "w") as f:
+        f.write("\n".join(lines) + "\n")
+
+
 def egl_available() -> bool:
     """Whether pybullet's EGL renderer plugin can be loaded here (needs a GPU / EGL driver)."""
     try:
@@ -343,17 +355,25 @@ class Scene:
                 Image.fromarray(tile).save(path)
                 texture_ids[name] = pybullet.loadTexture(path, physicsClientId=cid)
             self.body_ids = []
-            for (rgb, tex), mm in meshes.items():
+            for k, ((rgb, tex), mm) in enumerate(meshes.items()):
                 vertices, normals, uvs, indices = mm.arrays()
-                shape = pybullet.createVisualShape(
-                    pybullet.GEOM_MESH,
-                    vertices=vertices,
-                    indices=indices,
-                    uvs=uvs,
-                    normals=normals,
-                    rgbaColor=[*rgb, 1.0],
-                    physicsClientId=cid,
-                )
+                if self.renderer == "egl":
+                    # The EGL plugin only converts meshes loaded from files.
+                    path = os.path.join(tmp, f"mesh{k}.obj")
+                    _write_obj(path, vertices, normals, uvs, indices)
+                    shape = pybullet.createVisualShape(
+                        pybullet.GEOM_MESH, fileName=path, rgbaColor=[*rgb, 1.0], physicsClientId=cid
+                    )
+                else:
+                    shape = pybullet.createVisualShape(
+                        pybullet.GEOM_MESH,
+                        vertices=vertices,
+                        indices=indices,
+                        uvs=uvs,
+                        normals=normals,
+                        rgbaColor=[*rgb, 1.0],
+                        physicsClientId=cid,
+                    )
                 body = pybullet.createMultiBody(baseMass=0, baseVisualShapeIndex=shape, physicsClientId=cid)
                 if tex is not None:
                     pybullet.changeVisualShape(body, -1, textureUniqueId=texture_ids[tex], physicsClientId=cid)
