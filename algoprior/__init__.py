@@ -1,0 +1,60 @@
+"""algoprior: differentiable algorithm layers for PyTorch.
+
+A histogram Bayes filter, value iteration and the QMDP belief readout, built on
+transition models that are shared by the filter (push-forward) and the planner
+(pull-back). Everything is batch first: grid beliefs ``(B, L, M, N)``, tabular
+beliefs ``(B, S)``, state-action tensors ``(B, A, *state)``.
+"""
+
+from .filter import (
+    HistogramFilter,
+    histogram_filter,
+    histogram_step,
+    histogram_update,
+    log_histogram_filter,
+    log_histogram_step,
+    log_histogram_update,
+)
+from .grid import grid_expectation, grid_log_predict, grid_log_predict_all, grid_predict, grid_predict_all
+from .indexing import soft_index
+from .planning import BackwardMode, ValueIteration, value_iteration
+from .qmdp import QMDPLayer, belief_readout
+from .tabular import (
+    tabular_expectation,
+    tabular_log_predict,
+    tabular_log_predict_all,
+    tabular_predict,
+    tabular_predict_all,
+)
+from .transitions import GridTransition, TabularTransition, Transition
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "BackwardMode",
+    "GridTransition",
+    "HistogramFilter",
+    "QMDPLayer",
+    "TabularTransition",
+    "Transition",
+    "ValueIteration",
+    "belief_readout",
+    "grid_expectation",
+    "grid_log_predict",
+    "grid_log_predict_all",
+    "grid_predict",
+    "grid_predict_all",
+    "histogram_filter",
+    "histogram_step",
+    "histogram_update",
+    "log_histogram_filter",
+    "log_histogram_step",
+    "log_histogram_update",
+    "soft_index",
+    "tabular_expectation",
+    "tabular_log_predict",
+    "tabular_log_predict_all",
+    "tabular_predict",
+    "tabular_predict_all",
+    "value_iteration",
+]

@@ -1,0 +1,187 @@
+"""Input checks shared by the layers.
+
+Every check raises a ``ValueError`` (or :class:`InputTypeError`, which is both a
+``TypeError`` and a ``ValueError``) whose message names the argument and the
+expected shape. Checks on tensor *values* (finiteness, signs, normalisation) need a
+host synchronisation and would break a ``torch.compile`` graph, so they are skipped
+while compiling; shape and dtype checks always run.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+
+__all__ = [
+    "InputTypeError",
+    "check_action",
+    "check_choice",
+    "check_finite",
+    "check_floating",
+    "check_gamma",
+    "check_nonnegative",
+    "check_normalized",
+    "check_num_iterations",
+    "check_same_dtype",
+    "check_shape",
+    "check_tensor",
+    "values_checked",
+]
+
+
+class InputTypeError(TypeError, ValueError):
+    """Wrong type or dtype of an argument (catchable as TypeError or ValueError)."""
+
+
+def values_checked() -> bool:
+    """Whether value checks run (they are skipped inside ``torch.compile``)."""
+    return not torch.compiler.is_compiling()
+
+
+def _fmt(shape: Sequence[object]) -> str:
+    return "(" + ", ".join(str(s) for s in shape) + ")"
+
+
+def check_tensor(x: object, name: str) -> torch.Tensor:
+    """Raise unless ``x`` is a tensor."""
+    if not isinstance(x, torch.Tensor):
+        raise InputTypeError(f"{name} must be a torch.Tensor, got {type(x).__name__}")
+    return x
+
+
+def check_floating(x: object, name: str) -> torch.Tensor:
+    """Raise unless ``x`` is a floating point tensor."""
+    x = check_tensor(x, name)
+    if not x.is_floating_point():
+        raise InputTypeError(
+            f"{name} must be a floating point tensor (float32 or float64), got dtype {x.dtype}"
+        )
+    return x
+
+
+def check_same_dtype(x: torch.Tensor, name: str, ref: torch.Tensor, ref_name: str) -> None:
+    """Raise unless ``x`` and ``ref`` share a dtype (no silent promotion)."""
+    if x.dtype != ref.dtype:
+        raise InputTypeError(
+            f"{name} has dtype {x.dtype} but {ref_name} has dtype {ref.dtype}; "
+            f"convert one of them (no implicit type promotion)"
+        )
+
+
+def check_shape(
+    x: torch.Tensor,
+    name: str,
+    symbols: Sequence[str],
+    expected: Sequence[int | None],
+) -> None:
+    """Raise unless ``x.shape`` matches ``expected`` (``None`` = any size).
+
+    The message shows the symbolic shape, the sizes that are pinned and the actual
+    shape, e.g. ``belief must have shape (B, L, M, N) = (2, 4, M, N), got (2, 3, 5, 5)``.
+    """
+    actual = tuple(x.shape)
+    ok = len(actual) == len(expected) and all(
+        e is None or e == a for e, a in zip(expected, actual)
+    )
+    if not ok:
+        pinned = tuple(s if e is None else e for s, e in zip(symbols, expected))
+        detail = _fmt(symbols)
+        if any(e is not None for e in expected):
+            detail += f" = {_fmt(pinned)}"
+        raise ValueError(f"{name} must have shape {detail}, got {_fmt(actual)}")
+
+
+def check_finite(x: torch.Tensor, name: str) -> None:
+    """Raise if ``x`` holds NaN or infinite entries."""
+    if values_checked() and not bool(torch.isfinite(x).all()):
+        raise ValueError(f"{name} must be finite, got NaN or infinite entries")
+
+
+def check_nonnegative(x: torch.Tensor, name: str) -> None:
+    """Raise unless every entry of ``x`` is finite and >= 0 (a probability or mass)."""
+    if not values_checked():
+        return
+    check_finite(x, name)
+    if bool((x < 0).any()):
+        raise ValueError(
+            f"{name} must be non-negative (probabilities), got minimum {float(x.min()):.3g}"
+        )
+
+
+def check_normalized(x: torch.Tensor, name: str, num_dims: int, what: str) -> None:
+    """Raise unless ``x`` sums to 1 over its last ``num_dims`` dims.
+
+    Tolerance: 1e-4 for float32 and lower precisions, 1e-6 for float64.
+    """
+    if not values_checked():
+        return
+    tol = 1e-6 if x.dtype == torch.float64 else 1e-4
+    sums = x.sum(dim=tuple(range(x.ndim - num_dims, x.ndim)))
+    err = (sums - 1).abs()
+    if err.numel() and float(err.max()) > tol:
+        raise ValueError(
+            f"{name} must sum to 1 over {what} (each T(s, a, .) is a distribution); "
+            f"worst sum is {float(sums.flatten()[err.flatten().argmax()]):.6g}"
+        )
+
+
+def check_choice(value: object, name: str, choices: Sequence[str]) -> str:
+    """Raise unless ``value`` is one of ``choices`` (str or str Enum)."""
+    v = getattr(value, "value", value)
+    if not isinstance(v, str) or v not in choices:
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
+    return v
+
+
+def check_gamma(gamma: object) -> float:
+    """Raise unless ``gamma`` is a real number in [0, 1)."""
+    if isinstance(gamma, torch.Tensor):
+        if gamma.numel() != 1:
+            raise ValueError(f"gamma must be a scalar in [0, 1), got a tensor of shape {tuple(gamma.shape)}")
+        gamma = gamma.item()
+    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)):
+        raise InputTypeError(f"gamma must be a float in [0, 1), got {type(gamma).__name__}")
+    if not 0.0 <= float(gamma) < 1.0:
+        raise ValueError(f"gamma must lie in [0, 1), got {gamma}")
+    return float(gamma)
+
+
+def check_num_iterations(num_iterations: object) -> int:
+    """Raise unless ``num_iterations`` is an int >= 1."""
+    if isinstance(num_iterations, bool) or not isinstance(num_iterations, int):
+        raise InputTypeError(
+            f"num_iterations must be an int >= 1, got {type(num_iterations).__name__}"
+        )
+    if num_iterations < 1:
+        raise ValueError(f"num_iterations must be >= 1, got {num_iterations}")
+    return num_iterations
+
+
+def check_action(
+    action: object, name: str, batch: int, num_actions: int, dtype: torch.dtype
+) -> torch.Tensor:
+    """Raise unless ``action`` is int64 ``(B,)`` in ``[0, A)`` or float ``(B, A)``.
+
+    Float weights must have the dtype of the belief.
+    """
+    action = check_tensor(action, name)
+    if action.dtype == torch.int64:
+        check_shape(action, name, ("B",), (batch,))
+        if values_checked() and action.numel() and bool(
+            ((action < 0) | (action >= num_actions)).any()
+        ):
+            raise ValueError(
+                f"{name} must hold action indices in [0, {num_actions}), "
+                f"got values in [{int(action.min())}, {int(action.max())}]"
+            )
+    elif action.is_floating_point():
+        check_shape(action, name, ("B", "A"), (batch, num_actions))
+        check_same_dtype(action, name, torch.empty((), dtype=dtype), "the belief")
+        check_finite(action, name)
+    else:
+        raise InputTypeError(
+            f"{name} must be int64 indices of shape (B,) or float weights of shape (B, A), "
+            f"got dtype {action.dtype}"
+        )
+    return action

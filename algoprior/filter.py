@@ -1,0 +1,414 @@
+"""Differentiable histogram (discrete Bayes) filter: predict (eq. 1) and update (eq. 2).
+
+Convention:
+    Beliefs are batch first, ``(B, *state)`` with ``state = (L, M, N)`` (grid) or ``(S,)``
+    (tabular); sequences are time first, ``(T, B, ...)``. Step ``t`` predicts with
+    ``actions[t]`` and then updates with ``likelihoods[t]``. The likelihood is
+    ``z(s) = Z(s, o_t)`` (or NavNet's unnormalised ``p(s | o_t, map)``), any non-negative
+    scale.
+
+Zero total mass (the likelihood vanishes wherever the predicted belief is positive) is
+never a silent NaN; ``zero_mass`` picks the behaviour:
+
+* ``"error"`` (default): ``ValueError`` naming the batch elements,
+* ``"uniform"``: those elements fall back to the uniform belief,
+* ``"prior"``: those elements keep the predicted belief ``b'`` (renormalised; uniform if
+  ``b'`` itself has no mass).
+
+The check for ``"error"`` reads tensor values, so inside ``torch.compile`` it causes a
+graph break.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from . import _validation as V
+from ._ops import logsumexp
+from .indexing import soft_index
+from .transitions import Transition
+
+__all__ = [
+    "HistogramFilter",
+    "histogram_filter",
+    "histogram_step",
+    "histogram_update",
+    "log_histogram_filter",
+    "log_histogram_step",
+    "log_histogram_update",
+]
+
+ZERO_MASS = ("error", "uniform", "prior")
+
+
+def _check_pair(belief: torch.Tensor, bname: str, lik: torch.Tensor, lname: str, log: bool) -> None:
+    V.check_floating(belief, bname)
+    V.check_floating(lik, lname)
+    if belief.ndim < 2:
+        raise ValueError(f"{bname} must have shape (B, *state), got {tuple(belief.shape)}")
+    V.check_same_dtype(lik, lname, belief, bname)
+    symbols = ("B",) + tuple(f"s{i}" for i in range(belief.ndim - 1))
+    V.check_shape(lik, lname, symbols, tuple(belief.shape))
+    for x, name in ((belief, bname), (lik, lname)):
+        if not log:
+            V.check_nonnegative(x, name)
+        elif V.values_checked() and bool((torch.isnan(x) | (x == torch.inf)).any()):
+            raise ValueError(f"{name} must be a log probability (finite or -inf), got NaN or +inf")
+
+
+def _raise_zero_mass(zero: torch.Tensor, fn: str) -> None:
+    idx = torch.nonzero(zero).flatten().tolist()
+    shown = ", ".join(map(str, idx[:10])) + (", ..." if len(idx) > 10 else "")
+    raise ValueError(
+        f"{fn}: the updated belief has zero total mass in batch elements [{shown}] "
+        f"(the likelihood is zero wherever the predicted belief is positive); "
+        f"pass zero_mass='uniform' or zero_mass='prior' to fall back instead"
+    )
+
+
+def _update_impl(belief: torch.Tensor, likelihood: torch.Tensor, zero_mass: str) -> torch.Tensor:
+    bsz = belief.shape[0]
+    post = (belief * likelihood).reshape(bsz, -1)
+    mass = post.sum(1, keepdim=True)
+    zero = mass <= 0
+    if zero_mass == "error":
+        if bool(zero.any()):
+            _raise_zero_mass(zero.flatten(), "histogram_update")
+        return (post / mass).reshape(belief.shape)
+    post = post / torch.where(zero, torch.ones_like(mass), mass)
+    uniform = torch.full_like(post, 1.0 / post.shape[1])
+    if zero_mass == "uniform":
+        fallback = uniform
+    else:
+        prior = belief.reshape(bsz, -1)
+        pmass = prior.sum(1, keepdim=True)
+        pzero = pmass <= 0
+        fallback = torch.where(pzero, uniform, prior / torch.where(pzero, torch.ones_like(pmass), pmass))
+    return torch.where(zero, fallback, post).reshape(belief.shape)
+
+
+def _log_update_impl(log_belief: torch.Tensor, log_likelihood: torch.Tensor, zero_mass: str) -> torch.Tensor:
+    bsz = log_belief.shape[0]
+    post = (log_belief + log_likelihood).reshape(bsz, -1)
+    lse = logsumexp(post, 1).unsqueeze(1)
+    zero = lse == -torch.inf
+    if zero_mass == "error" and bool(zero.any()):
+        _raise_zero_mass(zero.flatten(), "log_histogram_update")
+    post = post - torch.where(zero, torch.zeros_like(lse), lse)
+    if zero_mass == "error":
+        return post.reshape(log_belief.shape)
+    uniform = torch.full_like(post, -math.log(post.shape[1]))
+    if zero_mass == "uniform":
+        fallback = uniform
+    else:
+        prior = log_belief.reshape(bsz, -1)
+        plse = logsumexp(prior, 1).unsqueeze(1)
+        pzero = plse == -torch.inf
+        fallback = torch.where(pzero, uniform, prior - torch.where(pzero, torch.zeros_like(plse), plse))
+    return torch.where(zero, fallback, post).reshape(log_belief.shape)
+
+
+def histogram_update(
+    belief: torch.Tensor, likelihood: torch.Tensor, *, zero_mass: str = "error"
+) -> torch.Tensor:
+    """Bayes update ``b(s) = eta * z(s) * b'(s)`` (paper eq. 2).
+
+    Args:
+        belief: predicted belief ``b'``, ``(B, *state)`` non-negative.
+        likelihood: ``z``, same shape, non-negative (any scale).
+        zero_mass: ``"error"``, ``"uniform"`` or ``"prior"`` (see the module docstring).
+
+    Returns:
+        ``(B, *state)``, each batch element summing to 1.
+
+    Raises:
+        ValueError: bad shapes or values, or zero total mass with ``zero_mass="error"``.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import histogram_update
+        >>> histogram_update(torch.tensor([[0.5, 0.5, 0.0]]), torch.tensor([[1.0, 3.0, 9.0]]))
+        tensor([[0.2500, 0.7500, 0.0000]])
+        >>> histogram_update(torch.tensor([[1.0, 0.0]]), torch.tensor([[0.0, 1.0]]), zero_mass="uniform")
+        tensor([[0.5000, 0.5000]])
+    """
+    zero_mass = V.check_choice(zero_mass, "zero_mass", ZERO_MASS)
+    _check_pair(belief, "belief", likelihood, "likelihood", log=False)
+    return _update_impl(belief, likelihood, zero_mass)
+
+
+def log_histogram_update(
+    log_belief: torch.Tensor, log_likelihood: torch.Tensor, *, zero_mass: str = "error"
+) -> torch.Tensor:
+    """Bayes update in log space: ``log b = log z + log b' - logsumexp(log z + log b')``.
+
+    Args:
+        log_belief: ``(B, *state)`` log probabilities (finite or ``-inf``).
+        log_likelihood: same shape, ``log z`` (finite or ``-inf``).
+        zero_mass: ``"error"``, ``"uniform"`` or ``"prior"``.
+
+    Returns:
+        ``(B, *state)`` normalised log beliefs (``logsumexp`` over the state is 0).
+
+    Example:
+        >>> import torch
+        >>> from algoprior import log_histogram_update
+        >>> out = log_histogram_update(torch.tensor([[0.0, 0.0]]), torch.tensor([[-1000.0, -1001.0]]))
+        >>> out.exp()
+        tensor([[0.7311, 0.2689]])
+    """
+    zero_mass = V.check_choice(zero_mass, "zero_mass", ZERO_MASS)
+    _check_pair(log_belief, "log_belief", log_likelihood, "log_likelihood", log=True)
+    return _log_update_impl(log_belief, log_likelihood, zero_mass)
+
+
+def histogram_step(
+    belief: torch.Tensor,
+    action: torch.Tensor,
+    likelihood: torch.Tensor,
+    transition: Transition,
+    *,
+    zero_mass: str = "error",
+) -> torch.Tensor:
+    """One filter step: predict with ``action`` (eq. 1), then update with ``likelihood`` (eq. 2).
+
+    Args:
+        belief: ``(B, *state)``.
+        action: int64 ``(B,)`` or float ``(B, A)`` soft-indexing weights.
+        likelihood: ``(B, *state)`` non-negative.
+        transition: e.g. :class:`~algoprior.GridTransition` or :class:`~algoprior.TabularTransition`.
+        zero_mass: ``"error"``, ``"uniform"`` or ``"prior"``.
+
+    Returns:
+        ``(B, *state)`` posterior belief.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import TabularTransition, histogram_step
+        >>> move = TabularTransition.from_matrix(torch.tensor([[[0.0, 1.0], [1.0, 0.0]]]))
+        >>> histogram_step(torch.tensor([[0.8, 0.2]]), torch.tensor([0]), torch.tensor([[1.0, 1.0]]), move)
+        tensor([[0.2000, 0.8000]])
+    """
+    zero_mass = V.check_choice(zero_mass, "zero_mass", ZERO_MASS)
+    predicted = transition.predict(belief, action)
+    _check_pair(predicted, "belief", likelihood, "likelihood", log=False)
+    return _update_impl(predicted, likelihood, zero_mass)
+
+
+def log_histogram_step(
+    log_belief: torch.Tensor,
+    action: torch.Tensor,
+    log_likelihood: torch.Tensor,
+    transition: Transition,
+    *,
+    zero_mass: str = "error",
+) -> torch.Tensor:
+    """One filter step in log space: ``transition.log_predict`` then :func:`log_histogram_update`.
+
+    Args:
+        log_belief: ``(B, *state)`` log probabilities.
+        action: int64 ``(B,)`` or non-negative float ``(B, A)``.
+        log_likelihood: ``(B, *state)``.
+        transition: a transition model with ``log_predict``.
+        zero_mass: ``"error"``, ``"uniform"`` or ``"prior"``.
+
+    Returns:
+        ``(B, *state)`` log posterior.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import TabularTransition, log_histogram_step
+        >>> move = TabularTransition.from_matrix(torch.tensor([[[0.0, 1.0], [1.0, 0.0]]]))
+        >>> log_b = torch.tensor([[0.8, 0.2]]).log()
+        >>> log_histogram_step(log_b, torch.tensor([0]), torch.zeros(1, 2), move).exp()
+        tensor([[0.2000, 0.8000]])
+    """
+    zero_mass = V.check_choice(zero_mass, "zero_mass", ZERO_MASS)
+    predicted = transition.log_predict(log_belief, action)
+    _check_pair(predicted, "log_belief", log_likelihood, "log_likelihood", log=True)
+    return _log_update_impl(predicted, log_likelihood, zero_mass)
+
+
+def _check_sequence(
+    initial: torch.Tensor,
+    actions: torch.Tensor,
+    likelihoods: torch.Tensor,
+    transition: Transition,
+    names: tuple[str, str, str],
+    log: bool,
+) -> None:
+    iname, aname, lname = names
+    V.check_floating(initial, iname)
+    V.check_tensor(actions, "actions")
+    V.check_floating(likelihoods, lname)
+    if initial.ndim < 2:
+        raise ValueError(f"{iname} must have shape (B, *state), got {tuple(initial.shape)}")
+    state_syms = tuple(f"s{i}" for i in range(initial.ndim - 1))
+    V.check_shape(likelihoods, lname, ("T", "B") + state_syms, (None,) + tuple(initial.shape))
+    steps, bsz = likelihoods.shape[0], initial.shape[0]
+    if actions.dtype == torch.int64:
+        V.check_shape(actions, "actions", ("T", "B"), (steps, bsz))
+    elif actions.is_floating_point():
+        V.check_shape(actions, "actions", ("T", "B", "A"), (steps, bsz, None))
+    else:
+        raise V.InputTypeError(
+            f"actions must be int64 of shape (T, B) or float of shape (T, B, A), got dtype {actions.dtype}"
+        )
+    num_actions = getattr(transition, "num_actions", None)
+    if isinstance(num_actions, int):
+        if actions.dtype == torch.int64:
+            if V.values_checked() and actions.numel() and bool(((actions < 0) | (actions >= num_actions)).any()):
+                raise ValueError(f"actions must hold action indices in [0, {num_actions}), got values in "
+                                 f"[{int(actions.min())}, {int(actions.max())}]")
+        else:
+            V.check_shape(actions, "actions", ("T", "B", "A"), (steps, bsz, num_actions))
+    if actions.is_floating_point():
+        V.check_same_dtype(actions, "actions", initial, iname)
+        V.check_nonnegative(actions, "actions") if log else V.check_finite(actions, "actions")
+    if log:
+        if V.values_checked() and bool((torch.isnan(likelihoods) | (likelihoods == torch.inf)).any()):
+            raise ValueError(f"{lname} must be log probabilities (finite or -inf), got NaN or +inf")
+    else:
+        V.check_nonnegative(likelihoods, lname)
+
+
+def _run(initial, actions, likelihoods, transition, zero_mass, log):  # type: ignore[no-untyped-def]
+    names = ("initial_log_belief", "actions", "log_likelihoods") if log else ("initial_belief", "actions", "likelihoods")
+    _check_sequence(initial, actions, likelihoods, transition, names, log)
+    zero_mass = V.check_choice(zero_mass, "zero_mass", ZERO_MASS)
+    step = log_histogram_step if log else histogram_step
+    fast = getattr(transition, "_log_predict_all" if log else "_predict_all", None)
+    update = _log_update_impl if log else _update_impl
+    beliefs = []
+    belief = initial
+    for t in range(likelihoods.shape[0]):
+        if t == 0 or fast is None:
+            # The first step runs the public, checked path (shapes, dtypes, values).
+            belief = step(belief, actions[t], likelihoods[t], transition, zero_mass=zero_mass)
+        else:
+            if log:
+                from ._ops import log_soft_index
+
+                predicted = log_soft_index(fast(belief), actions[t])
+            else:
+                predicted = soft_index(fast(belief), actions[t], 1)
+            belief = update(predicted, likelihoods[t], zero_mass)
+        beliefs.append(belief)
+    if not beliefs:
+        return initial.new_empty((0,) + tuple(initial.shape))
+    return torch.stack(beliefs)
+
+
+def histogram_filter(
+    initial_belief: torch.Tensor,
+    actions: torch.Tensor,
+    likelihoods: torch.Tensor,
+    transition: Transition,
+    *,
+    zero_mass: str = "error",
+) -> torch.Tensor:
+    """Filter a whole sequence, returning every belief (time first).
+
+    Step ``t`` predicts with ``actions[t]`` and updates with ``likelihoods[t]``.
+
+    Args:
+        initial_belief: ``(B, *state)``.
+        actions: int64 ``(T, B)`` or float ``(T, B, A)``.
+        likelihoods: ``(T, B, *state)`` non-negative.
+        transition: a transition model.
+        zero_mass: ``"error"``, ``"uniform"`` or ``"prior"``.
+
+    Returns:
+        ``(T, B, *state)``: ``beliefs[t]`` is the belief after step ``t``.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import TabularTransition, histogram_filter
+        >>> stay = TabularTransition.from_matrix(torch.eye(3).unsqueeze(0))
+        >>> z = torch.tensor([[[1.0, 2.0, 1.0]], [[1.0, 2.0, 1.0]]])  # (T=2, B=1, S=3)
+        >>> histogram_filter(torch.full((1, 3), 1 / 3), torch.zeros(2, 1, dtype=torch.int64), z, stay)
+        tensor([[[0.2500, 0.5000, 0.2500]],
+        <BLANKLINE>
+                [[0.1667, 0.6667, 0.1667]]])
+    """
+    return _run(initial_belief, actions, likelihoods, transition, zero_mass, log=False)
+
+
+def log_histogram_filter(
+    initial_log_belief: torch.Tensor,
+    actions: torch.Tensor,
+    log_likelihoods: torch.Tensor,
+    transition: Transition,
+    *,
+    zero_mass: str = "error",
+) -> torch.Tensor:
+    """:func:`histogram_filter` in log space; stays finite over very long sequences.
+
+    Args:
+        initial_log_belief: ``(B, *state)`` log probabilities.
+        actions: int64 ``(T, B)`` or non-negative float ``(T, B, A)``.
+        log_likelihoods: ``(T, B, *state)``.
+        transition: a transition model with ``log_predict``.
+        zero_mass: ``"error"``, ``"uniform"`` or ``"prior"``.
+
+    Returns:
+        ``(T, B, *state)`` normalised log beliefs.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import TabularTransition, log_histogram_filter
+        >>> stay = TabularTransition.from_matrix(torch.eye(2).unsqueeze(0))
+        >>> log_z = torch.tensor([[-50.0, -51.0]]).expand(3, 1, 2)  # would underflow float32 linearly
+        >>> log_histogram_filter(torch.zeros(1, 2), torch.zeros(3, 1, dtype=torch.int64), log_z, stay)[-1].exp()
+        tensor([[0.9526, 0.0474]])
+    """
+    return _run(initial_log_belief, actions, log_likelihoods, transition, zero_mass, log=True)
+
+
+class HistogramFilter(nn.Module):
+    """Histogram filter module: holds the transition model, never a belief.
+
+    Args:
+        transition: a transition model (its parameters become this module's).
+        log_space: if True, beliefs and likelihoods are logs and every step uses logsumexp.
+        zero_mass: ``"error"``, ``"uniform"`` or ``"prior"`` (see :mod:`algoprior.filter`).
+
+    Shape:
+        ``forward``: belief ``(B, *state)``, action ``(B,)`` or ``(B, A)``, likelihood
+        ``(B, *state)`` -> ``(B, *state)``. ``forward_sequence``: ``(B, *state)``,
+        ``(T, B)`` or ``(T, B, A)``, ``(T, B, *state)`` -> ``(T, B, *state)``.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import GridTransition, HistogramFilter
+        >>> _ = torch.manual_seed(0)
+        >>> filt = HistogramFilter(GridTransition(num_actions=4, num_orientations=4))
+        >>> belief = torch.full((2, 4, 5, 5), 1 / 100)
+        >>> out = filt(belief, torch.tensor([0, 1]), torch.rand(2, 4, 5, 5))
+        >>> out.shape, torch.allclose(out.sum((1, 2, 3)), torch.ones(2))
+        (torch.Size([2, 4, 5, 5]), True)
+    """
+
+    def __init__(self, transition: Transition, *, log_space: bool = False, zero_mass: str = "error") -> None:
+        super().__init__()
+        self.transition = transition
+        self.log_space = bool(log_space)
+        self.zero_mass = V.check_choice(zero_mass, "zero_mass", ZERO_MASS)
+
+    def forward(self, belief: torch.Tensor, action: torch.Tensor, likelihood: torch.Tensor) -> torch.Tensor:
+        """One step: predict with ``action``, update with ``likelihood`` (logs if ``log_space``)."""
+        step = log_histogram_step if self.log_space else histogram_step
+        return step(belief, action, likelihood, self.transition, zero_mass=self.zero_mass)
+
+    def forward_sequence(
+        self, initial_belief: torch.Tensor, actions: torch.Tensor, likelihoods: torch.Tensor
+    ) -> torch.Tensor:
+        """Every belief of a sequence, ``(T, B, *state)`` (logs if ``log_space``)."""
+        run = log_histogram_filter if self.log_space else histogram_filter
+        return run(initial_belief, actions, likelihoods, self.transition, zero_mass=self.zero_mass)
+
+    def extra_repr(self) -> str:
+        return f"log_space={self.log_space}, zero_mass={self.zero_mass!r}"

@@ -1,0 +1,334 @@
+"""Grid transition models as local kernels: push-forward, pull-back and log-space push-forward.
+
+Convention (used by every function here):
+    A kernel holds transition PROBABILITIES, either
+
+    * shared ``(A, L, L, k, k)``: ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c))``
+      with ``c = k // 2``, the same for every cell and batch element, or
+    * spatial ``(B, A, L, M, N, L, k, k)``: ``kernel[b, a, l, m, n, l2, i, j]``, the same
+      move probabilities but separate for every batch element and source cell (a map-dependent
+      model, e.g. walls that block a move).
+
+    ``T(s, a, .)`` is a distribution: every ``kernel[a, l]`` (resp. ``kernel[b, a, l, m, n]``)
+    sums to 1 over its last three dims. The push-forward (filter prediction, eq. 1) is
+    ``b'(s) = sum_{s'} T(s', a, s) b(s')`` and the pull-back (value iteration, eq. 3) is
+    ``(T V)(s, a) = sum_{s'} T(s, a, s') V(s')``; they are exact adjoints:
+    ``<predict_all(b)[:, a], V> = <b, expectation(V)[:, a]>``.
+
+    Boundary: ``"zero"`` loses the mass that moves off the grid (the pull-back reads
+    ``V = 0`` off the grid); ``"wrap"`` treats the grid as a torus.
+
+    Implementation: the pull-back is a cross-correlation of ``V`` with the kernel
+    (``conv2d``; ``unfold`` for spatial kernels) and the push-forward is its transpose
+    (``conv_transpose2d``; ``fold``), so adjointness holds to rounding error.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from . import _validation as V
+from ._ops import BOUNDARIES, log_soft_index, logsumexp, pad_grid, pad_grid_adjoint
+from .indexing import soft_index
+
+__all__ = [
+    "grid_expectation",
+    "grid_log_predict",
+    "grid_log_predict_all",
+    "grid_predict",
+    "grid_predict_all",
+]
+
+_SHARED = ("A", "L", "L", "k", "k")
+_SPATIAL = ("B", "A", "L", "M", "N", "L", "k", "k")
+
+
+# --------------------------------------------------------------------------- validation
+def check_grid_kernel(kernel: torch.Tensor, name: str = "kernel", *, probabilities: bool = True) -> None:
+    """Check rank, shape and (if ``probabilities``) values of a grid kernel."""
+    V.check_floating(kernel, name)
+    if kernel.ndim == 5:
+        a, l, _, k, _ = kernel.shape
+        V.check_shape(kernel, name + " (shared)", _SHARED, (None, None, l, None, k))
+    elif kernel.ndim == 8:
+        b, a, l, m, n, _, k, _ = kernel.shape
+        V.check_shape(kernel, name + " (spatial)", _SPATIAL, (None, None, None, None, None, l, None, k))
+    else:
+        raise ValueError(
+            f"{name} must have shape (A, L, L, k, k) (shared) or (B, A, L, M, N, L, k, k) "
+            f"(spatial), got rank {kernel.ndim} shape {tuple(kernel.shape)}"
+        )
+    if probabilities:
+        V.check_nonnegative(kernel, name)
+        V.check_normalized(kernel, name, 3, "its last three dims (L, k, k)")
+
+
+def check_grid_state(
+    x: torch.Tensor, name: str, kernel: torch.Tensor, *, probabilities: bool
+) -> None:
+    """Check a ``(B, L, M, N)`` belief / value tensor against a kernel."""
+    V.check_floating(x, name)
+    V.check_same_dtype(x, name, kernel, "kernel")
+    if kernel.ndim == 8:
+        b, _, l, m, n = kernel.shape[:5]
+        V.check_shape(x, name, ("B", "L", "M", "N"), (b, l, m, n))
+    else:
+        V.check_shape(x, name, ("B", "L", "M", "N"), (None, kernel.shape[1], None, None))
+    if probabilities:
+        V.check_nonnegative(x, name)
+    else:
+        V.check_finite(x, name)
+
+
+def check_boundary(boundary: object) -> str:
+    return V.check_choice(boundary, "boundary", BOUNDARIES)
+
+
+# --------------------------------------------------------------------------- kernels
+def expectation_impl(values: torch.Tensor, kernel: torch.Tensor, boundary: str) -> torch.Tensor:
+    """Pull-back without checks: ``(B, L, M, N) -> (B, A, L, M, N)``."""
+    bsz, l, m, n = values.shape
+    k = kernel.shape[-1]
+    c = k // 2
+    if kernel.ndim == 5:
+        a = kernel.shape[0]
+        w = kernel.reshape(a * l, l, k, k)
+        if boundary == "zero" and k % 2 == 1:
+            out = F.conv2d(values, w, padding=c)
+        else:
+            out = F.conv2d(pad_grid(values, c, k - 1 - c, boundary), w)
+        return out.view(bsz, a, l, m, n)
+    a = kernel.shape[1]
+    patches = F.unfold(pad_grid(values, c, k - 1 - c, boundary), k)  # (B, L*k*k, M*N)
+    ker = kernel.reshape(bsz, a * l, m * n, l * k * k)
+    out = torch.einsum("bpqx,bxq->bpq", ker, patches)
+    return out.reshape(bsz, a, l, m, n)
+
+
+def predict_all_impl(belief: torch.Tensor, kernel: torch.Tensor, boundary: str) -> torch.Tensor:
+    """Push-forward under every action without checks: ``(B, L, M, N) -> (B, A, L, M, N)``."""
+    bsz, l, m, n = belief.shape
+    k = kernel.shape[-1]
+    c = k // 2
+    if kernel.ndim == 5:
+        a = kernel.shape[0]
+        # conv_transpose2d weight (in=L source, out=A*L target): the transpose of expectation's conv.
+        w = kernel.transpose(0, 1).reshape(l, a * l, k, k)
+        if boundary == "zero" and k % 2 == 1:
+            out = F.conv_transpose2d(belief, w, padding=c)
+        else:
+            out = pad_grid_adjoint(F.conv_transpose2d(belief, w), c, k - 1 - c, boundary)
+        return out.reshape(bsz, a, l, m, n)
+    a = kernel.shape[1]
+    ker = kernel.reshape(bsz, a, l, m * n, l * k * k)
+    contrib = torch.einsum("balqx,blq->baxq", ker, belief.reshape(bsz, l, m * n))
+    full = F.fold(contrib.reshape(bsz, a * l * k * k, m * n), (m + k - 1, n + k - 1), k)
+    return pad_grid_adjoint(full, c, k - 1 - c, boundary).reshape(bsz, a, l, m, n)
+
+
+def log_predict_all_impl(log_belief: torch.Tensor, log_kernel: torch.Tensor, boundary: str) -> torch.Tensor:
+    """Log-space push-forward without checks, a true logsumexp over the sources."""
+    bsz, l, m, n = log_belief.shape
+    k = log_kernel.shape[-1]
+    c = k // 2
+    if log_kernel.ndim == 5:
+        a = log_kernel.shape[0]
+        # Target m' gathers source m' - i + c; padding (k-1-c, c) and a flipped kernel turn
+        # that into an ordinary unfold window.
+        lp = pad_grid(log_belief, k - 1 - c, c, boundary, fill=-torch.inf)
+        patches = F.unfold(lp, k)  # (B, L*k*k, M*N), index (l, i', j') with i' = k-1-i
+        w = log_kernel.flip(-1, -2).transpose(1, 2).reshape(a * l, l * k * k)
+        terms = w[None, :, :, None] + patches[:, None]
+        return logsumexp(terms, 2).reshape(bsz, a, l, m, n)
+    a = log_kernel.shape[1]
+    x = log_kernel + log_belief[:, None, :, :, :, None, None, None]
+    x = x.permute(0, 1, 5, 2, 6, 7, 3, 4)  # (B, A, L2, L, k, k, M, N), indexed by the source cell
+    dev = log_belief.device
+    ii = torch.arange(k, device=dev).view(k, 1, 1, 1)
+    jj = torch.arange(k, device=dev).view(1, k, 1, 1)
+    rows = torch.arange(m, device=dev).view(1, 1, m, 1)
+    cols = torch.arange(n, device=dev).view(1, 1, 1, n)
+    if boundary == "zero":
+        x = F.pad(x, (k - 1 - c, c, k - 1 - c, c), value=-torch.inf)
+        qm, qn = rows + (k - 1) - ii, cols + (k - 1) - jj
+    else:
+        qm, qn = (rows - ii + c) % m, (cols - jj + c) % n
+    y = x[..., ii, jj, qm, qn]  # (B, A, L2, L, k, k, M, N), indexed by the target cell
+    return logsumexp(y, (3, 4, 5))
+
+
+def _num_actions(kernel: torch.Tensor) -> int:
+    return kernel.shape[0] if kernel.ndim == 5 else kernel.shape[1]
+
+
+# --------------------------------------------------------------------------- public API
+def grid_predict_all(belief: torch.Tensor, kernel: torch.Tensor, *, boundary: str = "zero") -> torch.Tensor:
+    """Push a grid belief forward under every action (paper eq. 1).
+
+    ``b'_a(s) = sum_{s'} T(s', a, s) b(s')``; see the module docstring for the kernel
+    convention. With ``boundary="zero"`` mass that leaves the grid is lost, so the
+    result may sum to less than the belief.
+
+    Args:
+        belief: ``(B, L, M, N)`` non-negative.
+        kernel: probabilities, shared ``(A, L, L, k, k)`` or spatial ``(B, A, L, M, N, L, k, k)``.
+        boundary: ``"zero"`` or ``"wrap"``.
+
+    Returns:
+        ``(B, A, L, M, N)``.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import grid_predict_all
+        >>> kernel = torch.zeros(1, 1, 1, 3, 3)
+        >>> kernel[0, 0, 0, 1, 2] = 1.0  # action 0 moves one cell east (+n)
+        >>> belief = torch.zeros(1, 1, 1, 3)
+        >>> belief[0, 0, 0, 0] = 1.0
+        >>> grid_predict_all(belief, kernel)[0, 0, 0, 0]
+        tensor([0., 1., 0.])
+        >>> grid_predict_all(belief.roll(2, -1), kernel, boundary="wrap")[0, 0, 0, 0]
+        tensor([1., 0., 0.])
+    """
+    boundary = check_boundary(boundary)
+    check_grid_kernel(kernel)
+    check_grid_state(belief, "belief", kernel, probabilities=True)
+    return predict_all_impl(belief, kernel, boundary)
+
+
+def grid_predict(
+    belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tensor, *, boundary: str = "zero"
+) -> torch.Tensor:
+    """Push a grid belief forward under one action per batch element (paper eq. 1).
+
+    Args:
+        belief: ``(B, L, M, N)`` non-negative.
+        kernel: probabilities, shared ``(A, L, L, k, k)`` or spatial ``(B, A, L, M, N, L, k, k)``.
+        action: int64 ``(B,)`` indices, or float ``(B, A)`` weights (soft indexing: the
+            weighted sum of the per-action predictions).
+        boundary: ``"zero"`` (mass off the grid is lost) or ``"wrap"`` (torus).
+
+    Returns:
+        ``(B, L, M, N)``.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import grid_predict
+        >>> kernel = torch.zeros(2, 1, 1, 3, 3)
+        >>> kernel[0, 0, 0, 1, 1] = 1.0  # action 0: stay
+        >>> kernel[1, 0, 0, 2, 1] = 1.0  # action 1: one cell south (+m)
+        >>> belief = torch.tensor([[[[0.5], [0.5], [0.0]]]])  # (1, 1, 3, 1)
+        >>> grid_predict(belief, kernel, torch.tensor([1])).flatten()
+        tensor([0.0000, 0.5000, 0.5000])
+    """
+    boundary = check_boundary(boundary)
+    check_grid_kernel(kernel)
+    check_grid_state(belief, "belief", kernel, probabilities=True)
+    action = V.check_action(action, "action", belief.shape[0], _num_actions(kernel), belief.dtype)
+    return soft_index(predict_all_impl(belief, kernel, boundary), action, 1)
+
+
+def grid_expectation(values: torch.Tensor, kernel: torch.Tensor, *, boundary: str = "zero") -> torch.Tensor:
+    """Expected next-state values for every state-action pair (the pull-back of eq. 3).
+
+    ``(T V)(s, a) = sum_{s'} T(s, a, s') V(s')``: a cross-correlation of ``V`` with the
+    kernel. With ``boundary="zero"`` off-grid values read as 0.
+
+    Args:
+        values: ``(B, L, M, N)`` finite.
+        kernel: probabilities, shared ``(A, L, L, k, k)`` or spatial ``(B, A, L, M, N, L, k, k)``.
+        boundary: ``"zero"`` or ``"wrap"``.
+
+    Returns:
+        ``(B, A, L, M, N)``.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import grid_expectation
+        >>> kernel = torch.zeros(1, 1, 1, 3, 3)
+        >>> kernel[0, 0, 0, 1, 2] = 1.0  # action 0 moves one cell east (+n)
+        >>> values = torch.tensor([[[[1.0, 2.0, 3.0]]]])  # (1, 1, 1, 3)
+        >>> grid_expectation(values, kernel)[0, 0, 0, 0]
+        tensor([2., 3., 0.])
+    """
+    boundary = check_boundary(boundary)
+    check_grid_kernel(kernel)
+    check_grid_state(values, "values", kernel, probabilities=False)
+    return expectation_impl(values, kernel, boundary)
+
+
+def _check_log_state(x: torch.Tensor, name: str, kernel: torch.Tensor) -> None:
+    V.check_floating(x, name)
+    V.check_same_dtype(x, name, kernel, "kernel")
+    if kernel.ndim == 8:
+        b, _, l, m, n = kernel.shape[:5]
+        V.check_shape(x, name, ("B", "L", "M", "N"), (b, l, m, n))
+    else:
+        V.check_shape(x, name, ("B", "L", "M", "N"), (None, kernel.shape[1], None, None))
+    if V.values_checked() and bool((torch.isnan(x) | (x == torch.inf)).any()):
+        raise ValueError(f"{name} must be a log probability (finite or -inf), got NaN or +inf")
+
+
+def grid_log_predict_all(log_belief: torch.Tensor, kernel: torch.Tensor, *, boundary: str = "zero") -> torch.Tensor:
+    """Log-space push-forward under every action: ``logsumexp`` over the sources.
+
+    ``log b'_a(s) = logsumexp_{s'} (log T(s', a, s) + log b(s'))``, exact where the
+    linear-space version underflows. Cells that no mass reaches get ``-inf``.
+
+    Args:
+        log_belief: ``(B, L, M, N)`` log probabilities (finite or ``-inf``).
+        kernel: PROBABILITIES (not logs), shared ``(A, L, L, k, k)`` or spatial
+            ``(B, A, L, M, N, L, k, k)``; zero entries become ``-inf``.
+        boundary: ``"zero"`` or ``"wrap"``.
+
+    Returns:
+        ``(B, A, L, M, N)`` log beliefs.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import grid_log_predict_all, grid_predict_all
+        >>> kernel = torch.full((1, 1, 1, 3, 3), 1 / 9)
+        >>> belief = torch.full((1, 1, 4, 4), 1 / 16)
+        >>> torch.allclose(grid_log_predict_all(belief.log(), kernel).exp(),
+        ...                grid_predict_all(belief, kernel))
+        True
+    """
+    boundary = check_boundary(boundary)
+    check_grid_kernel(kernel)
+    _check_log_state(log_belief, "log_belief", kernel)
+    return log_predict_all_impl(log_belief, torch.log(kernel), boundary)
+
+
+def grid_log_predict(
+    log_belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tensor, *, boundary: str = "zero"
+) -> torch.Tensor:
+    """Log-space push-forward under one action per batch element.
+
+    With float weights ``w`` the result is the log of the weighted mixture,
+    ``logsumexp_a (log w_a + log b'_a)``, matching :func:`grid_predict`.
+
+    Args:
+        log_belief: ``(B, L, M, N)`` log probabilities.
+        kernel: PROBABILITIES, shared ``(A, L, L, k, k)`` or spatial ``(B, A, L, M, N, L, k, k)``.
+        action: int64 ``(B,)`` or non-negative float ``(B, A)`` weights.
+        boundary: ``"zero"`` or ``"wrap"``.
+
+    Returns:
+        ``(B, L, M, N)`` log beliefs.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import grid_log_predict
+        >>> kernel = torch.zeros(1, 1, 1, 3, 3)
+        >>> kernel[0, 0, 0, 1, 2] = 1.0  # move east
+        >>> log_belief = torch.tensor([[[[0.0, -torch.inf, -torch.inf]]]])
+        >>> grid_log_predict(log_belief, kernel, torch.tensor([0]), boundary="wrap").flatten()
+        tensor([-inf, 0., -inf])
+    """
+    boundary = check_boundary(boundary)
+    check_grid_kernel(kernel)
+    _check_log_state(log_belief, "log_belief", kernel)
+    action = V.check_action(action, "action", log_belief.shape[0], _num_actions(kernel), log_belief.dtype)
+    if action.is_floating_point():
+        V.check_nonnegative(action, "action")
+    return log_soft_index(log_predict_all_impl(log_belief, torch.log(kernel), boundary), action)

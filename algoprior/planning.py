@@ -1,0 +1,247 @@
+"""Differentiable value iteration (paper eqs. 3-4) with a choice of backward pass.
+
+Convention:
+    ``Q_{k+1}(s, a) = R(s, a) + gamma * sum_{s'} T(s, a, s') V_k(s')`` and
+    ``V_k(s) = max_a Q_k(s, a)``, with ``V_0`` = ``initial_values`` (default zeros);
+    after ``K = num_iterations`` steps the result is ``(Q_K, V_K)``. Rewards and
+    Q-values are ``(B, A, *state)`` (action dim 1), values ``(B, *state)``. The
+    transition's pull-back ``expectation`` supplies ``T V``; the max routes gradients
+    to the argmax action (the greedy policy).
+
+Backward modes (:class:`BackwardMode`):
+
+* ``"unrolled"``: autograd through all ``K`` steps; memory grows linearly in ``K``.
+* ``"checkpoint"``: ``torch.utils.checkpoint`` over chunks of about ``sqrt(K)`` steps;
+  same gradient, memory ``O(sqrt(K))``, about one extra forward of compute.
+* ``"implicit"``: the first ``K - 2`` steps run without a graph; the last two are
+  differentiable, and the gradient reaching ``V_{K-1}`` is replaced by the solution of
+  the adjoint fixed point ``u = g + J^T u`` (``J`` the Bellman Jacobian for the greedy
+  policy at ``V_{K-2}``), solved by at most ``K - 2`` vector-Jacobian products. Memory
+  is independent of ``K``; the gradient equals the unrolled one once VI has converged
+  (greedy policy stable, ``gamma^K`` negligible). ``initial_values`` gets no gradient,
+  and double backward is not supported.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from enum import Enum
+
+import torch
+from torch import nn
+from torch.utils.checkpoint import checkpoint
+
+from . import _validation as V
+from .transitions import Transition
+
+__all__ = ["BackwardMode", "ValueIteration", "value_iteration"]
+
+
+class BackwardMode(str, Enum):
+    """How :func:`value_iteration` is differentiated (pass the member or its string)."""
+
+    UNROLLED = "unrolled"
+    CHECKPOINT = "checkpoint"
+    IMPLICIT = "implicit"
+
+
+_MODES = tuple(m.value for m in BackwardMode)
+Op = Callable[[torch.Tensor], torch.Tensor]
+
+
+def _check_inputs(reward: torch.Tensor, transition: Transition, initial_values: torch.Tensor | None) -> None:
+    V.check_floating(reward, "reward")
+    state = tuple(transition.state_shape)
+    symbols = ("B", "A") + (("L", "M", "N") if len(state) == 3 else tuple(f"s{i}" for i in range(len(state))))
+    if len(state) == 1:
+        symbols = ("B", "A", "S")
+    V.check_shape(reward, "reward", symbols, (None, transition.num_actions) + state)
+    V.check_finite(reward, "reward")
+    if initial_values is not None:
+        V.check_floating(initial_values, "initial_values")
+        V.check_same_dtype(initial_values, "initial_values", reward, "reward")
+        expected = (reward.shape[0],) + tuple(reward.shape[2:])
+        V.check_shape(initial_values, "initial_values", symbols[:1] + symbols[2:], expected)
+        V.check_finite(initial_values, "initial_values")
+
+
+def _requires_grad(transition: object) -> bool:
+    if isinstance(transition, nn.Module):
+        tensors = list(transition.parameters()) + list(transition.buffers())
+    else:
+        tensors = [v for v in vars(transition).values() if isinstance(v, torch.Tensor)]
+    return any(t.requires_grad for t in tensors)
+
+
+def _bellman(reward: torch.Tensor, op: Op, values: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    q = reward + op(values)
+    return q, q.max(dim=1).values
+
+
+def _unrolled(reward: torch.Tensor, op: Op, values: torch.Tensor, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
+    q = reward
+    for _ in range(steps):
+        q, values = _bellman(reward, op, values)
+    return q, values
+
+
+def _checkpointed(reward: torch.Tensor, op: Op, values: torch.Tensor, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
+    chunk = max(1, math.isqrt(steps))
+    done, q = 0, reward
+    while done < steps:
+        n = min(chunk, steps - done)
+        q, values = checkpoint(_unrolled, reward, op, values, n, use_reentrant=False)
+        done += n
+    return q, values
+
+
+def _implicit(reward: torch.Tensor, op: Op, values: torch.Tensor, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
+    with torch.no_grad():
+        _, v_far = _unrolled(reward, op, values, steps - 2)
+    v_in = v_far.detach().requires_grad_(True)
+    _, v_last = _bellman(reward, op, v_in)  # V_{K-1}, differentiable in the parameters and v_in
+    eps = torch.finfo(reward.dtype).eps
+
+    def adjoint(grad: torch.Tensor) -> torch.Tensor:
+        # u = sum_j (J^T)^j g, the Neumann series of u = g + J^T u, truncated like the unrolled
+        # gradient after K - 1 terms or earlier once the terms reach rounding level.
+        if grad is None:
+            return grad
+        u, term = grad, grad
+        for _ in range(steps - 1):
+            (term,) = torch.autograd.grad(v_last, v_in, term, retain_graph=True)
+            u = u + term
+            if float(term.abs().max()) <= eps * float(u.abs().max()):
+                break
+        return u
+
+    # The hook sits on a copy so that the vector-Jacobian products above, which start at
+    # v_last, do not trigger it again.
+    v_hooked = v_last.clone()
+    v_hooked.register_hook(adjoint)
+    return _bellman(reward, op, v_hooked)
+
+
+def value_iteration(
+    reward: torch.Tensor,
+    transition: Transition,
+    *,
+    gamma: float,
+    num_iterations: int,
+    initial_values: torch.Tensor | None = None,
+    backward: BackwardMode | str = "unrolled",
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Run ``K`` steps of value iteration (paper eqs. 3-4).
+
+    See the module docstring for the recursion and the backward modes.
+
+    Args:
+        reward: ``R``, ``(B, A, *state)`` finite (grid ``(B, A, L, M, N)``, tabular ``(B, A, S)``).
+        transition: a transition model; its ``expectation`` gives ``T V``.
+        gamma: discount in ``[0, 1)``.
+        num_iterations: ``K >= 1``.
+        initial_values: ``V_0``, ``(B, *state)``; zeros if None.
+        backward: ``"unrolled"``, ``"checkpoint"`` or ``"implicit"``.
+
+    Returns:
+        ``(q_values, values)``: ``Q_K`` of shape ``(B, A, *state)`` and ``V_K = max_a Q_K``
+        of shape ``(B, *state)``. All three backward modes give the same forward values.
+
+    Raises:
+        ValueError: bad shapes, non-finite rewards, ``gamma`` outside ``[0, 1)``, ``K < 1``.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import TabularTransition, value_iteration
+        >>> stay = TabularTransition.from_matrix(torch.eye(2).unsqueeze(0))  # one action, stay put
+        >>> reward = torch.tensor([[[1.0, 0.0]]])  # (B=1, A=1, S=2)
+        >>> q, v = value_iteration(reward, stay, gamma=0.5, num_iterations=3)
+        >>> v  # 1 + 0.5 + 0.25 in state 0
+        tensor([[1.7500, 0.0000]])
+    """
+    gamma = V.check_gamma(gamma)
+    num_iterations = V.check_num_iterations(num_iterations)
+    mode = V.check_choice(backward, "backward", _MODES)
+    V.check_tensor(reward, "reward")
+    _check_inputs(reward, transition, initial_values)
+    if initial_values is None:
+        initial_values = reward.new_zeros((reward.shape[0],) + tuple(reward.shape[2:]))
+    # The first pull-back goes through the public, checked method (state shape, dtype,
+    # batch of spatial models); later ones use the unchecked operator when there is one.
+    first = gamma * transition.expectation(initial_values)
+    V.check_shape(first, "transition.expectation(values)", ("B", "A", "..."), tuple(reward.shape))
+    q = reward + first
+    values = q.max(dim=1).values
+    factory = getattr(transition, "_expectation_op", None)
+    op: Op = factory(gamma) if factory is not None else (lambda v: gamma * transition.expectation(v))
+    steps = num_iterations - 1
+    if steps == 0:
+        return q, values
+    grad_needed = torch.is_grad_enabled() and (
+        reward.requires_grad or initial_values.requires_grad or _requires_grad(transition)
+    )
+    if mode == "unrolled" or not grad_needed:
+        return _unrolled(reward, op, values, steps)
+    if mode == "checkpoint":
+        return _checkpointed(reward, op, values, steps)
+    if steps == 1:
+        return _unrolled(reward, op, values, steps)
+    return _implicit(reward, op, values, steps)
+
+
+class ValueIteration(nn.Module):
+    """Value-iteration layer: holds the transition model and the settings, calls :func:`value_iteration`.
+
+    Args:
+        transition: transition model (its parameters become this module's).
+        gamma: discount in ``[0, 1)``.
+        num_iterations: ``K >= 1``.
+        backward: ``"unrolled"``, ``"checkpoint"`` or ``"implicit"``.
+
+    Shape:
+        reward ``(B, A, *state)`` -> ``(q_values (B, A, *state), values (B, *state))``.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import GridTransition, ValueIteration
+        >>> _ = torch.manual_seed(0)
+        >>> vi = ValueIteration(GridTransition(4, 4), gamma=0.9, num_iterations=10, backward="implicit")
+        >>> reward = torch.randn(2, 4, 4, 7, 7, requires_grad=True)
+        >>> q, v = vi(reward)
+        >>> q.shape, v.shape
+        (torch.Size([2, 4, 4, 7, 7]), torch.Size([2, 4, 7, 7]))
+        >>> v.sum().backward()
+        >>> reward.grad.shape
+        torch.Size([2, 4, 4, 7, 7])
+    """
+
+    def __init__(
+        self,
+        transition: Transition,
+        *,
+        gamma: float,
+        num_iterations: int,
+        backward: BackwardMode | str = "unrolled",
+    ) -> None:
+        super().__init__()
+        self.transition = transition
+        self.gamma = V.check_gamma(gamma)
+        self.num_iterations = V.check_num_iterations(num_iterations)
+        self.backward = BackwardMode(V.check_choice(backward, "backward", _MODES))
+
+    def forward(
+        self, reward: torch.Tensor, initial_values: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(Q_K, V_K)`` for ``reward (B, A, *state)``; see :func:`value_iteration`."""
+        return value_iteration(
+            reward,
+            self.transition,
+            gamma=self.gamma,
+            num_iterations=self.num_iterations,
+            initial_values=initial_values,
+            backward=self.backward,
+        )
+
+    def extra_repr(self) -> str:
+        return f"gamma={self.gamma}, num_iterations={self.num_iterations}, backward={self.backward.value!r}"

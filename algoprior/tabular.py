@@ -1,0 +1,197 @@
+"""Tabular transition models: dense ``T[a, s, s']`` for arbitrary discrete (PO)MDPs.
+
+Convention:
+    ``matrix[a, s, s'] = T(s, a, s')`` (shared, ``(A, S, S)``) or
+    ``matrix[b, a, s, s']`` (one model per batch element, ``(B, A, S, S)``); every row
+    ``matrix[..., a, s, :]`` sums to 1. Push-forward (eq. 1):
+    ``b'_a(s') = sum_s T[a, s, s'] b(s)``; pull-back (eq. 3):
+    ``(T V)(s, a) = sum_{s'} T[a, s, s'] V(s')``. They are exact adjoints.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from . import _validation as V
+from ._ops import log_soft_index, logsumexp
+from .indexing import soft_index
+
+__all__ = [
+    "tabular_expectation",
+    "tabular_log_predict",
+    "tabular_log_predict_all",
+    "tabular_predict",
+    "tabular_predict_all",
+]
+
+
+def check_matrix(matrix: torch.Tensor, name: str = "matrix", *, probabilities: bool = True) -> None:
+    """Check rank, shape and (if ``probabilities``) row normalisation of a matrix."""
+    V.check_floating(matrix, name)
+    if matrix.ndim == 3:
+        V.check_shape(matrix, name, ("A", "S", "S"), (None, matrix.shape[1], matrix.shape[1]))
+    elif matrix.ndim == 4:
+        s = matrix.shape[2]
+        V.check_shape(matrix, name, ("B", "A", "S", "S"), (None, None, s, s))
+    else:
+        raise ValueError(
+            f"{name} must have shape (A, S, S) or (B, A, S, S), got rank {matrix.ndim} "
+            f"shape {tuple(matrix.shape)}"
+        )
+    if probabilities:
+        V.check_nonnegative(matrix, name)
+        V.check_normalized(matrix, name, 1, "its last dim (rows T[a, s, :])")
+
+
+def check_tabular_state(x: torch.Tensor, name: str, matrix: torch.Tensor, *, kind: str) -> None:
+    """Check a ``(B, S)`` belief, value or log-belief tensor against a matrix."""
+    V.check_floating(x, name)
+    V.check_same_dtype(x, name, matrix, "matrix")
+    batch = matrix.shape[0] if matrix.ndim == 4 else None
+    V.check_shape(x, name, ("B", "S"), (batch, matrix.shape[-1]))
+    if kind == "probabilities":
+        V.check_nonnegative(x, name)
+    elif kind == "values":
+        V.check_finite(x, name)
+    elif V.values_checked() and bool((torch.isnan(x) | (x == torch.inf)).any()):
+        raise ValueError(f"{name} must be a log probability (finite or -inf), got NaN or +inf")
+
+
+def _num_actions(matrix: torch.Tensor) -> int:
+    return matrix.shape[-3]
+
+
+def predict_all_impl(belief: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
+    """``(B, S) -> (B, A, S)`` without checks."""
+    if matrix.ndim == 3:
+        return torch.einsum("bs,ast->bat", belief, matrix)
+    return torch.einsum("bs,bast->bat", belief, matrix)
+
+
+def expectation_impl(values: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
+    """``(B, S) -> (B, A, S)`` without checks."""
+    if matrix.ndim == 3:
+        return torch.einsum("ast,bt->bas", matrix, values)
+    return torch.einsum("bast,bt->bas", matrix, values)
+
+
+def log_predict_all_impl(log_belief: torch.Tensor, log_matrix: torch.Tensor) -> torch.Tensor:
+    """``(B, S) -> (B, A, S)`` log-space push-forward without checks."""
+    lm = log_matrix if log_matrix.ndim == 4 else log_matrix.unsqueeze(0)
+    return logsumexp(lm + log_belief[:, None, :, None], 2)
+
+
+def tabular_predict_all(belief: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
+    """Push a belief forward under every action: ``b'_a(s') = sum_s T[a, s, s'] b(s)``.
+
+    Args:
+        belief: ``(B, S)`` non-negative.
+        matrix: ``(A, S, S)`` or ``(B, A, S, S)``, rows summing to 1.
+
+    Returns:
+        ``(B, A, S)``.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import tabular_predict_all
+        >>> matrix = torch.tensor([[[0.0, 1.0], [1.0, 0.0]]])  # one action: swap the states
+        >>> tabular_predict_all(torch.tensor([[0.8, 0.2]]), matrix)
+        tensor([[[0.2000, 0.8000]]])
+    """
+    check_matrix(matrix)
+    check_tabular_state(belief, "belief", matrix, kind="probabilities")
+    return predict_all_impl(belief, matrix)
+
+
+def tabular_predict(belief: torch.Tensor, matrix: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    """Push a belief forward under one action per batch element (eq. 1).
+
+    Args:
+        belief: ``(B, S)`` non-negative.
+        matrix: ``(A, S, S)`` or ``(B, A, S, S)``, rows summing to 1.
+        action: int64 ``(B,)`` indices or float ``(B, A)`` soft-indexing weights.
+
+    Returns:
+        ``(B, S)``.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import tabular_predict
+        >>> matrix = torch.stack([torch.eye(2), torch.tensor([[0.0, 1.0], [1.0, 0.0]])])
+        >>> tabular_predict(torch.tensor([[0.8, 0.2]]), matrix, torch.tensor([1]))
+        tensor([[0.2000, 0.8000]])
+    """
+    check_matrix(matrix)
+    check_tabular_state(belief, "belief", matrix, kind="probabilities")
+    action = V.check_action(action, "action", belief.shape[0], _num_actions(matrix), belief.dtype)
+    return soft_index(predict_all_impl(belief, matrix), action, 1)
+
+
+def tabular_expectation(values: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
+    """Expected next-state values ``(T V)(s, a) = sum_{s'} T[a, s, s'] V(s')`` (eq. 3).
+
+    Args:
+        values: ``(B, S)`` finite.
+        matrix: ``(A, S, S)`` or ``(B, A, S, S)``, rows summing to 1.
+
+    Returns:
+        ``(B, A, S)``.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import tabular_expectation
+        >>> matrix = torch.tensor([[[0.5, 0.5], [0.0, 1.0]]])
+        >>> tabular_expectation(torch.tensor([[2.0, 4.0]]), matrix)
+        tensor([[[3., 4.]]])
+    """
+    check_matrix(matrix)
+    check_tabular_state(values, "values", matrix, kind="values")
+    return expectation_impl(values, matrix)
+
+
+def tabular_log_predict_all(log_belief: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
+    """Log-space push-forward under every action: ``logsumexp_s (log T[a, s, s'] + log b(s))``.
+
+    Args:
+        log_belief: ``(B, S)`` log probabilities (finite or ``-inf``).
+        matrix: PROBABILITIES ``(A, S, S)`` or ``(B, A, S, S)``.
+
+    Returns:
+        ``(B, A, S)`` log beliefs.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import tabular_log_predict_all
+        >>> matrix = torch.tensor([[[0.5, 0.5], [0.0, 1.0]]])
+        >>> tabular_log_predict_all(torch.tensor([[0.0, -torch.inf]]), matrix).exp()
+        tensor([[[0.5000, 0.5000]]])
+    """
+    check_matrix(matrix)
+    check_tabular_state(log_belief, "log_belief", matrix, kind="log")
+    return log_predict_all_impl(log_belief, torch.log(matrix))
+
+
+def tabular_log_predict(log_belief: torch.Tensor, matrix: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    """Log-space push-forward under one action per batch element.
+
+    Args:
+        log_belief: ``(B, S)`` log probabilities.
+        matrix: PROBABILITIES ``(A, S, S)`` or ``(B, A, S, S)``.
+        action: int64 ``(B,)`` or non-negative float ``(B, A)`` weights (log of the mixture).
+
+    Returns:
+        ``(B, S)`` log beliefs.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import tabular_log_predict
+        >>> matrix = torch.tensor([[[0.0, 1.0], [1.0, 0.0]]])
+        >>> tabular_log_predict(torch.tensor([[0.0, -torch.inf]]), matrix, torch.tensor([0]))
+        tensor([[-inf, 0.]])
+    """
+    check_matrix(matrix)
+    check_tabular_state(log_belief, "log_belief", matrix, kind="log")
+    action = V.check_action(action, "action", log_belief.shape[0], _num_actions(matrix), log_belief.dtype)
+    if action.is_floating_point():
+        V.check_nonnegative(action, "action")
+    return log_soft_index(log_predict_all_impl(log_belief, torch.log(matrix)), action)

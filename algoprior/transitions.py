@@ -1,0 +1,387 @@
+"""Transition models shared by the histogram filter and the value-iteration planner.
+
+Both classes are thin ``nn.Module`` s: they hold the transition parameters (learned
+logits or a fixed probability buffer) and call the functional forms in
+:mod:`algoprior.grid` and :mod:`algoprior.tabular` (re-exported here).
+
+Convention:
+    ``predict`` is the push-forward of a belief, ``b'(s) = sum_{s'} T(s', a, s) b(s')``
+    (paper eq. 1); ``expectation`` is the pull-back of values,
+    ``(T V)(s, a) = sum_{s'} T(s, a, s') V(s')`` (eq. 3). They are exact adjoints:
+    ``<predict_all(b)[:, a], V> = <b, expectation(V)[:, a]>``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol, runtime_checkable
+
+import torch
+from torch import nn
+
+from . import _validation as V
+from . import grid as _grid
+from . import tabular as _tab
+from ._ops import BOUNDARIES, log_soft_index
+from .grid import grid_expectation, grid_log_predict, grid_log_predict_all, grid_predict, grid_predict_all
+from .indexing import soft_index
+from .tabular import (
+    tabular_expectation,
+    tabular_log_predict,
+    tabular_log_predict_all,
+    tabular_predict,
+    tabular_predict_all,
+)
+
+__all__ = [
+    "GridTransition",
+    "TabularTransition",
+    "Transition",
+    "grid_expectation",
+    "grid_log_predict",
+    "grid_log_predict_all",
+    "grid_predict",
+    "grid_predict_all",
+    "tabular_expectation",
+    "tabular_log_predict",
+    "tabular_log_predict_all",
+    "tabular_predict",
+    "tabular_predict_all",
+]
+
+
+@runtime_checkable
+class Transition(Protocol):
+    """What the filter and the planner need from a transition model.
+
+    ``state_shape`` may hold ``None`` for sizes the model does not fix (a shared grid
+    kernel works on any ``M x N``).
+    """
+
+    state_shape: tuple[int | None, ...]
+    num_actions: int
+
+    def predict(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor: ...
+    def predict_all(self, belief: torch.Tensor) -> torch.Tensor: ...
+    def expectation(self, values: torch.Tensor) -> torch.Tensor: ...
+    def log_predict(self, log_belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor: ...
+    def log_predict_all(self, log_belief: torch.Tensor) -> torch.Tensor: ...
+
+
+class _TransitionModule(nn.Module):
+    """Shared method bodies: check the input once, then call the unchecked kernels."""
+
+    num_actions: int
+
+    # Subclasses implement these four.
+    def _check(self, x: torch.Tensor, name: str, kind: str) -> None:
+        raise NotImplementedError
+
+    def _predict_all(self, belief: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _expectation(self, values: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _log_predict_all(self, log_belief: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _expectation_op(self, scale: float) -> Callable[[torch.Tensor], torch.Tensor]:
+        """``V -> scale * T V`` without checks, with the parameters materialised once.
+
+        Value iteration calls this once per solve, so a learned kernel's softmax is not
+        recomputed at every iteration.
+        """
+        return lambda values: scale * self._expectation(values)
+
+    def predict_all(self, belief: torch.Tensor) -> torch.Tensor:
+        """Push ``belief (B, *state)`` forward under every action: ``(B, A, *state)``."""
+        self._check(belief, "belief", "probabilities")
+        return self._predict_all(belief)
+
+    def predict(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Push ``belief (B, *state)`` forward under ``action`` (int64 ``(B,)`` or float ``(B, A)``)."""
+        self._check(belief, "belief", "probabilities")
+        action = V.check_action(action, "action", belief.shape[0], self.num_actions, belief.dtype)
+        return soft_index(self._predict_all(belief), action, 1)
+
+    def expectation(self, values: torch.Tensor) -> torch.Tensor:
+        """Pull ``values (B, *state)`` back to state-action values ``(B, A, *state)``."""
+        self._check(values, "values", "values")
+        return self._expectation(values)
+
+    def log_predict_all(self, log_belief: torch.Tensor) -> torch.Tensor:
+        """Log-space :meth:`predict_all` (a real logsumexp): ``(B, A, *state)``."""
+        self._check(log_belief, "log_belief", "log")
+        return self._log_predict_all(log_belief)
+
+    def log_predict(self, log_belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Log-space :meth:`predict`; float weights give the log of the weighted mixture."""
+        self._check(log_belief, "log_belief", "log")
+        action = V.check_action(action, "action", log_belief.shape[0], self.num_actions, log_belief.dtype)
+        if action.is_floating_point():
+            V.check_nonnegative(action, "action")
+        return log_soft_index(self._log_predict_all(log_belief), action)
+
+    def forward(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Same as :meth:`predict`."""
+        return self.predict(belief, action)
+
+
+def _positive_int(value: object, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise V.InputTypeError(f"{name} must be an int >= 1, got {type(value).__name__}")
+    if value < 1:
+        raise ValueError(f"{name} must be >= 1, got {value}")
+    return value
+
+
+class GridTransition(_TransitionModule):
+    """Local ``k x k`` transition kernels per action on an ``M x N`` grid with ``L`` orientations.
+
+    NavNet's ``f_T``: "a single 3x3 convolution with L*|A| output channels". Constructed
+    directly, the module learns logits ``(A, L, L, k, k)`` whose softmax over the last
+    three dims is the kernel, so each ``T(s, a, .)`` is a distribution.
+    :meth:`from_kernel` wraps a fixed probability kernel instead (a buffer), shared or
+    spatial (one per batch element and source cell, e.g. walls that block a move).
+
+    Convention:
+        ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c))`` with
+        ``c = k // 2`` (spatial: ``kernel[b, a, l, m, n, l2, i, j]``). ``boundary="zero"``:
+        mass that moves off the grid is lost, and the pull-back reads ``V = 0`` there;
+        ``"wrap"``: the grid is a torus.
+
+    Args:
+        num_actions: ``A``.
+        num_orientations: ``L``.
+        kernel_size: ``k`` (default 3).
+        boundary: ``"zero"`` or ``"wrap"``.
+
+    Shape:
+        belief / values: ``(B, L, M, N)``; predict_all / expectation: ``(B, A, L, M, N)``.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import GridTransition
+        >>> _ = torch.manual_seed(0)
+        >>> model = GridTransition(num_actions=4, num_orientations=4)
+        >>> model.kernel.shape, model.state_shape
+        (torch.Size([4, 4, 4, 3, 3]), (4, None, None))
+        >>> belief = torch.full((2, 4, 5, 5), 1 / 100)
+        >>> model.predict(belief, torch.tensor([0, 3])).shape
+        torch.Size([2, 4, 5, 5])
+        >>> kernel = torch.zeros(1, 1, 1, 3, 3)
+        >>> kernel[0, 0, 0, 1, 2] = 1.0  # move east
+        >>> fixed = GridTransition.from_kernel(kernel, boundary="wrap")
+        >>> fixed.expectation(torch.tensor([[[[1.0, 2.0, 3.0]]]]))[0, 0, 0, 0]
+        tensor([2., 3., 1.])
+    """
+
+    def __init__(
+        self, num_actions: int, num_orientations: int, kernel_size: int = 3, boundary: str = "zero"
+    ) -> None:
+        super().__init__()
+        a = _positive_int(num_actions, "num_actions")
+        l = _positive_int(num_orientations, "num_orientations")
+        k = _positive_int(kernel_size, "kernel_size")
+        self._setup(a, l, k, V.check_choice(boundary, "boundary", BOUNDARIES), None)
+        self.logits = nn.Parameter(torch.empty(a, l, l, k, k))
+        self.reset_parameters()
+
+    def _setup(self, a: int, l: int, k: int, boundary: str, grid: tuple[int, int, int] | None) -> None:
+        self.num_actions = a
+        self.num_orientations = l
+        self.kernel_size = k
+        self.boundary = boundary
+        self._spatial = grid  # (B, M, N) for spatial kernels
+
+    def reset_parameters(self) -> None:
+        """Logits ~ N(0, 0.01^2): a near-uniform kernel with the symmetry between actions broken."""
+        if getattr(self, "logits", None) is not None:
+            nn.init.normal_(self.logits, std=0.01)
+
+    @classmethod
+    def from_kernel(cls, kernel: torch.Tensor, boundary: str = "zero") -> GridTransition:
+        """Wrap a fixed probability kernel, shared ``(A, L, L, k, k)`` or spatial ``(B, A, L, M, N, L, k, k)``.
+
+        The kernel is checked once here and stored as a buffer (not detached: if it was
+        computed by a network, gradients still reach that network).
+        """
+        _grid.check_grid_kernel(kernel)
+        boundary = V.check_choice(boundary, "boundary", BOUNDARIES)
+        obj = cls.__new__(cls)
+        nn.Module.__init__(obj)
+        if kernel.ndim == 5:
+            a, l, _, k, _ = kernel.shape
+            grid = None
+        else:
+            b, a, l, m, n, _, k, _ = kernel.shape
+            grid = (b, m, n)
+        obj._setup(a, l, k, boundary, grid)
+        obj.register_parameter("logits", None)
+        obj.register_buffer("fixed_kernel", kernel)
+        return obj
+
+    @property
+    def is_spatial(self) -> bool:
+        """Whether the kernel is spatial ``(B, A, L, M, N, L, k, k)``."""
+        return self._spatial is not None
+
+    @property
+    def state_shape(self) -> tuple[int | None, ...]:
+        """``(L, M, N)``; ``M, N`` are ``None`` for a shared kernel (any grid size)."""
+        if self._spatial is None:
+            return (self.num_orientations, None, None)
+        return (self.num_orientations, self._spatial[1], self._spatial[2])
+
+    @property
+    def kernel(self) -> torch.Tensor:
+        """Transition probabilities ``(A, L, L, k, k)`` or ``(B, A, L, M, N, L, k, k)``."""
+        if self.logits is None:
+            return self.fixed_kernel
+        a, l, _, k, _ = self.logits.shape
+        return torch.softmax(self.logits.reshape(a, l, -1), -1).reshape(self.logits.shape)
+
+    def log_kernel(self) -> torch.Tensor:
+        """``log(kernel)``, via ``log_softmax`` for learned logits (exact in the tails)."""
+        if self.logits is None:
+            return torch.log(self.fixed_kernel)
+        a, l, _, k, _ = self.logits.shape
+        return torch.log_softmax(self.logits.reshape(a, l, -1), -1).reshape(self.logits.shape)
+
+    def _check(self, x: torch.Tensor, name: str, kind: str) -> None:
+        ref = self.kernel if self.logits is None else self.logits
+        V.check_floating(x, name)
+        V.check_same_dtype(x, name, ref, "the transition kernel")
+        b, m, n = self._spatial if self._spatial is not None else (None, None, None)
+        V.check_shape(x, name, ("B", "L", "M", "N"), (b, self.num_orientations, m, n))
+        if kind == "probabilities":
+            V.check_nonnegative(x, name)
+        elif kind == "values":
+            V.check_finite(x, name)
+        elif V.values_checked() and bool((torch.isnan(x) | (x == torch.inf)).any()):
+            raise ValueError(f"{name} must be a log probability (finite or -inf), got NaN or +inf")
+
+    def _predict_all(self, belief: torch.Tensor) -> torch.Tensor:
+        return _grid.predict_all_impl(belief, self.kernel, self.boundary)
+
+    def _expectation(self, values: torch.Tensor) -> torch.Tensor:
+        return _grid.expectation_impl(values, self.kernel, self.boundary)
+
+    def _log_predict_all(self, log_belief: torch.Tensor) -> torch.Tensor:
+        return _grid.log_predict_all_impl(log_belief, self.log_kernel(), self.boundary)
+
+    def _expectation_op(self, scale: float) -> Callable[[torch.Tensor], torch.Tensor]:
+        kernel, boundary = self.kernel * scale, self.boundary
+        return lambda values: _grid.expectation_impl(values, kernel, boundary)
+
+    def extra_repr(self) -> str:
+        kind = "spatial" if self.is_spatial else ("fixed" if self.logits is None else "learned")
+        return (
+            f"num_actions={self.num_actions}, num_orientations={self.num_orientations}, "
+            f"kernel_size={self.kernel_size}, boundary={self.boundary!r}, kernel={kind}"
+        )
+
+
+class TabularTransition(_TransitionModule):
+    """Dense transition matrices ``T[a, s, s']`` for arbitrary discrete (PO)MDPs.
+
+    Constructed directly, the module learns logits ``(A, S, S)`` whose softmax over the
+    last dim is the matrix; :meth:`from_matrix` wraps a fixed ``(A, S, S)`` or per-batch
+    ``(B, A, S, S)`` probability matrix (a buffer).
+
+    Convention:
+        ``matrix[a, s, s'] = T(s, a, s')``, rows sum to 1; ``predict`` computes
+        ``sum_s T[a, s, s'] b(s)``, ``expectation`` computes ``sum_{s'} T[a, s, s'] V(s')``.
+
+    Args:
+        num_actions: ``A``.
+        num_states: ``S``.
+
+    Shape:
+        belief / values: ``(B, S)``; predict_all / expectation: ``(B, A, S)``.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import TabularTransition
+        >>> matrix = torch.tensor([[[0.9, 0.1], [0.0, 1.0]]])
+        >>> model = TabularTransition.from_matrix(matrix)
+        >>> model.predict(torch.tensor([[1.0, 0.0]]), torch.tensor([0]))
+        tensor([[0.9000, 0.1000]])
+        >>> model.expectation(torch.tensor([[0.0, 10.0]]))
+        tensor([[[ 1., 10.]]])
+        >>> TabularTransition(num_actions=3, num_states=5).matrix.shape
+        torch.Size([3, 5, 5])
+    """
+
+    def __init__(self, num_actions: int, num_states: int) -> None:
+        super().__init__()
+        a = _positive_int(num_actions, "num_actions")
+        s = _positive_int(num_states, "num_states")
+        self.num_actions, self.num_states, self._batch = a, s, None
+        self.logits = nn.Parameter(torch.empty(a, s, s))
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """Logits ~ N(0, 0.01^2)."""
+        if getattr(self, "logits", None) is not None:
+            nn.init.normal_(self.logits, std=0.01)
+
+    @classmethod
+    def from_matrix(cls, matrix: torch.Tensor) -> TabularTransition:
+        """Wrap a fixed probability matrix ``(A, S, S)`` or ``(B, A, S, S)`` (checked once, a buffer)."""
+        _tab.check_matrix(matrix)
+        obj = cls.__new__(cls)
+        nn.Module.__init__(obj)
+        obj.num_actions, obj.num_states = matrix.shape[-3], matrix.shape[-1]
+        obj._batch = matrix.shape[0] if matrix.ndim == 4 else None
+        obj.register_parameter("logits", None)
+        obj.register_buffer("fixed_matrix", matrix)
+        return obj
+
+    @property
+    def state_shape(self) -> tuple[int, ...]:
+        """``(S,)``."""
+        return (self.num_states,)
+
+    @property
+    def matrix(self) -> torch.Tensor:
+        """Transition probabilities ``(A, S, S)`` or ``(B, A, S, S)``."""
+        if self.logits is None:
+            return self.fixed_matrix
+        return torch.softmax(self.logits, -1)
+
+    def log_matrix(self) -> torch.Tensor:
+        """``log(matrix)``, via ``log_softmax`` for learned logits."""
+        if self.logits is None:
+            return torch.log(self.fixed_matrix)
+        return torch.log_softmax(self.logits, -1)
+
+    def _check(self, x: torch.Tensor, name: str, kind: str) -> None:
+        ref = self.matrix if self.logits is None else self.logits
+        V.check_floating(x, name)
+        V.check_same_dtype(x, name, ref, "the transition matrix")
+        V.check_shape(x, name, ("B", "S"), (self._batch, self.num_states))
+        if kind == "probabilities":
+            V.check_nonnegative(x, name)
+        elif kind == "values":
+            V.check_finite(x, name)
+        elif V.values_checked() and bool((torch.isnan(x) | (x == torch.inf)).any()):
+            raise ValueError(f"{name} must be a log probability (finite or -inf), got NaN or +inf")
+
+    def _predict_all(self, belief: torch.Tensor) -> torch.Tensor:
+        return _tab.predict_all_impl(belief, self.matrix)
+
+    def _expectation(self, values: torch.Tensor) -> torch.Tensor:
+        return _tab.expectation_impl(values, self.matrix)
+
+    def _log_predict_all(self, log_belief: torch.Tensor) -> torch.Tensor:
+        return _tab.log_predict_all_impl(log_belief, self.log_matrix())
+
+    def _expectation_op(self, scale: float) -> Callable[[torch.Tensor], torch.Tensor]:
+        matrix = self.matrix * scale
+        return lambda values: _tab.expectation_impl(values, matrix)
+
+    def extra_repr(self) -> str:
+        kind = "fixed" if self.logits is None else "learned"
+        return f"num_actions={self.num_actions}, num_states={self.num_states}, matrix={kind}"
