@@ -348,11 +348,11 @@ def main(argv: list[str] | None = None) -> int:
 
     bar = tqdm(total=len(blocks), initial=len(blocks) - len(todo), unit="shard", disable=args.no_progress, file=sys.stderr)
     kept = dropped = 0
+    pool = None
     try:
         if args.workers == 1 or len(jobs) <= 1:
             _worker_init()
             results = map(generate_block, jobs)
-            pool = None
         else:
             pool = mp.get_context("spawn").Pool(min(args.workers, len(jobs)), initializer=_worker_init)
             results = pool.imap_unordered(generate_block, jobs)
@@ -365,6 +365,8 @@ def main(argv: list[str] | None = None) -> int:
             pool.close()
             pool.join()
     finally:
+        if pool is not None:
+            pool.terminate()  # on an error or Ctrl-C: complete shards stay, the rest is redone on resume
         bar.close()
     manifest = _write_part_manifest(out, config, args.shard, blocks)
     print(json.dumps({"out": str(out), "part": f"{i}/{n}", "complete": manifest["complete"], **manifest["counts"]}))

@@ -22,7 +22,7 @@ Example:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Optional, Protocol, Sequence, runtime_checkable
+from typing import Callable, Optional, Protocol, Sequence, Union, runtime_checkable
 
 import numpy as np
 
@@ -93,7 +93,7 @@ def run_episode(
     start_pose: Sequence[int],
     *,
     max_steps: int = MAX_STEPS,
-    render: Optional[Callable[[tuple[int, int, int]], np.ndarray]] = None,
+    render: Union[None, bool, Callable[[tuple[int, int, int]], np.ndarray]] = None,
 ) -> EpisodeResult:
     """Run ``policy`` from ``start_pose`` until it reaches the goal or ``max_steps`` actions.
 
@@ -103,8 +103,9 @@ def run_episode(
         policy: a ``Policy``.
         start_pose: ``(i, j, l)``, a free cell other than the goal.
         max_steps: step limit (>= 1).
-        render: optional ``pose -> image`` callable (e.g. ``Scene(layout, task).render``);
-            images are then passed as ``observation["image"]`` and returned.
+        render: optional ``pose -> image`` callable (e.g. ``Scene(layout).render``, reused
+            over episodes in one environment) or ``True`` to build a ``world.scene.Scene`` for
+            this episode; images are then passed as ``observation["image"]`` and returned.
 
     Returns:
         ``EpisodeResult``.
@@ -118,6 +119,13 @@ def run_episode(
         raise ValueError(f"start_pose {pose} lies in an occupied cell")
     if pose[:2] == goal:
         raise ValueError(f"start_pose {pose} lies on the goal cell")
+    if render is True:
+        from examples.navnet.world.scene import Scene
+
+        with Scene(layout) as scene:
+            return run_episode(layout, task, policy, pose, max_steps=max_steps, render=scene.render)
+    if render is False:
+        render = None
     goal_map = goal_one_hot(goal, collide.shape)
     policy.reset(layout, task, floor, goal_map)
     poses, actions, observations, images = [], [], [], []
