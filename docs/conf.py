@@ -112,3 +112,20 @@ html_title = f"algoprior {release}"
 html_static_path = ["_static"]
 pygments_style = "sphinx"
 pygments_dark_style = "monokai"
+
+
+def _public_bases(app, name, obj, options, bases):
+    """Show ``torch.nn.Module`` rather than a private helper base class."""
+    import torch
+
+    replaced = []
+    for base in bases:
+        if base.__name__.startswith("_"):
+            base = torch.nn.Module if issubclass(base, torch.nn.Module) else object
+        if base not in replaced:
+            replaced.append(base)
+    bases[:] = [b for b in replaced if b is not object] or [object]
+
+
+def setup(app):
+    app.connect("autodoc-process-bases", _public_bases)

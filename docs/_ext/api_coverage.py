@@ -15,8 +15,11 @@ so it fails (exit status 1) even without ``-W``. Modelled on rlax's ``docs/ext/c
 
 from __future__ import annotations
 
+import enum
 import importlib
 import inspect
+import re
+import sys
 from typing import Any
 
 from sphinx.application import Sphinx
@@ -85,6 +88,62 @@ def find_gaps(module_name: str, documented: set[str]) -> list[str]:
     return gaps
 
 
+_SHAPE = re.compile(r"\((?:[A-Z][A-Za-z0-9_']*|\.\.\.|\*[a-z_]+|[0-9]+)(?:, ?[^()]*)?,?\)")
+
+
+def audit_docstring(obj: Any) -> list[str]:
+    """What a public docstring lacks: a one-line summary, a shape, a runnable example.
+
+    Returns a list of short descriptions (empty when the docstring is complete). Shapes are
+    looked for as tuples of dimension names such as ``(B, L, M, N)`` or ``(B, *state)``;
+    enums and other classes without tensor inputs are not asked for one.
+    """
+    doc = own_docstring(obj)
+    if doc is None:
+        return ["no docstring"]
+    lines = inspect.cleandoc(doc).splitlines()
+    issues = []
+    if len(lines) > 1 and lines[1].strip():
+        issues.append("summary is not a single line")
+    if not re.search(r"^Examples?:\s*$", "\n".join(lines), flags=re.M) or ">>>" not in doc:
+        issues.append("no runnable Example section")
+    if not (inspect.isclass(obj) and issubclass(obj, enum.Enum)) and not _SHAPE.search(doc):
+        issues.append("no shape such as (B, L, M, N)")
+    return issues
+
+
+def _nn_module() -> type:
+    try:
+        import torch
+
+        return torch.nn.Module
+    except ImportError:  # pragma: no cover - algoprior needs torch anyway
+        return object
+
+
+def audit_module(module_name: str) -> dict[str, list[str]]:
+    """``audit_docstring`` for every public name of ``module_name`` (and its methods)."""
+    module = importlib.import_module(module_name)
+    report = {}
+    for name in public_names(module_name):
+        obj = getattr(module, name, None)
+        if obj is None or inspect.ismodule(obj):
+            continue
+        issues = audit_docstring(obj)
+        if issues:
+            report[f"{module_name}.{name}"] = issues
+        if inspect.isclass(obj) and not issubclass(obj, enum.Enum):
+            for attr, member in vars(obj).items():
+                if attr.startswith("_") or not (inspect.isfunction(member) or isinstance(member, (classmethod, property))):
+                    continue
+                if attr != "forward" and hasattr(_nn_module(), attr):
+                    continue  # nn.Module hooks such as extra_repr are PyTorch's to document
+                target = member.__func__ if isinstance(member, classmethod) else member
+                if own_docstring(target) is None:
+                    report[f"{module_name}.{name}.{attr}"] = ["no docstring"]
+    return report
+
+
 def _check(app: Sphinx, exception: Exception | None) -> None:
     # build-finished runs on every build, incremental ones included, after all pages
     # (autosummary's generated ones too) have registered their objects.
@@ -112,3 +171,14 @@ def setup(app: Sphinx) -> dict[str, Any]:
     app.add_config_value("api_coverage_fail", True, "env", types=[bool])
     app.connect("build-finished", _check)
     return {"version": "1.0", "parallel_read_safe": True, "parallel_write_safe": True}
+
+
+if __name__ == "__main__":
+    # python docs/_ext/api_coverage.py [module ...]: list docstring gaps (exit 1 if any).
+    report = {}
+    for module_name in sys.argv[1:] or ["algoprior"]:
+        report.update(audit_module(module_name))
+    for name, issues in report.items():
+        print(f"{name}: {'; '.join(issues)}")
+    print(f"{len(report)} name(s) with docstring gaps")
+    sys.exit(1 if report else 0)
