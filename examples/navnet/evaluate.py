@@ -213,6 +213,17 @@ def format_table(results: dict, *, paper: bool = False) -> str:
     return "\n".join(lines)
 
 
+def _json_safe(value):
+    """NaN/inf -> None (strict JSON), recursively."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
+
+
 # --------------------------------------------------------------------------- CLI
 def _checkpoint_spec(text: str) -> tuple[str, Path]:
     if "=" in text:
@@ -340,7 +351,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     if args.out is not None:
         (args.out / "table.md").write_text(table + "\n")
         tmp = args.out / ".results.json.tmp"
-        tmp.write_text(json.dumps(out, indent=1) + "\n")
+        tmp.write_text(json.dumps(_json_safe(out), indent=1, allow_nan=False) + "\n")
         os.replace(tmp, args.out / "results.json")
     return out
 

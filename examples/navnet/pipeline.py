@@ -112,7 +112,7 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
     evaluated = [t for t in stages if t != "grid"]
     if evaluated:
         ev = ["--envs", str(preset.test_envs), "--episodes-per-env", str(preset.episodes_per_env),
-              "--max-steps", str(preset.max_steps), "--pictures", str(preset.pictures), "--paper",
+              "--max-steps", str(preset.eval_max_steps or preset.max_steps), "--pictures", str(preset.pictures), "--paper",
               "--out", str(out / "eval")] + quiet
         for task in evaluated:
             ev += ["--checkpoint", f"{task}={ckpt(task)}"]

@@ -3,7 +3,7 @@
 =========  =================  ===========  ======  ==========  ==============================
 preset     train envs x traj  val envs     epochs  test envs   meant for
 =========  =================  ===========  ======  ==========  ==============================
-tiny       4 x 2              2            1       2           tests (seconds)
+tiny       2 x 1              1            1       1           tests (seconds)
 small      40 x 5             10           3       20          the README command (minutes, 2 CPU cores)
 medium     1000 x 5           100          8       200         a few hours on a CPU
 paper      10000 x 5          500          15      200         the paper's data scale (Table I)
@@ -42,7 +42,8 @@ class Preset:
         episodes_per_env: start poses per test environment.
         pictures: episodes per task drawn as GIF/PNG.
         generate_workers: processes for data generation.
-        max_steps: episode step limit.
+        max_steps: episode step limit of the expert demonstrations.
+        eval_max_steps: step limit of the evaluation episodes (default: ``max_steps``).
     """
 
     name: str
@@ -60,6 +61,7 @@ class Preset:
     pictures: int = 2
     generate_workers: int = 1
     max_steps: int = 100
+    eval_max_steps: int | None = None
 
     def replace(self, **changes) -> "Preset":
         return dataclasses.replace(self, **changes)
@@ -70,8 +72,8 @@ def _epochs(grid: int, a: int, b: int, c: int) -> dict:
 
 
 PRESETS = {
-    "tiny": Preset("tiny", envs=4, trajectories=2, val_envs=2, test_envs=2, epochs=_epochs(1, 1, 1, 1),
-                   batch_size=4, planning_steps=8, width=0.25, pictures=1, max_steps=30),
+    "tiny": Preset("tiny", envs=2, trajectories=1, val_envs=1, test_envs=1, epochs=_epochs(1, 1, 1, 1),
+                   batch_size=4, planning_steps=8, width=0.25, pictures=1, eval_max_steps=15),
     "small": Preset("small", envs=40, trajectories=5, val_envs=10, test_envs=20, epochs=_epochs(4, 3, 2, 2),
                     batch_size=16, planning_steps=40, width=0.5, pictures=2),
     "medium": Preset("medium", envs=1000, trajectories=5, val_envs=100, test_envs=200, epochs=_epochs(10, 8, 6, 6),

@@ -1,0 +1,94 @@
+"""End-to-end pipeline at tiny scale (generate -> curriculum training -> evaluation), presets, evaluation CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from examples.navnet import evaluate, pipeline
+from examples.navnet.data import SPLIT_OFFSETS
+from examples.navnet.model import load_checkpoint
+from examples.navnet.presets import PRESETS, STAGES, get_preset
+
+
+def test_presets_are_consistent():
+    for name, preset in PRESETS.items():
+        assert set(preset.epochs) == set(STAGES), name
+        assert preset.envs >= 1 and preset.test_envs >= 1
+    paper = get_preset("paper")
+    assert (paper.envs, paper.trajectories, paper.test_envs) == (10000, 5, 200)
+    with pytest.raises(ValueError, match="preset must be one of"):
+        get_preset("huge")
+
+
+def test_curriculum_commands_follow_the_paper(tmp_path):
+    cmds = pipeline.stage_commands(get_preset("small"), tmp_path)
+    train = {args[args.index("--task") + 1]: args for args in cmds["train"]}
+    init = lambda task, flag: train[task][train[task].index(flag) + 1] if flag in train[task] else None  # noqa: E731
+    assert init("grid", "--init") is None
+    assert init("A", "--init").endswith("grid/best.pt")
+    assert init("B", "--init").endswith("A/best.pt")
+    assert init("C", "--init").endswith("A/best.pt")  # planner and filter from A
+    assert init("C", "--init-actor-visual").endswith("B/best.pt")  # actor visual block from B
+    splits = {(a[a.index("--task") + 1], a[a.index("--split") + 1]) for a in cmds["generate"]}
+    assert splits == {(t, s) for t in STAGES for s in ("train", "val")}
+
+
+def test_test_seeds_are_held_out():
+    seeds = evaluate.test_seeds(200)
+    assert len(seeds) == 200 and seeds[0] == SPLIT_OFFSETS["test"]
+    assert min(seeds) >= SPLIT_OFFSETS["test"] > SPLIT_OFFSETS["val"]
+    with pytest.raises(ValueError, match="envs"):
+        evaluate.test_seeds(0)
+
+
+def test_format_table_layout():
+    s = {"success_rate": 0.975, "success_rate_no_collision": 0.97, "collision_rate": 0.015, "mean_steps": 37.7}
+    table = evaluate.format_table({"A": {"navnet": s, "expert": dict(s, mean_steps=float("nan"))}}, paper=True)
+    lines = table.splitlines()
+    assert lines[0] == "| | Task A |"
+    assert "| NavNet success rate | 97.5% (paper 97.5%) |" in lines
+    assert "| QMDP steps to goal | - (paper 32.8) |" in lines
+
+
+def test_cli_help():
+    for module in (pipeline, evaluate):
+        with pytest.raises(SystemExit) as info:
+            module.main(["--help"])
+        assert info.value.code == 0
+
+
+@pytest.mark.slow
+def test_full_pipeline_tiny(tmp_path, capsys):
+    out = tmp_path / "run"
+    summary = pipeline.main(["--preset", "tiny", "--out", str(out), "--no-progress", "--threads", "1",
+                             "--device", "cpu"])
+    printed = capsys.readouterr().out
+    assert "| NavNet success rate |" in printed and "| QMDP success rate |" in printed
+    for task in STAGES:
+        ckpt = load_checkpoint(out / "train" / task / "last.pt")
+        assert ckpt["epoch"] == 1 and ckpt["task"] == task
+    init = json.loads((out / "train" / "C" / "summary.json").read_text())["init"]
+    assert init["init"]["loaded"] > 0 and init["init_actor_visual"]["loaded"] > 0
+    results = json.loads((out / "eval" / "results.json").read_text())
+    assert set(results["tasks"]) == {"A", "B", "C"}
+    for task, entry in results["tasks"].items():
+        for who in ("navnet", "expert"):
+            metrics = entry[who]
+            assert metrics["episodes"] == 1
+            assert 0.0 <= metrics["success_rate"] <= 1.0 and 0.0 <= metrics["collision_rate"] <= 1.0
+            assert metrics["mean_steps"] is None or math.isfinite(metrics["mean_steps"])
+    assert results["seeds"][0] == SPLIT_OFFSETS["test"]
+    for task in ("A", "B", "C"):
+        assert (out / "eval" / f"episode_{task}_0.gif").is_file()
+        assert (out / "eval" / f"episode_{task}_0.png").is_file()
+    assert (out / "eval" / "table.md").read_text().startswith("| | Task A | Task B | Task C |")
+    seconds = json.loads((out / "pipeline.json").read_text())["seconds"]
+    assert seconds["total"] > 0 and np.isfinite(seconds["total"])
+    # Rerunning resumes: every stage is complete, so training does no further epochs.
+    pipeline.main(["--preset", "tiny", "--out", str(out), "--no-progress", "--threads", "1", "--device", "cpu",
+                   "--skip-eval"])
+    assert load_checkpoint(out / "train" / "A" / "last.pt")["epoch"] == 1
