@@ -20,6 +20,7 @@ __all__ = [
     "check_finite",
     "check_floating",
     "check_gamma",
+    "check_log_probabilities",
     "check_nonnegative",
     "check_normalized",
     "check_num_iterations",
@@ -94,7 +95,7 @@ def check_shape(
 
 def check_finite(x: torch.Tensor, name: str) -> None:
     """Raise if ``x`` holds NaN or infinite entries."""
-    if values_checked() and not bool(torch.isfinite(x).all()):
+    if values_checked() and not bool(torch.isfinite(x.detach()).all()):
         raise ValueError(f"{name} must be finite, got NaN or infinite entries")
 
 
@@ -103,6 +104,7 @@ def check_nonnegative(x: torch.Tensor, name: str) -> None:
     if not values_checked():
         return
     check_finite(x, name)
+    x = x.detach()
     if bool((x < 0).any()):
         raise ValueError(
             f"{name} must be non-negative (probabilities), got minimum {float(x.min()):.3g}"
@@ -117,7 +119,7 @@ def check_normalized(x: torch.Tensor, name: str, num_dims: int, what: str) -> No
     if not values_checked():
         return
     tol = 1e-6 if x.dtype == torch.float64 else 1e-4
-    sums = x.sum(dim=tuple(range(x.ndim - num_dims, x.ndim)))
+    sums = x.detach().sum(dim=tuple(range(x.ndim - num_dims, x.ndim)))
     err = (sums - 1).abs()
     if err.numel() and float(err.max()) > tol:
         raise ValueError(
@@ -185,3 +187,9 @@ def check_action(
             f"got dtype {action.dtype}"
         )
     return action
+
+
+def check_log_probabilities(x: torch.Tensor, name: str) -> None:
+    """Raise if ``x`` holds NaN or +inf (log probabilities are finite or -inf)."""
+    if values_checked() and bool((torch.isnan(x.detach()) | (x.detach() == torch.inf)).any()):
+        raise ValueError(f"{name} must be log probabilities (finite or -inf), got NaN or +inf")

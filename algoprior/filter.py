@@ -55,8 +55,8 @@ def _check_pair(belief: torch.Tensor, bname: str, lik: torch.Tensor, lname: str,
     for x, name in ((belief, bname), (lik, lname)):
         if not log:
             V.check_nonnegative(x, name)
-        elif V.values_checked() and bool((torch.isnan(x) | (x == torch.inf)).any()):
-            raise ValueError(f"{name} must be a log probability (finite or -inf), got NaN or +inf")
+        else:
+            V.check_log_probabilities(x, name)
 
 
 def _raise_zero_mass(zero: torch.Tensor, fn: str) -> None:
@@ -269,8 +269,7 @@ def _check_sequence(
         V.check_same_dtype(actions, "actions", initial, iname)
         V.check_nonnegative(actions, "actions") if log else V.check_finite(actions, "actions")
     if log:
-        if V.values_checked() and bool((torch.isnan(likelihoods) | (likelihoods == torch.inf)).any()):
-            raise ValueError(f"{lname} must be log probabilities (finite or -inf), got NaN or +inf")
+        V.check_log_probabilities(likelihoods, lname)
     else:
         V.check_nonnegative(likelihoods, lname)
 

@@ -265,8 +265,7 @@ def _check_log_state(x: torch.Tensor, name: str, kernel: torch.Tensor) -> None:
         V.check_shape(x, name, ("B", "L", "M", "N"), (b, l, m, n))
     else:
         V.check_shape(x, name, ("B", "L", "M", "N"), (None, kernel.shape[1], None, None))
-    if V.values_checked() and bool((torch.isnan(x) | (x == torch.inf)).any()):
-        raise ValueError(f"{name} must be a log probability (finite or -inf), got NaN or +inf")
+    V.check_log_probabilities(x, name)
 
 
 def grid_log_predict_all(log_belief: torch.Tensor, kernel: torch.Tensor, *, boundary: str = "zero") -> torch.Tensor:

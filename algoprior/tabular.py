@@ -53,8 +53,8 @@ def check_tabular_state(x: torch.Tensor, name: str, matrix: torch.Tensor, *, kin
         V.check_nonnegative(x, name)
     elif kind == "values":
         V.check_finite(x, name)
-    elif V.values_checked() and bool((torch.isnan(x) | (x == torch.inf)).any()):
-        raise ValueError(f"{name} must be a log probability (finite or -inf), got NaN or +inf")
+    else:
+        V.check_log_probabilities(x, name)
 
 
 def _num_actions(matrix: torch.Tensor) -> int:

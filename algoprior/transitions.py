@@ -259,8 +259,8 @@ class GridTransition(_TransitionModule):
             V.check_nonnegative(x, name)
         elif kind == "values":
             V.check_finite(x, name)
-        elif V.values_checked() and bool((torch.isnan(x) | (x == torch.inf)).any()):
-            raise ValueError(f"{name} must be a log probability (finite or -inf), got NaN or +inf")
+        else:
+            V.check_log_probabilities(x, name)
 
     def _predict_all(self, belief: torch.Tensor) -> torch.Tensor:
         return _grid.predict_all_impl(belief, self.kernel, self.boundary)
@@ -366,8 +366,8 @@ class TabularTransition(_TransitionModule):
             V.check_nonnegative(x, name)
         elif kind == "values":
             V.check_finite(x, name)
-        elif V.values_checked() and bool((torch.isnan(x) | (x == torch.inf)).any()):
-            raise ValueError(f"{name} must be a log probability (finite or -inf), got NaN or +inf")
+        else:
+            V.check_log_probabilities(x, name)
 
     def _predict_all(self, belief: torch.Tensor) -> torch.Tensor:
         return _tab.predict_all_impl(belief, self.matrix)
