@@ -120,6 +120,25 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
     return {"generate": gen, "train": train, "evaluate": evaluate}
 
 
+def _dataset_complete(args: list[str]) -> bool:
+    """True when the generate command ``args`` already finished (same task, split and scale).
+
+    A finished dataset is reused even if the code changed since (the manifest records its
+    code version); an unfinished one is handed back to ``generate``, which resumes it.
+    """
+    opt = lambda flag: args[args.index(flag) + 1]  # noqa: E731
+    path = Path(opt("--out")) / "manifest.json"
+    if not path.is_file():
+        return False
+    try:
+        manifest = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return False
+    want = {"task": opt("--task"), "split": opt("--split"), "envs": int(opt("--envs")),
+            "trajectories": int(opt("--trajectories")), "max_steps": int(opt("--max-steps"))}
+    return bool(manifest.get("complete")) and all(manifest.get(k) == v for k, v in want.items())
+
+
 def _run_train(args: list[str], nproc: int) -> None:
     if nproc == 1:
         from examples.navnet import train
@@ -143,6 +162,9 @@ def run_pipeline(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, n
     seconds: dict[str, float] = {}
     start = time.perf_counter()
     for args in cmds["generate"]:
+        if _dataset_complete(args):
+            print(f"[pipeline] reuse the finished dataset {args[args.index('--out') + 1]}", file=sys.stderr)
+            continue
         print(f"[pipeline] generate {' '.join(args)}", file=sys.stderr)
         rc = generate.main(args)
         if rc not in (0, None):
