@@ -1,0 +1,139 @@
+"""NavNet training and evaluation throughput (not a timed test).
+
+Measures, per network variant (grid, A/B, C):
+
+* training throughput: trajectory-steps per second of forward + backward + Adam step on
+  random batches of ``--batch-size`` trajectories of ``--steps`` steps;
+* peak memory: CUDA peak allocation on a GPU; on the CPU the growth of the process's peak
+  resident set size (``ru_maxrss``) over the measurement;
+* evaluation: closed-loop episodes per second of an untrained network in the simulator on
+  test environments (``--eval-envs``; 0 skips it), camera rendering included.
+
+Usage::
+
+    python benchmarks/train.py --out benchmarks/train.json
+    python benchmarks/train.py --tasks A --batch-size 32 --steps 40 --threads 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import resource
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from examples.navnet.model import NavNet, NavNetPolicy, config_for_task  # noqa: E402
+
+
+def _batch(task: str, b: int, t: int, device: torch.device) -> tuple[torch.Tensor, ...]:
+    g = torch.Generator().manual_seed(0)
+    floor = (torch.rand(b, 19, 19, generator=g) < 0.2).float()
+    floor[:, 0] = floor[:, -1] = floor[:, :, 0] = floor[:, :, -1] = 1.0
+    goal = torch.zeros(b, 19, 19)
+    goal[:, 9, 9] = 1.0
+    if task == "grid":
+        obs = (torch.rand(b, t, 9, generator=g) < 0.5).float()
+    else:
+        obs = torch.randint(0, 256, (b, t, 60, 80, 3), generator=g, dtype=torch.uint8)
+    actions = torch.randint(0, 4, (b, t), generator=g)
+    mask = torch.ones(b, t, dtype=torch.bool)
+    return tuple(x.to(device) for x in (floor, goal, obs, actions, mask))
+
+
+def _peak_rss_mb() -> float:
+    scale = 1024.0 if sys.platform != "darwin" else 1024.0 * 1024.0
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / scale
+
+
+def bench_train(task: str, args: argparse.Namespace, device: torch.device) -> dict:
+    torch.manual_seed(0)
+    config = config_for_task(task, planning_steps=args.planning_steps, backward=args.backward)
+    model = NavNet(config).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    floor, goal, obs, actions, mask = _batch(task, args.batch_size, args.steps, device)
+
+    def step() -> None:
+        logits = model(floor, goal, obs, actions, mask)
+        loss = torch.nn.functional.cross_entropy(logits[mask], actions[mask])
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+
+    for _ in range(args.warmup):
+        step()
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+        torch.cuda.reset_peak_memory_stats()
+    rss_before = _peak_rss_mb()
+    start = time.perf_counter()
+    for _ in range(args.repeats):
+        step()
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+    seconds = (time.perf_counter() - start) / args.repeats
+    steps = int(mask.sum())
+    out = {
+        "task": task, "batch_size": args.batch_size, "steps_per_trajectory": args.steps,
+        "planning_steps": args.planning_steps, "backward": args.backward,
+        "parameters": sum(p.numel() for p in model.parameters()),
+        "seconds_per_batch": seconds, "train_steps_per_second": steps / seconds,
+    }
+    if device.type == "cuda":
+        out["peak_memory_mb"] = torch.cuda.max_memory_allocated() / 2**20
+    else:
+        out["peak_rss_mb"] = _peak_rss_mb()
+        out["peak_rss_growth_mb"] = _peak_rss_mb() - rss_before
+    return out
+
+
+def bench_eval(task: str, args: argparse.Namespace) -> dict:
+    from examples.navnet.evaluate import evaluate, test_seeds
+
+    model = NavNet(config_for_task(task, planning_steps=args.planning_steps))
+    seeds = test_seeds(args.eval_envs)
+    start = time.perf_counter()
+    results = evaluate(lambda: NavNetPolicy(model), task, seeds, render=task != "grid", progress=False)
+    seconds = time.perf_counter() - start
+    steps = sum(r.steps for r in results)
+    return {"task": task, "episodes": len(results), "episodes_per_second": len(results) / seconds,
+            "env_steps_per_second": steps / seconds, "mean_episode_steps": steps / len(results)}
+
+
+def main() -> dict:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--tasks", nargs="+", default=["grid", "A", "C"], choices=["grid", "A", "B", "C"])
+    p.add_argument("--batch-size", type=int, default=16)
+    p.add_argument("--steps", type=int, default=40, help="steps per trajectory")
+    p.add_argument("--planning-steps", type=int, default=60)
+    p.add_argument("--backward", default="unrolled", choices=["unrolled", "checkpoint", "implicit"])
+    p.add_argument("--warmup", type=int, default=1)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--eval-envs", type=int, default=3, help="test environments for the evaluation speed (0 = skip)")
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--out", type=Path, default=None, help="write the JSON here as well")
+    args = p.parse_args()
+    torch.set_num_threads(args.threads)
+    device = torch.device(args.device)
+    report = {
+        "torch": torch.__version__, "python": platform.python_version(), "machine": platform.machine(),
+        "device": str(device), "threads": args.threads,
+        "train": [bench_train(t, args, device) for t in args.tasks],
+        "eval": [bench_eval(t, args) for t in args.tasks if t != "B"] if args.eval_envs > 0 else [],
+    }
+    text = json.dumps(report, indent=1)
+    print(text)
+    if args.out is not None:
+        args.out.write_text(text + "\n")
+    return report
+
+
+if __name__ == "__main__":
+    main()
