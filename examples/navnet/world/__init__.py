@@ -1,5 +1,6 @@
 """The NavNet world: random floor plans, a pybullet scene, the three tasks and gymnasium envs.
 
+``Scene`` (pybullet), ``NavNetEnv`` (gymnasium) and ``topdown_image`` are imported lazily.
 Importing this package registers the gymnasium ids ``NavNet-A-v0``, ``NavNet-B-v0`` and
 ``NavNet-C-v0`` (when gymnasium is installed).
 """
@@ -39,8 +40,22 @@ def _register_envs() -> None:
 
 _register_envs()
 
+_LAZY = {"Scene": "scene", "NavNetEnv": "env", "topdown_image": "draw"}
+
+
+def __getattr__(name: str):
+    # pybullet and the renderer load only when the scene or env is asked for.
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 __all__ = [
     "ENV_IDS",
+    "Scene",
+    "NavNetEnv",
+    "topdown_image",
     "ACTION_NAMES",
     "FORWARD",
     "GRID_SIZE",

@@ -1,0 +1,74 @@
+"""Time the NavNet world on one core: layouts, scene construction, camera frames.
+
+Usage::
+
+    python -m examples.navnet.world.benchmark [--envs 10] [--frames 200] [--renderer tiny|egl] [--supersample 1]
+
+Prints one JSON object. Wall-clock and process (CPU) times are both reported: on a
+shared machine the CPU time per frame is the steadier number.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+from .layout import generate_layout
+from .scene import RENDERERS, Scene
+from .tasks import sample_start
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m examples.navnet.world.benchmark", description=__doc__.split("\n")[0])
+    parser.add_argument("--envs", type=int, default=10, help="layouts / scenes to build (default 10)")
+    parser.add_argument("--frames", type=int, default=200, help="frames rendered per scene (default 200)")
+    parser.add_argument("--renderer", default="tiny", choices=RENDERERS)
+    parser.add_argument("--supersample", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0, help="first layout seed")
+    args = parser.parse_args(argv)
+    if args.envs < 1 or args.frames < 1:
+        parser.error("--envs and --frames must be >= 1")
+
+    seeds = range(args.seed, args.seed + args.envs)
+    w0, c0 = time.perf_counter(), time.process_time()
+    layouts = [generate_layout(s) for s in seeds]
+    layout_wall, layout_cpu = time.perf_counter() - w0, time.process_time() - c0
+
+    build_wall = build_cpu = frame_wall = frame_cpu = 0.0
+    triangles = []
+    for layout in layouts:
+        rng = np.random.default_rng(layout.seed)
+        poses = [sample_start(layout, "A", rng) for _ in range(args.frames)]
+        w0, c0 = time.perf_counter(), time.process_time()
+        scene = Scene(layout, renderer=args.renderer, supersample=args.supersample)
+        build_wall += time.perf_counter() - w0
+        build_cpu += time.process_time() - c0
+        triangles.append(scene.num_triangles)
+        scene.render(poses[0])  # warm-up (first frame sets up buffers)
+        w0, c0 = time.perf_counter(), time.process_time()
+        for pose in poses:
+            scene.render(pose)
+        frame_wall += time.perf_counter() - w0
+        frame_cpu += time.process_time() - c0
+        scene.close()
+    frames = args.frames * args.envs
+    result = {
+        "renderer": args.renderer,
+        "supersample": args.supersample,
+        "envs": args.envs,
+        "frames": frames,
+        "layout_seconds": {"wall": layout_wall / args.envs, "cpu": layout_cpu / args.envs},
+        "scene_build_seconds": {"wall": build_wall / args.envs, "cpu": build_cpu / args.envs},
+        "frames_per_second": {"wall": frames / frame_wall, "cpu": frames / max(frame_cpu, 1e-9)},
+        "mean_triangles": float(np.mean(triangles)),
+    }
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
