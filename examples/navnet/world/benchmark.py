@@ -2,7 +2,8 @@
 
 Usage::
 
-    python -m examples.navnet.world.benchmark [--envs 10] [--frames 200] [--renderer tiny|egl] [--supersample 1]
+    python -m examples.navnet.world.benchmark [--envs 10] [--frames 200] [--renderer tiny|egl]
+        [--supersample 1] [--stats 200]
 
 Prints one JSON object. Wall-clock and process (CPU) times are both reported: on a
 shared machine the CPU time per frame is the steadier number.
@@ -17,9 +18,29 @@ import time
 
 import numpy as np
 
+from .grid import bfs_distances
 from .layout import generate_layout
 from .scene import RENDERERS, Scene
-from .tasks import sample_start
+from .tasks import collision_grid, sample_start
+
+
+def layout_statistics(layouts) -> dict:
+    """Free cells, furniture count, and start-to-goal path length against uniformly random goals."""
+    to_goal, to_uniform = [], []
+    for layout in layouts:
+        occupied = collision_grid(layout, "B")
+        rng = np.random.default_rng(layout.seed)
+        start = sample_start(layout, "B", rng)
+        to_goal.append(bfs_distances(occupied, layout.goal)[start[:2]])
+        free = np.argwhere(~occupied)
+        other = tuple(int(v) for v in free[rng.integers(len(free))])
+        to_uniform.append(bfs_distances(occupied, other)[start[:2]])
+    return {
+        "free_cells": float(np.mean([(~lay.walls).sum() for lay in layouts])),
+        "objects": float(np.mean([len(lay.objects) for lay in layouts])),
+        "start_to_goal_cells": float(np.mean(to_goal)),
+        "start_to_uniform_cell_cells": float(np.mean(to_uniform)),
+    }
 
 
 def main(argv=None) -> int:
@@ -29,6 +50,8 @@ def main(argv=None) -> int:
     parser.add_argument("--renderer", default="tiny", choices=RENDERERS)
     parser.add_argument("--supersample", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0, help="first layout seed")
+    parser.add_argument("--stats", type=int, default=0, metavar="N",
+                        help="also report layout statistics over N layouts (start-goal path lengths)")
     args = parser.parse_args(argv)
     if args.envs < 1 or args.frames < 1:
         parser.error("--envs and --frames must be >= 1")
@@ -66,6 +89,8 @@ def main(argv=None) -> int:
         "frames_per_second": {"wall": frames / frame_wall, "cpu": frames / max(frame_cpu, 1e-9)},
         "mean_triangles": float(np.mean(triangles)),
     }
+    if args.stats > 0:
+        result["layout_statistics"] = layout_statistics([generate_layout(s) for s in range(args.seed, args.seed + args.stats)])
     print(json.dumps(result, indent=2))
     return 0
 
