@@ -1,0 +1,544 @@
+"""GridTransition and the grid_* functions against filterpy and an explicit dense T matrix."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from filterpy import discrete_bayes
+from hypothesis import given
+from hypothesis import strategies as st
+
+import algoprior as ap
+
+from ._reference import batch_grid_matrix, dense_expectation, dense_predict_all, random_simplex
+from ._strategies import grid_problems, make_grid_problem, seeds
+
+
+def _transition(p, dtype=torch.float64):
+    return ap.GridTransition.from_kernel(p.t("kernel", dtype), boundary=p.boundary)
+
+
+def _flat(x: torch.Tensor, lead: int) -> np.ndarray:
+    return x.detach().to(torch.float64).reshape(*x.shape[:lead], -1).numpy()
+
+
+def _problem(seed=0, *, spatial=False, boundary="zero", k=3, grid=(4, 5), B=2, A=3, L=2):
+    return make_grid_problem(
+        seed,
+        batch=B,
+        num_actions=A,
+        num_orientations=L,
+        grid=grid,
+        kernel_size=k,
+        boundary=boundary,
+        spatial=spatial,
+    )
+
+
+# ----------------------------------------------------------------------------- smoke / shapes
+
+
+class TestSmoke:
+    def test_learned_module_kernel_is_a_distribution(self):
+        module = ap.GridTransition(num_actions=3, num_orientations=2, kernel_size=3)
+        kernel = module.kernel
+        assert kernel.shape == (3, 2, 2, 3, 3)
+        assert (kernel >= 0).all()
+        torch.testing.assert_close(kernel.sum(dim=(-3, -2, -1)), torch.ones(3, 2, dtype=kernel.dtype))
+        assert module.num_actions == 3
+
+    def test_learned_module_kernel_is_softmax_of_its_logits(self):
+        module = ap.GridTransition(num_actions=2, num_orientations=3, kernel_size=3)
+        params = [p for p in module.parameters() if p.requires_grad]
+        assert len(params) == 1 and params[0].shape == (2, 3, 3, 3, 3)
+        with torch.no_grad():
+            params[0].normal_()
+        logits = params[0].detach()
+        expected = torch.softmax(logits.reshape(2, 3, -1), dim=-1).reshape(logits.shape)
+        torch.testing.assert_close(module.kernel, expected)
+
+    def test_from_kernel_is_fixed(self):
+        p = _problem()
+        module = _transition(p)
+        assert not any(q.requires_grad for q in module.parameters())
+        torch.testing.assert_close(module.kernel, p.t("kernel"))
+        # registered as a buffer: moves with .to() and appears in the state dict
+        assert any(v.shape == p.kernel.shape for v in module.state_dict().values())
+
+    @pytest.mark.parametrize("spatial", [False, True], ids=["shared", "spatial"])
+    def test_cardinality(self, spatial, dtype):
+        p = _problem(spatial=spatial)
+        module = _transition(p, dtype)
+        B, A, (L, M, N) = p.batch, p.num_actions, p.state_shape
+        assert module.predict(p.t("belief", dtype), p.t("action")).shape == (B, L, M, N)
+        assert module.predict(p.t("belief", dtype), p.t("action_weights", dtype)).shape == (B, L, M, N)
+        assert module.predict_all(p.t("belief", dtype)).shape == (B, A, L, M, N)
+        assert module.expectation(p.t("values", dtype)).shape == (B, A, L, M, N)
+        assert module.log_predict(p.t("belief", dtype).log(), p.t("action")).shape == (B, L, M, N)
+        assert module.log_predict_all(p.t("belief", dtype).log()).shape == (B, A, L, M, N)
+        for out in (module.predict_all(p.t("belief", dtype)), module.expectation(p.t("values", dtype))):
+            assert out.dtype == dtype
+
+    def test_state_shape_of_spatial_kernel(self):
+        p = _problem(spatial=True)
+        module = _transition(p)
+        assert tuple(module.state_shape) == p.state_shape
+        assert module.num_actions == p.num_actions
+
+
+# ----------------------------------------------------------------------------- dense reference
+
+
+@given(p=grid_problems(kernel_sizes=(1, 2, 3, 4, 5)))
+def test_predict_matches_dense_matrix(p, assert_close):
+    T = batch_grid_matrix(p.kernel, p.batch, p.grid, p.boundary)
+    b = p.belief.reshape(p.batch, -1)
+    expected_all = dense_predict_all(b, T)
+    module = _transition(p)
+
+    assert_close(_flat(module.predict_all(p.t("belief")), 2), expected_all)
+    expected_hard = expected_all[np.arange(p.batch), p.action]
+    assert_close(_flat(module.predict(p.t("belief"), p.t("action")), 1), expected_hard)
+    expected_soft = np.einsum("ba,bas->bs", p.action_weights, expected_all)
+    assert_close(_flat(module.predict(p.t("belief"), p.t("action_weights")), 1), expected_soft)
+
+
+@given(p=grid_problems(kernel_sizes=(1, 2, 3, 4, 5)))
+def test_expectation_matches_dense_matrix(p, assert_close):
+    T = batch_grid_matrix(p.kernel, p.batch, p.grid, p.boundary)
+    expected = dense_expectation(p.values.reshape(p.batch, -1), T)
+    assert_close(_flat(_transition(p).expectation(p.t("values")), 2), expected)
+
+
+@given(p=grid_problems(sparsity=0.5, kernel_sizes=(1, 2, 3, 4, 5)))
+def test_log_predict_matches_log_of_dense_predict(p, assert_close):
+    """Exact zeros (sparse kernels and beliefs, off-grid cells under "zero") stay impossible, never NaN."""
+    T = batch_grid_matrix(p.kernel, p.batch, p.grid, p.boundary)
+    expected_all = dense_predict_all(p.belief.reshape(p.batch, -1), T)
+    module = _transition(p)
+    log_b = p.t("belief").log()
+    with np.errstate(divide="ignore"):
+        log_expected = np.log(expected_all)
+    # zeros in the reference can come out as tiny round-off values; compare where clearly positive
+    got_all = _flat(module.log_predict_all(log_b), 2)
+    assert not np.isnan(got_all).any()
+    clear = expected_all > 1e-12
+    assert_close(torch.as_tensor(got_all[clear]), log_expected[clear])
+    assert (got_all[expected_all == 0] < -20).all()  # exact zeros stay (numerically) impossible
+    got_hard = _flat(module.log_predict(log_b, p.t("action")), 1)
+    assert_close(torch.as_tensor(got_hard), got_all[np.arange(p.batch), p.action])
+
+
+@given(p=grid_problems(kernel_sizes=(3, 4, 5), max_side=3, small_grids=True))
+def test_kernels_wider_than_the_grid(p, assert_close):
+    """k > M or k > N: on a torus several offsets land on one cell; with "zero" most mass leaves."""
+    T = batch_grid_matrix(p.kernel, p.batch, p.grid, p.boundary)
+    module = _transition(p)
+    assert_close(_flat(module.predict_all(p.t("belief")), 2), dense_predict_all(p.belief.reshape(p.batch, -1), T))
+    assert_close(_flat(module.expectation(p.t("values")), 2), dense_expectation(p.values.reshape(p.batch, -1), T))
+    with np.errstate(divide="ignore"):
+        expected_log = np.log(dense_predict_all(p.belief.reshape(p.batch, -1), T))
+    got_log = _flat(module.log_predict_all(p.t("belief").log()), 2)
+    finite = np.isfinite(expected_log)
+    assert_close(torch.as_tensor(got_log[finite]), expected_log[finite])
+
+
+def test_grid_and_tabular_agree_through_the_dense_matrix(assert_close):
+    """The same model written as kernels and as a dense matrix gives the same predictions.
+
+    With the zero boundary the lost mass goes to an extra absorbing state with value 0,
+    so the tabular rows still sum to 1.
+    """
+    for boundary in ("zero", "wrap"):
+        p = _problem(3, boundary=boundary, grid=(3, 4))
+        T = batch_grid_matrix(p.kernel, p.batch, p.grid, p.boundary)[0]
+        A, S = T.shape[:2]
+        T_abs = np.zeros((A, S + 1, S + 1))
+        T_abs[:, :S, :S] = T
+        T_abs[:, :S, S] = np.clip(1 - T.sum(-1), 0, None)
+        T_abs[:, S, S] = 1
+        tab = ap.TabularTransition.from_matrix(torch.as_tensor(T_abs))
+        grid = _transition(p)
+        pad = torch.zeros(p.batch, 1, dtype=torch.float64)
+        b = p.t("belief")
+        assert_close(
+            grid.predict_all(b).reshape(p.batch, A, -1),
+            tab.predict_all(torch.cat([b.reshape(p.batch, -1), pad], 1))[:, :, :S],
+        )
+        V = p.t("values")
+        assert_close(
+            grid.expectation(V).reshape(p.batch, A, -1),
+            tab.expectation(torch.cat([V.reshape(p.batch, -1), pad], 1))[:, :, :S],
+        )
+
+
+def test_kernel_convention_worked_example():
+    """kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c)): a move down-right and a turn."""
+    kernel = torch.zeros(1, 2, 2, 3, 3, dtype=torch.float64)
+    kernel[0, 0, 1, 2, 2] = 1.0  # from orientation 0: to orientation 1, one row down, one column right
+    kernel[0, 1, 1, 1, 1] = 1.0  # orientation 1 stays put
+    belief = torch.zeros(1, 2, 4, 4, dtype=torch.float64)
+    belief[0, 0, 1, 1] = 1.0
+    out = ap.grid_predict(belief, kernel, torch.tensor([0]), boundary="zero")
+    expected = torch.zeros_like(belief)
+    expected[0, 1, 2, 2] = 1.0
+    torch.testing.assert_close(out, expected)
+    # pull-back reads the value of the cell the move lands on
+    values = torch.arange(32, dtype=torch.float64).reshape(1, 2, 4, 4)
+    q = ap.grid_expectation(values, kernel, boundary="zero")
+    assert q[0, 0, 0, 1, 1] == values[0, 1, 2, 2]
+    # off the grid: lost under "zero", wrapped under "wrap"
+    belief = torch.zeros(1, 2, 4, 4, dtype=torch.float64)
+    belief[0, 0, 3, 3] = 1.0
+    assert ap.grid_predict(belief, kernel, torch.tensor([0]), boundary="zero").sum() == 0
+    wrapped = ap.grid_predict(belief, kernel, torch.tensor([0]), boundary="wrap")
+    assert wrapped[0, 1, 0, 0] == 1.0
+    assert q.shape == (1, 1, 2, 4, 4) and ap.grid_expectation(values, kernel, boundary="zero")[0, 0, 0, 3, 3] == 0
+
+
+# ----------------------------------------------------------------------------- filterpy reference
+
+
+def _filterpy_kernel_1d(offset: int, kernel_1d: np.ndarray, axis: str) -> np.ndarray:
+    """A (1, 1, 1, k, k) grid kernel that moves by ``offset + i - len//2`` with prob kernel_1d[i]."""
+    c1 = len(kernel_1d) // 2
+    k = 2 * (abs(offset) + c1) + 1
+    c = k // 2
+    grid_kernel = np.zeros((1, 1, 1, k, k))
+    for i, w in enumerate(kernel_1d):
+        move = offset + i - c1
+        if axis == "row":  # M = 1: the belief lies along n
+            grid_kernel[0, 0, 0, c, c + move] += w
+        else:  # N = 1: along m
+            grid_kernel[0, 0, 0, c + move, c] += w
+    return grid_kernel
+
+
+def _as_grid(pdf: np.ndarray, axis: str) -> torch.Tensor:
+    shape = (1, 1, 1, len(pdf)) if axis == "row" else (1, 1, len(pdf), 1)
+    return torch.as_tensor(pdf.copy()).reshape(shape)
+
+
+@pytest.mark.parametrize("axis", ["row", "col"])
+@given(
+    seed=seeds,
+    offset=st.integers(-3, 3),
+    kernel_len=st.sampled_from([1, 3, 5]),
+    extra=st.integers(0, 5),
+)
+def test_predict_matches_filterpy_wrap(axis, seed, offset, kernel_len, extra, assert_close):
+    """filterpy's predict(mode='wrap') is a true convolution of np.roll(pdf, offset) with the kernel."""
+    rng = np.random.default_rng(seed)
+    n = 2 * (abs(offset) + kernel_len // 2) + 1 + extra
+    pdf = random_simplex(rng, (n,), axes=1)
+    kernel_1d = random_simplex(rng, (kernel_len,), axes=1)
+    expected = discrete_bayes.predict(pdf.copy(), offset, kernel_1d.copy(), mode="wrap")
+
+    grid_kernel = torch.as_tensor(_filterpy_kernel_1d(offset, kernel_1d, axis))
+    out = ap.grid_predict(_as_grid(pdf, axis), grid_kernel, torch.tensor([0]), boundary="wrap")
+    assert_close(out.reshape(-1), expected)
+
+
+@given(seed=seeds, offset=st.integers(-4, 4), n=st.integers(1, 4))
+def test_predict_matches_filterpy_on_a_small_torus(seed, offset, n, assert_close):
+    """Kernels wider than the grid: on a torus several offsets land on the same cell."""
+    rng = np.random.default_rng(seed)
+    pdf = random_simplex(rng, (n,), axes=1)
+    kernel_1d = random_simplex(rng, (3,), axes=1)
+    expected = discrete_bayes.predict(pdf.copy(), offset, kernel_1d.copy(), mode="wrap")
+    grid_kernel = torch.as_tensor(_filterpy_kernel_1d(offset, kernel_1d, "row"))
+    out = ap.grid_predict(_as_grid(pdf, "row"), grid_kernel, torch.tensor([0]), boundary="wrap")
+    assert_close(out.reshape(-1), expected)
+
+
+def test_predict_filterpy_docstring_example_baked():
+    # Reference produced by:
+    #   from filterpy.discrete_bayes import predict
+    #   predict(np.array([.05, .05, .05, .05, .55, .05, .05, .05, .05, .05]), offset=2, kernel=[.1, .8, .1])
+    expected = torch.tensor([0.05, 0.05, 0.05, 0.05, 0.05, 0.1, 0.45, 0.1, 0.05, 0.05], dtype=torch.float64)
+    pdf = np.array([0.05, 0.05, 0.05, 0.05, 0.55, 0.05, 0.05, 0.05, 0.05, 0.05])
+    kernel = torch.as_tensor(_filterpy_kernel_1d(2, np.array([0.1, 0.8, 0.1]), "row"))
+    out = ap.grid_predict(_as_grid(pdf, "row"), kernel, torch.tensor([0]), boundary="wrap")
+    torch.testing.assert_close(out.reshape(-1), expected)
+
+
+# ----------------------------------------------------------------------------- properties
+
+
+@given(p=grid_problems(boundary="wrap"))
+def test_wrap_predict_conserves_mass(p, assert_close):
+    out = _transition(p).predict_all(p.t("belief"))
+    assert (out >= 0).all()
+    assert_close(out.sum(dim=(-3, -2, -1)), torch.ones(p.batch, p.num_actions, dtype=torch.float64))
+
+
+@given(p=grid_problems(boundary="zero"))
+def test_zero_boundary_never_creates_mass(p):
+    out = _transition(p).predict_all(p.t("belief"))
+    assert (out >= 0).all()
+    assert (out.sum(dim=(-3, -2, -1)) <= 1 + 1e-12).all()
+
+
+@given(p=grid_problems())
+def test_predict_and_expectation_are_adjoint(p, assert_close):
+    module = _transition(p)
+    b, V = p.t("belief"), p.t("values")
+    lhs = (module.predict_all(b) * V.unsqueeze(1)).sum(dim=(-3, -2, -1))
+    rhs = (b.unsqueeze(1) * module.expectation(V)).sum(dim=(-3, -2, -1))
+    assert_close(lhs, rhs)
+
+
+@given(p=grid_problems())
+def test_expectation_of_constant_values(p, assert_close):
+    """Rows of T are distributions: T 1 = 1 on a torus; <= 1 with the zero boundary."""
+    module = _transition(p)
+    q = module.expectation(torch.ones(p.batch, *p.state_shape, dtype=torch.float64))
+    if p.boundary == "wrap":
+        assert_close(q, torch.ones_like(q))
+    else:
+        assert ((q >= -1e-12) & (q <= 1 + 1e-12)).all()
+
+
+@given(p=grid_problems())
+def test_one_hot_action_weights_equal_int_actions(p, assert_close):
+    module = _transition(p)
+    one_hot = torch.nn.functional.one_hot(p.t("action"), p.num_actions).to(torch.float64)
+    assert_close(module.predict(p.t("belief"), one_hot), module.predict(p.t("belief"), p.t("action")))
+
+
+# ----------------------------------------------------------------------------- module == functional, dtypes
+
+
+@pytest.mark.parametrize("spatial", [False, True], ids=["shared", "spatial"])
+@pytest.mark.parametrize("boundary", ["zero", "wrap"])
+def test_module_equals_functional(spatial, boundary, dtype, assert_close):
+    p = _problem(1, spatial=spatial, boundary=boundary)
+    kernel, b, V = p.t("kernel", dtype), p.t("belief", dtype), p.t("values", dtype)
+    module = ap.GridTransition.from_kernel(kernel, boundary=boundary)
+    assert_close(module.predict(b, p.t("action")), ap.grid_predict(b, kernel, p.t("action"), boundary=boundary))
+    assert_close(module.predict_all(b), ap.grid_predict_all(b, kernel, boundary=boundary))
+    assert_close(module.expectation(V), ap.grid_expectation(V, kernel, boundary=boundary))
+
+
+def test_learned_module_equals_functional_with_its_kernel(assert_close):
+    module = ap.GridTransition(num_actions=2, num_orientations=2, kernel_size=3, boundary="wrap").double()
+    with torch.no_grad():
+        for q in module.parameters():
+            q.normal_()
+    p = _problem(2, A=2, L=2, boundary="wrap")
+    b = p.t("belief")
+    assert_close(module.predict_all(b), ap.grid_predict_all(b, module.kernel, boundary="wrap"))
+    # gradients reach the logits
+    module.predict(b, p.t("action")).square().sum().backward()
+    assert all(q.grad is not None and torch.isfinite(q.grad).all() for q in module.parameters())
+
+
+@pytest.mark.parametrize("spatial", [False, True], ids=["shared", "spatial"])
+def test_float32_matches_float64(spatial):
+    p = _problem(4, spatial=spatial, boundary="zero")
+    m32, m64 = _transition(p, torch.float32), _transition(p, torch.float64)
+    out32 = m32.predict_all(p.t("belief", torch.float32))
+    assert out32.dtype == torch.float32
+    torch.testing.assert_close(out32.double(), m64.predict_all(p.t("belief")), rtol=1e-5, atol=1e-6)
+    e32 = m32.expectation(p.t("values", torch.float32))
+    torch.testing.assert_close(e32.double(), m64.expectation(p.t("values")), rtol=1e-5, atol=1e-5)
+
+
+# ----------------------------------------------------------------------------- gradcheck
+
+
+def _kernel_from_logits(logits):
+    return torch.softmax(logits.flatten(-3), dim=-1).reshape(logits.shape)
+
+
+@pytest.mark.parametrize("spatial", [False, True], ids=["shared", "spatial"])
+@pytest.mark.parametrize("boundary", ["zero", "wrap"])
+def test_gradcheck_predict(spatial, boundary):
+    p = _problem(5, spatial=spatial, boundary=boundary, grid=(3, 4), B=2, A=2, L=2)
+    logits = torch.randn(p.kernel.shape, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    logits.requires_grad_()
+    belief = p.t("belief").requires_grad_()
+    weights = p.t("action_weights").requires_grad_()
+    action = p.t("action")
+
+    def hard(b, lg):
+        return ap.grid_predict(b, _kernel_from_logits(lg), action, boundary=boundary)
+
+    def soft(b, lg, w):
+        return ap.grid_predict(b, _kernel_from_logits(lg), w, boundary=boundary)
+
+    assert torch.autograd.gradcheck(hard, (belief, logits))
+    assert torch.autograd.gradcheck(soft, (belief, logits, weights))
+
+
+@pytest.mark.parametrize("spatial", [False, True], ids=["shared", "spatial"])
+@pytest.mark.parametrize("boundary", ["zero", "wrap"])
+def test_gradcheck_expectation(spatial, boundary):
+    p = _problem(6, spatial=spatial, boundary=boundary, grid=(3, 4), B=2, A=2, L=2)
+    logits = torch.randn(p.kernel.shape, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    logits.requires_grad_()
+    values = p.t("values").requires_grad_()
+
+    def f(v, lg):
+        return ap.grid_expectation(v, _kernel_from_logits(lg), boundary=boundary)
+
+    assert torch.autograd.gradcheck(f, (values, logits))
+
+
+@pytest.mark.parametrize("boundary", ["zero", "wrap"])
+def test_gradcheck_log_predict(boundary):
+    p = _problem(7, boundary=boundary, grid=(3, 3), B=2, A=2, L=2)
+    log_b = p.t("belief").log().requires_grad_()
+
+    def f(lb):
+        module = ap.GridTransition.from_kernel(p.t("kernel"), boundary=boundary)
+        return module.log_predict_all(lb)
+
+    assert torch.autograd.gradcheck(f, (log_b,))
+
+
+class _PredictAll(torch.nn.Module):
+    """Calls ``inner.predict_all`` from ``forward`` so ``functional_call`` can swap its logits."""
+
+    def __init__(self, inner):
+        super().__init__()
+        self.inner = inner
+
+    def forward(self, belief):
+        return self.inner.predict_all(belief)
+
+
+def test_gradcheck_learned_module():
+    module = ap.GridTransition(num_actions=2, num_orientations=2, kernel_size=3).double()
+    wrapper = _PredictAll(module)
+    (name,) = [n for n, _ in wrapper.named_parameters()]
+    logits = torch.randn(2, 2, 2, 3, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
+    belief = _problem(8, A=2, L=2, grid=(3, 3)).t("belief")
+
+    def f(lg):
+        return torch.func.functional_call(wrapper, {name: lg}, (belief,))
+
+    assert torch.autograd.gradcheck(f, (logits.requires_grad_(),))
+
+
+# ----------------------------------------------------------------------------- bad input
+
+
+class TestBadInput:
+    def setup_method(self):
+        self.p = _problem(9)
+        self.kernel = self.p.t("kernel")
+        self.belief = self.p.t("belief")
+        self.action = self.p.t("action")
+
+    def test_belief_wrong_rank(self):
+        with pytest.raises(ValueError, match="belief"):
+            ap.grid_predict(self.belief[0], self.kernel, self.action)
+
+    def test_belief_orientations_mismatch(self):
+        belief = torch.ones(2, 3, 4, 5, dtype=torch.float64) / 60
+        with pytest.raises(ValueError, match="belief|kernel"):
+            ap.grid_predict(belief, self.kernel, self.action)
+
+    def test_kernel_wrong_rank(self):
+        with pytest.raises(ValueError, match="kernel"):
+            ap.grid_predict(self.belief, self.kernel[0], self.action)
+
+    def test_kernel_not_square(self):
+        bad = torch.ones(3, 2, 2, 3, 2, dtype=torch.float64) / 12
+        with pytest.raises(ValueError, match="kernel"):
+            ap.grid_predict(self.belief, bad, self.action)
+        with pytest.raises(ValueError, match="kernel"):
+            ap.GridTransition.from_kernel(bad)
+
+    def test_kernel_l_dims_mismatch(self):
+        bad = torch.ones(3, 2, 1, 3, 3, dtype=torch.float64) / 9
+        with pytest.raises(ValueError, match="kernel"):
+            ap.GridTransition.from_kernel(bad)
+
+    def test_kernel_not_normalised(self):
+        with pytest.raises(ValueError, match="kernel"):
+            ap.GridTransition.from_kernel(self.kernel * 2)
+        with pytest.raises(ValueError, match="kernel"):
+            ap.grid_predict(self.belief, self.kernel * 0.5, self.action)
+
+    def test_kernel_negative(self):
+        bad = self.kernel.clone()
+        bad[0, 0, 0, 0, 0] += 0.5
+        bad[0, 0, 0, 0, 1] -= 0.5  # still sums to 1
+        assert (bad < 0).any()
+        with pytest.raises(ValueError, match="kernel"):
+            ap.GridTransition.from_kernel(bad)
+
+    def test_kernel_non_finite(self):
+        bad = self.kernel.clone()
+        bad[0, 0, 0, 0, 0] = float("nan")
+        with pytest.raises(ValueError, match="kernel"):
+            ap.GridTransition.from_kernel(bad)
+
+    def test_belief_negative_or_nan(self):
+        bad = self.belief.clone()
+        bad[0, 0, 0, 0] = -0.1
+        with pytest.raises(ValueError, match="belief"):
+            ap.grid_predict(bad, self.kernel, self.action)
+        bad[0, 0, 0, 0] = float("nan")
+        with pytest.raises(ValueError, match="belief"):
+            ap.grid_predict(bad, self.kernel, self.action)
+        bad[0, 0, 0, 0] = float("inf")
+        with pytest.raises(ValueError, match="belief"):
+            ap.grid_predict(bad, self.kernel, self.action)
+
+    def test_spatial_kernel_grid_mismatch(self):
+        p = _problem(10, spatial=True)
+        kernel = p.t("kernel")
+        belief = torch.ones(p.batch, p.num_orientations, 4, 4, dtype=torch.float64) / 32  # kernel is 4 x 5
+        with pytest.raises(ValueError, match="belief|kernel"):
+            ap.grid_predict(belief, kernel, p.t("action"))
+        values = torch.zeros(p.batch, p.num_orientations, 5, 5, dtype=torch.float64)
+        with pytest.raises(ValueError, match="values|kernel"):
+            ap.grid_expectation(values, kernel)
+
+    def test_spatial_kernel_batch_mismatch(self):
+        p = _problem(11, spatial=True, B=2)
+        with pytest.raises(ValueError, match="belief|kernel|batch"):
+            ap.grid_predict(p.t("belief")[:1], p.t("kernel"), p.t("action")[:1])
+
+    def test_action_wrong_shape(self):
+        with pytest.raises(ValueError, match="action"):
+            ap.grid_predict(self.belief, self.kernel, self.action[:1])
+        with pytest.raises(ValueError, match="action"):
+            ap.grid_predict(self.belief, self.kernel, self.action[:, None])
+
+    def test_float_action_wrong_shape(self):
+        B, A = self.p.batch, self.p.num_actions
+        with pytest.raises(ValueError, match="action"):
+            ap.grid_predict(self.belief, self.kernel, torch.full((B, A + 1), 1.0 / (A + 1), dtype=torch.float64))
+        with pytest.raises(ValueError, match="action"):
+            ap.grid_predict(self.belief, self.kernel, torch.zeros(B, dtype=torch.float64))
+        with pytest.raises(ValueError, match="action"):
+            ap.grid_predict(self.belief, self.kernel, torch.full((1, A), 1.0 / A, dtype=torch.float64))
+
+    def test_int_action_out_of_range(self):
+        with pytest.raises(ValueError, match="action"):
+            ap.grid_predict(self.belief, self.kernel, torch.full((self.p.batch,), self.p.num_actions))
+        with pytest.raises(ValueError, match="action"):
+            ap.grid_predict(self.belief, self.kernel, torch.full((self.p.batch,), -1))
+
+    def test_unknown_boundary(self):
+        with pytest.raises(ValueError, match="boundary"):
+            ap.GridTransition.from_kernel(self.kernel, boundary="reflect")
+        with pytest.raises(ValueError, match="boundary"):
+            ap.grid_predict(self.belief, self.kernel, self.action, boundary="reflect")
+
+    def test_values_wrong_rank(self):
+        with pytest.raises(ValueError, match="values"):
+            ap.grid_expectation(self.p.t("values")[0], self.kernel)
+
+    def test_learned_module_bad_sizes(self):
+        with pytest.raises(ValueError, match="num_actions"):
+            ap.GridTransition(num_actions=0, num_orientations=2)
+        with pytest.raises(ValueError, match="num_orientations"):
+            ap.GridTransition(num_actions=2, num_orientations=0)
+        with pytest.raises(ValueError, match="kernel_size"):
+            ap.GridTransition(num_actions=2, num_orientations=2, kernel_size=0)
