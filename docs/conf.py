@@ -65,6 +65,16 @@ napoleon_use_rtype = False
 napoleon_use_ivar = True
 napoleon_preprocess_types = True
 
+# autosummary's one-line summaries stop at the first ". "; "(paper eq. 1)" is no sentence end.
+import sphinx.ext.autosummary as _autosummary  # noqa: E402
+
+_autosummary.WELL_KNOWN_ABBREVIATIONS = tuple(_autosummary.WELL_KNOWN_ABBREVIATIONS) + (
+    " eq.",
+    "(eq.",
+    " eqs.",
+    "(eqs.",
+)
+
 # -- api_coverage (docs/_ext/api_coverage.py) -----------------------------------
 api_coverage_modules = ["algoprior"]
 api_coverage_fail = True
