@@ -206,17 +206,22 @@ def _write_obj(path: str, vertices: list, normals: list, uvs: list, indices: lis
         f.write("\n".join(lines) + "\n")
 
 
-def egl_available() -> bool:
-    """Whether pybullet's EGL renderer plugin can be loaded here (needs a GPU / EGL driver)."""
-    try:
-        import pkgutil
+def _egl_plugin_path() -> Optional[str]:
+    import importlib.util
 
-        loader = pkgutil.get_loader("eglRenderer")
-        if loader is None:
+    spec = importlib.util.find_spec("eglRenderer")
+    return None if spec is None else spec.origin
+
+
+def egl_available() -> bool:
+    """Whether pybullet's EGL renderer plugin can be loaded here (needs an EGL driver; a GPU for speed)."""
+    try:
+        path = _egl_plugin_path()
+        if path is None:
             return False
         cid = pybullet.connect(pybullet.DIRECT)
         try:
-            return pybullet.loadPlugin(loader.get_filename(), "_eglRendererPlugin", physicsClientId=cid) >= 0
+            return pybullet.loadPlugin(path, "_eglRendererPlugin", physicsClientId=cid) >= 0
         finally:
             pybullet.disconnect(physicsClientId=cid)
     except Exception:  # noqa: BLE001 - any failure means "not available"
@@ -234,8 +239,10 @@ class Scene:
         image_shape: ``(H, W, 3)`` of rendered images.
         supersample: render at ``supersample`` times the resolution and average down
             (anti-aliasing at ``supersample**2`` times the cost).
-        renderer: ``"tiny"`` (pybullet's CPU TinyRenderer, everywhere) or ``"egl"``
-            (hardware OpenGL through the EGL plugin, needs a GPU driver).
+        renderer: ``"tiny"`` (pybullet's CPU TinyRenderer, everywhere; the default) or
+            ``"egl"`` (OpenGL through pybullet's EGL plugin; fast only with a GPU driver).
+            EGL images are close to, not pixel-equal with, TinyRenderer images (texture
+            filtering, rasterisation), so keep one renderer per dataset.
 
     Use as a context manager (or call ``close()``) to free the pybullet client.
 
@@ -292,12 +299,10 @@ class Scene:
 
     # ------------------------------------------------------------ building
     def _load_egl(self) -> None:
-        import pkgutil
-
-        loader = pkgutil.get_loader("eglRenderer")
+        path = _egl_plugin_path()
         plugin = -1
-        if loader is not None:
-            plugin = pybullet.loadPlugin(loader.get_filename(), "_eglRendererPlugin", physicsClientId=self._client)
+        if path is not None:
+            plugin = pybullet.loadPlugin(path, "_eglRendererPlugin", physicsClientId=self._client)
         if plugin < 0:
             raise RuntimeError("renderer='egl' needs pybullet's eglRenderer plugin and an EGL driver (GPU); use 'tiny'")
         self._renderer_flag = pybullet.ER_BULLET_HARDWARE_OPENGL
