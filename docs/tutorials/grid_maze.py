@@ -114,6 +114,16 @@ on_a_shortest_path = dist_from_start + dist == dist[START]
 assert np.all(grad[~on_a_shortest_path] == 0)
 np.testing.assert_allclose(grad.sum(), (1 - GAMMA**K) / (1 - GAMMA), rtol=1e-12)
 
+# --- The three backward modes give the same gradient here -------------------------------------
+# "checkpoint" recomputes the iterations in the backward pass; "implicit" solves the adjoint
+# fixed point with the greedy actions frozen. All agree once the greedy policy is stable.
+for mode in ("checkpoint", "implicit"):
+    reward_m = reward.detach().clone().requires_grad_(True)
+    _, values_m = algoprior.value_iteration(reward_m, transition, gamma=GAMMA, num_iterations=K, backward=mode)
+    values_m[0, 0, START[0], START[1]].backward()
+    torch.testing.assert_close(values_m, values, rtol=0, atol=1e-12)
+    torch.testing.assert_close(reward_m.grad, reward.grad, rtol=0, atol=1e-10)
+
 # --- Show it ---------------------------------------------------------------------------------
 arrows = {"east": ">", "north": "^", "west": "<", "south": "v", "stay": "o"}
 names = list(MOVES)
