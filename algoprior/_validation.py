@@ -9,6 +9,7 @@ while compiling; shape and dtype checks always run.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -20,6 +21,7 @@ __all__ = [
     "check_finite",
     "check_floating",
     "check_gamma",
+    "check_index_range",
     "check_log_probabilities",
     "check_nonnegative",
     "check_normalized",
@@ -93,22 +95,31 @@ def check_shape(
         raise ValueError(f"{name} must have shape {detail}, got {_fmt(actual)}")
 
 
+def _range(x: torch.Tensor) -> tuple[float, float]:
+    # One fused min/max pass (NaN propagates into both) is several times cheaper than
+    # isfinite(x).all() and costs a single host synchronisation.
+    lo, hi = torch.aminmax(x.detach())
+    return float(lo), float(hi)
+
+
 def check_finite(x: torch.Tensor, name: str) -> None:
     """Raise if ``x`` holds NaN or infinite entries."""
-    if values_checked() and not bool(torch.isfinite(x.detach()).all()):
+    if not values_checked() or x.numel() == 0:
+        return
+    lo, hi = _range(x)
+    if not (math.isfinite(lo) and math.isfinite(hi)):
         raise ValueError(f"{name} must be finite, got NaN or infinite entries")
 
 
 def check_nonnegative(x: torch.Tensor, name: str) -> None:
     """Raise unless every entry of ``x`` is finite and >= 0 (a probability or mass)."""
-    if not values_checked():
+    if not values_checked() or x.numel() == 0:
         return
-    check_finite(x, name)
-    x = x.detach()
-    if bool((x < 0).any()):
-        raise ValueError(
-            f"{name} must be non-negative (probabilities), got minimum {float(x.min()):.3g}"
-        )
+    lo, hi = _range(x)
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise ValueError(f"{name} must be finite (probabilities), got NaN or infinite entries")
+    if lo < 0:
+        raise ValueError(f"{name} must be non-negative (probabilities), got minimum {lo:.3g}")
 
 
 def check_normalized(x: torch.Tensor, name: str, num_dims: int, what: str) -> None:
@@ -170,13 +181,7 @@ def check_action(
     action = check_tensor(action, name)
     if action.dtype == torch.int64:
         check_shape(action, name, ("B",), (batch,))
-        if values_checked() and action.numel() and bool(
-            ((action < 0) | (action >= num_actions)).any()
-        ):
-            raise ValueError(
-                f"{name} must hold action indices in [0, {num_actions}), "
-                f"got values in [{int(action.min())}, {int(action.max())}]"
-            )
+        check_index_range(action, name, num_actions)
     elif action.is_floating_point():
         check_shape(action, name, ("B", "A"), (batch, num_actions))
         check_same_dtype(action, name, torch.empty((), dtype=dtype), "the belief")
@@ -191,5 +196,17 @@ def check_action(
 
 def check_log_probabilities(x: torch.Tensor, name: str) -> None:
     """Raise if ``x`` holds NaN or +inf (log probabilities are finite or -inf)."""
-    if values_checked() and bool((torch.isnan(x.detach()) | (x.detach() == torch.inf)).any()):
+    if not values_checked() or x.numel() == 0:
+        return
+    _, hi = _range(x)
+    if not hi < math.inf:  # also catches NaN
         raise ValueError(f"{name} must be log probabilities (finite or -inf), got NaN or +inf")
+
+
+def check_index_range(index: torch.Tensor, name: str, size: int) -> None:
+    """Raise unless every entry of the integer tensor ``index`` lies in ``[0, size)``."""
+    if not values_checked() or index.numel() == 0:
+        return
+    lo, hi = (int(v) for v in torch.aminmax(index))
+    if lo < 0 or hi >= size:
+        raise ValueError(f"{name} must hold indices in [0, {size}), got values in [{lo}, {hi}]")

@@ -260,9 +260,7 @@ def _check_sequence(
     num_actions = getattr(transition, "num_actions", None)
     if isinstance(num_actions, int):
         if actions.dtype == torch.int64:
-            if V.values_checked() and actions.numel() and bool(((actions < 0) | (actions >= num_actions)).any()):
-                raise ValueError(f"actions must hold action indices in [0, {num_actions}), got values in "
-                                 f"[{int(actions.min())}, {int(actions.max())}]")
+            V.check_index_range(actions, "actions", num_actions)
         else:
             V.check_shape(actions, "actions", ("T", "B", "A"), (steps, bsz, num_actions))
     if actions.is_floating_point():

@@ -6,7 +6,14 @@ import math
 
 import torch
 
-from ._validation import InputTypeError, check_floating, check_same_dtype, check_shape, check_tensor, values_checked
+from ._validation import (
+    InputTypeError,
+    check_floating,
+    check_index_range,
+    check_same_dtype,
+    check_shape,
+    check_tensor,
+)
 
 __all__ = ["soft_index"]
 
@@ -58,11 +65,7 @@ def soft_index(values: torch.Tensor, weights: torch.Tensor, dim: int) -> torch.T
     symbols = tuple(f"d{i}" for i in range(dim + 1))
     if weights.dtype == torch.int64:
         check_shape(weights, "weights (int64 indices)", symbols[:dim], lead)
-        if values_checked() and weights.numel() and bool(((weights < 0) | (weights >= size)).any()):
-            raise ValueError(
-                f"weights (int64 indices) must lie in [0, {size}) for dim {dim}, "
-                f"got values in [{int(weights.min())}, {int(weights.max())}]"
-            )
+        check_index_range(weights, "weights (int64 indices)", size)
         idx = weights.reshape(p, 1, 1).expand(p, 1, r)
         return values.reshape(p, size, r).gather(1, idx).reshape(lead + rest)
     check_floating(weights, "weights")

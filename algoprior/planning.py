@@ -74,9 +74,42 @@ def _requires_grad(transition: object) -> bool:
     return any(t.requires_grad for t in tensors)
 
 
+class _MaxOverActions(torch.autograd.Function):
+    """``q.amax(1)`` whose gradient goes to the first maximising action (the greedy policy).
+
+    ``Tensor.max(dim)`` routes gradients the same way but is much slower on CPU for a
+    non-innermost dim, and it saves int64 indices; this saves one byte per state.
+    """
+
+    @staticmethod
+    def forward(ctx, q: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+        v = q.amax(1)
+        if ctx.needs_input_grad[0]:
+            num_actions = q.shape[1]
+            dtype = torch.uint8 if num_actions <= 256 else torch.int64
+            idx = torch.full(v.shape, num_actions - 1, dtype=dtype, device=q.device)
+            for a in range(num_actions - 2, -1, -1):
+                idx = torch.where(q[:, a] == v, a, idx)
+            ctx.save_for_backward(idx)
+            ctx.num_actions = num_actions
+        return v
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+        (idx,) = ctx.saved_tensors
+        actions = torch.arange(ctx.num_actions, device=grad.device, dtype=idx.dtype)
+        onehot = idx.unsqueeze(1) == actions.view((1, -1) + (1,) * (idx.ndim - 1))
+        return onehot.to(grad.dtype) * grad.unsqueeze(1)
+
+
+def max_over_actions(q: torch.Tensor) -> torch.Tensor:
+    """``V(s) = max_a Q(s, a)`` over dim 1, differentiated through the first argmax."""
+    return _MaxOverActions.apply(q)
+
+
 def _bellman(reward: torch.Tensor, op: Op, values: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     q = reward + op(values)
-    return q, q.max(dim=1).values
+    return q, max_over_actions(q)
 
 
 def _unrolled(reward: torch.Tensor, op: Op, values: torch.Tensor, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -172,7 +205,7 @@ def value_iteration(
     first = gamma * transition.expectation(initial_values)
     V.check_shape(first, "transition.expectation(values)", ("B", "A", "..."), tuple(reward.shape))
     q = reward + first
-    values = q.max(dim=1).values
+    values = max_over_actions(q)
     factory = getattr(transition, "_expectation_op", None)
     op: Op = factory(gamma) if factory is not None else (lambda v: gamma * transition.expectation(v))
     steps = num_iterations - 1

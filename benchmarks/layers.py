@@ -1,0 +1,275 @@
+"""Benchmark of the algoprior layers against per-action loop references; prints one JSON object.
+
+Usage::
+
+    nice python benchmarks/layers.py [--quick] [--threads 1] [--repeats 5] [--out FILE]
+
+Workloads (NavNet sizes: B=64, L=4 orientations, 19 x 19 grid, |A|=4, 3 x 3 kernels, float32):
+
+* ``filter_step``: :class:`~algoprior.HistogramFilter` step (predict under int64 actions, update);
+* ``value_iteration``: :class:`~algoprior.ValueIteration` for K in {25, 50, 100, 200} and each
+  backward mode (unrolled, checkpoint, implicit), learned kernel and reward both requiring grad;
+* ``readout``: :func:`~algoprior.belief_readout`.
+
+Each is measured side by side in one run with a straightforward reference: a Python loop over
+the actions doing one ``conv2d`` / ``conv_transpose2d`` (or one product-sum) per action, the
+way one would write it without the library.
+
+Method:
+
+* time: median wall-clock over ``--repeats`` runs (after one warm-up) of the forward alone and of
+  forward + backward (loss = a fixed random projection of the outputs);
+* ``peak_rss_mb``: the rise of the process's peak resident set (``VmHWM``, reset through
+  ``/proc/self/clear_refs`` after ``malloc_trim``) during one forward + backward: real memory,
+  a few MB of noise;
+* ``saved_mb``: bytes of the tensors autograd saves for backward during the forward, counted with
+  ``torch.autograd.graph.saved_tensors_hooks`` (exact graph memory; checkpointed chunks count
+  only what the checkpoint itself keeps);
+* ``gflops``: useful floating point work (2 flops per multiply-add of the transition kernels)
+  per second of forward; ``ceiling_gflops`` is a dense float32 matmul measured in the same run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import torch  # noqa: E402
+import torch.nn.functional as F  # noqa: E402
+
+import algoprior as ap  # noqa: E402
+
+B, L, M, N, A, KSIZE = 64, 4, 19, 19, 4, 3
+GAMMA = 0.97
+
+try:
+    _LIBC = ctypes.CDLL("libc.so.6")
+except OSError:  # not glibc: no trimming, the RSS numbers get noisier
+    _LIBC = None
+
+
+# --------------------------------------------------------------------------- measurement
+def _median_time(fn: Callable[[], object], repeats: int) -> float:
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def _status_kb(field: str) -> int | None:
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith(field + ":"):
+                return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def _peak_rss_mb(fn: Callable[[], object]) -> float | None:
+    """Rise of the peak RSS while ``fn`` runs (Linux only, else None)."""
+    if _LIBC is not None:
+        _LIBC.malloc_trim(0)
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+    except OSError:
+        return None
+    before = _status_kb("VmRSS")
+    fn()
+    peak = _status_kb("VmHWM")
+    if before is None or peak is None:
+        return None
+    return round(max(0, peak - before) / 1024, 1)
+
+
+def _saved_mb(forward: Callable[[], object]) -> float:
+    """MB of tensors saved for backward while ``forward`` runs (storage counted once)."""
+    seen: dict[int, int] = {}
+
+    def pack(t: torch.Tensor) -> torch.Tensor:
+        s = t.untyped_storage()
+        seen[s.data_ptr()] = s.nbytes()
+        return t
+
+    with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
+        out = forward()
+    del out
+    return round(sum(seen.values()) / 2**20, 2)
+
+
+def _matmul_gflops(size: int, repeats: int) -> float:
+    a, b = torch.randn(size, size), torch.randn(size, size)
+    t = _median_time(lambda: a @ b, repeats)
+    return round(2 * size**3 / t / 1e9, 2)
+
+
+def _measure(forward: Callable[[], torch.Tensor | tuple], params: list[torch.Tensor], repeats: int,
+             flops: float, memory: bool = True) -> dict:
+    """Forward and forward+backward of one implementation."""
+    proj: dict[int, torch.Tensor] = {}
+
+    def loss(out: torch.Tensor | tuple) -> torch.Tensor:
+        outs = out if isinstance(out, tuple) else (out,)
+        total = 0.0
+        for i, o in enumerate(outs):
+            if i not in proj:
+                proj[i] = torch.randn(o.shape, generator=torch.Generator().manual_seed(i), dtype=o.dtype)
+            total = total + (o * proj[i]).sum()
+        return total
+
+    def fwd_bwd() -> None:
+        for p in params:
+            p.grad = None
+        loss(forward()).backward()
+
+    def fwd() -> None:
+        with torch.no_grad():
+            forward()
+
+    t_fwd = _median_time(fwd, repeats)
+    t_fb = _median_time(fwd_bwd, repeats)
+    res = {"forward_ms": round(1e3 * t_fwd, 3), "forward_backward_ms": round(1e3 * t_fb, 3),
+           "gflops": round(flops / t_fwd / 1e9, 2)}
+    if memory:
+        res["peak_rss_mb"] = _peak_rss_mb(fwd_bwd)
+        res["saved_mb"] = _saved_mb(forward)
+    return res
+
+
+# --------------------------------------------------------------------------- references
+def _loop_predict(belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    out = torch.zeros_like(belief)
+    for a in range(kernel.shape[0]):
+        # kernel[a] is (L, L2, k, k) = conv_transpose2d's (in, out, kH, kW)
+        pred = F.conv_transpose2d(belief, kernel[a], padding=KSIZE // 2)
+        out = torch.where((action == a).view(-1, 1, 1, 1), pred, out)
+    return out
+
+
+def _loop_filter_step(belief, kernel, action, likelihood):  # type: ignore[no-untyped-def]
+    post = _loop_predict(belief, kernel, action) * likelihood
+    return post / post.sum((1, 2, 3), keepdim=True)
+
+
+def _loop_value_iteration(reward: torch.Tensor, kernel: torch.Tensor, k_iter: int):  # type: ignore[no-untyped-def]
+    values = torch.zeros_like(reward[:, 0])
+    for _ in range(k_iter):
+        q = torch.stack(
+            [reward[:, a] + GAMMA * F.conv2d(values, kernel[a], padding=KSIZE // 2) for a in range(A)], 1
+        )
+        values = q.max(1).values
+    return q, values
+
+
+def _loop_readout(belief: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+    return torch.stack([(q[:, a] * belief).sum((1, 2, 3)) for a in range(q.shape[1])], 1)
+
+
+# --------------------------------------------------------------------------- workloads
+def bench_filter(repeats: int) -> dict:
+    g = torch.Generator().manual_seed(0)
+    transition = ap.GridTransition(A, L, KSIZE)
+    filt = ap.HistogramFilter(transition)
+    belief = torch.softmax(torch.randn(B, L * M * N, generator=g), -1).view(B, L, M, N).requires_grad_()
+    likelihood = torch.rand(B, L, M, N, generator=g)
+    action = torch.randint(0, A, (B,), generator=g)
+    flops = 2 * B * A * L * L * KSIZE * KSIZE * M * N  # predict_all does every action
+    ours = _measure(lambda: filt(belief, action, likelihood), [belief, transition.logits], repeats, flops)
+    ref = _measure(lambda: _loop_filter_step(belief, transition.kernel, action, likelihood),
+                   [belief, transition.logits], repeats, flops)
+    return {"algoprior": ours, "loop_reference": ref}
+
+
+def bench_value_iteration(repeats: int, ks: list[int]) -> dict:
+    g = torch.Generator().manual_seed(1)
+    transition = ap.GridTransition(A, L, KSIZE)
+    reward = torch.randn(B, A, L, M, N, generator=g).requires_grad_()
+    params = [reward, transition.logits]
+    out: dict = {}
+    for k_iter in ks:
+        flops = 2 * k_iter * B * A * L * L * KSIZE * KSIZE * M * N
+        row = {}
+        for mode in ("unrolled", "checkpoint", "implicit"):
+            vi = ap.ValueIteration(transition, gamma=GAMMA, num_iterations=k_iter, backward=mode)
+            row[mode] = _measure(lambda vi=vi: vi(reward), params, repeats, flops)
+        row["loop_reference"] = _measure(
+            lambda k_iter=k_iter: _loop_value_iteration(reward, transition.kernel, k_iter), params, repeats, flops
+        )
+        row["speedup_vs_loop_forward"] = round(row["loop_reference"]["forward_ms"] / row["unrolled"]["forward_ms"], 2)
+        row["speedup_vs_loop_forward_backward"] = round(
+            row["loop_reference"]["forward_backward_ms"] / row["unrolled"]["forward_backward_ms"], 2
+        )
+        out[f"K={k_iter}"] = row
+        print(f"value_iteration K={k_iter} done", file=sys.stderr, flush=True)
+    return out
+
+
+def bench_readout(repeats: int) -> dict:
+    g = torch.Generator().manual_seed(2)
+    belief = torch.softmax(torch.randn(B, L * M * N, generator=g), -1).view(B, L, M, N).requires_grad_()
+    q = torch.randn(B, A, L, M, N, generator=g).requires_grad_()
+    flops = 2 * B * A * L * M * N
+    ours = _measure(lambda: ap.belief_readout(belief, q), [belief, q], repeats, flops)
+    ref = _measure(lambda: _loop_readout(belief, q), [belief, q], repeats, flops)
+    return {"algoprior": ours, "loop_reference": ref}
+
+
+def _memory_ratios(vi: dict) -> dict:
+    ks = sorted(vi, key=lambda s: int(s.split("=")[1]))
+    lo, hi = vi[ks[0]], vi[ks[-1]]
+    res = {"from": ks[0], "to": ks[-1]}
+    for mode in ("unrolled", "checkpoint", "implicit"):
+        for key in ("peak_rss_mb", "saved_mb"):
+            a, b = lo[mode].get(key), hi[mode].get(key)
+            if a and b:
+                res[f"{mode}_{key}_ratio"] = round(b / a, 2)
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--quick", action="store_true", help="smoke run: K in {5, 10}, 2 repeats")
+    p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
+    p.add_argument("--repeats", type=int, default=None, help="timed repeats per measurement (default 5, quick 2)")
+    p.add_argument("--out", type=Path, default=None, help="also write the JSON to this file")
+    args = p.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    repeats = args.repeats or (2 if args.quick else 5)
+    ks = [5, 10] if args.quick else [25, 50, 100, 200]
+    t0 = time.perf_counter()
+    result = {
+        "benchmark": "algoprior layers",
+        "config": {"B": B, "L": L, "M": M, "N": N, "A": A, "kernel_size": KSIZE, "gamma": GAMMA,
+                   "dtype": "float32", "threads": args.threads, "repeats": repeats, "quick": args.quick},
+        "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+                    "cpu_count": os.cpu_count(), "torch": torch.__version__,
+                    "ceiling_gflops": _matmul_gflops(256 if args.quick else 1024, repeats)},
+    }
+    result["filter_step"] = bench_filter(repeats)
+    result["readout"] = bench_readout(repeats)
+    result["value_iteration"] = bench_value_iteration(repeats, ks)
+    result["value_iteration_memory_growth"] = _memory_ratios(result["value_iteration"])
+    result["wall_s"] = round(time.perf_counter() - t0, 1)
+    text = json.dumps(result, indent=2)
+    print(text)
+    if args.out is not None:
+        args.out.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
