@@ -12,8 +12,7 @@ import api_coverage  # noqa: E402
 
 # Known gaps, reported upstream; remove a name once its docstring is complete.
 KNOWN_GAPS = {
-    "BackwardMode": "no Example section",
-    "Transition": "protocol: no Example, no shapes, undocumented methods",
+    "Transition": "protocol methods have no docstrings",
 }
 
 
