@@ -166,9 +166,14 @@ def _num_actions(kernel: torch.Tensor) -> int:
 def grid_predict_all(belief: torch.Tensor, kernel: torch.Tensor, *, boundary: str = "zero") -> torch.Tensor:
     """Push a grid belief forward under every action (paper eq. 1).
 
-    ``b'_a(s) = sum_{s'} T(s', a, s) b(s')``; see the module docstring for the kernel
-    convention. With ``boundary="zero"`` mass that leaves the grid is lost, so the
-    result may sum to less than the belief.
+    ``b'_a(s) = sum_{s'} T(s', a, s) b(s')``. With ``boundary="zero"`` the result may
+    sum to less than the belief.
+
+    Convention:
+        ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c))``, ``c = k // 2``
+        (spatial: ``kernel[b, a, l, m, n, l2, i, j]``); the push-forward sends the mass of
+        source ``(l, m, n)`` to ``(l2, m + i - c, n + j - c)``. ``boundary="zero"``: mass
+        moved off the grid is lost; ``"wrap"``: torus.
 
     Args:
         belief: ``(B, L, M, N)`` non-negative.
@@ -200,6 +205,12 @@ def grid_predict(
     belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tensor, *, boundary: str = "zero"
 ) -> torch.Tensor:
     """Push a grid belief forward under one action per batch element (paper eq. 1).
+
+    Convention:
+        ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c))``, ``c = k // 2``
+        (spatial: ``kernel[b, a, l, m, n, l2, i, j]``); the push-forward sends the mass of
+        source ``(l, m, n)`` to ``(l2, m + i - c, n + j - c)``. ``boundary="zero"``: mass
+        moved off the grid is lost; ``"wrap"``: torus.
 
     Args:
         belief: ``(B, L, M, N)`` non-negative.
@@ -233,6 +244,12 @@ def grid_expectation(values: torch.Tensor, kernel: torch.Tensor, *, boundary: st
 
     ``(T V)(s, a) = sum_{s'} T(s, a, s') V(s')``: a cross-correlation of ``V`` with the
     kernel. With ``boundary="zero"`` off-grid values read as 0.
+
+    Convention:
+        ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c))``, ``c = k // 2``
+        (spatial: ``kernel[b, a, l, m, n, l2, i, j]``); the pull-back reads ``V`` at
+        ``(l2, m + i - c, n + j - c)``, so it is the cross-correlation of ``V`` with the
+        kernel. ``boundary="zero"``: ``V = 0`` off the grid; ``"wrap"``: torus.
 
     Args:
         values: ``(B, L, M, N)`` finite.
@@ -274,6 +291,12 @@ def grid_log_predict_all(log_belief: torch.Tensor, kernel: torch.Tensor, *, boun
     ``log b'_a(s) = logsumexp_{s'} (log T(s', a, s) + log b(s'))``, exact where the
     linear-space version underflows. Cells that no mass reaches get ``-inf``.
 
+    Convention:
+        ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c))``, ``c = k // 2``
+        (spatial: ``kernel[b, a, l, m, n, l2, i, j]``); the push-forward sends the mass of
+        source ``(l, m, n)`` to ``(l2, m + i - c, n + j - c)``. ``boundary="zero"``: mass
+        moved off the grid is lost; ``"wrap"``: torus.
+
     Args:
         log_belief: ``(B, L, M, N)`` log probabilities (finite or ``-inf``).
         kernel: PROBABILITIES (not logs), shared ``(A, L, L, k, k)`` or spatial
@@ -305,6 +328,12 @@ def grid_log_predict(
 
     With float weights ``w`` the result is the log of the weighted mixture,
     ``logsumexp_a (log w_a + log b'_a)``, matching :func:`grid_predict`.
+
+    Convention:
+        ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c))``, ``c = k // 2``
+        (spatial: ``kernel[b, a, l, m, n, l2, i, j]``); the push-forward sends the mass of
+        source ``(l, m, n)`` to ``(l2, m + i - c, n + j - c)``. ``boundary="zero"``: mass
+        moved off the grid is lost; ``"wrap"``: torus.
 
     Args:
         log_belief: ``(B, L, M, N)`` log probabilities.

@@ -39,7 +39,13 @@ __all__ = ["BackwardMode", "ValueIteration", "value_iteration"]
 
 
 class BackwardMode(str, Enum):
-    """How :func:`value_iteration` is differentiated (pass the member or its string)."""
+    """How :func:`value_iteration` is differentiated (pass the member or its string).
+
+    Example:
+        >>> from algoprior import BackwardMode
+        >>> BackwardMode("implicit") is BackwardMode.IMPLICIT, BackwardMode.CHECKPOINT.value
+        (True, 'checkpoint')
+    """
 
     UNROLLED = "unrolled"
     CHECKPOINT = "checkpoint"

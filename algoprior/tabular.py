@@ -84,6 +84,10 @@ def log_predict_all_impl(log_belief: torch.Tensor, log_matrix: torch.Tensor) -> 
 def tabular_predict_all(belief: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
     """Push a belief forward under every action: ``b'_a(s') = sum_s T[a, s, s'] b(s)``.
 
+    Convention:
+        ``matrix[..., a, s, s'] = T(s, a, s')``, rows sum to 1; the push-forward sums over
+        the source ``s`` (a row), the pull-back over the target ``s'`` (a column).
+
     Args:
         belief: ``(B, S)`` non-negative.
         matrix: ``(A, S, S)`` or ``(B, A, S, S)``, rows summing to 1.
@@ -105,6 +109,10 @@ def tabular_predict_all(belief: torch.Tensor, matrix: torch.Tensor) -> torch.Ten
 
 def tabular_predict(belief: torch.Tensor, matrix: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
     """Push a belief forward under one action per batch element (eq. 1).
+
+    Convention:
+        ``matrix[..., a, s, s'] = T(s, a, s')``, rows sum to 1; the push-forward sums over
+        the source ``s`` (a row), the pull-back over the target ``s'`` (a column).
 
     Args:
         belief: ``(B, S)`` non-negative.
@@ -130,6 +138,10 @@ def tabular_predict(belief: torch.Tensor, matrix: torch.Tensor, action: torch.Te
 def tabular_expectation(values: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
     """Expected next-state values ``(T V)(s, a) = sum_{s'} T[a, s, s'] V(s')`` (eq. 3).
 
+    Convention:
+        ``matrix[..., a, s, s'] = T(s, a, s')``, rows sum to 1; the push-forward sums over
+        the source ``s`` (a row), the pull-back over the target ``s'`` (a column).
+
     Args:
         values: ``(B, S)`` finite.
         matrix: ``(A, S, S)`` or ``(B, A, S, S)``, rows summing to 1.
@@ -152,6 +164,10 @@ def tabular_expectation(values: torch.Tensor, matrix: torch.Tensor) -> torch.Ten
 def tabular_log_predict_all(log_belief: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
     """Log-space push-forward under every action: ``logsumexp_s (log T[a, s, s'] + log b(s))``.
 
+    Convention:
+        ``matrix[..., a, s, s'] = T(s, a, s')``, rows sum to 1; the push-forward sums over
+        the source ``s`` (a row), the pull-back over the target ``s'`` (a column).
+
     Args:
         log_belief: ``(B, S)`` log probabilities (finite or ``-inf``).
         matrix: PROBABILITIES ``(A, S, S)`` or ``(B, A, S, S)``.
@@ -173,6 +189,10 @@ def tabular_log_predict_all(log_belief: torch.Tensor, matrix: torch.Tensor) -> t
 
 def tabular_log_predict(log_belief: torch.Tensor, matrix: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
     """Log-space push-forward under one action per batch element.
+
+    Convention:
+        ``matrix[..., a, s, s'] = T(s, a, s')``, rows sum to 1; the push-forward sums over
+        the source ``s`` (a row), the pull-back over the target ``s'`` (a column).
 
     Args:
         log_belief: ``(B, S)`` log probabilities.

@@ -55,7 +55,14 @@ class Transition(Protocol):
     """What the filter and the planner need from a transition model.
 
     ``state_shape`` may hold ``None`` for sizes the model does not fix (a shared grid
-    kernel works on any ``M x N``).
+    kernel works on any ``M x N``). Beliefs and values are ``(B, *state_shape)``;
+    ``predict_all`` and ``expectation`` return ``(B, num_actions, *state_shape)``.
+
+    Example:
+        >>> import torch
+        >>> from algoprior import TabularTransition, Transition
+        >>> isinstance(TabularTransition(num_actions=2, num_states=3), Transition)
+        True
     """
 
     state_shape: tuple[int | None, ...]
