@@ -18,6 +18,14 @@ into one dataset. A shard is a ``numpy.savez_compressed`` zip (deflate) with mem
   zip members decompress independently, so reading one trajectory never inflates the shard;
 * ``meta``: JSON with the shard's counts (attempted, kept, dropped) and its seed block.
 
+Images are stored rather than re-rendered from seeds and poses. Measured with
+``benchmarks/world.py`` (Task A, one core): reading a stored trajectory costs about 2.5 ms,
+re-rendering it about 130 ms (scene construction ~60-100 ms plus ~30 frames at 1-4 ms), so
+re-rendering would cost every training epoch about as much CPU as generating the dataset
+once, to save about 5 GB of disk at the paper's scale (about 100 kB per trajectory with
+images, 0.3 kB without). Datasets without images (``--images none``) keep seeds and poses, from
+which ``world.scene.Scene`` reproduces the images exactly.
+
 Seed ranges of the splits are disjoint (``SPLIT_OFFSETS``): training environments come from
 ``[0, 1e6)``, validation from ``[1e6, 2e6)``, test from ``[2e6, 3e6)``.
 

@@ -217,7 +217,11 @@ def _check_writable(parser, out: Path) -> None:
 
 
 def _config_of(manifest: dict) -> dict:
-    return {k: manifest.get(k) for k in _CONFIG_KEYS}
+    config = {k: manifest.get(k) for k in _CONFIG_KEYS}
+    # The data depend on the generating sources, not on the state of unrelated files
+    # (``git describe --dirty``): compare the source hash only.
+    config["code_version"] = (config["code_version"] or {}).get("source_sha256")
+    return config
 
 
 def _manifest_name(part: tuple[int, int]) -> str:
@@ -249,12 +253,14 @@ def merge(out: Path, parts: list[Path]) -> dict:
     configs = []
     for root in [out, *parts]:
         for mf in sorted(Path(root).glob("manifest*.json")):
-            configs.append((mf, _config_of(json.loads(mf.read_text()))))
+            configs.append((mf, json.loads(mf.read_text())))
     if not configs:
         raise ValueError(f"no manifest found in {[str(p) for p in [out, *parts]]}")
-    first_path, config = configs[0]
+    first_path, first = configs[0]
+    keep = ("seeds",) + _CONFIG_KEYS
+    config = {k: first.get(k) for k in keep}
     for mf, other in configs[1:]:
-        diff = sorted(k for k in _CONFIG_KEYS if other[k] != config[k])
+        diff = sorted(k for k in _CONFIG_KEYS if _config_of(other)[k] != _config_of(first)[k])
         if diff:
             raise ValueError(f"{mf} and {first_path} describe different generations (differ in {diff})")
     for root in parts:

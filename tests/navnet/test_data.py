@@ -147,7 +147,8 @@ def test_resume_after_kill(tmp_path, reference):
 def test_shard_parts_merge_into_one_dataset(tmp_path, reference):
     parts = [tmp_path / "p0", tmp_path / "p1"]
     for i, part in enumerate(parts):
-        assert generate.main([*ARGS, "--shard", f"{i}/2", "--out", str(part)]) == 0
+        workers = ["--workers", "2"] if i == 0 else []  # parallel workers write the same shards
+        assert generate.main([*ARGS, *workers, "--shard", f"{i}/2", "--out", str(part)]) == 0
         manifest = json.loads((part / f"manifest-part-{i}-of-2.json").read_text())
         assert manifest["part"] == [i, 2] and manifest["complete"]
         assert sorted(s["index"] for s in manifest["shards"]) == [k for k in range(3) if k % 2 == i]
