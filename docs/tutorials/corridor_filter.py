@@ -10,7 +10,8 @@ We check the filter against the exact posterior computed independently with nump
 once with the forward recursion on dense transition matrices, and once by brute force,
 summing the joint probability of every possible path.
 
-Run: python docs/tutorials/corridor_filter.py
+Run: python docs/tutorials/corridor_filter.py  (also draws docs/_static/tutorials/corridor_filter.png;
+set ALGOPRIOR_DOCS_OUT=DIR to write it elsewhere).
 """
 
 import itertools
@@ -129,3 +130,29 @@ for t in range(T):
     print(f"t={t:2d} {'RLS'[actions[t]]} o={readings[t]}  |{shade}|  MAP={posterior[t].argmax():2d}"
           f"  true={true_cells[t]:2d}  p(true)={posterior[t][true_cells[t]]:.2f}")
 print("filter matches the exact posterior (forward recursion and brute force)")
+
+# --- A picture: the belief over time -------------------------------------------------------
+import os  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+out_dir = Path(os.environ.get("ALGOPRIOR_DOCS_OUT", Path(__file__).resolve().parents[1] / "_static" / "tutorials"))
+fig, ax = plt.subplots(figsize=(6.4, 4.4))
+ax.imshow(posterior, cmap="Blues", vmin=0, vmax=1, aspect="auto", interpolation="nearest")
+ax.plot(true_cells, np.arange(T), "o", mfc="none", mec="tab:red", ms=5, label="true cell")
+for n in np.flatnonzero(DOORS):
+    ax.axvline(n, color="tab:brown", lw=0.6, alpha=0.5)
+ax.set_xticks(range(N))
+ax.set_xticklabels(["D" if d else "" for d in DOORS])
+ax.set_xlabel("cell (D = door)")
+ax.set_ylabel("step t")
+ax.set_title("belief after each step (darker = more probable)", fontsize=10)
+ax.legend(loc="lower left", fontsize=8)
+fig.tight_layout()
+out_dir.mkdir(parents=True, exist_ok=True)
+fig.savefig(out_dir / "corridor_filter.png", dpi=100)
+plt.close(fig)

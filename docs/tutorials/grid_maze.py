@@ -11,7 +11,8 @@ V_K(s) = -(1 - gamma^d(s)) / (1 - gamma) for every cell within K steps of the go
 where d(s) is the shortest-path distance. We check this against breadth-first search,
 roll out the greedy policy, and look at the gradient of the start's value.
 
-Run: python docs/tutorials/grid_maze.py
+Run: python docs/tutorials/grid_maze.py  (also draws docs/_static/tutorials/grid_maze.png;
+set ALGOPRIOR_DOCS_OUT=DIR to write it elsewhere).
 """
 
 from collections import deque
@@ -144,3 +145,29 @@ for i in range(M):
 print("distances to the goal:")
 for i in range(M):
     print("  " + " ".join("##" if WALLS[i, j] else f"{dist[i, j]:2d}" for j in range(N)))
+
+# --- A picture: values, walls and the greedy path ----------------------------------------------
+import os  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+out_dir = Path(os.environ.get("ALGOPRIOR_DOCS_OUT", Path(__file__).resolve().parents[1] / "_static" / "tutorials"))
+fig, ax = plt.subplots(figsize=(7, 4.6))
+image = ax.imshow(np.ma.masked_where(WALLS, v), cmap="viridis", interpolation="nearest")
+ax.imshow(np.ma.masked_where(~WALLS, WALLS), cmap="Greys", vmin=0, vmax=1.3, interpolation="nearest")
+ys, xs = zip(*path)
+ax.plot(xs, ys, color="white", lw=2)
+ax.plot(START[1], START[0], "o", color="white", ms=8)
+ax.plot(GOAL[1], GOAL[0], "*", color="tab:red", ms=14)
+ax.set_xticks([])
+ax.set_yticks([])
+ax.set_title(f"$V_K(s)$ after $K = {K}$ iterations and the greedy path ({dist[START]} steps)", fontsize=10)
+fig.colorbar(image, ax=ax, shrink=0.8)
+fig.tight_layout()
+out_dir.mkdir(parents=True, exist_ok=True)
+fig.savefig(out_dir / "grid_maze.png", dpi=100)
+plt.close(fig)
