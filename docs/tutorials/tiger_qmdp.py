@@ -13,7 +13,8 @@ Checks: the planner's Q values equal the exact MDP solution (numpy linear solve 
 all deterministic policies); the QMDP policy's switching belief equals the analytic one;
 the simulated return of the filter + QMDP loop agrees with its exact value.
 
-Run: python docs/tutorials/tiger_qmdp.py
+Run: python docs/tutorials/tiger_qmdp.py  (also draws docs/_static/tutorials/tiger_qmdp.png;
+set ALGOPRIOR_DOCS_OUT=DIR to write it elsewhere).
 """
 
 import itertools
@@ -151,6 +152,30 @@ print(f"QMDP's own estimate at the uniform belief, q(listen) = {q_star[LISTEN] @
 # The horizon cuts off at most gamma^horizon * max|R| / (1 - gamma) = 0.07 of each return.
 truncation = GAMMA**horizon * 100 / (1 - GAMMA)
 assert abs(mean - exact_value) < 4 * stderr + truncation
+
+# --- A picture: q(a) as a function of the belief ---------------------------------------------
+import os  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+out_dir = Path(os.environ.get("ALGOPRIOR_DOCS_OUT", Path(__file__).resolve().parents[1] / "_static" / "tutorials"))
+fig, ax = plt.subplots(figsize=(6, 3.6))
+for a, name in enumerate(ACTIONS):
+    ax.plot(p_left, q_of_belief[:, a], label=f"q({name})")
+for p in (1 - threshold, threshold):
+    ax.axvline(p, color="grey", lw=0.6, ls="--")
+ax.set_xlabel("b(tiger-left)")
+ax.set_ylabel("QMDP action value q(a)")
+ax.set_title("QMDP listens unless b > 0.9 or b < 0.1", fontsize=10)
+ax.legend(fontsize=8)
+fig.tight_layout()
+out_dir.mkdir(parents=True, exist_ok=True)
+fig.savefig(out_dir / "tiger_qmdp.png", dpi=100)
+plt.close(fig)
 
 # --- The limitation ----------------------------------------------------------------------
 # Q_MDP never looks at the observation model: the values are the same for any listening
