@@ -19,7 +19,7 @@ from examples.navnet.rollout import run_episode
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[2]
-ARGS = ["--task", "grid", "--envs", "6", "--trajectories", "2", "--envs-per-shard", "2", "--no-progress"]
+ARGS = ["--task", "grid", "--envs", "4", "--trajectories", "2", "--envs-per-shard", "1", "--no-progress"]
 
 
 def shard_contents(root):
@@ -49,9 +49,9 @@ def reference(tmp_path_factory):
 def test_round_trip_matches_the_expert(reference):
     manifest = data.read_manifest(reference)
     assert manifest["task"] == "grid" and manifest["complete"] and not manifest["images"]
-    assert manifest["seeds"] == {"first": 0, "end": 6}
+    assert manifest["seeds"] == {"first": 0, "end": 4}
     counts = manifest["counts"]
-    assert counts["envs"] == 6 and counts["attempted"] == 12 and counts["kept"] + counts["dropped"] == 12
+    assert counts["envs"] == 4 and counts["attempted"] == 8 and counts["kept"] + counts["dropped"] == 8
     assert set(manifest["code_version"]) == {"git", "package", "source_sha256"}
     ds = data.TrajectoryDataset(reference)
     assert len(ds) == counts["kept"] > 0
@@ -127,7 +127,7 @@ def test_resume_after_partial_shards(tmp_path, reference):
 
 def test_resume_after_kill(tmp_path, reference):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [os.environ.get("PYTHONPATH"), str(REPO)]))}
-    cmd = [sys.executable, "-m", "examples.navnet.generate", *ARGS, "--envs-per-shard", "1", "--out", str(tmp_path)]
+    cmd = [sys.executable, "-m", "examples.navnet.generate", *ARGS, "--out", str(tmp_path)]
     proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.time() + 60
@@ -136,8 +136,8 @@ def test_resume_after_kill(tmp_path, reference):
         proc.send_signal(signal.SIGKILL)
     finally:
         proc.wait()
-    assert len(data.complete_shards(tmp_path)) < 6  # the kill came before the end
-    assert generate.main([*ARGS, "--envs-per-shard", "1", "--out", str(tmp_path)]) == 0
+    assert len(data.complete_shards(tmp_path)) < 4  # the kill came before the end
+    assert generate.main([*ARGS, "--out", str(tmp_path)]) == 0
     ds, ref = data.TrajectoryDataset(tmp_path), data.TrajectoryDataset(reference)
     assert len(ds) == len(ref)
     got = sorted((it["seed"], it["attempt"], it["actions"].tolist()) for it in ds)
@@ -151,7 +151,7 @@ def test_shard_parts_merge_into_one_dataset(tmp_path, reference):
         assert generate.main([*ARGS, *workers, "--shard", f"{i}/2", "--out", str(part)]) == 0
         manifest = json.loads((part / f"manifest-part-{i}-of-2.json").read_text())
         assert manifest["part"] == [i, 2] and manifest["complete"]
-        assert sorted(s["index"] for s in manifest["shards"]) == [k for k in range(3) if k % 2 == i]
+        assert sorted(s["index"] for s in manifest["shards"]) == [k for k in range(4) if k % 2 == i]
     out = tmp_path / "merged"
     assert generate.main(["--merge", str(out), *map(str, parts)]) == 0
     merged = data.read_manifest(out)
@@ -159,7 +159,7 @@ def test_shard_parts_merge_into_one_dataset(tmp_path, reference):
     assert_same_contents(shard_contents(out), shard_contents(reference))
     # A part of another generation does not merge.
     other = tmp_path / "other"
-    assert generate.main([*ARGS, "--trajectories", "1", "--out", str(other)]) == 0
+    assert generate.main([*ARGS, "--envs", "1", "--trajectories", "1", "--out", str(other)]) == 0
     with pytest.raises(SystemExit):
         generate.main(["--merge", str(out), str(other)])
 
