@@ -309,7 +309,7 @@ def collate_trajectories(items: Sequence[dict]) -> dict:
         >>> b = dict(a, actions=np.array([3]), observations=np.ones((1, 9), np.float32), poses=np.zeros((1, 3), np.int64), seed=1)
         >>> batch = collate_trajectories([a, b])
         >>> batch["actions"].tolist(), batch["mask"].tolist()
-        [[1, 2], [3, 0]], [[True, True], [True, False]]
+        ([[1, 2], [3, 0]], [[True, True], [True, False]])
     """
     items = list(items)
     if not items:

@@ -14,11 +14,11 @@ Example:
     >>> import numpy as np
     >>> occupied = np.zeros((5, 5), dtype=bool)
     >>> occupied[2, 4] = True
-    >>> cone_observation(occupied, (2, 1, 0)).reshape(3, 3)  # facing east
+    >>> cone_observation(occupied, (2, 1, 0)).reshape(3, 3)  # facing east: (2, 4) is 3 cells ahead
     array([[0., 0., 0.],
            [0., 0., 0.],
-           [0., 0., 0.]], dtype=float32)
-    >>> cone_observation(occupied, (2, 2, 0)).reshape(3, 3)[1]  # 2nd row: cell (2, 4) ahead
+           [0., 1., 0.]], dtype=float32)
+    >>> cone_observation(occupied, (2, 2, 0)).reshape(3, 3)[1]  # one cell closer: 2nd row
     array([0., 1., 0.], dtype=float32)
 """
 
