@@ -94,10 +94,10 @@ def bench_train(task: str, args: argparse.Namespace, device: torch.device) -> di
 
 
 def bench_eval(task: str, args: argparse.Namespace) -> dict:
-    from examples.navnet.evaluate import evaluate, test_seeds
+    from examples.navnet.evaluate import evaluate, held_out_seeds
 
     model = NavNet(config_for_task(task, planning_steps=args.planning_steps))
-    seeds = test_seeds(args.eval_envs)
+    seeds = held_out_seeds(args.eval_envs)
     start = time.perf_counter()
     results = evaluate(lambda: NavNetPolicy(model), task, seeds, render=task != "grid", progress=False)
     seconds = time.perf_counter() - start

@@ -32,7 +32,7 @@ from examples.navnet.model import NavNetPolicy, load_model
 from examples.navnet.rollout import EpisodeResult, run_episode, summarize
 from examples.navnet.world.tasks import MAX_STEPS
 
-__all__ = ["build_parser", "main", "evaluate", "start_pose", "test_seeds", "format_table", "episode_frames",
+__all__ = ["build_parser", "main", "evaluate", "start_pose", "held_out_seeds", "format_table", "episode_frames",
            "PAPER_TABLE"]
 
 #: The paper's Table I (percentages and steps), for side-by-side reports.
@@ -43,7 +43,7 @@ PAPER_TABLE = {
 }
 
 
-def test_seeds(envs: int, offset: int = 0) -> list[int]:
+def held_out_seeds(envs: int, offset: int = 0) -> list[int]:
     """Seeds of the held-out test environments."""
     if envs < 1 or offset < 0 or offset + envs > SPLIT_SIZE:
         raise ValueError(f"envs must be >= 1 and offset >= 0 with offset + envs <= {SPLIT_SIZE}, got {envs}, {offset}")
@@ -305,7 +305,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         parser.error(f"no checkpoint for tasks {missing} and --no-expert: nothing to evaluate there")
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-    seeds = test_seeds(args.envs, args.seed_offset)
+    seeds = held_out_seeds(args.envs, args.seed_offset)
     progress = not args.no_progress
     out: dict = {
         "seeds": [seeds[0], seeds[-1] + 1], "envs": args.envs, "episodes_per_env": args.episodes_per_env,

@@ -38,11 +38,11 @@ def test_curriculum_commands_follow_the_paper(tmp_path):
 
 
 def test_test_seeds_are_held_out():
-    seeds = evaluate.test_seeds(200)
+    seeds = evaluate.held_out_seeds(200)
     assert len(seeds) == 200 and seeds[0] == SPLIT_OFFSETS["test"]
     assert min(seeds) >= SPLIT_OFFSETS["test"] > SPLIT_OFFSETS["val"]
     with pytest.raises(ValueError, match="envs"):
-        evaluate.test_seeds(0)
+        evaluate.held_out_seeds(0)
 
 
 def test_format_table_layout():
