@@ -4,7 +4,9 @@ Usage::
 
     python benchmarks/world.py --task A --envs 10 [--frames 300] [--cores 2]
 
-Measures on one core (one process, one torch thread):
+Measures on one core (one process, one torch thread), in CPU seconds of the process
+(``time.process_time``), so that other jobs sharing the machine do not inflate the numbers;
+``wall_seconds`` / ``cpu_seconds`` and the load average tell how contended the run was:
 
 * ``frames_per_second_per_core``: pybullet TinyRenderer frames at random poses, and the
   scene construction time per environment;
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -31,6 +34,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+
+
+def _clock() -> float:
+    # CPU seconds of this (single-threaded) process: the cost per core, unaffected by other
+    # processes competing for the cores. Wall-clock time is reported alongside.
+    return time.process_time()
 
 
 def main(argv=None) -> int:
@@ -51,46 +60,47 @@ def main(argv=None) -> int:
     from examples.navnet.rollout import run_episode
     from examples.navnet.world.scene import Scene
 
-    out: dict = {"task": args.task, "envs": args.envs, "trajectories": args.trajectories, "torch_threads": 1}
+    out: dict = {"task": args.task, "envs": args.envs, "trajectories": args.trajectories, "torch_threads": 1, "clock": "process_time"}
+    wall0 = time.perf_counter()
 
     # --- rendering
     rng = np.random.default_rng(0)
     layouts = [make_layout(args.task, args.seed + k) for k in range(3)]
-    t0 = time.perf_counter()
+    t0 = _clock()
     scenes = [Scene(lay) for lay in layouts]
-    out["scene_build_seconds"] = (time.perf_counter() - t0) / len(scenes)
+    out["scene_build_seconds"] = (_clock() - t0) / len(scenes)
     poses = []
     for lay in layouts:
         free = np.argwhere(~task_maps(lay, args.task)[1])
         poses.append([(*map(int, free[rng.integers(len(free))]), int(rng.integers(4))) for _ in range(args.frames // 3)])
     for scene, ps in zip(scenes, poses):
         scene.render(ps[0])  # warm-up
-    t0 = time.perf_counter()
+    t0 = _clock()
     n = 0
     for scene, ps in zip(scenes, poses):
         for pose in ps:
             scene.render(pose)
             n += 1
-    out["frames_per_second_per_core"] = n / (time.perf_counter() - t0)
+    out["frames_per_second_per_core"] = n / (_clock() - t0)
     for scene in scenes:
         scene.close()
 
     # --- expert alone (no images)
     expert = ClairvoyantExpert()
     seeds = list(range(args.seed, args.seed + args.envs))
-    t0 = time.perf_counter()
+    t0 = _clock()
     kept = steps = 0
     t_plan = 0.0
     for s in seeds:
         lay = make_layout(args.task, s)
-        tp = time.perf_counter()
+        tp = _clock()
         expert.reset(lay, args.task)
-        t_plan += time.perf_counter() - tp
+        t_plan += _clock() - tp
         for a in range(args.trajectories):
             res = run_episode(lay, args.task, expert, sample_start(lay, args.task, np.random.default_rng([s, a])))
             kept += res.success
             steps += res.steps
-    dt = time.perf_counter() - t0
+    dt = _clock() - t0
     attempts = args.envs * args.trajectories
     out["expert_trajectories_per_second_per_core"] = attempts / dt
     out["expert_plan_seconds_per_env"] = t_plan / args.envs
@@ -112,9 +122,9 @@ def main(argv=None) -> int:
                 "images": images,
                 "expert": asdict(ExpertConfig()),
             }
-            t0 = time.perf_counter()
+            t0 = _clock()
             meta = generate.generate_block(job)
-            sizes[images] = (meta, time.perf_counter() - t0)
+            sizes[images] = (meta, _clock() - t0)
             data.write_manifest(root, {"task": args.task, "images": images, "envs_per_shard": args.envs})
         meta_img, t_img = sizes[True]
         meta_no, t_no = sizes[False]
@@ -128,16 +138,16 @@ def main(argv=None) -> int:
         # --- store vs render on the fly, per trajectory read
         ds = data.TrajectoryDataset(Path(tmp) / "img")
         idx = list(range(len(ds)))
-        t0 = time.perf_counter()
+        t0 = _clock()
         for i in idx:
             ds[i]["images"]
-        out["read_stored_seconds_per_trajectory"] = (time.perf_counter() - t0) / max(1, len(idx))
-        t0 = time.perf_counter()
+        out["read_stored_seconds_per_trajectory"] = (_clock() - t0) / max(1, len(idx))
+        t0 = _clock()
         for i in idx[: min(10, len(idx))]:
             item = ds[i]
             with Scene(make_layout(args.task, item["seed"])) as scene:
                 np.stack([scene.render(tuple(int(v) for v in pose)) for pose in item["poses"]])
-        out["read_rerender_seconds_per_trajectory"] = (time.perf_counter() - t0) / max(1, min(10, len(idx)))
+        out["read_rerender_seconds_per_trajectory"] = (_clock() - t0) / max(1, min(10, len(idx)))
 
     # --- projection to the paper's scale
     envs = args.paper_envs
@@ -155,6 +165,9 @@ def main(argv=None) -> int:
         "rerender_core_hours_per_epoch": kept_total * out["read_rerender_seconds_per_trajectory"] / 3600,
         "stored_read_core_hours_per_epoch": kept_total * out["read_stored_seconds_per_trajectory"] / 3600,
     }
+    out["wall_seconds"] = time.perf_counter() - wall0
+    out["cpu_seconds"] = time.process_time()
+    out["load_average_1min"] = os.getloadavg()[0]
     print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in out.items()}, indent=1))
     return 0
 
