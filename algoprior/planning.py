@@ -19,7 +19,7 @@ Backward modes (:class:`BackwardMode`):
   policy at ``V_{K-2}``), solved by at most ``K - 2`` vector-Jacobian products. Memory
   is independent of ``K``; the gradient equals the unrolled one once VI has converged
   (greedy policy stable, ``gamma^K`` negligible). ``initial_values`` gets no gradient,
-  and double backward is not supported.
+  and double backward is not supported. For ``K <= 2`` it is the unrolled backward.
 """
 
 from __future__ import annotations
@@ -209,7 +209,8 @@ def value_iteration(
     # The first pull-back goes through the public, checked method (state shape, dtype,
     # batch of spatial models); later ones use the unchecked operator when there is one.
     first = gamma * transition.expectation(initial_values)
-    V.check_shape(first, "transition.expectation(values)", ("B", "A", "..."), tuple(reward.shape))
+    syms = ("B", "A") + tuple(f"s{i}" for i in range(reward.ndim - 2))
+    V.check_shape(first, "transition.expectation(values)", syms, tuple(reward.shape))
     q = reward + first
     values = max_over_actions(q)
     factory = getattr(transition, "_expectation_op", None)

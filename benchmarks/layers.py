@@ -2,14 +2,14 @@
 
 Usage::
 
-    nice python benchmarks/layers.py [--quick] [--threads 1] [--repeats 5] [--out FILE]
+    nice python benchmarks/layers.py [--quick] [--threads 1] [--repeats 7] [--out FILE]
 
 Workloads (NavNet sizes: B=64, L=4 orientations, 19 x 19 grid, |A|=4, 3 x 3 kernels, float32):
 
 * ``filter_step``: :class:`~algoprior.HistogramFilter` step (predict under int64 actions, update);
+* ``readout``: :func:`~algoprior.belief_readout`;
 * ``value_iteration``: :class:`~algoprior.ValueIteration` for K in {25, 50, 100, 200} and each
-  backward mode (unrolled, checkpoint, implicit), learned kernel and reward both requiring grad;
-* ``readout``: :func:`~algoprior.belief_readout`.
+  backward mode (unrolled, checkpoint, implicit); learned kernel and reward both require grad.
 
 Each is measured side by side in one run with a straightforward reference: a Python loop over
 the actions doing one ``conv2d`` / ``conv_transpose2d`` (or one product-sum) per action, the
@@ -17,16 +17,19 @@ way one would write it without the library.
 
 Method:
 
-* time: median wall-clock over ``--repeats`` runs (after one warm-up) of the forward alone and of
-  forward + backward (loss = a fixed random projection of the outputs);
-* ``peak_rss_mb``: the rise of the process's peak resident set (``VmHWM``, reset through
-  ``/proc/self/clear_refs`` after ``malloc_trim``) during one forward + backward: real memory,
-  a few MB of noise;
-* ``saved_mb``: bytes of the tensors autograd saves for backward during the forward, counted with
+* time: median wall-clock over ``--repeats`` runs (after one warm-up) of the forward alone
+  (under ``no_grad``) and of forward + backward (loss = a fixed random projection of the
+  outputs). The implementations of a workload are interleaved run by run, so that all of them
+  see the same machine load;
+* memory, measured after all timings: ``peak_rss_mb`` is the rise of the process's peak
+  resident set (``VmHWM``, reset through ``/proc/self/clear_refs`` after ``malloc_trim``)
+  during one forward + backward, with glibc's mmap threshold fixed at 64 KiB so that freed
+  tensors leave the resident set at once (a few MB of noise); ``saved_mb`` is the bytes of the
+  tensors autograd saves for backward during the forward, counted with
   ``torch.autograd.graph.saved_tensors_hooks`` (exact graph memory; checkpointed chunks count
   only what the checkpoint itself keeps);
-* ``gflops``: useful floating point work (2 flops per multiply-add of the transition kernels)
-  per second of forward; ``ceiling_gflops`` is a dense float32 matmul measured in the same run.
+* ``gflops``: useful floating point work (2 flops per multiply-add with the transition kernels)
+  per second of forward; ``machine.ceiling_gflops`` is a dense float32 matmul in the same run.
 """
 
 from __future__ import annotations
@@ -51,6 +54,7 @@ import algoprior as ap  # noqa: E402
 
 B, L, M, N, A, KSIZE = 64, 4, 19, 19, 4, 3
 GAMMA = 0.97
+M_MMAP_THRESHOLD = -3  # glibc mallopt parameter
 
 try:
     _LIBC = ctypes.CDLL("libc.so.6")
@@ -116,37 +120,56 @@ def _matmul_gflops(size: int, repeats: int) -> float:
     return round(2 * size**3 / t / 1e9, 2)
 
 
-def _measure(forward: Callable[[], torch.Tensor | tuple], params: list[torch.Tensor], repeats: int,
-             flops: float, memory: bool = True) -> dict:
-    """Forward and forward+backward of one implementation."""
-    proj: dict[int, torch.Tensor] = {}
+class Impl:
+    """One implementation of a workload: forward closure, tensors whose grads to clear, flops."""
 
-    def loss(out: torch.Tensor | tuple) -> torch.Tensor:
+    def __init__(self, forward: Callable[[], torch.Tensor | tuple], params: list[torch.Tensor], flops: float):
+        self.forward, self.params, self.flops = forward, params, flops
+        self._proj: dict[int, torch.Tensor] = {}
+
+    def _loss(self, out: torch.Tensor | tuple) -> torch.Tensor:
         outs = out if isinstance(out, tuple) else (out,)
-        total = 0.0
+        total = torch.zeros(())
         for i, o in enumerate(outs):
-            if i not in proj:
-                proj[i] = torch.randn(o.shape, generator=torch.Generator().manual_seed(i), dtype=o.dtype)
-            total = total + (o * proj[i]).sum()
+            if i not in self._proj:
+                g = torch.Generator().manual_seed(i)
+                self._proj[i] = torch.randn(o.shape, generator=g, dtype=o.dtype)
+            total = total + (o * self._proj[i]).sum()
         return total
 
-    def fwd_bwd() -> None:
-        for p in params:
-            p.grad = None
-        loss(forward()).backward()
-
-    def fwd() -> None:
+    def fwd(self) -> None:
         with torch.no_grad():
-            forward()
+            self.forward()
 
-    t_fwd = _median_time(fwd, repeats)
-    t_fb = _median_time(fwd_bwd, repeats)
-    res = {"forward_ms": round(1e3 * t_fwd, 3), "forward_backward_ms": round(1e3 * t_fb, 3),
-           "gflops": round(flops / t_fwd / 1e9, 2)}
-    if memory:
-        res["peak_rss_mb"] = _peak_rss_mb(fwd_bwd)
-        res["saved_mb"] = _saved_mb(forward)
+    def fwd_bwd(self) -> None:
+        for p in self.params:
+            p.grad = None
+        self._loss(self.forward()).backward()
+
+
+def time_group(impls: dict[str, Impl], repeats: int) -> dict[str, dict]:
+    """Median forward and forward+backward times, the implementations interleaved."""
+    res: dict[str, dict] = {name: {} for name in impls}
+    for kind, key in (("fwd", "forward_ms"), ("fwd_bwd", "forward_backward_ms")):
+        samples: dict[str, list[float]] = {name: [] for name in impls}
+        for impl in impls.values():
+            getattr(impl, kind)()  # warm-up
+        for _ in range(repeats):
+            for name, impl in impls.items():
+                t0 = time.perf_counter()
+                getattr(impl, kind)()
+                samples[name].append(time.perf_counter() - t0)
+        for name, ts in samples.items():
+            res[name][key] = round(1e3 * statistics.median(ts), 3)
+    for name, impl in impls.items():
+        res[name]["gflops"] = round(impl.flops / (res[name]["forward_ms"] / 1e3) / 1e9, 2)
     return res
+
+
+def memory_group(impls: dict[str, Impl]) -> dict[str, dict]:
+    """Peak RSS rise of one forward+backward, and autograd-saved MB, per implementation."""
+    return {name: {"peak_rss_mb": _peak_rss_mb(impl.fwd_bwd), "saved_mb": _saved_mb(impl.forward)}
+            for name, impl in impls.items()}
 
 
 # --------------------------------------------------------------------------- references
@@ -179,59 +202,51 @@ def _loop_readout(belief: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
 
 
 # --------------------------------------------------------------------------- workloads
-def bench_filter(repeats: int) -> dict:
+def filter_impls() -> dict[str, Impl]:
     g = torch.Generator().manual_seed(0)
     transition = ap.GridTransition(A, L, KSIZE)
     filt = ap.HistogramFilter(transition)
     belief = torch.softmax(torch.randn(B, L * M * N, generator=g), -1).view(B, L, M, N).requires_grad_()
     likelihood = torch.rand(B, L, M, N, generator=g)
     action = torch.randint(0, A, (B,), generator=g)
-    flops = 2 * B * A * L * L * KSIZE * KSIZE * M * N  # predict_all does every action
-    ours = _measure(lambda: filt(belief, action, likelihood), [belief, transition.logits], repeats, flops)
-    ref = _measure(lambda: _loop_filter_step(belief, transition.kernel, action, likelihood),
-                   [belief, transition.logits], repeats, flops)
-    return {"algoprior": ours, "loop_reference": ref}
+    flops = 2 * B * A * L * L * KSIZE * KSIZE * M * N  # both push every action forward
+    params = [belief, transition.logits]
+    return {
+        "algoprior": Impl(lambda: filt(belief, action, likelihood), params, flops),
+        "loop_reference": Impl(lambda: _loop_filter_step(belief, transition.kernel, action, likelihood), params, flops),
+    }
 
 
-def bench_value_iteration(repeats: int, ks: list[int]) -> dict:
-    g = torch.Generator().manual_seed(1)
-    transition = ap.GridTransition(A, L, KSIZE)
-    reward = torch.randn(B, A, L, M, N, generator=g).requires_grad_()
-    params = [reward, transition.logits]
-    out: dict = {}
-    for k_iter in ks:
-        flops = 2 * k_iter * B * A * L * L * KSIZE * KSIZE * M * N
-        row = {}
-        for mode in ("unrolled", "checkpoint", "implicit"):
-            vi = ap.ValueIteration(transition, gamma=GAMMA, num_iterations=k_iter, backward=mode)
-            row[mode] = _measure(lambda vi=vi: vi(reward), params, repeats, flops)
-        row["loop_reference"] = _measure(
-            lambda k_iter=k_iter: _loop_value_iteration(reward, transition.kernel, k_iter), params, repeats, flops
-        )
-        row["speedup_vs_loop_forward"] = round(row["loop_reference"]["forward_ms"] / row["unrolled"]["forward_ms"], 2)
-        row["speedup_vs_loop_forward_backward"] = round(
-            row["loop_reference"]["forward_backward_ms"] / row["unrolled"]["forward_backward_ms"], 2
-        )
-        out[f"K={k_iter}"] = row
-        print(f"value_iteration K={k_iter} done", file=sys.stderr, flush=True)
-    return out
-
-
-def bench_readout(repeats: int) -> dict:
+def readout_impls() -> dict[str, Impl]:
     g = torch.Generator().manual_seed(2)
     belief = torch.softmax(torch.randn(B, L * M * N, generator=g), -1).view(B, L, M, N).requires_grad_()
     q = torch.randn(B, A, L, M, N, generator=g).requires_grad_()
     flops = 2 * B * A * L * M * N
-    ours = _measure(lambda: ap.belief_readout(belief, q), [belief, q], repeats, flops)
-    ref = _measure(lambda: _loop_readout(belief, q), [belief, q], repeats, flops)
-    return {"algoprior": ours, "loop_reference": ref}
+    return {
+        "algoprior": Impl(lambda: ap.belief_readout(belief, q), [belief, q], flops),
+        "loop_reference": Impl(lambda: _loop_readout(belief, q), [belief, q], flops),
+    }
 
 
-def _memory_ratios(vi: dict) -> dict:
+def value_iteration_impls(k_iter: int) -> dict[str, Impl]:
+    g = torch.Generator().manual_seed(1)
+    transition = ap.GridTransition(A, L, KSIZE)
+    reward = torch.randn(B, A, L, M, N, generator=g).requires_grad_()
+    params = [reward, transition.logits]
+    flops = 2 * k_iter * B * A * L * L * KSIZE * KSIZE * M * N
+    impls = {}
+    for mode in ("unrolled", "checkpoint", "implicit"):
+        vi = ap.ValueIteration(transition, gamma=GAMMA, num_iterations=k_iter, backward=mode)
+        impls[mode] = Impl(lambda vi=vi: vi(reward), params, flops)
+    impls["loop_reference"] = Impl(lambda: _loop_value_iteration(reward, transition.kernel, k_iter), params, flops)
+    return impls
+
+
+def _memory_growth(vi: dict) -> dict:
     ks = sorted(vi, key=lambda s: int(s.split("=")[1]))
     lo, hi = vi[ks[0]], vi[ks[-1]]
-    res = {"from": ks[0], "to": ks[-1]}
-    for mode in ("unrolled", "checkpoint", "implicit"):
+    res: dict = {"from": ks[0], "to": ks[-1]}
+    for mode in ("unrolled", "checkpoint", "implicit", "loop_reference"):
         for key in ("peak_rss_mb", "saved_mb"):
             a, b = lo[mode].get(key), hi[mode].get(key)
             if a and b:
@@ -243,26 +258,54 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--quick", action="store_true", help="smoke run: K in {5, 10}, 2 repeats")
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
-    p.add_argument("--repeats", type=int, default=None, help="timed repeats per measurement (default 5, quick 2)")
+    p.add_argument("--repeats", type=int, default=None, help="timed repeats per measurement (default 7, quick 2)")
     p.add_argument("--out", type=Path, default=None, help="also write the JSON to this file")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
-    repeats = args.repeats or (2 if args.quick else 5)
+    repeats = args.repeats or (2 if args.quick else 7)
     ks = [5, 10] if args.quick else [25, 50, 100, 200]
     t0 = time.perf_counter()
-    result = {
+    result: dict = {
         "benchmark": "algoprior layers",
         "config": {"B": B, "L": L, "M": M, "N": N, "A": A, "kernel_size": KSIZE, "gamma": GAMMA,
                    "dtype": "float32", "threads": args.threads, "repeats": repeats, "quick": args.quick},
         "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-                    "cpu_count": os.cpu_count(), "torch": torch.__version__,
+                    "cpu_count": os.cpu_count(), "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
+                    "torch": torch.__version__,
                     "ceiling_gflops": _matmul_gflops(256 if args.quick else 1024, repeats)},
     }
-    result["filter_step"] = bench_filter(repeats)
-    result["readout"] = bench_readout(repeats)
-    result["value_iteration"] = bench_value_iteration(repeats, ks)
-    result["value_iteration_memory_growth"] = _memory_ratios(result["value_iteration"])
+    groups = {"filter_step": filter_impls(), "readout": readout_impls()}
+    for k_iter in ks:
+        groups[f"value_iteration/K={k_iter}"] = value_iteration_impls(k_iter)
+    # Phase 1: every timing, with the default allocator settings.
+    rows: dict[str, dict] = {}
+    for name, impls in groups.items():
+        rows[name] = time_group(impls, repeats)
+        print(f"timed {name}", file=sys.stderr, flush=True)
+    # Phase 2: memory, with large blocks always mmapped so that the peak RSS tracks live tensors.
+    if _LIBC is not None:
+        _LIBC.mallopt(M_MMAP_THRESHOLD, 64 * 1024)
+    for name, impls in groups.items():
+        for impl_name, mem in memory_group(impls).items():
+            rows[name][impl_name].update(mem)
+    vi: dict = {}
+    for name, row in rows.items():
+        if not name.startswith("value_iteration/"):
+            row["speedup_vs_loop"] = {
+                key: round(row["loop_reference"][key] / row["algoprior"][key], 2)
+                for key in ("forward_ms", "forward_backward_ms")
+            }
+            result[name] = row
+            continue
+        ref = row["loop_reference"]
+        row["speedup_vs_loop"] = {
+            mode: {key: round(ref[key] / row[mode][key], 2) for key in ("forward_ms", "forward_backward_ms")}
+            for mode in ("unrolled", "checkpoint", "implicit")
+        }
+        vi[name.split("/")[1]] = row
+    result["value_iteration"] = vi
+    result["value_iteration_memory_growth"] = _memory_growth(vi)
     result["wall_s"] = round(time.perf_counter() - t0, 1)
     text = json.dumps(result, indent=2)
     print(text)
