@@ -16,6 +16,13 @@ the free (cell, orientation) states, tracks the belief with a histogram Bayes fi
 Nothing here is learned and nothing bypasses the library: the expert is what a NavNet computes
 when its transition, reward and observation models are the true ones.
 
+Task C: a clairvoyant expert knows every object, so Tasks B and C are the same problem for it
+(same collision grid, same observations, same episodes). ``sensing_map="floor"`` is the variant
+that keeps planning on the true collision grid but computes the filter's observation model on
+the robot's walls-only floor map: unmapped furniture then reads as sensor noise, localisation
+suffers and success drops while collisions stay near zero, the pattern of the paper's Task C
+QMDP row. The default (``"collision"``) is the fully clairvoyant expert used for demonstrations.
+
 Example:
     >>> import numpy as np
     >>> from examples.navnet.world.layout import Layout
