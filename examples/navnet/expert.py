@@ -221,6 +221,7 @@ class ClairvoyantExpert:
             self._key = key
         sense = occ if sensing_occupied is None else np.asarray(sensing_occupied, dtype=bool)
         self._sense = sense
+        self._world = occ  # what the sensor actually sees
         self._expected = sensing.expected_cone_observations(sense)
         prior = np.broadcast_to(~occ, (NUM_ORIENTATIONS, *occ.shape)).astype(np.float64)
         prior[:, goal[0], goal[1]] = 0.0  # an episode never starts at the goal
@@ -243,7 +244,7 @@ class ClairvoyantExpert:
         if cone is None:
             if not info or "pose" not in info:
                 raise ValueError('act needs observation["cone"] or info["pose"]')
-            cone = sensing.cone_observation(self._sense, info["pose"])
+            cone = sensing.cone_observation(self._world, info["pose"])
         z = sensing.cone_likelihood(cone, self._sense, noise=self.config.noise, expected=self._expected)
         z = torch.from_numpy(z.astype(np.float64))[None]
         with torch.no_grad():
