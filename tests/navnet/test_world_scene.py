@@ -172,3 +172,26 @@ def test_egl_renderer():
     assert image.shape == IMAGE_SHAPE and image.dtype == np.uint8 and image.std() > 5
     # Same scene, another rasteriser: close on average, not pixel-equal.
     assert np.abs(image.astype(int) - reference.astype(int)).mean() < 40
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.path.exists("/proc/self/statm"), reason="needs /proc to read the resident memory")
+def test_building_scenes_does_not_leak_memory():
+    # pybullet keeps references to the lists passed to createVisualShape; the scene reuses cached
+    # lists, so rebuilding does not grow memory (fresh lists per scene cost ~3 MB each).
+    import gc
+
+    def rss_mib():
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+    layout = generate_layout(1)
+    for _ in range(20):  # the allocator's pools settle during the first scenes
+        Scene(layout).close()
+    gc.collect()
+    before = rss_mib()
+    for _ in range(10):
+        with Scene(layout) as sc:
+            sc.render(free_pose(layout))
+    gc.collect()
+    assert rss_mib() - before < 8

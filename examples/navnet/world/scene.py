@@ -1,9 +1,15 @@
 """A pybullet scene of one NavNet layout and its first-person camera.
 
 The scene is visual only: collisions are decided on the grid (``grid.step_pose``), so
-no collision shapes are created. Geometry is merged into one textured mesh per
-material (walls, floor, ceiling, each furniture colour), which keeps the body count
-and the per-frame cost of pybullet's renderer low.
+no collision shapes are created.
+
+Geometry is instanced from a per-process cache of meshes in local frames: one wall face
+per wall height, the floor and ceiling per grid size, and for each furniture kind (in
+``NUM_VARIANTS`` variants) one mesh per material. Each scene creates bodies that place
+these meshes and colour them. The cache matters: pybullet 3.2 keeps a reference to every
+vertex, normal and texture coordinate list passed to ``createVisualShape``, so meshes built
+afresh per scene would leak about 3 MB per environment; passing the same cached lists
+again leaks nothing.
 
 World frame: one grid cell = 1 m; cell ``(i, j)`` is centred at ``x = j, y = -i``;
 ``+z`` up; orientation ``l`` looks along yaw ``l * pi / 2`` (0 = east = ``+x``).
@@ -24,7 +30,7 @@ from .grid import HEADINGS, IMAGE_SHAPE, validate_pose
 from .layout import Layout
 from .textures import grain_tile, texture_tile
 
-__all__ = ["Scene", "RENDERERS", "egl_available"]
+__all__ = ["Scene", "RENDERERS", "NUM_VARIANTS", "egl_available"]
 
 RENDERERS = ("tiny", "egl")
 
@@ -228,6 +234,78 @@ def egl_available() -> bool:
         return False
 
 
+#: Random per-object variation (books, leaves, vases) comes in this many fixed variants.
+NUM_VARIANTS = 4
+
+_MESH_CACHE: dict[tuple, tuple[list, list, list, list, int]] = {}
+_INTERN: dict[tuple, tuple] = {}
+_OBJ_DIR: Optional[str] = None
+
+
+def _interned(values) -> tuple:
+    """One shared tuple per value: pybullet keeps references to the sequences it is passed."""
+    key = tuple(round(float(v), 5) for v in values)
+    return _INTERN.setdefault(key, key)
+
+
+def _cached_mesh(key: tuple, build) -> tuple[list, list, list, list, int]:
+    """``(vertices, normals, uvs, indices, triangles)`` lists for ``key``, built once per process."""
+    if key not in _MESH_CACHE:
+        mesh = _Mesh()
+        build(mesh)
+        vertices, normals, uvs, indices = mesh.arrays()
+        _MESH_CACHE[key] = (vertices, normals, uvs, indices, mesh.num_triangles)
+    return _MESH_CACHE[key]
+
+
+def _obj_file(key: tuple, data) -> str:
+    """The cached mesh as an OBJ file in a per-process directory (for the EGL plugin)."""
+    global _OBJ_DIR
+    if _OBJ_DIR is None:
+        import atexit
+        import shutil
+
+        _OBJ_DIR = tempfile.mkdtemp(prefix="navnet_obj_")
+        atexit.register(shutil.rmtree, _OBJ_DIR, True)
+    name = "_".join(str(k) for k in key).replace("/", "-").replace(" ", "")
+    path = os.path.join(_OBJ_DIR, f"{abs(hash(name))}.obj")
+    if not os.path.exists(path):
+        vertices, normals, uvs, indices, _ = data
+        _write_obj(path, vertices, normals, uvs, indices)
+    return path
+
+
+def _wall_face(height: float):
+    def build(mesh: _Mesh) -> None:
+        # facing +x, centred on y = 0: u = +y, v = +z, u x v = +x
+        corners = np.array([[0, -0.5, 0], [0, 0.5, 0], [0, 0.5, height], [0, -0.5, height]], dtype=float)
+        mesh.quad(corners, np.array([1.0, 0, 0]), [(0, 0), (1, 0), (1, height), (0, height)])
+
+    return build
+
+
+def _floor(m: int, n: int, z: float, up: bool):
+    def build(mesh: _Mesh) -> None:
+        x0, x1, y0, y1 = -0.5, n - 0.5, -(m - 0.5), 0.5
+        quad = np.array([[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z]], dtype=float)
+        uv = [(0, 0), (n, 0), (n, m), (0, m)]
+        if up:
+            mesh.quad(quad, np.array([0, 0, 1.0]), uv)
+        else:
+            mesh.quad(quad[::-1], np.array([0, 0, -1.0]), uv[::-1])
+
+    return build
+
+
+def _furniture_material(kind: str, variant: int, material):
+    def build(mesh: _Mesh) -> None:
+        for part in furniture_parts(kind, seed=variant):
+            if part.material == material:
+                _add_part(mesh, part, np.zeros(3), np.eye(3))
+
+    return build
+
+
 class Scene:
     """The 3-D scene of a layout in its own pybullet DIRECT client.
 
@@ -307,41 +385,54 @@ class Scene:
             raise RuntimeError("renderer='egl' needs pybullet's eglRenderer plugin and an EGL driver (GPU); use 'tiny'")
         self._renderer_flag = pybullet.ER_BULLET_HARDWARE_OPENGL
 
+    def _shape(self, key: tuple, build) -> int:
+        """Visual shape of a cached mesh in this client (created once per scene)."""
+        if key not in self._shapes:
+            data = _cached_mesh(key, build)
+            vertices, normals, uvs, indices, _ = data
+            if self.renderer == "egl":  # the EGL plugin converts only meshes loaded from files
+                shape = pybullet.createVisualShape(
+                    pybullet.GEOM_MESH, fileName=_obj_file(key, data), physicsClientId=self._client
+                )
+            else:
+                shape = pybullet.createVisualShape(
+                    pybullet.GEOM_MESH, vertices=vertices, indices=indices, uvs=uvs, normals=normals,
+                    physicsClientId=self._client,
+                )
+            self._shapes[key] = shape
+            self._triangles[key] = data[4]
+        return self._shapes[key]
+
+    def _place(self, key: tuple, build, positions: list, yaw: float, rgb, texture: Optional[int]) -> None:
+        shape = self._shape(key, build)
+        orientation = _interned(pybullet.getQuaternionFromEuler((0.0, 0.0, yaw)))
+        positions = [_interned(p) for p in positions]
+        if len(positions) == 1:
+            bodies = [pybullet.createMultiBody(baseVisualShapeIndex=shape, basePosition=positions[0],
+                                               baseOrientation=orientation, physicsClientId=self._client)]
+        else:
+            bodies = list(pybullet.createMultiBody(baseVisualShapeIndex=shape, basePosition=positions[0],
+                                                   baseOrientation=orientation, batchPositions=positions,
+                                                   physicsClientId=self._client))
+        color = _interned((*rgb, 1.0))
+        for body in bodies:
+            if texture is None:
+                pybullet.changeVisualShape(body, -1, rgbaColor=color, physicsClientId=self._client)
+            else:
+                pybullet.changeVisualShape(body, -1, rgbaColor=color, textureUniqueId=texture,
+                                           physicsClientId=self._client)
+        self.body_ids += bodies
+        self.num_triangles += self._triangles[key] * len(bodies)
+
     def _build(self) -> None:
         layout = self.layout
         cid = self._client
-        meshes: dict[tuple, _Mesh] = {}
-
-        def mesh(key: tuple) -> _Mesh:
-            return meshes.setdefault(key, _Mesh())
-
+        self._shapes: dict[tuple, int] = {}
+        self._triangles: dict[tuple, int] = {}
+        self.body_ids: list[int] = []
+        self.num_triangles = 0
         m, n = layout.shape
         walls, h = layout.walls, float(layout.wall_height)
-        wall_mesh = mesh(((1.0, 1.0, 1.0), "wall"))
-        for i, j in np.argwhere(walls):
-            for di, dj in HEADINGS:
-                ni, nj = i + di, j + dj
-                if not (0 <= ni < m and 0 <= nj < n) or walls[ni, nj]:
-                    continue
-                normal = np.array([dj, -di, 0.0])
-                c = np.array([j, -i, 0.0]) + 0.5 * normal
-                t = np.array([-normal[1], normal[0], 0.0])  # t x z = normal
-                z = np.array([0.0, 0.0, 1.0])
-                corners = np.array([c - 0.5 * t, c + 0.5 * t, c + 0.5 * t + h * z, c - 0.5 * t + h * z])
-                wall_mesh.quad(corners, normal, [(0, 0), (1, 0), (1, h), (0, h)])
-        x0, x1, y0, y1 = -0.5, n - 0.5, -(m - 0.5), 0.5
-        floor = np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0]], dtype=float)
-        mesh(((1.0, 1.0, 1.0), "floor")).quad(floor, np.array([0, 0, 1.0]), [(0, 0), (n, 0), (n, m), (0, m)])
-        ceiling = floor[::-1] + np.array([0, 0, h])
-        ceil_rgb = tuple(round(0.85 + 0.1 * c, 3) for c in layout.wall_texture.color_a)
-        mesh((ceil_rgb, None)).quad(ceiling, np.array([0, 0, -1.0]), [(0, 0)] * 4)
-        for k, obj in enumerate(layout.objects):
-            main = tuple(float(c) * MAIN_COLOR_SCALE.get(obj.kind, 1.0) for c in obj.color)
-            origin = np.array([obj.cell[1], -obj.cell[0], 0.0])
-            rot = _rotation(obj.yaw)
-            for part in furniture_parts(obj.kind, seed=layout.seed * 1000 + k):
-                rgb, tex = _resolve(part.material, main)
-                _add_part(mesh((rgb, tex)), part, origin, rot)
 
         with tempfile.TemporaryDirectory(prefix="navnet_tex_") as tmp:
             from PIL import Image
@@ -352,38 +443,40 @@ class Scene:
                 "wood": grain_tile("wood", layout.floor_texture.seed + 1),
                 "fabric": grain_tile("fabric", layout.wall_texture.seed + 2),
             }
-            texture_ids = {}
+            textures = {}
             for name, tile in tiles.items():
-                if not any(key[1] == name for key in meshes):
-                    continue
                 path = os.path.join(tmp, f"{name}.png")
                 Image.fromarray(tile).save(path)
-                texture_ids[name] = pybullet.loadTexture(path, physicsClientId=cid)
-            self.body_ids = []
-            for k, ((rgb, tex), mm) in enumerate(meshes.items()):
-                vertices, normals, uvs, indices = mm.arrays()
-                if self.renderer == "egl":
-                    # The EGL plugin only converts meshes loaded from files.
-                    path = os.path.join(tmp, f"mesh{k}.obj")
-                    _write_obj(path, vertices, normals, uvs, indices)
-                    shape = pybullet.createVisualShape(
-                        pybullet.GEOM_MESH, fileName=path, rgbaColor=[*rgb, 1.0], physicsClientId=cid
-                    )
-                else:
-                    shape = pybullet.createVisualShape(
-                        pybullet.GEOM_MESH,
-                        vertices=vertices,
-                        indices=indices,
-                        uvs=uvs,
-                        normals=normals,
-                        rgbaColor=[*rgb, 1.0],
-                        physicsClientId=cid,
-                    )
-                body = pybullet.createMultiBody(baseMass=0, baseVisualShapeIndex=shape, physicsClientId=cid)
-                if tex is not None:
-                    pybullet.changeVisualShape(body, -1, textureUniqueId=texture_ids[tex], physicsClientId=cid)
-                self.body_ids.append(body)
-        self.num_triangles = sum(mm.num_triangles for mm in meshes.values())
+                textures[name] = pybullet.loadTexture(path, physicsClientId=cid)
+
+        # wall faces between a wall cell and a free neighbour, grouped by facing direction
+        faces: dict[int, list] = {}
+        for i, j in np.argwhere(walls):
+            for di, dj in HEADINGS:
+                ni, nj = i + di, j + dj
+                if 0 <= ni < m and 0 <= nj < n and not walls[ni, nj]:
+                    faces.setdefault((di, dj), []).append((j + 0.5 * dj, -i - 0.5 * di, 0.0))
+        white = (1.0, 1.0, 1.0)
+        for (di, dj), positions in faces.items():
+            yaw = math.atan2(-di, dj)
+            self._place(("wall", h), _wall_face(h), positions, yaw, white, textures["wall"])
+        self._place(("floor", m, n), _floor(m, n, 0.0, True), [(0.0, 0.0, 0.0)], 0.0, white, textures["floor"])
+        ceil_rgb = tuple(round(0.85 + 0.1 * c, 3) for c in layout.wall_texture.color_a)
+        self._place(("ceiling", m, n, h), _floor(m, n, h, False), [(0.0, 0.0, 0.0)], 0.0, ceil_rgb, None)
+
+        for k, obj in enumerate(layout.objects):
+            main = tuple(float(c) * MAIN_COLOR_SCALE.get(obj.kind, 1.0) for c in obj.color)
+            variant = (layout.seed + 7 * k) % NUM_VARIANTS
+            position = [(float(obj.cell[1]), float(-obj.cell[0]), 0.0)]
+            materials = []
+            for part in furniture_parts(obj.kind, seed=variant):
+                if part.material not in materials:
+                    materials.append(part.material)
+            for material in materials:
+                rgb, tex = _resolve(material, main)
+                key = ("part", obj.kind, variant, material)
+                build = _furniture_material(obj.kind, variant, material)
+                self._place(key, build, position, obj.yaw, rgb, None if tex is None else textures[tex])
 
     # ------------------------------------------------------------ rendering
     def view_matrix(self, pose: Sequence[int]) -> tuple:
