@@ -29,6 +29,7 @@ __all__ = [
     "check_same_dtype",
     "check_shape",
     "check_tensor",
+    "check_values_of_kind",
     "values_checked",
 ]
 
@@ -210,3 +211,13 @@ def check_index_range(index: torch.Tensor, name: str, size: int) -> None:
     lo, hi = (int(v) for v in torch.aminmax(index))
     if lo < 0 or hi >= size:
         raise ValueError(f"{name} must hold indices in [0, {size}), got values in [{lo}, {hi}]")
+
+
+def check_values_of_kind(x: torch.Tensor, name: str, kind: str) -> None:
+    """``kind``: ``"probabilities"`` (finite, >= 0), ``"values"`` (finite) or ``"log"`` (finite or -inf)."""
+    if kind == "probabilities":
+        check_nonnegative(x, name)
+    elif kind == "values":
+        check_finite(x, name)
+    else:
+        check_log_probabilities(x, name)

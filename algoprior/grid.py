@@ -64,10 +64,11 @@ def check_grid_kernel(kernel: torch.Tensor, name: str = "kernel", *, probabiliti
         V.check_normalized(kernel, name, 3, "its last three dims (L, k, k)")
 
 
-def check_grid_state(
-    x: torch.Tensor, name: str, kernel: torch.Tensor, *, probabilities: bool
-) -> None:
-    """Check a ``(B, L, M, N)`` belief / value tensor against a kernel."""
+def check_grid_state(x: torch.Tensor, name: str, kernel: torch.Tensor, *, kind: str) -> None:
+    """Check a ``(B, L, M, N)`` tensor against a kernel.
+
+    ``kind``: ``"probabilities"`` (>= 0), ``"values"`` (finite) or ``"log"`` (finite or -inf).
+    """
     V.check_floating(x, name)
     V.check_same_dtype(x, name, kernel, "kernel")
     if kernel.ndim == 8:
@@ -75,10 +76,7 @@ def check_grid_state(
         V.check_shape(x, name, ("B", "L", "M", "N"), (b, l, m, n))
     else:
         V.check_shape(x, name, ("B", "L", "M", "N"), (None, kernel.shape[1], None, None))
-    if probabilities:
-        V.check_nonnegative(x, name)
-    else:
-        V.check_finite(x, name)
+    V.check_values_of_kind(x, name, kind)
 
 
 def check_boundary(boundary: object) -> str:
@@ -197,7 +195,7 @@ def grid_predict_all(belief: torch.Tensor, kernel: torch.Tensor, *, boundary: st
     """
     boundary = check_boundary(boundary)
     check_grid_kernel(kernel)
-    check_grid_state(belief, "belief", kernel, probabilities=True)
+    check_grid_state(belief, "belief", kernel, kind="probabilities")
     return predict_all_impl(belief, kernel, boundary)
 
 
@@ -234,7 +232,7 @@ def grid_predict(
     """
     boundary = check_boundary(boundary)
     check_grid_kernel(kernel)
-    check_grid_state(belief, "belief", kernel, probabilities=True)
+    check_grid_state(belief, "belief", kernel, kind="probabilities")
     action = V.check_action(action, "action", belief.shape[0], _num_actions(kernel), belief.dtype)
     return soft_index(predict_all_impl(belief, kernel, boundary), action, 1)
 
@@ -270,19 +268,8 @@ def grid_expectation(values: torch.Tensor, kernel: torch.Tensor, *, boundary: st
     """
     boundary = check_boundary(boundary)
     check_grid_kernel(kernel)
-    check_grid_state(values, "values", kernel, probabilities=False)
+    check_grid_state(values, "values", kernel, kind="values")
     return expectation_impl(values, kernel, boundary)
-
-
-def _check_log_state(x: torch.Tensor, name: str, kernel: torch.Tensor) -> None:
-    V.check_floating(x, name)
-    V.check_same_dtype(x, name, kernel, "kernel")
-    if kernel.ndim == 8:
-        b, _, l, m, n = kernel.shape[:5]
-        V.check_shape(x, name, ("B", "L", "M", "N"), (b, l, m, n))
-    else:
-        V.check_shape(x, name, ("B", "L", "M", "N"), (None, kernel.shape[1], None, None))
-    V.check_log_probabilities(x, name)
 
 
 def grid_log_predict_all(log_belief: torch.Tensor, kernel: torch.Tensor, *, boundary: str = "zero") -> torch.Tensor:
@@ -317,7 +304,7 @@ def grid_log_predict_all(log_belief: torch.Tensor, kernel: torch.Tensor, *, boun
     """
     boundary = check_boundary(boundary)
     check_grid_kernel(kernel)
-    _check_log_state(log_belief, "log_belief", kernel)
+    check_grid_state(log_belief, "log_belief", kernel, kind="log")
     return log_predict_all_impl(log_belief, torch.log(kernel), boundary)
 
 
@@ -355,7 +342,7 @@ def grid_log_predict(
     """
     boundary = check_boundary(boundary)
     check_grid_kernel(kernel)
-    _check_log_state(log_belief, "log_belief", kernel)
+    check_grid_state(log_belief, "log_belief", kernel, kind="log")
     action = V.check_action(action, "action", log_belief.shape[0], _num_actions(kernel), log_belief.dtype)
     if action.is_floating_point():
         V.check_nonnegative(action, "action")

@@ -49,12 +49,7 @@ def check_tabular_state(x: torch.Tensor, name: str, matrix: torch.Tensor, *, kin
     V.check_same_dtype(x, name, matrix, "matrix")
     batch = matrix.shape[0] if matrix.ndim == 4 else None
     V.check_shape(x, name, ("B", "S"), (batch, matrix.shape[-1]))
-    if kind == "probabilities":
-        V.check_nonnegative(x, name)
-    elif kind == "values":
-        V.check_finite(x, name)
-    else:
-        V.check_log_probabilities(x, name)
+    V.check_values_of_kind(x, name, kind)
 
 
 def _num_actions(matrix: torch.Tensor) -> int:

@@ -262,12 +262,7 @@ class GridTransition(_TransitionModule):
         V.check_same_dtype(x, name, ref, "the transition kernel")
         b, m, n = self._spatial if self._spatial is not None else (None, None, None)
         V.check_shape(x, name, ("B", "L", "M", "N"), (b, self.num_orientations, m, n))
-        if kind == "probabilities":
-            V.check_nonnegative(x, name)
-        elif kind == "values":
-            V.check_finite(x, name)
-        else:
-            V.check_log_probabilities(x, name)
+        V.check_values_of_kind(x, name, kind)
 
     def _predict_all(self, belief: torch.Tensor) -> torch.Tensor:
         return _grid.predict_all_impl(belief, self.kernel, self.boundary)
@@ -369,12 +364,7 @@ class TabularTransition(_TransitionModule):
         V.check_floating(x, name)
         V.check_same_dtype(x, name, ref, "the transition matrix")
         V.check_shape(x, name, ("B", "S"), (self._batch, self.num_states))
-        if kind == "probabilities":
-            V.check_nonnegative(x, name)
-        elif kind == "values":
-            V.check_finite(x, name)
-        else:
-            V.check_log_probabilities(x, name)
+        V.check_values_of_kind(x, name, kind)
 
     def _predict_all(self, belief: torch.Tensor) -> torch.Tensor:
         return _tab.predict_all_impl(belief, self.matrix)
