@@ -37,7 +37,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 from torch.nn import functional as F
-from torch.utils.data import DataLoader, Subset
+from torch.utils.data import DataLoader, Dataset, Subset
 from torch.utils.data.distributed import DistributedSampler
 
 from examples.navnet.data import TrajectoryDataset, collate_trajectories
@@ -53,7 +53,7 @@ from examples.navnet.model import (
 )
 
 __all__ = ["build_parser", "main", "train", "split_by_seed", "trajectory_seeds", "initialise_from",
-           "masked_loss", "batch_inputs", "seed_everything", "TASKS"]
+           "masked_loss", "batch_inputs", "seed_everything", "CachedDataset", "TASKS"]
 
 TASKS = ("grid", "A", "B", "C")
 LOG_FIELDS = ("epoch", "train_loss", "train_accuracy", "val_loss", "val_accuracy", "lr", "epoch_seconds",
@@ -142,6 +142,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=_positive_int, default=None,
                    help="torch intra-op threads per process (default: cores / processes)")
     p.add_argument("--workers", type=_non_negative_int, default=0, help="DataLoader worker processes")
+    p.add_argument("--cache", action="store_true",
+                   help="keep decoded trajectories in memory after their first read (about 14 kB per image step)")
     p.add_argument("--device", default="auto", help="'auto', 'cpu', 'cuda' or 'cuda:N'")
     p.add_argument("--no-progress", action="store_true", help="disable progress bars")
     return p
@@ -278,6 +280,22 @@ def model_config(args: argparse.Namespace) -> NavNetConfig:
     if args.log_space:
         overrides["log_space"] = True
     return _scaled(config_for_task(args.task, **overrides), args.width)
+
+
+class CachedDataset(Dataset):
+    """Memoise ``dataset[i]``: each trajectory is read and decompressed once per process."""
+
+    def __init__(self, dataset) -> None:
+        self.dataset = dataset
+        self._items: dict[int, dict] = {}
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, index: int) -> dict:
+        if index not in self._items:
+            self._items[index] = self.dataset[index]
+        return self._items[index]
 
 
 class _Dist:
@@ -435,6 +453,8 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
     if args.max_train_trajectories is not None:
         train_idx = train_idx[: args.max_train_trajectories]
     train_set = Subset(dataset, train_idx.tolist())
+    if args.cache:
+        train_set, val_set = CachedDataset(train_set), CachedDataset(val_set)
     if len(train_set) == 0:
         raise ValueError(f"no training trajectories in {args.data} (after the validation split)")
 

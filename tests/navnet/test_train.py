@@ -166,7 +166,7 @@ def test_missing_dataset_and_task_mismatch(grid_data, tmp_path, capsys):
 def test_image_task_trains(tmp_path):
     root = make_dataset(tmp_path / "c", "C", envs=3, trajs=1)
     summary = train.main(["--task", "C", "--data", str(root), "--out", str(tmp_path / "run"), "--epochs", "1",
-                          "--val-fraction", "0.3", "--tbptt", "2", *TINY])
+                          "--val-fraction", "0.3", "--tbptt", "2", "--cache", *TINY])
     assert np.isfinite(summary["final"]["train_loss"])
 
 
