@@ -121,3 +121,11 @@ def test_other_sizes():
     assert lay.shape == (11, 11) and is_connected(lay.walls | lay.object_mask)
     with pytest.raises(ValueError, match="size"):
         generate_layout(3, size=10)
+
+
+def test_pickle_round_trip():
+    import pickle
+
+    lay = generate_layout(8)
+    back = pickle.loads(pickle.dumps(lay))
+    assert back == lay and not back.walls.flags.writeable

@@ -203,6 +203,13 @@ class Layout:
 
     __hash__ = object.__hash__
 
+    def __reduce__(self):
+        # rebuild through __init__ so an unpickled layout is validated and read-only again
+        return (
+            self.__class__,
+            (self.seed, self.walls, self.objects, self.goal, self.wall_texture, self.floor_texture, self.wall_height),
+        )
+
 
 # ---------------------------------------------------------------- generation
 
