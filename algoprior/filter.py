@@ -44,7 +44,9 @@ __all__ = [
 ZERO_MASS = ("error", "uniform", "prior")
 
 
-def _check_pair(belief: torch.Tensor, bname: str, lik: torch.Tensor, lname: str, log: bool) -> None:
+def _check_pair(
+    belief: torch.Tensor, bname: str, lik: torch.Tensor, lname: str, log: bool, belief_values: bool = True
+) -> None:
     V.check_floating(belief, bname)
     V.check_floating(lik, lname)
     if belief.ndim < 2:
@@ -52,11 +54,9 @@ def _check_pair(belief: torch.Tensor, bname: str, lik: torch.Tensor, lname: str,
     V.check_same_dtype(lik, lname, belief, bname)
     symbols = ("B",) + tuple(f"s{i}" for i in range(belief.ndim - 1))
     V.check_shape(lik, lname, symbols, tuple(belief.shape))
-    for x, name in ((belief, bname), (lik, lname)):
-        if not log:
-            V.check_nonnegative(x, name)
-        else:
-            V.check_log_probabilities(x, name)
+    pairs = ((belief, bname), (lik, lname)) if belief_values else ((lik, lname),)
+    for x, name in pairs:
+        V.check_values_of_kind(x, name, "log" if log else "probabilities")
 
 
 def _raise_zero_mass(zero: torch.Tensor, fn: str) -> None:
@@ -194,7 +194,8 @@ def histogram_step(
     """
     zero_mass = V.check_choice(zero_mass, "zero_mass", ZERO_MASS)
     predicted = transition.predict(belief, action)
-    _check_pair(predicted, "belief", likelihood, "likelihood", log=False)
+    # The transition checked the belief; a prediction from it needs no value check.
+    _check_pair(predicted, "belief", likelihood, "likelihood", log=False, belief_values=False)
     return _update_impl(predicted, likelihood, zero_mass)
 
 
@@ -228,7 +229,7 @@ def log_histogram_step(
     """
     zero_mass = V.check_choice(zero_mass, "zero_mass", ZERO_MASS)
     predicted = transition.log_predict(log_belief, action)
-    _check_pair(predicted, "log_belief", log_likelihood, "log_likelihood", log=True)
+    _check_pair(predicted, "log_belief", log_likelihood, "log_likelihood", log=True, belief_values=False)
     return _log_update_impl(predicted, log_likelihood, zero_mass)
 
 
