@@ -10,6 +10,7 @@ Files:
     next to the camera images at those viewpoints.
     ``furniture.png``: the 23 furniture kinds as the camera sees them.
     ``layouts.png``: top views of random layouts (walls, furniture, goal).
+    ``env_render_task{T}.png``: ``NavNetEnv.render()`` frames of a short episode.
 """
 
 from __future__ import annotations
@@ -176,6 +177,27 @@ def layouts_sheet(seeds: Sequence[int], out: str) -> str:
     return path
 
 
+def env_frames_sheet(out: str, seed: int = 0, task: str = "B") -> str:
+    """``NavNetEnv.render()`` frames of a short episode (camera view + top view with the robot)."""
+    from PIL import Image
+
+    from examples.navnet.world.env import NavNetEnv
+
+    env = NavNetEnv(task, render_mode="rgb_array")
+    env.reset(seed=seed)
+    frames = [env.render()]
+    for action in (1, 0, 0):  # turn left, forward, forward
+        env.step(action)
+        frames.append(env.render())
+    env.close()
+    gap = np.full((frames[0].shape[0], 10, 3), 255, np.uint8)
+    rows = [np.concatenate([frames[0], gap, frames[1]], 1), np.concatenate([frames[2], gap, frames[3]], 1)]
+    sheet = np.concatenate([rows[0], np.full((10, rows[0].shape[1], 3), 255, np.uint8), rows[1]], 0)
+    path = os.path.join(out, f"env_render_task{task}.png")
+    Image.fromarray(sheet).quantize(256, method=Image.Quantize.MEDIANCUT).save(path, optimize=True)
+    return path
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m examples.navnet.pictures",
@@ -208,6 +230,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         written.append(furniture_sheet(args.out, args.supersample))
     if args.layout_seeds:
         written.append(layouts_sheet(args.layout_seeds, args.out))
+    written.append(env_frames_sheet(args.out, seed=args.seeds[0], task=args.tasks[0]))
     for path in written:
         print(f"wrote {path} ({os.path.getsize(path) / 1024:.0f} KiB)")
     return 0

@@ -17,7 +17,7 @@ def test_help():
 def test_writes_sheets(tmp_path, capsys):
     assert pictures.main(["--out", str(tmp_path), "--seeds", "3", "--views", "2", "--tasks", "B",
                           "--no-furniture", "--layout-seeds", "4", "5"]) == 0
-    for name in ("views_taskB.png", "layouts.png"):
+    for name in ("views_taskB.png", "layouts.png", "env_render_taskB.png"):
         with Image.open(tmp_path / name) as im:
             assert im.format == "PNG" and im.size[0] > 200
     assert "views_taskB.png" in capsys.readouterr().out
