@@ -116,6 +116,16 @@ for _name, _url in _INVENTORIES.items():
         intersphinx_mapping[_name] = (_url, _inv)
 intersphinx_timeout = _INV_TIMEOUT_S
 
+# -- Broken cross-references -------------------------------------------------------
+# ALGOPRIOR_DOCS_NITPICKY=1 reports every reference that does not resolve (a renamed
+# function, a typo in :func:`...`). Targets in Python, NumPy and PyTorch are ignored, since
+# offline their inventories are missing.
+nitpicky = os.environ.get("ALGOPRIOR_DOCS_NITPICKY") == "1"
+nitpick_ignore_regex = [
+    (r"py:.*", r"(torch|numpy|np|enum|typing|collections|abc)(\..*)?"),
+    (r"py:.*", r"(int|float|str|bool|tuple|list|dict|None|Tensor|Any|Sequence|Optional|Callable)"),
+]
+
 # -- HTML --------------------------------------------------------------------------
 html_theme = "furo"
 html_title = f"algoprior {release}"
