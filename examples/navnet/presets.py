@@ -5,8 +5,8 @@ preset     train envs x traj  val envs     epochs  test envs   meant for
 =========  =================  ===========  ======  ==========  ==============================
 tiny       2 x 1              1            1       1           tests (seconds)
 small      20 x 5             5            1-3     10          the README command (minutes, 2 CPU cores)
-medium     1000 x 5           100          8       200         a few hours on a CPU
-paper      10000 x 5          500          15      200         the paper's data scale (Table I)
+medium     1000 x 5           100          6-10    200         several hours on 2 CPU cores
+paper      10000 x 5          500          10-15   200         the paper's data scale (days on a CPU)
 =========  =================  ===========  ======  ==========  ==============================
 
 The grid stage uses the same counts (its episodes are cheap: no rendering).

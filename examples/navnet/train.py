@@ -53,7 +53,7 @@ from examples.navnet.model import (
 )
 
 __all__ = ["build_parser", "main", "train", "split_by_seed", "trajectory_seeds", "initialise_from",
-           "masked_loss", "batch_inputs", "seed_everything", "CachedDataset", "TASKS"]
+           "masked_loss", "batch_inputs", "param_groups", "seed_everything", "CachedDataset", "TASKS"]
 
 TASKS = ("grid", "A", "B", "C")
 LOG_FIELDS = ("epoch", "train_loss", "train_accuracy", "val_loss", "val_accuracy", "lr", "epoch_seconds",
@@ -118,6 +118,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=_positive_int, default=10, help="total number of epochs")
     p.add_argument("--batch-size", type=_positive_int, default=16, help="trajectories per batch (per process)")
     p.add_argument("--lr", type=_positive_float, default=1e-3, help="Adam learning rate")
+    p.add_argument("--transition-lr-scale", type=_positive_float, default=10.0,
+                   help="learning-rate multiplier of the transition logits f_T (Adam moves every logit by about "
+                        "lr per step, and a sharp motion model needs logit gaps of several units)")
     p.add_argument("--weight-decay", type=float, default=0.0, help="Adam weight decay")
     p.add_argument("--grad-clip", type=float, default=10.0, help="max gradient norm (0 = off)")
     p.add_argument("--lr-patience", type=_non_negative_int, default=2,
@@ -256,6 +259,17 @@ def initialise_from(model: NavNet, path: Path, *, actor_visual: bool = False) ->
     target.update(updates)
     model.load_state_dict(target)
     return {"loaded": len(updates), "skipped": skipped}
+
+
+def param_groups(model: NavNet, lr: float, transition_lr_scale: float = 1.0) -> list[dict]:
+    """Adam parameter groups: the transition logits at ``lr * transition_lr_scale``, the rest at ``lr``."""
+    transition = {id(p) for p in model.transition.parameters()}
+    rest = [p for p in model.parameters() if id(p) not in transition]
+    groups = [{"params": rest, "lr": lr, "name": "network"}]
+    if transition:
+        groups.append({"params": list(model.transition.parameters()), "lr": lr * transition_lr_scale,
+                       "name": "transition"})
+    return groups
 
 
 def _scaled(config: NavNetConfig, width: float) -> NavNetConfig:
@@ -471,7 +485,8 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
     seed_everything(args.seed)
     config = model_config(args)
     model = NavNet(config).to(device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=args.lr, weight_decay=args.weight_decay)
+    optimizer = torch.optim.Adam(param_groups(model, args.lr, args.transition_lr_scale), lr=args.lr,
+                                 weight_decay=args.weight_decay)
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, factor=0.5, patience=args.lr_patience)
     history: list[dict] = []
     start_epoch, best_val, init_report = 0, float("inf"), {}

@@ -182,3 +182,13 @@ def test_torchrun_two_gloo_processes(grid_data, tmp_path):
     summary = (out / "summary.json").read_text()
     assert '"processes": 2' in summary
     assert load_checkpoint(out / "last.pt")["epoch"] == 1
+
+
+def test_transition_learning_rate_group():
+    model = NavNet(config_for_task("grid", planning_steps=2))
+    groups = train.param_groups(model, 1e-3, 10.0)
+    assert [g["name"] for g in groups] == ["network", "transition"]
+    assert groups[1]["lr"] == pytest.approx(1e-2)
+    assert groups[1]["params"] == [model.transition.logits]
+    ids = [id(p) for g in groups for p in g["params"]]
+    assert len(ids) == len(set(ids)) == len(list(model.parameters()))
