@@ -46,3 +46,48 @@ def test_py_typed_is_shipped():
 def test_backward_mode_values():
     assert {m.value for m in ap.BackwardMode} == {"unrolled", "checkpoint", "implicit"}
     assert isinstance(ap.BackwardMode.IMPLICIT if hasattr(ap.BackwardMode, "IMPLICIT") else ap.BackwardMode("implicit"), str)
+
+
+def _shape_error_cases():
+    import torch
+
+    f64 = torch.float64
+    k = torch.full((2, 1, 1, 3, 3), 1 / 9, dtype=f64)
+    b = torch.full((2, 1, 3, 3), 1 / 9, dtype=f64)
+    grid = ap.GridTransition.from_kernel(k)
+    return [
+        ("belief", r"belief.*\(B, L, M, N\)", lambda: ap.grid_predict(b[0], k, torch.tensor([0, 1]))),
+        ("kernel", r"kernel.*\(A, L, L, k, k\)", lambda: ap.grid_predict(b, k[0], torch.tensor([0, 1]))),
+        ("action", r"action.*\(B, A\).*\(2, 2\)", lambda: ap.grid_predict(b, k, torch.ones(2, 3, dtype=f64))),
+        ("likelihood", r"likelihood.*\(2, 1, 3, 3\)", lambda: ap.histogram_update(b, b[0])),
+        (
+            "reward",
+            r"reward.*\(B, A, L, M, N\)",
+            lambda: ap.value_iteration(torch.zeros(2, 3, 1, 3, 3, dtype=f64), grid, gamma=0.5, num_iterations=2),
+        ),
+        (
+            "initial_values",
+            r"initial_values.*\(2, 1, 3, 3\)",
+            lambda: ap.value_iteration(
+                torch.zeros(2, 2, 1, 3, 3, dtype=f64), grid, gamma=0.5, num_iterations=2,
+                initial_values=torch.zeros(2, 1, 3, 4, dtype=f64),
+            ),
+        ),
+        ("weights", r"weights.*\(2, 3\)", lambda: ap.soft_index(torch.zeros(2, 3), torch.zeros(1, 3), 1)),
+        ("q_values", r"q_values.*\(2, .*1, 3, 3\)", lambda: ap.belief_readout(b, torch.zeros(2, 2, 1, 3, 4, dtype=f64))),
+        (
+            "tabular belief",
+            r"belief.*\(B, S\)",
+            lambda: ap.tabular_predict(
+                torch.ones(2, 3, dtype=f64) / 3, torch.ones(2, 4, 4, dtype=f64) / 4, torch.tensor([0, 1])
+            ),
+        ),
+    ]
+
+
+def test_shape_errors_name_the_argument_and_the_expected_shape():
+    import pytest
+
+    for name, pattern, call in _shape_error_cases():
+        with pytest.raises(ValueError, match=pattern):
+            call()

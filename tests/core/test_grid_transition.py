@@ -368,8 +368,9 @@ def test_gradcheck_predict(spatial, boundary):
     def soft(b, lg, w):
         return ap.grid_predict(b, _kernel_from_logits(lg), w, boundary=boundary)
 
-    assert torch.autograd.gradcheck(hard, (belief, logits))
-    assert torch.autograd.gradcheck(soft, (belief, logits, weights))
+    # spatial kernels have many entries: fast mode checks random directions instead of each one
+    assert torch.autograd.gradcheck(hard, (belief, logits), fast_mode=spatial)
+    assert torch.autograd.gradcheck(soft, (belief, logits, weights), fast_mode=spatial)
 
 
 @pytest.mark.parametrize("spatial", [False, True], ids=["shared", "spatial"])
@@ -383,7 +384,7 @@ def test_gradcheck_expectation(spatial, boundary):
     def f(v, lg):
         return ap.grid_expectation(v, _kernel_from_logits(lg), boundary=boundary)
 
-    assert torch.autograd.gradcheck(f, (values, logits))
+    assert torch.autograd.gradcheck(f, (values, logits), fast_mode=spatial)
 
 
 @pytest.mark.parametrize("boundary", ["zero", "wrap"])

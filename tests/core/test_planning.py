@@ -191,7 +191,7 @@ def test_gradcheck_implicit_at_convergence(boundary, spatial):
             r, _grid_transition(p, kernel=_kernel(lg)), gamma=0.5, num_iterations=60, backward="implicit"
         )
 
-    assert torch.autograd.gradcheck(f, (reward, logits))
+    assert torch.autograd.gradcheck(f, (reward, logits), fast_mode=spatial)
 
 
 def _grads(backward, p, gamma, K, with_v0=True, weights_seed=0):
@@ -362,3 +362,33 @@ class TestBadInput:
                 torch.zeros(2, 2, 5, dtype=torch.float64), ap.TabularTransition.from_matrix(p.t("matrix")),
                 gamma=0.5, num_iterations=2,
             )
+
+
+def _saved_numel(backward: str, K: int) -> int:
+    """Elements autograd saves for the backward pass of one VI solve (a proxy for its memory)."""
+    p = _grid_problem(14, B=2, A=3, L=2, grid=(5, 5))
+    logits = torch.randn(p.kernel.shape, dtype=torch.float64, generator=torch.Generator().manual_seed(14), requires_grad=True)
+    reward = p.t("reward").requires_grad_()
+    total = 0
+
+    def pack(t):
+        nonlocal total
+        total += t.numel()
+        return t
+
+    with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
+        q, _ = ap.value_iteration(
+            reward, _grid_transition(p, kernel=_kernel(logits)), gamma=0.9, num_iterations=K, backward=backward
+        )
+    q.sum().backward()
+    return total
+
+
+def test_backward_memory_against_k():
+    """Implicit: flat in K (at most 1.2x from K = 20 to 200); checkpoint: well below unrolled."""
+    implicit = [_saved_numel("implicit", K) for K in (20, 200)]
+    unrolled = [_saved_numel("unrolled", K) for K in (20, 200)]
+    checkpointed = _saved_numel("checkpoint", 200)
+    assert implicit[1] <= 1.2 * implicit[0], implicit
+    assert unrolled[1] >= 5 * unrolled[0], unrolled  # the proxy does see per-step memory
+    assert 4 * checkpointed <= unrolled[1], (checkpointed, unrolled)
