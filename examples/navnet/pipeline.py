@@ -4,7 +4,7 @@
 
     python -m examples.navnet.pipeline                      # small preset, minutes on 2 CPU cores
     python -m examples.navnet.pipeline --preset paper --out runs/paper   # the paper's data scale
-    torchrun-free multi-process training: add --nproc 2     # DistributedDataParallel, gloo on CPU
+    python -m examples.navnet.pipeline --nproc 2            # training in 2 processes (torchrun + DDP, gloo on CPU)
 
 Steps (each resumable: rerunning the same command skips finished work):
 
@@ -147,7 +147,9 @@ def _run_train(args: list[str], nproc: int) -> None:
         return
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", str(nproc),
            "-m", "examples.navnet.train", *args]
-    subprocess.run(cmd, check=True)
+    root = str(Path(__file__).resolve().parents[2])  # so the workers import this checkout's examples package
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])))
+    subprocess.run(cmd, check=True, env=env)
 
 
 def run_pipeline(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, nproc: int = 1,
