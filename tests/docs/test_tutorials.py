@@ -15,6 +15,10 @@ def test_scripts_found():
     assert {"corridor_filter.py", "tiger_qmdp.py", "grid_maze.py", "quickstart.py"} <= names
 
 
+# Extras some scripts need (the "navnet" and "docs" extras); without them a script is skipped.
+OPTIONAL = {"matplotlib", "pybullet", "gymnasium", "scipy", "PIL", "imageio", "tqdm"}
+
+
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_script_runs(script, monkeypatch, tmp_path, capsys):
     threads = torch.get_num_threads()
@@ -23,6 +27,10 @@ def test_script_runs(script, monkeypatch, tmp_path, capsys):
     monkeypatch.setenv("ALGOPRIOR_DOCS_OUT", str(tmp_path))
     try:
         runpy.run_path(str(script), run_name="__main__")
+    except ModuleNotFoundError as err:
+        if (err.name or "").split(".")[0] not in OPTIONAL:
+            raise
+        pytest.skip(f"{script.name} needs {err.name} (pip install -e '.[navnet,docs]')")
     finally:
         torch.set_num_threads(threads)
     out = capsys.readouterr().out
@@ -31,6 +39,6 @@ def test_script_runs(script, monkeypatch, tmp_path, capsys):
     recorded = script.with_suffix(".out")
     if recorded.exists():
         assert out == recorded.read_text(), (
-            f"{recorded.name} is stale: regenerate it with "
-            f"python {script.relative_to(DOCS.parent)} > {recorded.relative_to(DOCS.parent)}"
+            f"{recorded.name} is stale: record it again with "
+            f"python docs/_ext/record_outputs.py {script.relative_to(DOCS.parent)}"
         )
