@@ -7,6 +7,7 @@ import pytest
 
 import algoprior
 
+pytest.importorskip("sphinx")  # the extension is a Sphinx extension (the "docs" extra)
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "docs" / "_ext"))
 import api_coverage  # noqa: E402
 
