@@ -143,7 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt if it exists")
     p.add_argument("--seed", type=_non_negative_int, default=0, help="seed of weights, data order and splits")
     p.add_argument("--threads", type=_positive_int, default=None,
-                   help="torch intra-op threads per process (default: cores / processes)")
+                   help="torch intra-op threads per process (default: cores / processes; 1 on machines with <= 4 cores)")
     p.add_argument("--workers", type=_non_negative_int, default=0, help="DataLoader worker processes")
     p.add_argument("--cache", action="store_true",
                    help="keep decoded trajectories in memory after their first read (about 14 kB per image step)")
@@ -270,6 +270,14 @@ def param_groups(model: NavNet, lr: float, transition_lr_scale: float = 1.0) -> 
         groups.append({"params": list(model.transition.parameters()), "lr": lr * transition_lr_scale,
                        "name": "transition"})
     return groups
+
+
+def default_threads(processes: int = 1) -> int:
+    """Torch threads per training process: the cores split between processes, but a single
+    thread on machines with at most 4 cores, where OpenMP spin-waiting under shared load costs
+    more than a second thread gains."""
+    cores = os.cpu_count() or 1
+    return 1 if cores <= 4 else max(1, cores // processes)
 
 
 def _scaled(config: NavNetConfig, width: float) -> NavNetConfig:
@@ -440,7 +448,7 @@ def train(args: argparse.Namespace) -> dict:
 
 
 def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
-    threads = args.threads or max(1, (os.cpu_count() or 1) // dist_.world)
+    threads = args.threads or default_threads(dist_.world)
     torch.set_num_threads(threads)
     device = dist_.device
     out: Path = args.out
