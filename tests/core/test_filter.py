@@ -462,6 +462,10 @@ class TestBadInput:
             wrong = torch.full((3, self.p.batch, self.p.num_actions + 1), 0.25, dtype=torch.float64)
             ap.histogram_filter(self.belief, wrong, lik, self.transition)
 
+    def test_mixed_dtypes_are_not_promoted(self):
+        with pytest.raises(ValueError, match="likelihood|belief"):
+            ap.histogram_update(self.belief, self.lik.float())
+
     def test_belief_grid_mismatch_with_spatial_transition(self):
         p = _grid_problem(12, spatial=True)
         transition = ap.GridTransition.from_kernel(p.t("kernel"))

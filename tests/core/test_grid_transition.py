@@ -128,6 +128,11 @@ def test_log_predict_matches_log_of_dense_predict(p, assert_close):
     assert (got_all[expected_all == 0] < -20).all()  # exact zeros stay (numerically) impossible
     got_hard = _flat(module.log_predict(log_b, p.t("action")), 1)
     assert_close(torch.as_tensor(got_hard), got_all[np.arange(p.batch), p.action])
+    # float weights: the log of the weighted mixture of the per-action predictions
+    mixture = np.einsum("ba,bas->bs", p.action_weights, expected_all)
+    got_soft = _flat(module.log_predict(log_b, p.t("action_weights")), 1)
+    assert not np.isnan(got_soft).any()
+    assert_close(torch.as_tensor(got_soft[mixture > 1e-12]), np.log(mixture[mixture > 1e-12]))
 
 
 @given(p=grid_problems(kernel_sizes=(3, 4, 5), max_side=3, small_grids=True))
@@ -525,6 +530,13 @@ class TestBadInput:
             ap.grid_predict(self.belief, self.kernel, torch.full((self.p.batch,), self.p.num_actions))
         with pytest.raises(ValueError, match="action"):
             ap.grid_predict(self.belief, self.kernel, torch.full((self.p.batch,), -1))
+
+    def test_mixed_dtypes_are_not_promoted(self):
+        with pytest.raises(ValueError, match="belief|kernel"):
+            ap.grid_predict(self.belief.float(), self.kernel, self.action)
+        module = ap.GridTransition.from_kernel(self.kernel)
+        with pytest.raises(ValueError, match="belief|kernel"):
+            module.predict_all(self.belief.float())
 
     def test_unknown_boundary(self):
         with pytest.raises(ValueError, match="boundary"):
