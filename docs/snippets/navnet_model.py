@@ -1,9 +1,13 @@
 """A NavNet on a few steps of the NavNet-A-v0 environment (untrained weights)."""
 
+import sys
+from pathlib import Path
+
 import gymnasium
 import numpy as np
 import torch
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # examples/ lives in the checkout
 import examples.navnet.world  # noqa: F401  (registers the NavNet-*-v0 ids)
 from examples.navnet.model.config import config_for_task
 from examples.navnet.model.navnet import NavNet

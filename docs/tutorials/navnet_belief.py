@@ -13,9 +13,13 @@ set ALGOPRIOR_DOCS_OUT=DIR to write it elsewhere).
 """
 
 import os
+import sys
 from pathlib import Path
 
-import matplotlib
+# examples/ is part of the repository, not of the installed package: run from a checkout.
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
