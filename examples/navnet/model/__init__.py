@@ -1,6 +1,6 @@
 """NavNet network: config, blocks, the recurrent network, the closed-loop policy, checkpoints."""
 
-from .actor import HistoryActor, LinearActor, action_history, value_history
+from .actor import HistoryActor, LinearActor, action_history, center_values, value_history
 from .checkpoint import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_VERSION,
@@ -30,6 +30,7 @@ __all__ = [
     "HistoryActor",
     "action_history",
     "value_history",
+    "center_values",
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
     "CheckpointError",

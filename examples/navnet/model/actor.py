@@ -8,11 +8,25 @@ from torch.nn import functional as F
 
 from .encoders import ImageEncoder
 
-__all__ = ["LinearActor", "HistoryActor", "action_history", "value_history"]
+__all__ = ["LinearActor", "HistoryActor", "action_history", "value_history", "center_values"]
+
+
+def center_values(q_values: torch.Tensor) -> torch.Tensor:
+    """Subtract the mean over actions (last dim).
+
+    QMDP's choice is invariant to a common shift of q(a), but a fully connected layer is not:
+    after K value-iteration steps the common part can be large (about K times the reward
+    scale) and would swamp the action differences at initialisation.
+
+    Example:
+        >>> center_values(torch.tensor([[1.0, 2.0, 3.0, 6.0]])).tolist()
+        [[-2.0, -1.0, 0.0, 3.0]]
+    """
+    return q_values - q_values.mean(dim=-1, keepdim=True)
 
 
 class LinearActor(nn.Module):
-    """Tasks A, B and the grid stage: one fully connected layer on q(a).
+    """Tasks A, B and the grid stage: one fully connected layer on q(a) (centred over actions).
 
     Shape:
         - Input: ``q (B, T, A)``.
@@ -28,7 +42,7 @@ class LinearActor(nn.Module):
         self.fc = nn.Linear(num_actions, num_actions)
 
     def forward(self, q_values: torch.Tensor, **_: torch.Tensor) -> torch.Tensor:
-        return self.fc(q_values)
+        return self.fc(center_values(q_values))
 
 
 def value_history(q_values: torch.Tensor, history: int) -> torch.Tensor:
@@ -75,7 +89,8 @@ def action_history(actions: torch.Tensor, num_actions: int, history: int) -> tor
 class HistoryActor(nn.Module):
     """Task C actor (Fig. 5): its own image CNN F_o plus pi_t into fc layers.
 
-    pi_t holds the current and ``history`` past action-value vectors ``q_{t-tau}`` and the
+    pi_t holds the current and ``history`` past action-value vectors ``q_{t-tau}`` (each
+    centred over actions, see :func:`center_values`) and the
     ``history`` previous actions ``u_{t-tau}`` (one-hot). The image CNN has the structure of
     f_Z's F_o, with separate weights.
 
@@ -106,6 +121,6 @@ class HistoryActor(nn.Module):
 
     def forward(self, q_values: torch.Tensor, *, image_features: torch.Tensor, actions: torch.Tensor,
                 **_: torch.Tensor) -> torch.Tensor:
-        pi = torch.cat([value_history(q_values, self.history),
+        pi = torch.cat([value_history(center_values(q_values), self.history),
                         action_history(actions, self.num_actions, self.history)], dim=2)
         return self.head(torch.cat([self.plan_fc(pi), image_features], dim=2))
