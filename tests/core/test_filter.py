@@ -187,6 +187,10 @@ def test_log_space_equals_linear_space(p, steps, seed, assert_close):
     assert_close(b.exp(), linear[0])
     prior = transition.predict(p.t("belief"), actions[0])
     assert_close(ap.log_histogram_update(prior.log(), likelihoods[0].log()).exp(), linear[0])
+    # soft actions (T, B, A): the log of the weighted mixture
+    weights = torch.as_tensor(rng.dirichlet(np.ones(p.num_actions), size=(steps, p.batch)))
+    soft = ap.histogram_filter(p.t("belief"), weights, likelihoods, transition)
+    assert_close(ap.log_histogram_filter(p.t("belief").log(), weights, likelihoods.log(), transition).exp(), soft)
 
 
 def test_log_filter_stays_finite_over_10000_steps(assert_close):
