@@ -114,7 +114,10 @@ def max_over_actions(q: torch.Tensor) -> torch.Tensor:
 
 
 def _bellman(reward: torch.Tensor, op: Op, values: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    q = reward + op(values)
+    # op returns a fresh tensor that its backward does not need (conv/einsum output times
+    # gamma), so adding the reward in place is autograd-safe and saves an allocation per
+    # step, which on CPU is a third of the step time.
+    q = op(values).add_(reward)
     return q, max_over_actions(q)
 
 
