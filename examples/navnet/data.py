@@ -8,7 +8,7 @@ Layout of a dataset directory (written by ``python -m examples.navnet.generate``
 Shard ``k`` holds environments ``k * envs_per_shard ... (k + 1) * envs_per_shard - 1``
 (offset by ``seed_offset``), so a shard is a pure function of its block: an interrupted run
 resumes by skipping complete shards, and ``--shard I/N`` jobs write disjoint blocks that merge
-into one dataset. A shard is a ``numpy.savez_compressed`` zip (deflate) with members
+into one dataset. A shard is a ``.npz`` zip (deflate, level ``ZIP_LEVEL``) with members
 
 * ``env_seeds (E,) int64``, ``env_maps (E, M, N) uint8`` floor maps, ``env_goals (E, 2) int64``;
 * per kept trajectory: ``traj_env (n,)`` index into the env arrays, ``traj_attempt (n,)``,
@@ -77,6 +77,9 @@ SPLIT_SIZE = 1_000_000
 MANIFEST = "manifest.json"
 SHARD_DIR = "shards"
 FORMAT_VERSION = 1
+#: Deflate level of the shards. Measured on rendered frames: level 3 compresses a frame in
+#: 0.17 ms to 3.3 kB, level 6 (numpy's default) in 0.42 ms to 2.8 kB; rendering costs 1-4 ms.
+ZIP_LEVEL = 3
 _SHARD_RE = re.compile(r"^shard-(\d{6})\.npz$")
 
 
@@ -135,12 +138,20 @@ def write_shard(root, index: int, envs: Sequence[dict], *, block: tuple[int, int
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     with open(tmp, "wb") as fh:
-        np.savez_compressed(fh, **arrays)
+        _savez(fh, arrays)
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)  # atomic: a shard either exists complete or not at all
     meta["bytes"] = path.stat().st_size
     return meta
+
+
+def _savez(fh, arrays: dict) -> None:
+    """``numpy.savez_compressed`` with a chosen deflate level (``np.load`` reads it as usual)."""
+    with zipfile.ZipFile(fh, mode="w", compression=zipfile.ZIP_DEFLATED, compresslevel=ZIP_LEVEL, allowZip64=True) as zf:
+        for name, value in arrays.items():
+            with zf.open(name + ".npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
 
 
 def read_shard_meta(path) -> dict:
