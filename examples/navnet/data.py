@@ -213,6 +213,11 @@ def read_manifest(root) -> dict:
     """Read ``root/manifest.json`` (FileNotFoundError / ValueError with the path if missing or bad)."""
     path = Path(root) / MANIFEST
     if not path.is_file():
+        if any(Path(root).glob("manifest-part-*.json")):
+            raise FileNotFoundError(
+                f"no {MANIFEST} in {root}, only part manifests: merge the parts first "
+                f"(python -m examples.navnet.generate --merge {root} [PART_DIR ...])"
+            )
         raise FileNotFoundError(f"no {MANIFEST} in {root}: not a dataset directory (run examples.navnet.generate)")
     try:
         manifest = json.loads(path.read_text())
