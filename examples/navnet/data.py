@@ -19,12 +19,14 @@ into one dataset. A shard is a ``.npz`` zip (deflate, level ``ZIP_LEVEL``) with 
 * ``meta``: JSON with the shard's counts (attempted, kept, dropped) and its seed block.
 
 Images are stored rather than re-rendered from seeds and poses. Measured with
-``benchmarks/world.py`` (Task A, one core): reading a stored trajectory costs about 2.5 ms,
-re-rendering it about 130 ms (scene construction ~60-100 ms plus ~30 frames at 1-4 ms), so
-re-rendering would cost every training epoch about as much CPU as generating the dataset
-once, to save about 5 GB of disk at the paper's scale (about 100 kB per trajectory with
-images, 0.3 kB without). Datasets without images (``--images none``) keep seeds and poses, from
-which ``world.scene.Scene`` reproduces the images exactly.
+``benchmarks/world.py --envs 20`` (Task A, CPU time of one core): reading a stored trajectory
+costs about 1.5 ms, re-rendering it about 100 ms (scene construction ~60 ms plus ~30 frames at
+2-2.5 ms), so re-rendering would cost about 1.2 core-hours per training epoch at the paper's
+scale (45k kept trajectories), every epoch about two thirds of the ~1.9 core-hours that
+generating the whole dataset costs once, to save about 5 GB
+of disk (about 105 kB per trajectory with images, 0.1 kB without). Datasets written with
+``--images none`` keep seeds and poses, from which ``world.scene.Scene`` reproduces the images
+exactly.
 
 Seed ranges of the splits are disjoint (``SPLIT_OFFSETS``): training environments come from
 ``[0, 1e6)``, validation from ``[1e6, 2e6)``, test from ``[2e6, 3e6)``.
