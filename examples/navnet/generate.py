@@ -60,7 +60,8 @@ _CONFIG_KEYS = ("task", "split", "seed_offset", "envs", "trajectories", "envs_pe
 def code_version() -> dict:
     """``git describe`` of the checkout (if any), the package version and a hash of the sources."""
     digest = hashlib.sha256()
-    for rel in SOURCE_FILES:
+    core = sorted(p.relative_to(REPO_ROOT).as_posix() for p in (REPO_ROOT / "algoprior").glob("*.py"))
+    for rel in (*SOURCE_FILES, *core):  # the expert's filter and planner live in algoprior
         p = REPO_ROOT / rel
         if p.is_file():
             digest.update(rel.encode() + b"\0" + p.read_bytes())
