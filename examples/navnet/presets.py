@@ -4,7 +4,7 @@
 preset     train envs x traj  val envs     epochs  test envs   meant for
 =========  =================  ===========  ======  ==========  ==============================
 tiny       2 x 1              1            1       1           tests (seconds)
-small      12 x 5             3            1-3     10          the README command (minutes, 2 CPU cores)
+small      12 x 5             3            4-10    10          the README command (minutes, 2 CPU cores)
 medium     1000 x 5           100          6-10    200         several hours on 2 CPU cores
 paper      10000 x 5          500          10-15   200         the paper's data scale (days on a CPU)
 =========  =================  ===========  ======  ==========  ==============================
@@ -74,7 +74,7 @@ def _epochs(grid: int, a: int, b: int, c: int) -> dict:
 PRESETS = {
     "tiny": Preset("tiny", envs=2, trajectories=1, val_envs=1, test_envs=1, epochs=_epochs(1, 1, 1, 1),
                    batch_size=4, planning_steps=8, width=0.25, pictures=1, eval_max_steps=15),
-    "small": Preset("small", envs=12, trajectories=5, val_envs=3, test_envs=10, epochs=_epochs(3, 2, 1, 1),
+    "small": Preset("small", envs=12, trajectories=5, val_envs=3, test_envs=10, epochs=_epochs(10, 6, 4, 4),
                     batch_size=16, planning_steps=40, width=0.5, pictures=2, generate_workers=2),
     "medium": Preset("medium", envs=1000, trajectories=5, val_envs=100, test_envs=200, epochs=_epochs(10, 8, 6, 6),
                      batch_size=16, planning_steps=60, width=1.0, generate_workers=2),

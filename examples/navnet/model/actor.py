@@ -11,6 +11,13 @@ from .encoders import ImageEncoder
 __all__ = ["LinearActor", "HistoryActor", "action_history", "value_history", "center_values"]
 
 
+def _small_init(layer: nn.Linear, std: float = 0.01) -> None:
+    """Near-zero output layer: the first logits are almost uniform whatever the scale of the
+    planned values, so training does not start by unlearning a random strong preference."""
+    nn.init.normal_(layer.weight, std=std)
+    nn.init.zeros_(layer.bias)
+
+
 def center_values(q_values: torch.Tensor) -> torch.Tensor:
     """Subtract the mean over actions (last dim).
 
@@ -40,6 +47,7 @@ class LinearActor(nn.Module):
     def __init__(self, num_actions: int = 4) -> None:
         super().__init__()
         self.fc = nn.Linear(num_actions, num_actions)
+        _small_init(self.fc)
 
     def forward(self, q_values: torch.Tensor, **_: torch.Tensor) -> torch.Tensor:
         return self.fc(center_values(q_values))
@@ -118,6 +126,7 @@ class HistoryActor(nn.Module):
             nn.Linear(hidden + features, hidden), nn.ReLU(inplace=True),
             nn.Linear(hidden, num_actions),
         )
+        _small_init(self.head[-1])
 
     def forward(self, q_values: torch.Tensor, *, image_features: torch.Tensor, actions: torch.Tensor,
                 **_: torch.Tensor) -> torch.Tensor:
