@@ -27,7 +27,7 @@ import torch
 from torch import nn
 
 from . import _validation as V
-from ._ops import logsumexp
+from ._ops import log_soft_index, logsumexp
 from .indexing import soft_index
 from .transitions import Transition
 
@@ -283,17 +283,18 @@ def _run(initial, actions, likelihoods, transition, zero_mass, log):  # type: ig
     beliefs = []
     belief = initial
     for t in range(likelihoods.shape[0]):
-        if t == 0 or fast is None:
-            # The first step runs the public, checked path (shapes, dtypes, values).
-            belief = step(belief, actions[t], likelihoods[t], transition, zero_mass=zero_mass)
-        else:
-            if log:
-                from ._ops import log_soft_index
-
-                predicted = log_soft_index(fast(belief), actions[t])
+        try:
+            if t == 0 or fast is None:
+                # The first step runs the public, checked path (shapes, dtypes, values).
+                belief = step(belief, actions[t], likelihoods[t], transition, zero_mass=zero_mass)
             else:
-                predicted = soft_index(fast(belief), actions[t], 1)
-            belief = update(predicted, likelihoods[t], zero_mass)
+                if log:
+                    predicted = log_soft_index(fast(belief), actions[t])
+                else:
+                    predicted = soft_index(fast(belief), actions[t], 1)
+                belief = update(predicted, likelihoods[t], zero_mass)
+        except ValueError as err:
+            raise type(err)(f"at time step t={t}: {err}") from err
         beliefs.append(belief)
     if not beliefs:
         return initial.new_empty((0,) + tuple(initial.shape))

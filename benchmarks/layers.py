@@ -23,8 +23,9 @@ Method:
   see the same machine load;
 * memory, measured after all timings: ``peak_rss_mb`` is the rise of the process's peak
   resident set (``VmHWM``, reset through ``/proc/self/clear_refs`` after ``malloc_trim``)
-  during one forward + backward, with glibc's mmap threshold fixed at 64 KiB so that freed
-  tensors leave the resident set at once (a few MB of noise); ``saved_mb`` is the bytes of the
+  during one forward + backward (the least of three runs), with glibc's mmap threshold fixed
+  at 64 KiB so that freed tensors leave the resident set at once (a few MB of noise remain:
+  compare ratios over large changes); ``saved_mb`` is the bytes of the
   tensors autograd saves for backward during the forward, counted with
   ``torch.autograd.graph.saved_tensors_hooks`` (exact graph memory; checkpointed chunks count
   only what the checkpoint itself keeps);
@@ -36,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import gc
 import json
 import os
 import platform
@@ -168,8 +170,22 @@ def time_group(impls: dict[str, Impl], repeats: int) -> dict[str, dict]:
 
 def memory_group(impls: dict[str, Impl]) -> dict[str, dict]:
     """Peak RSS rise of one forward+backward, and autograd-saved MB, per implementation."""
-    return {name: {"peak_rss_mb": _peak_rss_mb(impl.fwd_bwd), "saved_mb": _saved_mb(impl.forward)}
-            for name, impl in impls.items()}
+    res = {}
+    for name, impl in impls.items():
+        impl.fwd_bwd()  # warm-up under the memory-phase allocator settings
+        peaks = []
+        for _ in range(3):
+            # Old gradients and garbage go before the baseline is read, so that freeing them
+            # during the run cannot hide part of its peak.
+            for p in impl.params:
+                p.grad = None
+            gc.collect()
+            peaks.append(_peak_rss_mb(impl.fwd_bwd))
+        # Noise (heap growth, other allocations) only ever adds: the least of three runs is
+        # the closest to the memory the computation itself needs.
+        peak = None if None in peaks else min(peaks)  # type: ignore[type-var]
+        res[name] = {"peak_rss_mb": peak, "saved_mb": _saved_mb(impl.forward)}
+    return res
 
 
 # --------------------------------------------------------------------------- references
