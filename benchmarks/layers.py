@@ -21,12 +21,12 @@ Method:
   (under ``no_grad``) and of forward + backward (loss = a fixed random projection of the
   outputs). The implementations of a workload are interleaved run by run, so that all of them
   see the same machine load;
-* memory, measured after all timings: ``peak_rss_mb`` is the rise of the process's peak
-  resident set (``VmHWM``, reset through ``/proc/self/clear_refs`` after ``malloc_trim``)
-  during one forward + backward (the least of three runs), with glibc's mmap threshold fixed
-  at 64 KiB so that freed tensors leave the resident set at once (a few MB of noise remain:
-  compare ratios over large changes); ``saved_mb`` is the bytes of the
-  tensors autograd saves for backward during the forward, counted with
+* memory, measured after all timings, each workload in a fresh process (``--memory-worker``):
+  ``peak_rss_mb`` is the rise of the process's peak resident set (``VmHWM``, reset through
+  ``/proc/self/clear_refs`` after ``malloc_trim``) during one forward + backward (the least of
+  three runs), with glibc's mmap threshold fixed at 64 KiB so that freed tensors leave the
+  resident set at once (about 1 MB of noise); ``saved_mb`` is the bytes of the tensors
+  autograd saves for backward during the forward, counted with
   ``torch.autograd.graph.saved_tensors_hooks`` (exact graph memory; checkpointed chunks count
   only what the checkpoint itself keeps);
 * ``gflops``: useful floating point work (2 flops per multiply-add with the transition kernels)
@@ -42,6 +42,7 @@ import json
 import os
 import platform
 import statistics
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -270,8 +271,31 @@ def _memory_growth(vi: dict) -> dict:
     return res
 
 
+def _group(name: str) -> dict[str, Impl]:
+    if name == "filter_step":
+        return filter_impls()
+    if name == "readout":
+        return readout_impls()
+    return value_iteration_impls(int(name.split("=")[1]))
+
+
+def _memory_in_subprocess(name: str, threads: int) -> dict[str, dict]:
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--memory-worker", name, "--threads", str(threads)]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    return json.loads(out)
+
+
+def _memory_worker(name: str) -> int:
+    # Large blocks always mmapped: a freed tensor leaves the resident set at once.
+    if _LIBC is not None:
+        _LIBC.mallopt(M_MMAP_THRESHOLD, 64 * 1024)
+    print(json.dumps(memory_group(_group(name))))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--memory-worker", default=None, help=argparse.SUPPRESS)
     p.add_argument("--quick", action="store_true", help="smoke run: K in {5, 10}, 2 repeats")
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
     p.add_argument("--repeats", type=int, default=None, help="timed repeats per measurement (default 7, quick 2)")
@@ -279,6 +303,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
+    if args.memory_worker is not None:
+        return _memory_worker(args.memory_worker)
     repeats = args.repeats or (2 if args.quick else 7)
     ks = [5, 10] if args.quick else [25, 50, 100, 200]
     t0 = time.perf_counter()
@@ -299,11 +325,10 @@ def main(argv: list[str] | None = None) -> int:
     for name, impls in groups.items():
         rows[name] = time_group(impls, repeats)
         print(f"timed {name}", file=sys.stderr, flush=True)
-    # Phase 2: memory, with large blocks always mmapped so that the peak RSS tracks live tensors.
-    if _LIBC is not None:
-        _LIBC.mallopt(M_MMAP_THRESHOLD, 64 * 1024)
-    for name, impls in groups.items():
-        for impl_name, mem in memory_group(impls).items():
+    # Phase 2: memory, each workload in a fresh process so that no earlier run's heap state
+    # shows up in its resident set.
+    for name in groups:
+        for impl_name, mem in _memory_in_subprocess(name, args.threads).items():
             rows[name][impl_name].update(mem)
     vi: dict = {}
     for name, row in rows.items():
