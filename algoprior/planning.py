@@ -150,6 +150,11 @@ def _implicit(reward: torch.Tensor, op: Op, values: torch.Tensor, steps: int) ->
         # gradient after K - 1 terms or earlier once the terms reach rounding level.
         if grad is None:
             return grad
+        if torch.is_grad_enabled():  # backward with create_graph=True
+            raise RuntimeError(
+                'value_iteration(backward="implicit") does not support double backward '
+                '(create_graph=True); use backward="unrolled" or "checkpoint"'
+            )
         u, term = grad, grad
         for _ in range(steps - 1):
             (term,) = torch.autograd.grad(v_last, v_in, term, retain_graph=True)
