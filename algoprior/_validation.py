@@ -126,17 +126,18 @@ def check_nonnegative(x: torch.Tensor, name: str) -> None:
 def check_normalized(x: torch.Tensor, name: str, num_dims: int, what: str) -> None:
     """Raise unless ``x`` sums to 1 over its last ``num_dims`` dims.
 
-    Tolerance: 1e-4 for float32 and lower precisions, 1e-6 for float64.
+    Tolerance: 1e-4 for float32 and lower precisions, 1e-5 for float64 (loose enough for
+    finite-difference checks that perturb single entries).
     """
     if not values_checked():
         return
-    tol = 1e-6 if x.dtype == torch.float64 else 1e-4
+    tol = 1e-5 if x.dtype == torch.float64 else 1e-4
     sums = x.detach().sum(dim=tuple(range(x.ndim - num_dims, x.ndim)))
     err = (sums - 1).abs()
     if err.numel() and float(err.max()) > tol:
         raise ValueError(
             f"{name} must sum to 1 over {what} (each T(s, a, .) is a distribution); "
-            f"worst sum is {float(sums.flatten()[err.flatten().argmax()]):.6g}"
+            f"worst sum is {float(sums.flatten()[err.flatten().argmax()]):.10g}"
         )
 
 

@@ -97,11 +97,26 @@ def expectation_impl(values: torch.Tensor, kernel: torch.Tensor, boundary: str) 
         else:
             out = F.conv2d(pad_grid(values, c, k - 1 - c, boundary), w)
         return out.view(bsz, a, l, m, n)
-    a = kernel.shape[1]
+    return spatial_expectation(values, spatial_pullback_layout(kernel), kernel.shape[1], k, boundary)
+
+
+def spatial_pullback_layout(kernel: torch.Tensor) -> torch.Tensor:
+    """Spatial kernel ``(B, A, L, M, N, L, k, k)`` as ``(B, M*N, A*L, L*k*k)`` (a copy).
+
+    In this layout the pull-back is one batched matmul per cell; value iteration builds it
+    once per solve instead of letting ``einsum`` permute the kernel at every iteration.
+    """
+    bsz, a, l, m, n, _, k, _ = kernel.shape
+    return kernel.reshape(bsz, a * l, m * n, l * k * k).transpose(1, 2).contiguous()
+
+
+def spatial_expectation(values: torch.Tensor, layout: torch.Tensor, a: int, k: int, boundary: str) -> torch.Tensor:
+    """Pull-back with a kernel in :func:`spatial_pullback_layout`: ``(B, L, M, N) -> (B, A, L, M, N)``."""
+    bsz, l, m, n = values.shape
+    c = k // 2
     patches = F.unfold(pad_grid(values, c, k - 1 - c, boundary), k)  # (B, L*k*k, M*N)
-    ker = kernel.reshape(bsz, a * l, m * n, l * k * k)
-    out = torch.einsum("bpqx,bxq->bpq", ker, patches)
-    return out.reshape(bsz, a, l, m, n)
+    out = torch.matmul(layout, patches.transpose(1, 2).unsqueeze(-1))  # (B, M*N, A*L, 1)
+    return out.view(bsz, m, n, a, l).permute(0, 3, 4, 1, 2)
 
 
 def predict_all_impl(belief: torch.Tensor, kernel: torch.Tensor, boundary: str) -> torch.Tensor:

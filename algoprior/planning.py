@@ -229,13 +229,14 @@ def value_iteration(
     grad_needed = torch.is_grad_enabled() and (
         reward.requires_grad or initial_values.requires_grad or _requires_grad(transition)
     )
-    if mode == "unrolled" or not grad_needed:
-        return _unrolled(reward, op, values, steps)
-    if mode == "checkpoint":
-        return _checkpointed(reward, op, values, steps)
-    if steps == 1:
-        return _unrolled(reward, op, values, steps)
-    return _implicit(reward, op, values, steps)
+    if mode == "unrolled" or not grad_needed or (mode == "implicit" and steps == 1):
+        q, values = _unrolled(reward, op, values, steps)
+    elif mode == "checkpoint":
+        q, values = _checkpointed(reward, op, values, steps)
+    else:
+        q, values = _implicit(reward, op, values, steps)
+    # Some pull-backs (spatial kernels) return strided views; hand back dense tensors.
+    return q.contiguous(), values
 
 
 class ValueIteration(nn.Module):

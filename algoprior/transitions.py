@@ -275,6 +275,9 @@ class GridTransition(_TransitionModule):
 
     def _expectation_op(self, scale: float) -> Callable[[torch.Tensor], torch.Tensor]:
         kernel, boundary = self.kernel * scale, self.boundary
+        if self.is_spatial:
+            layout, a, k = _grid.spatial_pullback_layout(kernel), self.num_actions, self.kernel_size
+            return lambda values: _grid.spatial_expectation(values, layout, a, k, boundary)
         return lambda values: _grid.expectation_impl(values, kernel, boundary)
 
     def extra_repr(self) -> str:
