@@ -26,6 +26,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 import torch
 
+from examples.navnet.cli import non_negative_int, positive_int
 from examples.navnet.data import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet.episodes import ALL_TASKS, GRID_TASK, make_layout, sample_start, task_maps
 from examples.navnet.model import NavNetPolicy, load_model
@@ -235,26 +236,6 @@ def _checkpoint_spec(text: str) -> tuple[str, Path]:
     return task, Path(path)
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface."""
     p = argparse.ArgumentParser(
@@ -266,17 +247,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a trained network (repeat for several tasks); TASK defaults to the checkpoint's task")
     p.add_argument("--tasks", nargs="+", choices=ALL_TASKS, default=None,
                    help="tasks to evaluate (default: those of the checkpoints; the expert alone needs this)")
-    p.add_argument("--envs", type=_positive_int, default=200, help="number of test environments")
-    p.add_argument("--seed-offset", type=_non_negative_int, default=0,
+    p.add_argument("--envs", type=positive_int, default=200, help="number of test environments")
+    p.add_argument("--seed-offset", type=non_negative_int, default=0,
                    help="first test environment inside the test seed range")
-    p.add_argument("--episodes-per-env", type=_positive_int, default=1, help="start poses per environment")
-    p.add_argument("--max-steps", type=_positive_int, default=MAX_STEPS, help="episode step limit")
+    p.add_argument("--episodes-per-env", type=positive_int, default=1, help="start poses per environment")
+    p.add_argument("--max-steps", type=positive_int, default=MAX_STEPS, help="episode step limit")
     p.add_argument("--no-expert", action="store_true", help="skip the clairvoyant QMDP expert")
-    p.add_argument("--pictures", type=_non_negative_int, default=2, help="episodes per task drawn as GIF + PNG")
+    p.add_argument("--pictures", type=non_negative_int, default=2, help="episodes per task drawn as GIF + PNG")
     p.add_argument("--sample", action="store_true", help="sample actions instead of the argmax")
     p.add_argument("--paper", action="store_true", help="show the paper's numbers beside ours in the table")
     p.add_argument("--out", type=Path, default=None, help="output directory (results.json, table.md, pictures)")
-    p.add_argument("--threads", type=_positive_int, default=1, help="torch threads")
+    p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
     p.add_argument("--device", default="cpu", help="torch device of the networks")
     p.add_argument("--no-progress", action="store_true", help="disable progress bars")
     return p

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from examples.navnet.cli import non_negative_int, positive_int
 from examples.navnet import data
 from examples.navnet.episodes import ALL_TASKS, GRID_TASK, make_layout, sample_start, task_maps
 from examples.navnet.world.tasks import MAX_STEPS
@@ -140,26 +141,6 @@ def generate_block(job: dict) -> dict:
 # ------------------------------------------------------------------ CLI
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer (>= 1), got {value}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
-    return value
-
-
 def _shard_spec(text: str) -> tuple[int, int]:
     try:
         i, n = (int(v) for v in text.split("/"))
@@ -179,23 +160,23 @@ def build_parser() -> argparse.ArgumentParser:
         "Merge --shard parts with: --merge OUT PART_DIR [PART_DIR ...].",
     )
     p.add_argument("--task", choices=ALL_TASKS, help="task: 'grid' (synthetic, observations only) or A, B, C")
-    p.add_argument("--envs", type=_positive_int, help="number of environments")
-    p.add_argument("--trajectories", type=_positive_int, default=5, help="expert attempts per environment (default 5)")
+    p.add_argument("--envs", type=positive_int, help="number of environments")
+    p.add_argument("--trajectories", type=positive_int, default=5, help="expert attempts per environment (default 5)")
     p.add_argument("--out", type=Path, help="output dataset directory")
-    p.add_argument("--workers", type=_positive_int, default=1, help="worker processes (default 1)")
+    p.add_argument("--workers", type=positive_int, default=1, help="worker processes (default 1)")
     p.add_argument("--shard", type=_shard_spec, default=(0, 1), metavar="I/N", help="generate part I of N (default 0/1)")
     p.add_argument("--split", choices=tuple(data.SPLIT_OFFSETS), default="train", help="seed range (default train)")
     p.add_argument(
-        "--seed-offset", type=_non_negative_int, default=0, help="first environment index inside the split's seed range"
+        "--seed-offset", type=non_negative_int, default=0, help="first environment index inside the split's seed range"
     )
-    p.add_argument("--envs-per-shard", type=_positive_int, default=50, help="environments per shard file (default 50)")
+    p.add_argument("--envs-per-shard", type=positive_int, default=50, help="environments per shard file (default 50)")
     p.add_argument(
         "--images",
         choices=("auto", "store", "none"),
         default="auto",
         help="store rendered camera images (auto: store for A-C, none for grid)",
     )
-    p.add_argument("--max-steps", type=_positive_int, default=MAX_STEPS, help=f"episode step limit (default {MAX_STEPS})")
+    p.add_argument("--max-steps", type=positive_int, default=MAX_STEPS, help=f"episode step limit (default {MAX_STEPS})")
     p.add_argument(
         "--expert-sensing",
         choices=("collision", "floor"),

@@ -27,19 +27,10 @@ import time
 from pathlib import Path
 from typing import Optional, Sequence
 
+from examples.navnet.cli import positive_int
 from examples.navnet.presets import PRESETS, STAGES, Preset, get_preset
 
 __all__ = ["build_parser", "main", "run_pipeline", "stage_commands"]
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -53,12 +44,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="run directory (default runs/navnet-<preset>)")
     p.add_argument("--stages", nargs="+", choices=STAGES, default=list(STAGES),
                    help="curriculum stages to run (later stages need the earlier checkpoints)")
-    p.add_argument("--envs", type=_positive_int, default=None, help="override the preset's training environments")
-    p.add_argument("--test-envs", type=_positive_int, default=None, help="override the preset's test environments")
-    p.add_argument("--epochs", type=_positive_int, default=None, help="override the epochs of every stage")
-    p.add_argument("--nproc", type=_positive_int, default=1, help="training processes (torchrun + DDP when > 1)")
-    p.add_argument("--workers", type=_positive_int, default=None, help="data-generation processes")
-    p.add_argument("--threads", type=_positive_int, default=None, help="torch threads per training process")
+    p.add_argument("--envs", type=positive_int, default=None, help="override the preset's training environments")
+    p.add_argument("--test-envs", type=positive_int, default=None, help="override the preset's test environments")
+    p.add_argument("--epochs", type=positive_int, default=None, help="override the epochs of every stage")
+    p.add_argument("--nproc", type=positive_int, default=1, help="training processes (torchrun + DDP when > 1)")
+    p.add_argument("--workers", type=positive_int, default=None, help="data-generation processes")
+    p.add_argument("--threads", type=positive_int, default=None, help="torch threads per training process")
     p.add_argument("--seed", type=int, default=0, help="training seed")
     p.add_argument("--device", default="auto", help="training device ('auto', 'cpu', 'cuda')")
     p.add_argument("--skip-eval", action="store_true", help="stop after training")

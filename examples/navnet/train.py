@@ -40,6 +40,7 @@ from torch.nn import functional as F
 from torch.utils.data import DataLoader, Dataset, Subset
 from torch.utils.data.distributed import DistributedSampler
 
+from examples.navnet.cli import fraction, non_negative_int, positive_float, positive_int
 from examples.navnet.data import TrajectoryDataset, collate_trajectories
 from examples.navnet.model import (
     CheckpointError,
@@ -61,44 +62,6 @@ LOG_FIELDS = ("epoch", "train_loss", "train_accuracy", "val_loss", "val_accuracy
 
 
 # --------------------------------------------------------------------------- arguments
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {value}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not value > 0 or not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"expected a positive finite number, got {value}")
-    return value
-
-
-def _fraction(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1), got {text!r}") from None
-    if not 0.0 <= value < 1.0:
-        raise argparse.ArgumentTypeError(f"expected a number in [0, 1), got {value}")
-    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -112,24 +75,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", required=True, type=Path, help="training dataset directory (examples.navnet.generate)")
     p.add_argument("--val-data", type=Path, default=None,
                    help="validation dataset directory; without it --val-fraction of the training environments are held out")
-    p.add_argument("--val-fraction", type=_fraction, default=0.1,
+    p.add_argument("--val-fraction", type=fraction, default=0.1,
                    help="fraction of training environments (split by environment seed) used for validation")
     p.add_argument("--out", required=True, type=Path, help="run directory (checkpoints, logs)")
-    p.add_argument("--epochs", type=_positive_int, default=10, help="total number of epochs")
-    p.add_argument("--batch-size", type=_positive_int, default=16, help="trajectories per batch (per process)")
-    p.add_argument("--lr", type=_positive_float, default=1e-3, help="Adam learning rate")
-    p.add_argument("--transition-lr-scale", type=_positive_float, default=10.0,
+    p.add_argument("--epochs", type=positive_int, default=10, help="total number of epochs")
+    p.add_argument("--batch-size", type=positive_int, default=16, help="trajectories per batch (per process)")
+    p.add_argument("--lr", type=positive_float, default=1e-3, help="Adam learning rate")
+    p.add_argument("--transition-lr-scale", type=positive_float, default=10.0,
                    help="learning-rate multiplier of the transition logits f_T (Adam moves every logit by about "
                         "lr per step, and a sharp motion model needs logit gaps of several units)")
     p.add_argument("--weight-decay", type=float, default=0.0, help="Adam weight decay")
     p.add_argument("--grad-clip", type=float, default=10.0, help="max gradient norm (0 = off)")
-    p.add_argument("--lr-patience", type=_non_negative_int, default=2,
+    p.add_argument("--lr-patience", type=non_negative_int, default=2,
                    help="halve the learning rate after this many epochs without validation improvement")
-    p.add_argument("--tbptt", type=_positive_int, default=None,
+    p.add_argument("--tbptt", type=positive_int, default=None,
                    help="truncate backpropagation through the belief every TBPTT steps (default: full BPTT)")
-    p.add_argument("--max-train-trajectories", type=_positive_int, default=None,
+    p.add_argument("--max-train-trajectories", type=positive_int, default=None,
                    help="use only the first N training trajectories (after the split)")
-    p.add_argument("--planning-steps", type=_positive_int, default=None, help="K value-iteration steps")
+    p.add_argument("--planning-steps", type=positive_int, default=None, help="K value-iteration steps")
     p.add_argument("--gamma", type=float, default=None, help="planning discount in [0, 1)")
     p.add_argument("--backward", choices=("unrolled", "checkpoint", "implicit"), default=None,
                    help="value-iteration backward mode")
@@ -141,10 +104,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init-actor-visual", type=Path, default=None,
                    help="Task C: initialise the actor's image CNN from this checkpoint's f_Z image CNN (Task B)")
     p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt if it exists")
-    p.add_argument("--seed", type=_non_negative_int, default=0, help="seed of weights, data order and splits")
-    p.add_argument("--threads", type=_positive_int, default=None,
+    p.add_argument("--seed", type=non_negative_int, default=0, help="seed of weights, data order and splits")
+    p.add_argument("--threads", type=positive_int, default=None,
                    help="torch intra-op threads per process (default: cores / processes; 1 on machines with <= 4 cores)")
-    p.add_argument("--workers", type=_non_negative_int, default=0, help="DataLoader worker processes")
+    p.add_argument("--workers", type=non_negative_int, default=0, help="DataLoader worker processes")
     p.add_argument("--cache", action="store_true",
                    help="keep decoded trajectories in memory after their first read (about 14 kB per image step)")
     p.add_argument("--device", default="auto", help="'auto', 'cpu', 'cuda' or 'cuda:N'")
