@@ -40,7 +40,7 @@ def soft_index(values: torch.Tensor, weights: torch.Tensor, dim: int) -> torch.T
 
     Raises:
         ValueError: wrong shape of ``weights``, indices out of range, bad ``dim``.
-        InputTypeError: ``weights`` neither float (of the dtype of ``values``) nor int64.
+        TypeError: ``weights`` neither float (of the dtype of ``values``) nor int64.
 
     Example:
         >>> import torch

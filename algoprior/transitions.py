@@ -68,11 +68,28 @@ class Transition(Protocol):
     state_shape: tuple[int | None, ...]
     num_actions: int
 
-    def predict(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor: ...
-    def predict_all(self, belief: torch.Tensor) -> torch.Tensor: ...
-    def expectation(self, values: torch.Tensor) -> torch.Tensor: ...
-    def log_predict(self, log_belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor: ...
-    def log_predict_all(self, log_belief: torch.Tensor) -> torch.Tensor: ...
+    def predict(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Push-forward ``b'(s) = sum_{s'} T(s', a, s) b(s')`` (eq. 1): ``(B, *state)`` -> ``(B, *state)``.
+
+        ``action`` is int64 ``(B,)`` or float weights ``(B, A)`` (a soft index over actions).
+        """
+        ...
+
+    def predict_all(self, belief: torch.Tensor) -> torch.Tensor:
+        """Push-forward under every action: ``(B, *state)`` -> ``(B, A, *state)``."""
+        ...
+
+    def expectation(self, values: torch.Tensor) -> torch.Tensor:
+        """Pull-back ``(T V)(s, a) = sum_{s'} T(s, a, s') V(s')`` (eq. 3): ``(B, *state)`` -> ``(B, A, *state)``."""
+        ...
+
+    def log_predict(self, log_belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """:meth:`predict` in log space (a logsumexp): ``(B, *state)`` -> ``(B, *state)``."""
+        ...
+
+    def log_predict_all(self, log_belief: torch.Tensor) -> torch.Tensor:
+        """:meth:`predict_all` in log space: ``(B, *state)`` -> ``(B, A, *state)``."""
+        ...
 
 
 class _TransitionModule(nn.Module):

@@ -12,9 +12,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "docs" / "_ext"))
 import api_coverage  # noqa: E402
 
 # Known gaps, reported upstream; remove a name once its docstring is complete.
-KNOWN_GAPS = {
-    "Transition": "protocol methods have no docstrings",
-}
+KNOWN_GAPS: dict[str, str] = {}
 
 
 def _params():
