@@ -140,6 +140,19 @@ def predict_all_impl(belief: torch.Tensor, kernel: torch.Tensor, boundary: str) 
     return pad_grid_adjoint(full, c, k - 1 - c, boundary).reshape(bsz, a, l, m, n)
 
 
+def predict_impl(belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tensor, boundary: str) -> torch.Tensor:
+    """Push-forward under one action per batch element without checks: ``(B, L, M, N)``.
+
+    With int64 actions and a spatial kernel only the executed action's slice is pushed
+    (a quarter of the work for four actions); otherwise the soft index of every action's
+    prediction. Both give the same numbers.
+    """
+    if kernel.ndim == 8 and not action.is_floating_point():
+        chosen = kernel[torch.arange(kernel.shape[0], device=kernel.device), action]
+        return predict_all_impl(belief, chosen.unsqueeze(1), boundary)[:, 0]
+    return soft_index(predict_all_impl(belief, kernel, boundary), action, 1)
+
+
 def log_predict_all_impl(log_belief: torch.Tensor, log_kernel: torch.Tensor, boundary: str) -> torch.Tensor:
     """Log-space push-forward without checks, a true logsumexp over the sources."""
     bsz, l, m, n = log_belief.shape
@@ -249,7 +262,7 @@ def grid_predict(
     check_grid_kernel(kernel)
     check_grid_state(belief, "belief", kernel, kind="probabilities")
     action = V.check_action(action, "action", belief.shape[0], _num_actions(kernel), belief.dtype)
-    return soft_index(predict_all_impl(belief, kernel, boundary), action, 1)
+    return predict_impl(belief, kernel, action, boundary)
 
 
 def grid_expectation(values: torch.Tensor, kernel: torch.Tensor, *, boundary: str = "zero") -> torch.Tensor:

@@ -97,7 +97,7 @@ class _TransitionModule(nn.Module):
 
     num_actions: int
 
-    # Subclasses implement these four.
+    # Subclasses implement these four (and may specialise _predict).
     def _check(self, x: torch.Tensor, name: str, kind: str) -> None:
         raise NotImplementedError
 
@@ -109,6 +109,9 @@ class _TransitionModule(nn.Module):
 
     def _log_predict_all(self, log_belief: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
+
+    def _predict(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return soft_index(self._predict_all(belief), action, 1)
 
     def _expectation_op(self, scale: float) -> Callable[[torch.Tensor], torch.Tensor]:
         """``V -> scale * T V`` without checks, with the parameters materialised once.
@@ -127,7 +130,7 @@ class _TransitionModule(nn.Module):
         """Push ``belief (B, *state)`` forward under ``action`` (int64 ``(B,)`` or float ``(B, A)``)."""
         self._check(belief, "belief", "probabilities")
         action = V.check_action(action, "action", belief.shape[0], self.num_actions, belief.dtype)
-        return soft_index(self._predict_all(belief), action, 1)
+        return self._predict(belief, action)
 
     def expectation(self, values: torch.Tensor) -> torch.Tensor:
         """Pull ``values (B, *state)`` back to state-action values ``(B, A, *state)``."""
@@ -283,6 +286,9 @@ class GridTransition(_TransitionModule):
 
     def _predict_all(self, belief: torch.Tensor) -> torch.Tensor:
         return _grid.predict_all_impl(belief, self.kernel, self.boundary)
+
+    def _predict(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return _grid.predict_impl(belief, self.kernel, action, self.boundary)
 
     def _expectation(self, values: torch.Tensor) -> torch.Tensor:
         return _grid.expectation_impl(values, self.kernel, self.boundary)

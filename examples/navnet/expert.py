@@ -170,7 +170,6 @@ class ClairvoyantExpert:
             raise TypeError("pass either config or keyword overrides, not both")
         self.config = config
         self._q = None
-        self._zero_action = torch.zeros(1, dtype=torch.int64)
 
     # ------------------------------------------------------------------ episodes
     def reset(self, layout, task: str, floor_map=None, goal=None) -> None:
@@ -210,12 +209,7 @@ class ClairvoyantExpert:
             kernel = true_kernel(occ, goal)
             self.transition = GridTransition.from_kernel(kernel)
             self.planner = QMDPLayer(self.transition, gamma=cfg.gamma, num_iterations=cfg.num_iterations)
-            # One filter per action over that action's slice of the same kernel: the filter
-            # only ever needs the executed action's prediction, a quarter of predict_all's work.
-            self.filters = [
-                HistogramFilter(GridTransition.from_kernel(kernel[:, a : a + 1]), zero_mass="uniform")
-                for a in range(NUM_ACTIONS)
-            ]
+            self.filter = HistogramFilter(self.transition, zero_mass="uniform")
             with torch.no_grad():
                 self._q = self.planner.plan(true_reward(occ, goal, cfg))
             self._key = key
@@ -251,7 +245,7 @@ class ClairvoyantExpert:
             if self._last_action is None:
                 self.belief = histogram_update(self.belief, z, zero_mass="uniform")
             else:
-                self.belief = self.filters[self._last_action](self.belief, self._zero_action, z)
+                self.belief = self.filter(self.belief, torch.tensor([self._last_action]), z)
             q = belief_readout(self.belief, self._q)
         self.last_q = q[0]
         if not self.config.allow_stay:
