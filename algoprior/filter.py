@@ -398,14 +398,23 @@ class HistogramFilter(nn.Module):
         self.zero_mass = V.check_choice(zero_mass, "zero_mass", ZERO_MASS)
 
     def forward(self, belief: torch.Tensor, action: torch.Tensor, likelihood: torch.Tensor) -> torch.Tensor:
-        """One step: predict with ``action``, update with ``likelihood`` (logs if ``log_space``)."""
+        """One step: predict with ``action``, update with ``likelihood`` (logs if ``log_space``).
+
+        Shapes: ``belief (B, *state)``, ``action`` int64 ``(B,)`` or float ``(B, A)``,
+        ``likelihood (B, *state)`` -> ``(B, *state)``.
+        """
         step = log_histogram_step if self.log_space else histogram_step
         return step(belief, action, likelihood, self.transition, zero_mass=self.zero_mass)
 
     def forward_sequence(
         self, initial_belief: torch.Tensor, actions: torch.Tensor, likelihoods: torch.Tensor
     ) -> torch.Tensor:
-        """Every belief of a sequence, ``(T, B, *state)`` (logs if ``log_space``)."""
+        """Every belief of a sequence, ``(T, B, *state)`` (logs if ``log_space``).
+
+        Shapes: ``initial_belief (B, *state)``, ``actions`` int64 ``(T, B)`` or float
+        ``(T, B, A)``, ``likelihoods (T, B, *state)``; step ``t`` predicts with
+        ``actions[t]`` and updates with ``likelihoods[t]``.
+        """
         run = log_histogram_filter if self.log_space else histogram_filter
         return run(initial_belief, actions, likelihoods, self.transition, zero_mass=self.zero_mass)
 
