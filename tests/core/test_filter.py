@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import inspect
 
 import numpy as np
 import pytest
@@ -301,9 +300,6 @@ def test_zero_mass_option_reaches_step_filter_and_module(zero_mass, assert_close
 
 def test_zero_mass_log_space():
     prior, likelihood = _zero_mass_case()
-    params = inspect.signature(ap.log_histogram_update).parameters
-    if "zero_mass" not in params:
-        pytest.skip("log_histogram_update has no zero_mass option")
     with pytest.raises(ValueError, match=r"1.*3"):
         ap.log_histogram_update(prior.log(), likelihood.log(), zero_mass="error")
     out = ap.log_histogram_update(prior.log(), likelihood.log(), zero_mass="uniform")
