@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import torch
-from torch import nn
 
 from . import _validation as V
-from .planning import BackwardMode, value_iteration
-from .transitions import Transition
+from .planning import ValueIteration
 
 __all__ = ["QMDPLayer", "belief_readout"]
 
@@ -43,7 +41,7 @@ def belief_readout(belief: torch.Tensor, q_values: torch.Tensor) -> torch.Tensor
     return torch.bmm(q_values.reshape(bsz, a, -1), belief.reshape(bsz, -1, 1)).squeeze(-1)
 
 
-class QMDPLayer(nn.Module):
+class QMDPLayer(ValueIteration):
     """QMDP planner: :func:`~algoprior.value_iteration` once per environment, readout every step.
 
     Args:
@@ -68,30 +66,9 @@ class QMDPLayer(nn.Module):
         tensor([[1.5000, 0.5000]])
     """
 
-    def __init__(
-        self,
-        transition: Transition,
-        *,
-        gamma: float,
-        num_iterations: int,
-        backward: BackwardMode | str = "unrolled",
-    ) -> None:
-        super().__init__()
-        self.transition = transition
-        self.gamma = V.check_gamma(gamma)
-        self.num_iterations = V.check_num_iterations(num_iterations)
-        self.backward = BackwardMode(V.check_choice(backward, "backward", tuple(m.value for m in BackwardMode)))
-
     def plan(self, reward: torch.Tensor, initial_values: torch.Tensor | None = None) -> torch.Tensor:
         """``Q_K`` for ``reward (B, A, *state)``: ``(B, A, *state)``."""
-        q, _ = value_iteration(
-            reward,
-            self.transition,
-            gamma=self.gamma,
-            num_iterations=self.num_iterations,
-            initial_values=initial_values,
-            backward=self.backward,
-        )
+        q, _ = super().forward(reward, initial_values)
         return q
 
     def readout(self, belief: torch.Tensor, q_values: torch.Tensor) -> torch.Tensor:

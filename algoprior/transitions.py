@@ -13,6 +13,7 @@ Convention:
 
 from __future__ import annotations
 
+import abc
 from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
@@ -92,23 +93,23 @@ class Transition(Protocol):
         ...
 
 
-class _TransitionModule(nn.Module):
+class _TransitionModule(nn.Module, abc.ABC):
     """Shared method bodies: check the input once, then call the unchecked kernels."""
 
     num_actions: int
 
     # Subclasses implement these four (and may specialise _predict).
-    def _check(self, x: torch.Tensor, name: str, kind: str) -> None:
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _check(self, x: torch.Tensor, name: str, kind: str) -> None: ...
 
-    def _predict_all(self, belief: torch.Tensor) -> torch.Tensor:
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _predict_all(self, belief: torch.Tensor) -> torch.Tensor: ...
 
-    def _expectation(self, values: torch.Tensor) -> torch.Tensor:
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _expectation(self, values: torch.Tensor) -> torch.Tensor: ...
 
-    def _log_predict_all(self, log_belief: torch.Tensor) -> torch.Tensor:
-        raise NotImplementedError
+    @abc.abstractmethod
+    def _log_predict_all(self, log_belief: torch.Tensor) -> torch.Tensor: ...
 
     def _predict(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return soft_index(self._predict_all(belief), action, 1)
