@@ -27,8 +27,7 @@ import torch
 from torch import nn
 
 from . import _validation as V
-from ._ops import log_soft_index, logsumexp
-from .indexing import soft_index
+from ._ops import logsumexp
 from .transitions import Transition
 
 __all__ = [
@@ -278,7 +277,7 @@ def _run(initial, actions, likelihoods, transition, zero_mass, log):  # type: ig
     _check_sequence(initial, actions, likelihoods, transition, names, log)
     zero_mass = V.check_choice(zero_mass, "zero_mass", ZERO_MASS)
     step = log_histogram_step if log else histogram_step
-    fast = getattr(transition, "_log_predict_all" if log else "_predict_all", None)
+    fast = getattr(transition, "_log_predict" if log else "_predict", None)
     update = _log_update_impl if log else _update_impl
     beliefs = []
     belief = initial
@@ -288,11 +287,7 @@ def _run(initial, actions, likelihoods, transition, zero_mass, log):  # type: ig
                 # The first step runs the public, checked path (shapes, dtypes, values).
                 belief = step(belief, actions[t], likelihoods[t], transition, zero_mass=zero_mass)
             else:
-                if log:
-                    predicted = log_soft_index(fast(belief), actions[t])
-                else:
-                    predicted = soft_index(fast(belief), actions[t], 1)
-                belief = update(predicted, likelihoods[t], zero_mass)
+                belief = update(fast(belief, actions[t]), likelihoods[t], zero_mass)
         except ValueError as err:
             raise type(err)(f"at time step t={t}: {err}") from err
         beliefs.append(belief)

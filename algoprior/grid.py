@@ -184,6 +184,28 @@ def log_predict_all_impl(log_belief: torch.Tensor, log_kernel: torch.Tensor, bou
     return logsumexp(y, (3, 4, 5))
 
 
+def log_predict_impl(log_belief: torch.Tensor, log_kernel: torch.Tensor, action: torch.Tensor,
+                     boundary: str) -> torch.Tensor:
+    """Log-space push-forward under one action per batch element without checks: ``(B, L, M, N)``.
+
+    With int64 actions only the executed action's kernel enters the logsumexp (a quarter of
+    the work for four actions); float weights take the log of the weighted mixture of every
+    action's prediction. Both are exact logsumexps.
+    """
+    if action.is_floating_point():
+        return log_soft_index(log_predict_all_impl(log_belief, log_kernel, boundary), action)
+    rows = torch.arange(log_belief.shape[0], device=log_belief.device)
+    if log_kernel.ndim == 8:
+        return log_predict_all_impl(log_belief, log_kernel[rows, action].unsqueeze(1), boundary)[:, 0]
+    bsz, l, m, n = log_belief.shape
+    k = log_kernel.shape[-1]
+    c = k // 2
+    lp = pad_grid(log_belief, k - 1 - c, c, boundary, fill=-torch.inf)
+    patches = F.unfold(lp, k)  # (B, L*k*k, M*N), as in log_predict_all_impl
+    w = log_kernel[action].flip(-1, -2).transpose(1, 2).reshape(bsz, l, l * k * k)
+    return logsumexp(w[..., None] + patches[:, None], 2).reshape(bsz, l, m, n)
+
+
 def _num_actions(kernel: torch.Tensor) -> int:
     return kernel.shape[0] if kernel.ndim == 5 else kernel.shape[1]
 
@@ -374,4 +396,4 @@ def grid_log_predict(
     action = V.check_action(action, "action", log_belief.shape[0], _num_actions(kernel), log_belief.dtype)
     if action.is_floating_point():
         V.check_nonnegative(action, "action")
-    return log_soft_index(log_predict_all_impl(log_belief, torch.log(kernel), boundary), action)
+    return log_predict_impl(log_belief, torch.log(kernel), action, boundary)

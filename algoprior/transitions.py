@@ -114,6 +114,9 @@ class _TransitionModule(nn.Module, abc.ABC):
     def _predict(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return soft_index(self._predict_all(belief), action, 1)
 
+    def _log_predict(self, log_belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return log_soft_index(self._log_predict_all(log_belief), action)
+
     def _expectation_op(self, scale: float) -> Callable[[torch.Tensor], torch.Tensor]:
         """``V -> scale * T V`` without checks, with the parameters materialised once.
 
@@ -149,7 +152,7 @@ class _TransitionModule(nn.Module, abc.ABC):
         action = V.check_action(action, "action", log_belief.shape[0], self.num_actions, log_belief.dtype)
         if action.is_floating_point():
             V.check_nonnegative(action, "action")
-        return log_soft_index(self._log_predict_all(log_belief), action)
+        return self._log_predict(log_belief, action)
 
     def forward(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Same as :meth:`predict`."""
@@ -296,6 +299,9 @@ class GridTransition(_TransitionModule):
 
     def _log_predict_all(self, log_belief: torch.Tensor) -> torch.Tensor:
         return _grid.log_predict_all_impl(log_belief, self.log_kernel(), self.boundary)
+
+    def _log_predict(self, log_belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return _grid.log_predict_impl(log_belief, self.log_kernel(), action, self.boundary)
 
     def _expectation_op(self, scale: float) -> Callable[[torch.Tensor], torch.Tensor]:
         kernel, boundary = self.kernel * scale, self.boundary

@@ -404,6 +404,20 @@ def test_gradcheck_log_predict(boundary):
     assert torch.autograd.gradcheck(f, (log_b,))
 
 
+@pytest.mark.parametrize("spatial", [False, True])
+def test_gradcheck_log_predict_one_action(spatial):
+    """The int64 path (only the executed action's kernel) against log_b and the kernel logits."""
+    p = _problem(8, spatial=spatial, grid=(3, 4), B=2, A=3, L=2)
+    log_b = p.t("belief").log().requires_grad_()
+    logits = p.t("kernel").log().clone().requires_grad_()
+
+    def f(lb, lg):
+        module = ap.GridTransition.from_kernel(_kernel_from_logits(lg))
+        return module.log_predict(lb, p.t("action"))
+
+    assert torch.autograd.gradcheck(f, (log_b, logits), fast_mode=spatial)
+
+
 class _PredictAll(torch.nn.Module):
     """Calls ``inner.predict_all`` from ``forward`` so ``functional_call`` can swap its logits."""
 
