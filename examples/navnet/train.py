@@ -58,7 +58,7 @@ __all__ = ["build_parser", "main", "train", "split_by_seed", "trajectory_seeds",
 
 TASKS = ("grid", "A", "B", "C")
 LOG_FIELDS = ("epoch", "train_loss", "train_accuracy", "val_loss", "val_accuracy", "lr", "epoch_seconds",
-              "train_steps_per_second")
+              "train_steps_per_second", "skipped_batches")
 
 
 # --------------------------------------------------------------------------- arguments
@@ -373,6 +373,7 @@ def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=No
     training = optimizer is not None
     model.train(training)
     total_loss = total_correct = total_steps = 0.0
+    skipped = 0
     start = time.perf_counter()
     bar = _progress(loader, progress, desc=desc, unit="batch")
     with torch.set_grad_enabled(training):
@@ -383,9 +384,12 @@ def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=No
             if training:
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
-                if grad_clip > 0:
-                    torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
-                optimizer.step()
+                norm = torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip if grad_clip > 0 else math.inf)
+                # DDP has already averaged the gradients, so every process takes the same branch.
+                if torch.isfinite(norm):
+                    optimizer.step()
+                else:
+                    skipped += 1
             n = float(steps)
             total_loss += float(loss.detach()) * n
             total_correct += float(correct)
@@ -396,8 +400,8 @@ def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=No
     elapsed = time.perf_counter() - start
     total_loss, total_correct, total_steps = dist_.sum(total_loss, total_correct, total_steps)
     if total_steps == 0:
-        return float("nan"), float("nan"), elapsed, 0.0
-    return total_loss / total_steps, total_correct / total_steps, elapsed, total_steps
+        return float("nan"), float("nan"), elapsed, 0.0, skipped
+    return total_loss / total_steps, total_correct / total_steps, elapsed, total_steps, skipped
 
 
 def train(args: argparse.Namespace) -> dict:
@@ -495,11 +499,11 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
                        initial=start_epoch, total=args.epochs)
     for epoch in epochs:
         sampler.set_epoch(epoch)
-        train_loss, train_acc, seconds, steps = _run_epoch(
+        train_loss, train_acc, seconds, steps, skipped = _run_epoch(
             net, train_loader, config, optimizer=optimizer, grad_clip=args.grad_clip, tbptt=args.tbptt,
             device=device, progress=progress, desc=f"epoch {epoch + 1}", dist_=dist_)
         if val_loader is not None:
-            val_loss, val_acc, _, _ = _run_epoch(net, val_loader, config, device=device, progress=False,
+            val_loss, val_acc, _, _, _ = _run_epoch(net, val_loader, config, device=device, progress=False,
                                                  desc="val", dist_=dist_)
         else:
             val_loss, val_acc = float("nan"), float("nan")
@@ -507,7 +511,8 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
         scheduler.step(monitored)
         row = {"epoch": epoch + 1, "train_loss": train_loss, "train_accuracy": train_acc, "val_loss": val_loss,
                "val_accuracy": val_acc, "lr": optimizer.param_groups[0]["lr"], "epoch_seconds": seconds,
-               "train_steps_per_second": steps / seconds if seconds > 0 else float("nan")}
+               "train_steps_per_second": steps / seconds if seconds > 0 else float("nan"),
+               "skipped_batches": skipped}
         history.append(row)
         improved = monitored < best_val
         best_val = min(best_val, monitored)
@@ -526,7 +531,8 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
                 epochs.set_postfix(train=f"{train_loss:.3f}", val=f"{val_loss:.3f}", acc=f"{val_acc:.3f}")
             print(f"[train] task {args.task} epoch {epoch + 1}/{args.epochs}: train loss {train_loss:.4f} "
                   f"acc {train_acc:.3f} | val loss {val_loss:.4f} acc {val_acc:.3f} | "
-                  f"{row['train_steps_per_second']:.0f} steps/s", file=sys.stderr)
+                  f"{row['train_steps_per_second']:.0f} steps/s"
+                  + (f" | {skipped} batches skipped (non-finite gradient)" if skipped else ""), file=sys.stderr)
         dist_.barrier()
 
     summary = {

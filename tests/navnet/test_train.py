@@ -192,3 +192,30 @@ def test_transition_learning_rate_group():
     assert groups[1]["params"] == [model.transition.logits]
     ids = [id(p) for g in groups for p in g["params"]]
     assert len(ids) == len(set(ids)) == len(list(model.parameters()))
+
+
+class _Blows(torch.nn.Module):
+    """Logits that are finite on the first batch and NaN on the second (a diverging step)."""
+
+    def __init__(self):
+        super().__init__()
+        self.weight = torch.nn.Parameter(torch.zeros(4))
+        self.calls = 0
+
+    def forward(self, floor, goal, obs, actions, mask, tbptt=None):
+        self.calls += 1
+        scale = 1.0 if self.calls == 1 else float("nan")
+        return (self.weight * scale).expand(*actions.shape, 4)
+
+
+def test_non_finite_gradient_skips_the_step(grid_data):
+    model = _Blows()
+    optimizer = torch.optim.SGD(model.parameters(), lr=0.1)
+    loader = torch.utils.data.DataLoader(data.TrajectoryDataset(grid_data), batch_size=3,
+                                         collate_fn=data.collate_trajectories)
+    batches = list(loader)[:2]
+    _, _, _, _, skipped = train._run_epoch(model, batches, config_for_task("grid"), optimizer=optimizer,
+                                           grad_clip=10.0, device=torch.device("cpu"), progress=False,
+                                           desc="t", dist_=train._Dist("cpu"))
+    assert skipped == 1
+    assert torch.isfinite(model.weight).all() and model.weight.abs().sum() > 0  # first step taken, second not
