@@ -40,7 +40,7 @@ from torch.nn import functional as F
 from torch.utils.data import DataLoader, Dataset, Subset
 from torch.utils.data.distributed import DistributedSampler
 
-from examples.navnet.cli import fraction, non_negative_int, positive_float, positive_int
+from examples.navnet.cli import fraction, non_negative_float, non_negative_int, positive_float, positive_int
 from examples.navnet.data import TrajectoryDataset, collate_trajectories
 from examples.navnet.model import (
     CheckpointError,
@@ -54,11 +54,11 @@ from examples.navnet.model import (
 )
 
 __all__ = ["build_parser", "main", "train", "split_by_seed", "trajectory_seeds", "initialise_from",
-           "masked_loss", "batch_inputs", "param_groups", "seed_everything", "CachedDataset", "TASKS"]
+           "masked_loss", "belief_nll", "batch_inputs", "param_groups", "seed_everything", "CachedDataset", "TASKS"]
 
 TASKS = ("grid", "A", "B", "C")
-LOG_FIELDS = ("epoch", "train_loss", "train_accuracy", "val_loss", "val_accuracy", "lr", "epoch_seconds",
-              "train_steps_per_second", "skipped_batches")
+LOG_FIELDS = ("epoch", "train_loss", "train_accuracy", "val_loss", "val_accuracy", "train_belief_nll",
+              "val_belief_nll", "lr", "epoch_seconds", "train_steps_per_second", "skipped_batches")
 
 
 # --------------------------------------------------------------------------- arguments
@@ -96,7 +96,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gamma", type=float, default=None, help="planning discount in [0, 1)")
     p.add_argument("--backward", choices=("unrolled", "checkpoint", "implicit"), default=None,
                    help="value-iteration backward mode")
-    p.add_argument("--log-space", action="store_true", help="run the histogram filter in log space")
+    p.add_argument("--linear-filter", action="store_true",
+                   help="run the histogram filter in linear space (faster; the default log space keeps gradients bounded)")
+    p.add_argument("--belief-loss", type=non_negative_float, default=1.0,
+                   help="weight of the auxiliary localisation loss, mean -log b_t(true pose) over the "
+                        "demonstrations' poses (0 = imitation only, as in the paper)")
     p.add_argument("--width", type=float, default=1.0,
                    help="scale the channel counts of every CNN (0.5 = half as wide, faster)")
     p.add_argument("--init", type=Path, default=None,
@@ -169,6 +173,31 @@ def masked_loss(logits: torch.Tensor, actions: torch.Tensor, mask: torch.Tensor)
     loss = F.cross_entropy(picked, target)
     correct = (picked.argmax(-1) == target).sum()
     return loss, correct, target.new_tensor(target.numel())
+
+
+def belief_nll(beliefs: torch.Tensor, poses: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean ``-log b_t(true pose)`` over real steps: the auxiliary localisation loss.
+
+    Imitation alone gives f_Z and f_T a learning signal only through the plan, and the plan
+    is informative only once the belief localises: learned jointly from scratch, both stay
+    diffuse and the actor settles for a reactive policy. The demonstrations' poses break
+    that deadlock. They are used in training only; the network never sees a pose.
+
+    Args:
+        beliefs: ``(B, T, L, M, N)`` probabilities (after the observation at step ``t``).
+        poses: int64 ``(B, T, 3)`` true poses ``(i, j, l)``.
+        mask: bool ``(B, T)``.
+
+    Example:
+        >>> b = torch.full((1, 2, 4, 3, 3), 1 / 36)
+        >>> round(float(belief_nll(b, torch.zeros(1, 2, 3, dtype=torch.long), torch.ones(1, 2, dtype=torch.bool))), 4)
+        3.5835
+    """
+    bsz, t = mask.shape
+    rows = torch.arange(bsz, device=poses.device)[:, None].expand(bsz, t)
+    steps = torch.arange(t, device=poses.device)[None, :].expand(bsz, t)
+    p_true = beliefs[rows, steps, poses[..., 2], poses[..., 0], poses[..., 1]]
+    return -(torch.log(p_true.clamp_min(1e-30)) * mask).sum() / mask.sum().clamp_min(1)
 
 
 def initialise_from(model: NavNet, path: Path, *, actor_visual: bool = False) -> dict[str, int]:
@@ -262,8 +291,8 @@ def model_config(args: argparse.Namespace) -> NavNetConfig:
         overrides["gamma"] = args.gamma
     if args.backward is not None:
         overrides["backward"] = args.backward
-    if args.log_space:
-        overrides["log_space"] = True
+    if args.linear_filter:
+        overrides["log_space"] = False
     return _scaled(config_for_task(args.task, **overrides), args.width)
 
 
@@ -369,21 +398,24 @@ def _progress(iterable, enabled: bool, **kwargs):
 
 
 # --------------------------------------------------------------------------- training
-def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=None, device, progress, desc, dist_):
+def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=None, belief_loss=0.0, device,
+               progress, desc, dist_):
     training = optimizer is not None
     model.train(training)
-    total_loss = total_correct = total_steps = 0.0
+    total_loss = total_correct = total_steps = total_nll = 0.0
     skipped = 0
     start = time.perf_counter()
     bar = _progress(loader, progress, desc=desc, unit="batch")
     with torch.set_grad_enabled(training):
         for batch in bar:
             floor, goal, obs, actions, mask = (t.to(device) for t in batch_inputs(batch, config))
-            logits = model(floor, goal, obs, actions, mask, tbptt=tbptt if training else None)
+            logits, beliefs = model(floor, goal, obs, actions, mask, tbptt=tbptt if training else None,
+                                    return_beliefs=True)
             loss, correct, steps = masked_loss(logits, actions, mask)
+            nll = belief_nll(beliefs, batch["poses"].to(device), mask)
             if training:
                 optimizer.zero_grad(set_to_none=True)
-                loss.backward()
+                (loss + belief_loss * nll if belief_loss > 0 else loss).backward()
                 norm = torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip if grad_clip > 0 else math.inf)
                 # DDP has already averaged the gradients, so every process takes the same branch.
                 if torch.isfinite(norm):
@@ -392,16 +424,19 @@ def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=No
                     skipped += 1
             n = float(steps)
             total_loss += float(loss.detach()) * n
+            total_nll += float(nll.detach()) * n
             total_correct += float(correct)
             total_steps += n
             if progress:
                 bar.set_postfix(loss=f"{total_loss / max(total_steps, 1):.3f}",
                                 acc=f"{total_correct / max(total_steps, 1):.3f}")
     elapsed = time.perf_counter() - start
-    total_loss, total_correct, total_steps = dist_.sum(total_loss, total_correct, total_steps)
+    total_loss, total_correct, total_steps, total_nll = dist_.sum(total_loss, total_correct, total_steps, total_nll)
     if total_steps == 0:
-        return float("nan"), float("nan"), elapsed, 0.0, skipped
-    return total_loss / total_steps, total_correct / total_steps, elapsed, total_steps, skipped
+        return dict(loss=float("nan"), accuracy=float("nan"), belief_nll=float("nan"), seconds=elapsed,
+                    steps=0.0, skipped=skipped)
+    return dict(loss=total_loss / total_steps, accuracy=total_correct / total_steps,
+                belief_nll=total_nll / total_steps, seconds=elapsed, steps=total_steps, skipped=skipped)
 
 
 def train(args: argparse.Namespace) -> dict:
@@ -499,19 +534,20 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
                        initial=start_epoch, total=args.epochs)
     for epoch in epochs:
         sampler.set_epoch(epoch)
-        train_loss, train_acc, seconds, steps, skipped = _run_epoch(
-            net, train_loader, config, optimizer=optimizer, grad_clip=args.grad_clip, tbptt=args.tbptt,
-            device=device, progress=progress, desc=f"epoch {epoch + 1}", dist_=dist_)
-        if val_loader is not None:
-            val_loss, val_acc, _, _, _ = _run_epoch(net, val_loader, config, device=device, progress=False,
-                                                 desc="val", dist_=dist_)
-        else:
-            val_loss, val_acc = float("nan"), float("nan")
+        tr = _run_epoch(net, train_loader, config, optimizer=optimizer, grad_clip=args.grad_clip, tbptt=args.tbptt,
+                        belief_loss=args.belief_loss, device=device, progress=progress, desc=f"epoch {epoch + 1}",
+                        dist_=dist_)
+        nan = float("nan")
+        va = (_run_epoch(net, val_loader, config, device=device, progress=False, desc="val", dist_=dist_)
+              if val_loader is not None else dict(loss=nan, accuracy=nan, belief_nll=nan))
+        train_loss, val_loss, val_acc, skipped = tr["loss"], va["loss"], va["accuracy"], tr["skipped"]
         monitored = val_loss if not math.isnan(val_loss) else train_loss
         scheduler.step(monitored)
-        row = {"epoch": epoch + 1, "train_loss": train_loss, "train_accuracy": train_acc, "val_loss": val_loss,
-               "val_accuracy": val_acc, "lr": optimizer.param_groups[0]["lr"], "epoch_seconds": seconds,
-               "train_steps_per_second": steps / seconds if seconds > 0 else float("nan"),
+        seconds = tr["seconds"]
+        row = {"epoch": epoch + 1, "train_loss": train_loss, "train_accuracy": tr["accuracy"], "val_loss": val_loss,
+               "val_accuracy": val_acc, "train_belief_nll": tr["belief_nll"], "val_belief_nll": va["belief_nll"],
+               "lr": optimizer.param_groups[0]["lr"], "epoch_seconds": seconds,
+               "train_steps_per_second": tr["steps"] / seconds if seconds > 0 else nan,
                "skipped_batches": skipped}
         history.append(row)
         improved = monitored < best_val
@@ -530,7 +566,8 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
             if progress:
                 epochs.set_postfix(train=f"{train_loss:.3f}", val=f"{val_loss:.3f}", acc=f"{val_acc:.3f}")
             print(f"[train] task {args.task} epoch {epoch + 1}/{args.epochs}: train loss {train_loss:.4f} "
-                  f"acc {train_acc:.3f} | val loss {val_loss:.4f} acc {val_acc:.3f} | "
+                  f"acc {tr['accuracy']:.3f} | val loss {val_loss:.4f} acc {val_acc:.3f} "
+                  f"belief nll {va['belief_nll']:.3f} | "
                   f"{row['train_steps_per_second']:.0f} steps/s"
                   + (f" | {skipped} batches skipped (non-finite gradient)" if skipped else ""), file=sys.stderr)
         dist_.barrier()

@@ -202,10 +202,11 @@ class _Blows(torch.nn.Module):
         self.weight = torch.nn.Parameter(torch.zeros(4))
         self.calls = 0
 
-    def forward(self, floor, goal, obs, actions, mask, tbptt=None):
+    def forward(self, floor, goal, obs, actions, mask, tbptt=None, return_beliefs=False):
         self.calls += 1
         scale = 1.0 if self.calls == 1 else float("nan")
-        return (self.weight * scale).expand(*actions.shape, 4)
+        beliefs = torch.full((*actions.shape, 4, 19, 19), 1 / (4 * 19 * 19))
+        return (self.weight * scale).expand(*actions.shape, 4), beliefs
 
 
 def test_non_finite_gradient_skips_the_step(grid_data):
@@ -214,8 +215,7 @@ def test_non_finite_gradient_skips_the_step(grid_data):
     loader = torch.utils.data.DataLoader(data.TrajectoryDataset(grid_data), batch_size=3,
                                          collate_fn=data.collate_trajectories)
     batches = list(loader)[:2]
-    _, _, _, _, skipped = train._run_epoch(model, batches, config_for_task("grid"), optimizer=optimizer,
-                                           grad_clip=10.0, device=torch.device("cpu"), progress=False,
-                                           desc="t", dist_=train._Dist("cpu"))
-    assert skipped == 1
+    result = train._run_epoch(model, batches, config_for_task("grid"), optimizer=optimizer, grad_clip=10.0,
+                              device=torch.device("cpu"), progress=False, desc="t", dist_=train._Dist("cpu"))
+    assert result["skipped"] == 1
     assert torch.isfinite(model.weight).all() and model.weight.abs().sum() > 0  # first step taken, second not

@@ -47,7 +47,9 @@ class NavNetConfig:
         gamma: discount of value iteration.
         planning_steps: ``K`` value-iteration steps.
         backward: value-iteration backward mode (``"unrolled"``, ``"checkpoint"``, ``"implicit"``).
-        log_space: run the histogram filter in log space.
+        log_space: run the histogram filter in log space (default): its gradients stay
+            bounded however sharp the belief gets; linear space is faster but its
+            normalisations can overflow in the backward pass once f_T and f_Z are sharp.
         history: steps of past action values and actions fed to the history actor.
         actor_hidden: hidden units of the history actor's fc layers.
     """
@@ -68,7 +70,7 @@ class NavNetConfig:
     gamma: float = 0.99
     planning_steps: int = 60
     backward: str = "unrolled"
-    log_space: bool = False
+    log_space: bool = True
     history: int = 4
     actor_hidden: int = 128
 
