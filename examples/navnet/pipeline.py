@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import Optional, Sequence
 
-from examples.navnet.cli import positive_int
+from examples.navnet.cli import non_negative_float, positive_int
 from examples.navnet.presets import PRESETS, STAGES, Preset, get_preset
 
 __all__ = ["build_parser", "main", "run_pipeline", "stage_commands"]
@@ -47,6 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--envs", type=positive_int, default=None, help="override the preset's training environments")
     p.add_argument("--test-envs", type=positive_int, default=None, help="override the preset's test environments")
     p.add_argument("--epochs", type=positive_int, default=None, help="override the epochs of every stage")
+    p.add_argument("--belief-loss", type=non_negative_float, default=None,
+                   help="override the weight of the auxiliary localisation loss (0 = imitation only)")
     p.add_argument("--nproc", type=positive_int, default=1, help="training processes (torchrun + DDP when > 1)")
     p.add_argument("--workers", type=positive_int, default=None, help="data-generation processes")
     p.add_argument("--threads", type=positive_int, default=None, help="torch threads per training process")
@@ -85,7 +87,7 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
                 "--val-data", str(_data_dir(out, task, "val")), "--out", str(out / "train" / task),
                 "--epochs", str(preset.epochs[task]), "--batch-size", str(preset.batch_size), "--lr", str(preset.lr),
                 "--planning-steps", str(preset.planning_steps), "--width", str(preset.width), "--seed", str(seed),
-                "--device", device, "--resume"] + quiet
+                "--belief-loss", str(preset.belief_loss), "--device", device, "--resume"] + quiet
         if preset.tbptt:
             args += ["--tbptt", str(preset.tbptt)]
         if threads:
@@ -198,6 +200,8 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         changes["test_envs"] = args.test_envs
     if args.epochs is not None:
         changes["epochs"] = {t: args.epochs for t in STAGES}
+    if args.belief_loss is not None:
+        changes["belief_loss"] = args.belief_loss
     preset = preset.replace(**changes) if changes else preset
     stages = [t for t in STAGES if t in args.stages]
     out = args.out or Path("runs") / f"navnet-{preset.name}"

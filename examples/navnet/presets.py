@@ -39,6 +39,8 @@ class Preset:
         planning_steps: K value-iteration steps of the network.
         width: channel multiplier of the CNNs.
         tbptt: truncated-BPTT window (None = full BPTT).
+        belief_loss: weight of the auxiliary localisation loss (``train.py --belief-loss``;
+            0 = imitation only, as in the paper).
         episodes_per_env: start poses per test environment.
         pictures: episodes per task drawn as GIF/PNG.
         generate_workers: processes for data generation.
@@ -57,6 +59,7 @@ class Preset:
     planning_steps: int = 60
     width: float = 1.0
     tbptt: int | None = None
+    belief_loss: float = 1.0
     episodes_per_env: int = 1
     pictures: int = 2
     generate_workers: int = 1

@@ -97,7 +97,7 @@ def test_transition_gradient_through_filter_alone():
     z = net.likelihood_input(net.log_likelihood(net.map_encoder(floor), net.encode_observations(_obs("grid", 1, 1)[:, 0])[:, None]))
     b0 = net.first_update(net.initial_belief(floor), z[:, 0])
     b1 = net.filter(b0, torch.tensor([0]), z[:, 0])
-    net.planner.readout(b1, q_values).sum().backward()
+    net.planner.readout(net.belief_probabilities(b1), q_values).sum().backward()
     assert net.transition.logits.grad.abs().sum() > 0
 
 
@@ -228,3 +228,19 @@ def test_checkpoint_version_and_weight_mismatch(tmp_path):
     save_checkpoint(path, bad)
     with pytest.raises(CheckpointError, match="do not fit"):
         load_model(path)
+
+
+def test_belief_loss_trains_the_filter_blocks_only():
+    """The localisation loss reaches f_Z and f_T and nothing the belief does not depend on."""
+    from examples.navnet.train import belief_nll
+
+    net = _net("grid")
+    floor, goal = _maps(2)
+    actions = torch.randint(0, 4, (2, 6), generator=torch.Generator().manual_seed(2))
+    poses = torch.stack([torch.full((2, 6), 5), torch.full((2, 6), 5), actions % 4], dim=-1)
+    _, beliefs = net(floor, goal, _obs("grid", 2, 6), actions, return_beliefs=True)
+    belief_nll(beliefs, poses, torch.ones(2, 6, dtype=torch.bool)).backward()
+    for component in ("map_encoder", "observation_encoder", "observation_head", "transition"):
+        assert sum(p.grad.abs().sum() for n, p in net.named_parameters() if n.startswith(component + ".")) > 0, component
+    for component in ("reward_model", "actor"):
+        assert all(p.grad is None for n, p in net.named_parameters() if n.startswith(component + ".")), component

@@ -145,6 +145,7 @@ def test_curriculum_initialisation(tmp_path):
 @pytest.mark.parametrize("argv, message", [
     (["--epochs", "0"], "positive integer"),
     (["--val-fraction", "1.5"], "[0, 1)"),
+    (["--belief-loss", "-1"], "non-negative"),
     (["--init", "missing.pt"], "no such checkpoint"),
     (["--init-actor-visual", "x.pt"], ""),
 ])
