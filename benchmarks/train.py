@@ -2,8 +2,10 @@
 
 Measures, per network variant (grid, A/B, C):
 
-* training throughput: trajectory-steps per second of forward + backward + Adam step on
-  random batches of ``--batch-size`` trajectories of ``--steps`` steps;
+* training throughput: trajectory-steps per second of forward + backward + Adam step (action
+  cross-entropy plus the localisation loss, as ``train.py`` trains) on random batches of
+  ``--batch-size`` trajectories of ``--steps`` steps, with the histogram filter in log space
+  (the default) and in linear space, side by side;
 * peak memory: CUDA peak allocation on a GPU; on the CPU the growth of the process's peak
   resident set size (``ru_maxrss``) over the measurement;
 * evaluation: closed-loop episodes per second of an untrained network in the simulator on
@@ -30,6 +32,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from examples.navnet.model import NavNet, NavNetPolicy, config_for_task  # noqa: E402
+from examples.navnet.train import belief_nll, masked_loss  # noqa: E402
 
 
 def _batch(task: str, b: int, t: int, device: torch.device) -> tuple[torch.Tensor, ...]:
@@ -44,7 +47,9 @@ def _batch(task: str, b: int, t: int, device: torch.device) -> tuple[torch.Tenso
         obs = torch.randint(0, 256, (b, t, 60, 80, 3), generator=g, dtype=torch.uint8)
     actions = torch.randint(0, 4, (b, t), generator=g)
     mask = torch.ones(b, t, dtype=torch.bool)
-    return tuple(x.to(device) for x in (floor, goal, obs, actions, mask))
+    poses = torch.stack([torch.randint(1, 18, (b, t), generator=g), torch.randint(1, 18, (b, t), generator=g),
+                         torch.randint(0, 4, (b, t), generator=g)], dim=-1)
+    return tuple(x.to(device) for x in (floor, goal, obs, actions, mask, poses))
 
 
 def _peak_rss_mb() -> float:
@@ -52,16 +57,17 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / scale
 
 
-def bench_train(task: str, args: argparse.Namespace, device: torch.device) -> dict:
+def bench_train(task: str, log_space: bool, args: argparse.Namespace, device: torch.device) -> dict:
+    """One training step as train.py takes it: action cross-entropy + localisation loss."""
     torch.manual_seed(0)
-    config = config_for_task(task, planning_steps=args.planning_steps, backward=args.backward)
+    config = config_for_task(task, planning_steps=args.planning_steps, backward=args.backward, log_space=log_space)
     model = NavNet(config).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
-    floor, goal, obs, actions, mask = _batch(task, args.batch_size, args.steps, device)
+    floor, goal, obs, actions, mask, poses = _batch(task, args.batch_size, args.steps, device)
 
     def step() -> None:
-        logits = model(floor, goal, obs, actions, mask)
-        loss = torch.nn.functional.cross_entropy(logits[mask], actions[mask])
+        logits, beliefs = model(floor, goal, obs, actions, mask, return_beliefs=True)
+        loss = masked_loss(logits, actions, mask)[0] + belief_nll(beliefs, poses, mask)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -80,7 +86,7 @@ def bench_train(task: str, args: argparse.Namespace, device: torch.device) -> di
     seconds = (time.perf_counter() - start) / args.repeats
     steps = int(mask.sum())
     out = {
-        "task": task, "batch_size": args.batch_size, "steps_per_trajectory": args.steps,
+        "task": task, "filter": "log" if log_space else "linear", "batch_size": args.batch_size, "steps_per_trajectory": args.steps,
         "planning_steps": args.planning_steps, "backward": args.backward,
         "parameters": sum(p.numel() for p in model.parameters()),
         "seconds_per_batch": seconds, "train_steps_per_second": steps / seconds,
@@ -125,7 +131,7 @@ def main() -> dict:
     report = {
         "torch": torch.__version__, "python": platform.python_version(), "machine": platform.machine(),
         "device": str(device), "threads": args.threads,
-        "train": [bench_train(t, args, device) for t in args.tasks],
+        "train": [bench_train(t, log, args, device) for t in args.tasks for log in (True, False)],
         "eval": [bench_eval(t, args) for t in args.tasks if t != "B"] if args.eval_envs > 0 else [],
     }
     text = json.dumps(report, indent=1)
