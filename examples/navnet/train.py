@@ -488,8 +488,10 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
     train_loader = DataLoader(train_set, sampler=sampler, **loader_kwargs)
     val_loader = None
     if len(val_set) > 0:
-        val_sampler = DistributedSampler(val_set, num_replicas=dist_.world, rank=dist_.rank, shuffle=False)
-        val_loader = DataLoader(val_set, sampler=val_sampler, **loader_kwargs)
+        # Every validation trajectory exactly once over all processes (a DistributedSampler
+        # would pad with duplicates); validation runs on the bare model, so the processes
+        # need not see the same number of batches.
+        val_loader = DataLoader(Subset(val_set, range(dist_.rank, len(val_set), dist_.world)), **loader_kwargs)
 
     # Model, optimiser, scheduler.
     seed_everything(args.seed)
@@ -538,7 +540,7 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
                         belief_loss=args.belief_loss, device=device, progress=progress, desc=f"epoch {epoch + 1}",
                         dist_=dist_)
         nan = float("nan")
-        va = (_run_epoch(net, val_loader, config, device=device, progress=False, desc="val", dist_=dist_)
+        va = (_run_epoch(model, val_loader, config, device=device, progress=False, desc="val", dist_=dist_)
               if val_loader is not None else dict(loss=nan, accuracy=nan, belief_nll=nan))
         train_loss, val_loss, val_acc, skipped = tr["loss"], va["loss"], va["accuracy"], tr["skipped"]
         monitored = val_loss if not math.isnan(val_loss) else train_loss
