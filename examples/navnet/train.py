@@ -370,15 +370,16 @@ def _write_log(out: Path, history: list[dict]) -> None:
     except ImportError:  # plotting is optional
         return
     epochs = [r["epoch"] for r in history]
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.5))
     for key, style in (("train", "-o"), ("val", "--s")):
         loss = [r.get(f"{key}_loss") for r in history]
-        acc = [r.get(f"{key}_accuracy") for r in history]
         if any(v is not None and not math.isnan(v) for v in loss):
             axes[0].plot(epochs, loss, style, label=key)
-            axes[1].plot(epochs, acc, style, label=key)
-    axes[0].set(xlabel="epoch", ylabel="cross-entropy", title="loss")
+            axes[1].plot(epochs, [r.get(f"{key}_accuracy") for r in history], style, label=key)
+            axes[2].plot(epochs, [r.get(f"{key}_belief_nll") for r in history], style, label=key)
+    axes[0].set(xlabel="epoch", ylabel="cross-entropy", title="action loss")
     axes[1].set(xlabel="epoch", ylabel="expert action accuracy", title="accuracy")
+    axes[2].set(xlabel="epoch", ylabel="-log b_t(true pose)", title="localisation")
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend()
