@@ -153,20 +153,31 @@ def predict_impl(belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tenso
     return soft_index(predict_all_impl(belief, kernel, boundary), action, 1)
 
 
+def _log_windows(log_belief: torch.Tensor, log_kernel: torch.Tensor, boundary: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """Source windows of a shared-kernel log push-forward and the kernel laid out to match.
+
+    Target ``m'`` gathers source ``m' - i + c``; padding ``(k-1-c, c)`` and a flipped kernel
+    turn that into an ordinary unfold window.
+
+    Returns:
+        patches ``(B, L*k*k, M*N)``, index ``(l, i', j')`` with ``i' = k-1-i``, and the log
+        kernel ``(..., L, L2, k, k)`` as ``(..., L2, L*k*k)`` in the same index order.
+    """
+    k = log_kernel.shape[-1]
+    c = k // 2
+    patches = F.unfold(pad_grid(log_belief, k - 1 - c, c, boundary, fill=-torch.inf), k)
+    w = log_kernel.flip(-1, -2).transpose(-4, -3)
+    return patches, w.reshape(*w.shape[:-3], -1)
+
+
 def log_predict_all_impl(log_belief: torch.Tensor, log_kernel: torch.Tensor, boundary: str) -> torch.Tensor:
     """Log-space push-forward without checks, a true logsumexp over the sources."""
     bsz, l, m, n = log_belief.shape
     k = log_kernel.shape[-1]
     c = k // 2
     if log_kernel.ndim == 5:
-        a = log_kernel.shape[0]
-        # Target m' gathers source m' - i + c; padding (k-1-c, c) and a flipped kernel turn
-        # that into an ordinary unfold window.
-        lp = pad_grid(log_belief, k - 1 - c, c, boundary, fill=-torch.inf)
-        patches = F.unfold(lp, k)  # (B, L*k*k, M*N), index (l, i', j') with i' = k-1-i
-        w = log_kernel.flip(-1, -2).transpose(1, 2).reshape(a * l, l * k * k)
-        terms = w[None, :, :, None] + patches[:, None]
-        return logsumexp(terms, 2).reshape(bsz, a, l, m, n)
+        patches, w = _log_windows(log_belief, log_kernel, boundary)  # w: (A, L2, L*k*k)
+        return logsumexp(w[None, ..., None] + patches[:, None, None], 3).reshape(bsz, -1, l, m, n)
     a = log_kernel.shape[1]
     x = log_kernel + log_belief[:, None, :, :, :, None, None, None]
     x = x.permute(0, 1, 5, 2, 6, 7, 3, 4)  # (B, A, L2, L, k, k, M, N), indexed by the source cell
@@ -197,13 +208,8 @@ def log_predict_impl(log_belief: torch.Tensor, log_kernel: torch.Tensor, action:
     rows = torch.arange(log_belief.shape[0], device=log_belief.device)
     if log_kernel.ndim == 8:
         return log_predict_all_impl(log_belief, log_kernel[rows, action].unsqueeze(1), boundary)[:, 0]
-    bsz, l, m, n = log_belief.shape
-    k = log_kernel.shape[-1]
-    c = k // 2
-    lp = pad_grid(log_belief, k - 1 - c, c, boundary, fill=-torch.inf)
-    patches = F.unfold(lp, k)  # (B, L*k*k, M*N), as in log_predict_all_impl
-    w = log_kernel[action].flip(-1, -2).transpose(1, 2).reshape(bsz, l, l * k * k)
-    return logsumexp(w[..., None] + patches[:, None], 2).reshape(bsz, l, m, n)
+    patches, w = _log_windows(log_belief, log_kernel[action], boundary)  # w: (B, L2, L*k*k)
+    return logsumexp(w[..., None] + patches[:, None], 2).reshape(log_belief.shape)
 
 
 def _num_actions(kernel: torch.Tensor) -> int:
