@@ -178,8 +178,9 @@ def test_log_space_equals_linear_space(p, steps, seed, assert_close):
     rng = np.random.default_rng(seed)
     actions, likelihoods = _sequence(p, steps, rng)
     transition = ap.GridTransition.from_kernel(p.t("kernel"), boundary=p.boundary)
-    linear = ap.histogram_filter(p.t("belief"), actions, likelihoods, transition)
-    log = ap.log_histogram_filter(p.t("belief").log(), actions, likelihoods.log(), transition)
+    # With boundary="zero" all the mass can leave the grid; both spaces must then fall back alike.
+    linear = ap.histogram_filter(p.t("belief"), actions, likelihoods, transition, zero_mass="uniform")
+    log = ap.log_histogram_filter(p.t("belief").log(), actions, likelihoods.log(), transition, zero_mass="uniform")
     assert log.shape == linear.shape
     assert_close(log.exp(), linear)
     b = ap.log_histogram_step(p.t("belief").log(), actions[0], likelihoods[0].log(), transition)
@@ -188,8 +189,9 @@ def test_log_space_equals_linear_space(p, steps, seed, assert_close):
     assert_close(ap.log_histogram_update(prior.log(), likelihoods[0].log()).exp(), linear[0])
     # soft actions (T, B, A): the log of the weighted mixture
     weights = torch.as_tensor(rng.dirichlet(np.ones(p.num_actions), size=(steps, p.batch)))
-    soft = ap.histogram_filter(p.t("belief"), weights, likelihoods, transition)
-    assert_close(ap.log_histogram_filter(p.t("belief").log(), weights, likelihoods.log(), transition).exp(), soft)
+    soft = ap.histogram_filter(p.t("belief"), weights, likelihoods, transition, zero_mass="uniform")
+    log_soft = ap.log_histogram_filter(p.t("belief").log(), weights, likelihoods.log(), transition, zero_mass="uniform")
+    assert_close(log_soft.exp(), soft)
 
 
 def test_log_filter_stays_finite_over_10000_steps(assert_close):
