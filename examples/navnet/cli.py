@@ -10,7 +10,7 @@ import argparse
 import math
 from typing import Callable
 
-__all__ = ["positive_int", "non_negative_int", "positive_float", "non_negative_float", "fraction"]
+__all__ = ["positive_int", "non_negative_int", "positive_float", "non_negative_float", "fraction", "probability"]
 
 
 def _number(kind: Callable[[str], float], what: str, ok: Callable[[float], bool]) -> Callable[[str], float]:
@@ -37,3 +37,5 @@ positive_float = _number(float, "a positive finite number", lambda v: v > 0 and 
 non_negative_float = _number(float, "a non-negative finite number", lambda v: v >= 0 and math.isfinite(v))
 #: A number in [0, 1).
 fraction = _number(float, "a number in [0, 1)", lambda v: 0.0 <= v < 1.0)
+#: A number in [0, 1].
+probability = _number(float, "a probability in [0, 1]", lambda v: 0.0 <= v <= 1.0)

@@ -14,6 +14,9 @@ into one dataset. A shard is a ``.npz`` zip (deflate, level ``ZIP_LEVEL``) with 
 * per kept trajectory: ``traj_env (n,)`` index into the env arrays, ``traj_attempt (n,)``,
   ``offsets (n + 1,)`` into the step arrays ``observations (S, 9) uint8``,
   ``actions (S,) uint8``, ``poses (S, 3) int16``;
+* ``labels (S,) uint8``, only in datasets of learner rollouts (``generate --learner``): the
+  expert's action at each visited state, the training target, where ``actions`` holds the
+  actions the robot executed (the filter's input); without it the labels are the actions;
 * ``images_<t> (T, 60, 80, 3) uint8``, one member per trajectory (only when images are stored):
   zip members decompress independently, so reading one trajectory never inflates the shard;
 * ``meta``: JSON with the shard's counts (attempted, kept, dropped) and its seed block.
@@ -123,6 +126,11 @@ def write_shard(root, index: int, envs: Sequence[dict], *, block: tuple[int, int
     arrays["observations"] = cat("observations", (0, 9), np.uint8)
     arrays["actions"] = cat("actions", (0,), np.uint8)
     arrays["poses"] = cat("poses", (0, 3), np.int16)
+    labelled = ["labels" in t for _, t in trajs]
+    if any(labelled):
+        if not all(labelled):
+            raise ValueError("either all trajectories or none must carry labels")
+        arrays["labels"] = cat("labels", (0,), np.uint8)
     if images:
         for k, (_, t) in enumerate(trajs):
             arrays[f"images_{k}"] = np.asarray(t["images"], dtype=np.uint8)
@@ -137,6 +145,9 @@ def write_shard(root, index: int, envs: Sequence[dict], *, block: tuple[int, int
         "steps": int(sum(lengths)),
         "images": bool(images),
     }
+    successes = [t["success"] for _, t in trajs if "success" in t]
+    if successes:  # learner rollouts keep failed episodes too; count how the driver did
+        meta["successes"] = int(sum(bool(v) for v in successes))
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     with open(tmp, "wb") as fh:
@@ -199,6 +210,7 @@ def write_manifest(root, config: dict, shards: dict[int, dict] | None = None, *,
         "counts": {
             key: int(sum(m[key] for m in metas)) for key in ("envs", "attempted", "kept", "dropped", "steps", "bytes")
         },
+        **({"successes": int(sum(m.get("successes", 0) for m in metas))} if any("successes" in m for m in metas) else {}),
         "shards": [
             {"file": shard_path("", m["index"]).as_posix(), **{k: m[k] for k in ("index", "block", "envs", "kept", "dropped", "steps", "bytes")}}
             for m in metas
@@ -241,7 +253,9 @@ class TrajectoryDataset(Dataset):
         root: directory written by ``examples.navnet.generate`` (with ``manifest.json``).
 
     Items are dicts: "map" float32 ``(M, N)``; "goal" float32 ``(M, N)`` one-hot;
-    "observations" float32 ``(T, 9)``; "actions" int64 ``(T,)``; "poses" int64 ``(T, 3)``;
+    "observations" float32 ``(T, 9)``; "actions" int64 ``(T,)`` (executed); "labels" int64
+    ``(T,)`` (the training target: the expert's actions; equal to "actions" in expert
+    demonstrations); "poses" int64 ``(T, 3)``;
     "images" uint8 ``(T, 60, 80, 3)`` (only when the dataset stores images); "seed" int;
     "attempt" int; "task" str.
     """
@@ -271,6 +285,7 @@ class TrajectoryDataset(Dataset):
                 k: z[k]
                 for k in ("env_seeds", "env_maps", "env_goals", "traj_env", "traj_attempt", "offsets", "observations", "actions", "poses")
             }
+            self._arrays[s]["labels"] = z["labels"] if "labels" in z.files else self._arrays[s]["actions"]
             if len(self._arrays[s]["traj_env"]) != self.manifest["shards"][s]["kept"]:
                 raise ValueError(f"{self._files[s]} does not match the manifest (rebuild it with generate --merge)")
         return self._handles[s], self._arrays[s]
@@ -293,6 +308,7 @@ class TrajectoryDataset(Dataset):
             "goal": goal,
             "observations": a["observations"][lo:hi].astype(np.float32),
             "actions": a["actions"][lo:hi].astype(np.int64),
+            "labels": a["labels"][lo:hi].astype(np.int64),
             "poses": a["poses"][lo:hi].astype(np.int64),
             "seed": int(a["env_seeds"][e]),
             "attempt": int(a["traj_attempt"][k]),
@@ -316,7 +332,8 @@ def collate_trajectories(items: Sequence[dict]) -> dict:
 
     Returns:
         dict of tensors: "map", "goal" ``(B, M, N)`` float32; "observations" ``(B, T, 9)``;
-        "actions" ``(B, T)`` int64; "poses" ``(B, T, 3)`` int64; "images" ``(B, T, 60, 80, 3)``
+        "actions" ``(B, T)`` int64; "labels" ``(B, T)`` int64 (the items' "labels", else their
+        actions); "poses" ``(B, T, 3)`` int64; "images" ``(B, T, 60, 80, 3)``
         uint8 (when the items have images); "mask" ``(B, T)`` bool (True on real steps);
         "lengths" ``(B,)`` int64; "seed" ``(B,)`` int64; "task": list of str. Padded steps are 0.
 
@@ -348,6 +365,7 @@ def collate_trajectories(items: Sequence[dict]) -> dict:
         "goal": torch.stack([torch.as_tensor(it["goal"], dtype=torch.float32) for it in items]),
         "observations": pad("observations", torch.float32),
         "actions": pad("actions", torch.int64),
+        "labels": pad("labels" if all("labels" in it for it in items) else "actions", torch.int64),
         "poses": pad("poses", torch.int64),
         "mask": torch.arange(t_max)[None, :] < lengths[:, None],
         "lengths": lengths,

@@ -253,3 +253,15 @@ class ClairvoyantExpert:
             q[:, STAY] = -torch.inf
         self._last_action = int(torch.argmax(q[0]))
         return self._last_action
+
+    def executed(self, action: int) -> None:
+        """Record that ``action``, not the one :meth:`act` returned, was executed.
+
+        The belief is then predicted with the action the robot really took, so the expert can
+        label the states of another driver (DAgger).
+        """
+        if self._q is None or self._last_action is None:
+            raise RuntimeError("executed() follows an act() call")
+        if isinstance(action, bool) or not isinstance(action, (int, np.integer)) or not 0 <= action < NUM_ACTIONS:
+            raise ValueError(f"action must be an int in [0, {NUM_ACTIONS}), got {action!r}")
+        self._last_action = int(action)

@@ -8,12 +8,17 @@ Usage::
     python -m examples.navnet.generate --task B --envs 10000 --out part0 --shard 0/2   # machine 0
     python -m examples.navnet.generate --task B --envs 10000 --out part1 --shard 1/2   # machine 1
     python -m examples.navnet.generate --merge data/navnet-B part0 part1
+    # DAgger: a trained network drives, the expert labels every state it visits
+    python -m examples.navnet.generate --task A --envs 1000 --trajectories 2 --learner runs/A/best.pt --out data/A-dagger
 
 Per environment the expert attempts ``--trajectories`` episodes from random start poses;
 only successful ones are kept (the dropped ones are counted in the manifest). Environments
 are processed in fixed seed blocks of ``--envs-per-shard``, one shard file each, written
 atomically: rerunning the same command after an interruption skips the complete shards and
 regenerates only the missing ones, bit for bit as they would have been.
+
+With ``--learner`` the episodes are driven by a trained network instead (``dagger.py``): every
+episode is kept, and the shards store the expert's action at each visited state as the label.
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from examples.navnet.cli import non_negative_int, positive_int
+from examples.navnet.cli import non_negative_int, positive_int, probability
 from examples.navnet import data
 from examples.navnet.episodes import ALL_TASKS, GRID_TASK, make_layout, sample_start, task_maps
 from examples.navnet.world.tasks import MAX_STEPS
@@ -55,7 +60,10 @@ SOURCE_FILES = (
 )
 REPO_ROOT = Path(__file__).resolve().parents[2]
 # Settings that must agree between a resumed run, the parts of a split run and a merge.
-_CONFIG_KEYS = ("task", "split", "seed_offset", "envs", "trajectories", "envs_per_shard", "images", "max_steps", "expert", "code_version")
+_CONFIG_KEYS = ("task", "split", "seed_offset", "envs", "trajectories", "envs_per_shard", "images", "max_steps", "expert",
+                "learner", "code_version")
+#: Seed stream of the learner rollouts' start poses (distinct from the demonstrations' starts).
+_LEARNER_STREAM = 0x646167
 
 
 def code_version() -> dict:
@@ -96,12 +104,34 @@ def _open_renderer(layout, task):
     return Scene(layout)  # the 3-D scene is the same in every task; only collisions differ
 
 
+_LEARNERS: dict = {}
+
+
+def _learner_model(path: str):
+    """The learner network of ``path``, loaded once per worker process."""
+    if path not in _LEARNERS:
+        from examples.navnet.model import load_model
+
+        _LEARNERS[path] = load_model(path)[0].eval()
+    return _LEARNERS[path]
+
+
+def checkpoint_digest(path: Path) -> str:
+    """First 16 hex digits of the SHA-256 of a file (identifies the learner of a rollout dataset)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()[:16]
+
+
 def generate_block(job: dict) -> dict:
     """Generate and write one shard: the environments of one seed block.
 
     Args:
         job: dict with "root", "index", "seeds" (list of int), "task", "trajectories",
-            "max_steps", "images" (bool), "expert" (ExpertConfig fields).
+            "max_steps", "images" (bool), "expert" (ExpertConfig fields) and "learner"
+            (None, or a dict with "checkpoint" and "expert_probability": DAgger rollouts).
 
     Returns:
         The shard's metadata.
@@ -111,6 +141,8 @@ def generate_block(job: dict) -> dict:
 
     task = job["task"]
     expert = ClairvoyantExpert(ExpertConfig(**job["expert"]))
+    if job.get("learner"):
+        return _write_learner_block(job, expert)
     envs = []
     for seed in job["seeds"]:
         layout = make_layout(task, seed)
@@ -134,6 +166,44 @@ def generate_block(job: dict) -> dict:
                 if close is not None:
                     close()
         envs.append({"seed": seed, "floor_map": floor, "goal": layout.goal, "trajectories": kept, "attempted": job["trajectories"]})
+    block = (job["seeds"][0], job["seeds"][-1] + 1)
+    return data.write_shard(job["root"], job["index"], envs, block=block, images=job["images"])
+
+
+def _write_learner_block(job: dict, expert) -> dict:
+    """One shard of DAgger rollouts: the learner drives, the expert labels every step."""
+    from examples.navnet.dagger import ExpertLabelledPolicy
+    from examples.navnet.model import NavNetPolicy
+    from examples.navnet.rollout import run_episode
+
+    task, spec = job["task"], job["learner"]
+    learner = NavNetPolicy(_learner_model(spec["checkpoint"]))
+    sees_images = learner.model.config.observation == "image"
+    envs = []
+    for seed in job["seeds"]:
+        layout = make_layout(task, seed)
+        floor, _ = task_maps(layout, task)
+        scene = _open_renderer(layout, task) if sees_images else None
+        trajectories = []
+        try:
+            for attempt in range(job["trajectories"]):
+                rng = np.random.default_rng([seed, attempt, _LEARNER_STREAM])
+                driver = ExpertLabelledPolicy(learner, expert, expert_probability=spec["expert_probability"],
+                                              seed=[seed, attempt, _LEARNER_STREAM])
+                result = run_episode(layout, task, driver, sample_start(layout, task, rng), max_steps=job["max_steps"],
+                                     render=scene.render if scene is not None else None)
+                # Failed episodes are kept: their states are the ones the learner needs labels for.
+                traj = {"observations": result.observations, "actions": result.actions, "poses": result.poses,
+                        "labels": np.asarray(driver.labels, dtype=np.int64), "attempt": attempt,
+                        "success": result.success}
+                if job["images"]:
+                    traj["images"] = result.images
+                trajectories.append(traj)
+        finally:
+            if scene is not None and hasattr(scene, "close"):
+                scene.close()
+        envs.append({"seed": seed, "floor_map": floor, "goal": layout.goal, "trajectories": trajectories,
+                     "attempted": job["trajectories"]})
     block = (job["seeds"][0], job["seeds"][-1] + 1)
     return data.write_shard(job["root"], job["index"], envs, block=block, images=job["images"])
 
@@ -182,6 +252,19 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("collision", "floor"),
         default="collision",
         help="map of the expert's observation model: true occupancy (default) or the robot's floor map",
+    )
+    p.add_argument(
+        "--learner",
+        type=Path,
+        metavar="CHECKPOINT",
+        help="DAgger rollouts: this trained network drives, the expert labels every visited state "
+        "(episodes are kept whether they succeed or not); train on these plus the demonstrations",
+    )
+    p.add_argument(
+        "--expert-probability",
+        type=probability,
+        default=0.0,
+        help="with --learner: probability that a step executes the expert's action instead (DAgger's beta; default 0)",
     )
     p.add_argument("--merge", nargs="+", type=Path, metavar="DIR", help="merge: OUT PART_DIR [PART_DIR ...] (other options ignored)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -293,6 +376,23 @@ def main(argv: list[str] | None = None) -> int:
 
     from examples.navnet.expert import ExpertConfig
 
+    learner = None
+    if args.learner is not None:
+        from examples.navnet.model import CheckpointError, load_model
+
+        if not args.learner.is_file():
+            parser.error(f"--learner {args.learner}: no such checkpoint file")
+        try:
+            learner_task = load_model(args.learner)[1]["task"]
+        except CheckpointError as err:
+            parser.error(f"--learner: {err}")
+        if learner_task != args.task:
+            parser.error(f"--learner {args.learner} was trained for task {learner_task!r}, but --task is {args.task!r}")
+        learner = {"checkpoint": str(args.learner.resolve()), "sha256": checkpoint_digest(args.learner),
+                   "expert_probability": args.expert_probability}
+    elif args.expert_probability != 0.0:
+        parser.error("--expert-probability applies to --learner rollouts only")
+
     first_seed = data.SPLIT_OFFSETS[args.split] + args.seed_offset
     config = {
         "task": args.task,
@@ -305,6 +405,7 @@ def main(argv: list[str] | None = None) -> int:
         "images": images,
         "max_steps": args.max_steps,
         "expert": asdict(ExpertConfig(sensing_map=args.expert_sensing)),
+        "learner": learner,
         "code_version": code_version(),
     }
     previous = out / _manifest_name(args.shard)
@@ -329,6 +430,7 @@ def main(argv: list[str] | None = None) -> int:
             "max_steps": args.max_steps,
             "images": images,
             "expert": config["expert"],
+            "learner": learner,
         }
         for k in todo
     ]

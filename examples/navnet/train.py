@@ -10,6 +10,13 @@ trains one curriculum stage; the next stage starts from its checkpoint::
     python -m examples.navnet.train --task C --data data/C --out runs/C \\
         --init runs/A/best.pt --init-actor-visual runs/B/best.pt      # the paper's Task C init
 
+DAgger: roll the trained network out with ``generate --learner``, then train on the union of
+the demonstrations and the expert-labelled rollouts (the loss targets the expert's labels;
+the network's filter is fed the actions that were executed)::
+
+    python -m examples.navnet.generate --task A --envs 1000 --trajectories 2 --learner runs/A/best.pt --out data/A-dagger
+    python -m examples.navnet.train --task A --data data/A data/A-dagger --out runs/A-dagger --init runs/A/best.pt
+
 Multi-process (DistributedDataParallel; gloo on CPU, nccl on GPU; only rank 0 writes)::
 
     torchrun --nproc_per_node 2 -m examples.navnet.train --task A --data data/A --out runs/A
@@ -37,7 +44,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 from torch.nn import functional as F
-from torch.utils.data import DataLoader, Dataset, Subset
+from torch.utils.data import ConcatDataset, DataLoader, Dataset, Subset
 from torch.utils.data.distributed import DistributedSampler
 
 from examples.navnet.cli import fraction, non_negative_float, non_negative_int, positive_float, positive_int
@@ -72,7 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--task", required=True, choices=TASKS, help="curriculum stage / network variant")
-    p.add_argument("--data", required=True, type=Path, help="training dataset directory (examples.navnet.generate)")
+    p.add_argument("--data", required=True, type=Path, nargs="+", metavar="DIR",
+                   help="training dataset directories (examples.navnet.generate; several are concatenated, "
+                        "e.g. demonstrations plus DAgger rollouts)")
     p.add_argument("--val-data", type=Path, default=None,
                    help="validation dataset directory; without it --val-fraction of the training environments are held out")
     p.add_argument("--val-fraction", type=fraction, default=0.1,
@@ -127,13 +136,32 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def trajectory_seeds(dataset: TrajectoryDataset) -> np.ndarray:
-    """Environment seed of every trajectory, read from the shards' small index arrays (no images)."""
+def trajectory_seeds(dataset) -> np.ndarray:
+    """Environment seed of every trajectory, read from the shards' small index arrays (no images).
+
+    ``dataset`` is a ``TrajectoryDataset`` or a ``ConcatDataset`` of them.
+    """
+    if isinstance(dataset, ConcatDataset):
+        parts = [trajectory_seeds(d) for d in dataset.datasets]
+        return np.concatenate(parts) if parts else np.zeros(0, np.int64)
     seeds = []
     for shard in dataset.manifest["shards"]:
         with np.load(dataset.root / shard["file"]) as z:
             seeds.append(np.asarray(z["env_seeds"])[np.asarray(z["traj_env"])])
     return np.concatenate(seeds) if seeds else np.zeros(0, np.int64)
+
+
+def open_datasets(roots: Sequence[Path], task: str, option: str = "--data"):
+    """The trajectories of one or more dataset directories, checked to hold ``task``."""
+    parts = []
+    for root in roots:
+        ds = TrajectoryDataset(root)
+        if ds.task != task:
+            raise ValueError(f"{option} {root} holds task {ds.task!r} demonstrations, but --task is {task!r}")
+        if parts and ds.has_images != parts[0].has_images:
+            raise ValueError(f"{option} {root} {'stores' if ds.has_images else 'lacks'} camera images, unlike {roots[0]}")
+        parts.append(ds)
+    return parts[0] if len(parts) == 1 else ConcatDataset(parts)
 
 
 def split_by_seed(seeds: np.ndarray, fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -155,7 +183,7 @@ def split_by_seed(seeds: np.ndarray, fraction: float, seed: int) -> tuple[np.nda
 
 
 def batch_inputs(batch: dict, config: NavNetConfig) -> tuple[torch.Tensor, ...]:
-    """(map, goal, observations, actions, mask) of a collated batch for ``config``'s observation type."""
+    """(map, goal, observations, executed actions, mask) of a collated batch for ``config``'s observation type."""
     if config.observation == "image":
         if "images" not in batch:
             raise ValueError("the network reads camera images but the dataset has none "
@@ -350,6 +378,13 @@ class _Dist:
             dist.destroy_process_group()
 
 
+def _plain(value):
+    """Paths (and lists of paths) as strings: checkpoints hold plain data only."""
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return str(value) if isinstance(value, Path) else value
+
+
 def _to(batch: dict, device: torch.device) -> dict:
     return {k: (v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
 
@@ -412,7 +447,10 @@ def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=No
             floor, goal, obs, actions, mask = (t.to(device) for t in batch_inputs(batch, config))
             logits, beliefs = model(floor, goal, obs, actions, mask, tbptt=tbptt if training else None,
                                     return_beliefs=True)
-            loss, correct, steps = masked_loss(logits, actions, mask)
+            # The target is the expert's action: the executed one in demonstrations, the
+            # expert's label in DAgger rollouts (where the network drove).
+            labels = batch.get("labels", batch["actions"]).to(device)
+            loss, correct, steps = masked_loss(logits, labels, mask)
             nll = belief_nll(beliefs, batch["poses"].to(device), mask)
             if training:
                 optimizer.zero_grad(set_to_none=True)
@@ -464,13 +502,9 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
         raise ValueError(f"--width must be positive, got {args.width}")
 
     # Data: split by environment so validation environments are unseen.
-    dataset = TrajectoryDataset(args.data)
-    if dataset.task != args.task:
-        raise ValueError(f"--data {args.data} holds task {dataset.task!r} demonstrations, but --task is {args.task!r}")
+    dataset = open_datasets(args.data, args.task)
     if args.val_data is not None:
-        val_set = TrajectoryDataset(args.val_data)
-        if val_set.task != args.task:
-            raise ValueError(f"--val-data {args.val_data} holds task {val_set.task!r}, but --task is {args.task!r}")
+        val_set = open_datasets([args.val_data], args.task, "--val-data")
         train_idx = np.arange(len(dataset))
     else:
         train_idx, val_idx = split_by_seed(trajectory_seeds(dataset), args.val_fraction, args.seed)
@@ -481,7 +515,7 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
     if args.cache:
         train_set, val_set = CachedDataset(train_set), CachedDataset(val_set)
     if len(train_set) == 0:
-        raise ValueError(f"no training trajectories in {args.data} (after the validation split)")
+        raise ValueError(f"no training trajectories in {' '.join(map(str, args.data))} (after the validation split)")
 
     sampler = DistributedSampler(train_set, num_replicas=dist_.world, rank=dist_.rank, shuffle=True, seed=args.seed)
     loader_kwargs = dict(batch_size=args.batch_size, collate_fn=collate_trajectories, num_workers=args.workers,
@@ -560,7 +594,7 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
                 "task": args.task, "epoch": epoch + 1, "config": config.to_dict(), "model": model.state_dict(),
                 "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "rng": rng_state(),
                 "history": history, "best_val_loss": best_val,
-                "train_args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+                "train_args": {k: _plain(v) for k, v in vars(args).items()},
             }
             save_checkpoint(last, payload)
             if improved:
@@ -594,9 +628,10 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     parser = build_parser()
     args = parser.parse_args(argv)
     for name in ("data", "val_data"):
-        path = getattr(args, name)
-        if path is not None and not (path / "manifest.json").is_file():
-            parser.error(f"--{name.replace('_', '-')} {path}: no manifest.json (generate it with examples.navnet.generate)")
+        paths = getattr(args, name)
+        for path in (paths if isinstance(paths, list) else [paths]):
+            if path is not None and not (path / "manifest.json").is_file():
+                parser.error(f"--{name.replace('_', '-')} {path}: no manifest.json (generate it with examples.navnet.generate)")
     for name in ("init", "init_actor_visual"):
         path = getattr(args, name)
         if path is not None and not path.is_file():

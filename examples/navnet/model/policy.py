@@ -121,3 +121,9 @@ class NavNetPolicy:
             action = int(torch.argmax(logits))
         s["action_history"].append(action)
         return action
+
+    def executed(self, action: int) -> None:
+        """Record that ``action``, not the one :meth:`act` returned, was executed (DAgger mixing)."""
+        if self._state is None or not self._state["action_history"]:
+            raise RuntimeError("executed() follows an act() call")
+        self._state["action_history"][-1] = int(action)
