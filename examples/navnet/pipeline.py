@@ -11,7 +11,10 @@ Steps (each resumable: rerunning the same command skips finished work):
 1. ``examples.navnet.generate`` for every stage (grid, A, B, C): training environments from the
    train seed range, validation environments from the validation seed range;
 2. ``examples.navnet.train`` stage by stage: grid; A from grid; B from A; C with the planner and
-   filter from A and the actor's visual block from B (paper footnote);
+   filter from A and the actor's visual block from B (paper footnote); after each stage of the
+   preset's ``dagger_stages`` one DAgger round (``generate --learner`` on the training
+   environments, then fine-tuning on demonstrations + rollouts into ``OUT/train/<task>-dagger``),
+   whose network is the stage's result;
 3. ``examples.navnet.evaluate`` on held-out test environments for the A, B, C networks and the
    clairvoyant QMDP expert; prints the Table I layout and writes ``OUT/eval/results.json``.
 """
@@ -27,7 +30,7 @@ import time
 from pathlib import Path
 from typing import Optional, Sequence
 
-from examples.navnet.cli import non_negative_float, positive_int
+from examples.navnet.cli import non_negative_float, non_negative_int, positive_int
 from examples.navnet.presets import PRESETS, STAGES, Preset, get_preset
 
 __all__ = ["build_parser", "main", "run_pipeline", "stage_commands"]
@@ -49,6 +52,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=positive_int, default=None, help="override the epochs of every stage")
     p.add_argument("--belief-loss", type=non_negative_float, default=None,
                    help="override the weight of the auxiliary localisation loss (0 = imitation only)")
+    p.add_argument("--dagger-rollouts", type=non_negative_int, default=None,
+                   help="override the DAgger rollouts per training environment (0 = no DAgger round)")
     p.add_argument("--nproc", type=positive_int, default=1, help="training processes (torchrun + DDP when > 1)")
     p.add_argument("--workers", type=positive_int, default=None, help="data-generation processes")
     p.add_argument("--threads", type=positive_int, default=None, help="torch threads per training process")
@@ -66,14 +71,21 @@ def _data_dir(out: Path, task: str, split: str) -> Path:
 def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, nproc: int = 1,
                    threads: Optional[int] = None, seed: int = 0, device: str = "auto", workers: Optional[int] = None,
                    progress: bool = True) -> dict[str, list[list[str]]]:
-    """The argument lists of every step: ``{"generate": [...], "train": [...], "evaluate": [...]}``.
+    """The argument lists of every step.
+
+    Returns:
+        ``{"generate": [...], "train": [...], "dagger": {task: {"generate": [...], "train": [...]}},
+        "evaluate": [...]}``: demonstrations, one training run per stage, the DAgger round of the
+        stages that have one (rollouts of the stage's network, then fine-tuning), evaluation.
 
     Example:
-        >>> cmds = stage_commands(get_preset("tiny"), Path("runs/t"), stages=("grid", "A"))
+        >>> cmds = stage_commands(get_preset("tiny"), Path("runs/t"), stages=("grid", "A", "B"))
         >>> cmds["train"][1][cmds["train"][1].index("--init") + 1]
         'runs/t/train/grid/best.pt'
+        >>> cmds["train"][2][cmds["train"][2].index("--init") + 1]  # B starts from A after its DAgger round
+        'runs/t/train/A-dagger/best.pt'
     """
-    gen, train, evaluate = [], [], []
+    gen, train, evaluate, dagger = [], [], [], {}
     workers = workers or preset.generate_workers
     quiet = [] if progress else ["--no-progress"]
     for task in stages:
@@ -81,7 +93,9 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
             gen.append(["--task", task, "--envs", str(envs), "--trajectories", str(preset.trajectories),
                         "--split", split, "--out", str(_data_dir(out, task, split)), "--workers", str(workers),
                         "--max-steps", str(preset.max_steps), "--envs-per-shard", str(max(1, min(50, envs)))] + quiet)
-    ckpt = lambda task: str(out / "train" / task / "best.pt")  # noqa: E731
+    with_dagger = [t for t in stages if preset.dagger_rollouts > 0 and t in preset.dagger_stages]
+    # The result of a stage: its network after the DAgger round, if it has one.
+    ckpt = lambda task: str(out / "train" / (f"{task}-dagger" if task in with_dagger else task) / "best.pt")  # noqa: E731
     for task in stages:
         args = ["--task", task, "--data", str(_data_dir(out, task, "train")),
                 "--val-data", str(_data_dir(out, task, "val")), "--out", str(out / "train" / task),
@@ -102,6 +116,26 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
             if "B" in stages:
                 args += ["--init-actor-visual", ckpt("B")]
         train.append(args)
+        if task in with_dagger:
+            rollouts = _data_dir(out, task, "dagger")
+            learner = str(out / "train" / task / "best.pt")
+            fine_tune = [a for a in args]
+            for flag in ("--init", "--init-actor-visual"):  # fine-tuning starts from the stage's network
+                if flag in fine_tune:
+                    k = fine_tune.index(flag)
+                    del fine_tune[k : k + 2]
+            fine_tune[fine_tune.index("--data") + 1 : fine_tune.index("--data") + 2] = [
+                str(_data_dir(out, task, "train")), str(rollouts)]
+            fine_tune[fine_tune.index("--out") + 1] = str(out / "train" / f"{task}-dagger")
+            fine_tune[fine_tune.index("--epochs") + 1] = str(preset.dagger_epochs)
+            fine_tune[fine_tune.index("--lr") + 1] = str(preset.lr * preset.dagger_lr_scale)
+            dagger[task] = {
+                "generate": ["--task", task, "--envs", str(preset.envs), "--trajectories", str(preset.dagger_rollouts),
+                             "--split", "train", "--out", str(rollouts), "--workers", str(workers),
+                             "--max-steps", str(preset.max_steps), "--envs-per-shard", str(max(1, min(50, preset.envs))),
+                             "--learner", learner] + quiet,
+                "train": fine_tune + ["--init", learner],
+            }
     evaluated = [t for t in stages if t != "grid"]
     if evaluated:
         ev = ["--envs", str(preset.test_envs), "--episodes-per-env", str(preset.episodes_per_env),
@@ -110,7 +144,7 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
         for task in evaluated:
             ev += ["--checkpoint", f"{task}={ckpt(task)}"]
         evaluate.append(ev)
-    return {"generate": gen, "train": train, "evaluate": evaluate}
+    return {"generate": gen, "train": train, "dagger": dagger, "evaluate": evaluate}
 
 
 def _dataset_complete(args: list[str]) -> bool:
@@ -129,7 +163,14 @@ def _dataset_complete(args: list[str]) -> bool:
         return False
     want = {"task": opt("--task"), "split": opt("--split"), "envs": int(opt("--envs")),
             "trajectories": int(opt("--trajectories")), "max_steps": int(opt("--max-steps"))}
-    return bool(manifest.get("complete")) and all(manifest.get(k) == v for k, v in want.items())
+    if not (manifest.get("complete") and all(manifest.get(k) == v for k, v in want.items())):
+        return False
+    if "--learner" in args:  # rollouts are reused only if the same network drove them
+        from examples.navnet.generate import checkpoint_digest
+
+        learner = Path(opt("--learner"))
+        return learner.is_file() and (manifest.get("learner") or {}).get("sha256") == checkpoint_digest(learner)
+    return "learner" not in manifest or manifest["learner"] is None
 
 
 def _run_train(args: list[str], nproc: int) -> None:
@@ -166,9 +207,21 @@ def run_pipeline(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, n
             raise RuntimeError(f"generate failed with exit status {rc}: {' '.join(args)}")
     seconds["generate"] = time.perf_counter() - start
     start = time.perf_counter()
-    for args in cmds["train"]:
+    for task, args in zip(stages, cmds["train"]):
         print(f"[pipeline] train {' '.join(args)}", file=sys.stderr)
         _run_train(args, nproc)
+        if task in cmds["dagger"]:
+            rollouts = cmds["dagger"][task]
+            if _dataset_complete(rollouts["generate"]):
+                print(f"[pipeline] reuse the finished rollouts {rollouts['generate'][rollouts['generate'].index('--out') + 1]}",
+                      file=sys.stderr)
+            else:
+                print(f"[pipeline] DAgger rollouts: generate {' '.join(rollouts['generate'])}", file=sys.stderr)
+                rc = generate.main(rollouts["generate"])
+                if rc not in (0, None):
+                    raise RuntimeError(f"generate failed with exit status {rc}: {' '.join(rollouts['generate'])}")
+            print(f"[pipeline] DAgger fine-tuning: train {' '.join(rollouts['train'])}", file=sys.stderr)
+            _run_train(rollouts["train"], nproc)
     seconds["train"] = time.perf_counter() - start
     results = None
     if evaluate and cmds["evaluate"]:
@@ -202,6 +255,8 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         changes["epochs"] = {t: args.epochs for t in STAGES}
     if args.belief_loss is not None:
         changes["belief_loss"] = args.belief_loss
+    if args.dagger_rollouts is not None:
+        changes["dagger_rollouts"] = args.dagger_rollouts
     preset = preset.replace(**changes) if changes else preset
     stages = [t for t in STAGES if t in args.stages]
     out = args.out or Path("runs") / f"navnet-{preset.name}"

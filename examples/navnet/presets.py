@@ -9,7 +9,10 @@ medium     1000 x 5           100          6-10    200         several hours on 
 paper      10000 x 5          500          10-15   200         the paper's data scale (days on a CPU)
 =========  =================  ===========  ======  ==========  ==============================
 
-The grid stage uses the same counts (its episodes are cheap: no rendering).
+The grid stage uses the same counts (its episodes are cheap: no rendering). After each image
+stage (A, B, C) one DAgger round runs: the stage's network drives ``dagger_rollouts`` episodes
+per training environment, the expert labels them, and the network is fine-tuned on the
+demonstrations plus the rollouts (``dagger.py``); the next stage starts from the fine-tuned one.
 """
 
 from __future__ import annotations
@@ -46,6 +49,11 @@ class Preset:
         generate_workers: processes for data generation.
         max_steps: episode step limit of the expert demonstrations.
         eval_max_steps: step limit of the evaluation episodes (default: ``max_steps``).
+        dagger_rollouts: DAgger rollouts per training environment after each stage in
+            ``dagger_stages`` (0 = no DAgger round: imitation of the demonstrations only).
+        dagger_stages: the stages followed by a DAgger round.
+        dagger_epochs: fine-tuning epochs on demonstrations + rollouts.
+        dagger_lr_scale: learning rate of the fine-tuning, relative to ``lr``.
     """
 
     name: str
@@ -65,6 +73,10 @@ class Preset:
     generate_workers: int = 1
     max_steps: int = 100
     eval_max_steps: int | None = None
+    dagger_rollouts: int = 2
+    dagger_stages: tuple = ("A", "B", "C")
+    dagger_epochs: int = 2
+    dagger_lr_scale: float = 0.5
 
     def replace(self, **changes) -> "Preset":
         return dataclasses.replace(self, **changes)
@@ -76,7 +88,8 @@ def _epochs(grid: int, a: int, b: int, c: int) -> dict:
 
 PRESETS = {
     "tiny": Preset("tiny", envs=2, trajectories=1, val_envs=1, test_envs=1, epochs=_epochs(1, 1, 1, 1),
-                   batch_size=4, planning_steps=8, width=0.25, pictures=1, eval_max_steps=15),
+                   batch_size=4, planning_steps=8, width=0.25, pictures=1, eval_max_steps=15, dagger_rollouts=1,
+                   dagger_epochs=1),
     "small": Preset("small", envs=12, trajectories=5, val_envs=3, test_envs=10, epochs=_epochs(10, 6, 4, 4),
                     batch_size=16, planning_steps=40, width=0.5, pictures=2, generate_workers=2),
     "medium": Preset("medium", envs=1000, trajectories=5, val_envs=100, test_envs=200, epochs=_epochs(10, 8, 6, 6),

@@ -30,11 +30,23 @@ def test_curriculum_commands_follow_the_paper(tmp_path):
     init = lambda task, flag: train[task][train[task].index(flag) + 1] if flag in train[task] else None  # noqa: E731
     assert init("grid", "--init") is None
     assert init("A", "--init").endswith("grid/best.pt")
-    assert init("B", "--init").endswith("A/best.pt")
-    assert init("C", "--init").endswith("A/best.pt")  # planner and filter from A
-    assert init("C", "--init-actor-visual").endswith("B/best.pt")  # actor visual block from B
+    assert init("B", "--init").endswith("A-dagger/best.pt")  # each image stage ends with a DAgger round
+    assert init("C", "--init").endswith("A-dagger/best.pt")  # planner and filter from A
+    assert init("C", "--init-actor-visual").endswith("B-dagger/best.pt")  # actor visual block from B
     splits = {(a[a.index("--task") + 1], a[a.index("--split") + 1]) for a in cmds["generate"]}
     assert splits == {(t, s) for t in STAGES for s in ("train", "val")}
+    assert sorted(cmds["dagger"]) == ["A", "B", "C"]
+    for task, round_ in cmds["dagger"].items():
+        gen, fine = round_["generate"], round_["train"]
+        learner = gen[gen.index("--learner") + 1]
+        assert learner == str(tmp_path / "train" / task / "best.pt")
+        assert fine[fine.index("--init") + 1] == learner and "--init-actor-visual" not in fine
+        data = fine[fine.index("--data") + 1 : fine.index("--data") + 3]
+        assert data == [train[task][train[task].index("--data") + 1], gen[gen.index("--out") + 1]]
+    off = pipeline.stage_commands(get_preset("small").replace(dagger_rollouts=0), tmp_path)
+    assert off["dagger"] == {}
+    b = {a[a.index("--task") + 1]: a for a in off["train"]}["B"]
+    assert b[b.index("--init") + 1].endswith("train/A/best.pt")
 
 
 def test_test_seeds_are_held_out():
@@ -71,6 +83,10 @@ def test_full_pipeline_tiny(tmp_path, capsys):
     for task in STAGES:
         ckpt = load_checkpoint(out / "train" / task / "last.pt")
         assert ckpt["epoch"] == 1 and ckpt["task"] == task
+    for task in ("A", "B", "C"):  # one DAgger round per image stage
+        assert load_checkpoint(out / "train" / f"{task}-dagger" / "last.pt")["epoch"] == 1
+        rollouts = json.loads((out / "data" / f"{task}-dagger" / "manifest.json").read_text())
+        assert rollouts["learner"]["checkpoint"].endswith(f"train/{task}/best.pt") and rollouts["complete"]
     init = json.loads((out / "train" / "C" / "summary.json").read_text())["init"]
     assert init["init"]["loaded"] > 0 and init["init_actor_visual"]["loaded"] > 0
     results = json.loads((out / "eval" / "results.json").read_text())
