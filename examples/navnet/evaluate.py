@@ -44,11 +44,13 @@ PAPER_TABLE = {
 }
 
 
-def held_out_seeds(envs: int, offset: int = 0) -> list[int]:
-    """Seeds of the held-out test environments."""
+def held_out_seeds(envs: int, offset: int = 0, split: str = "test") -> list[int]:
+    """Seeds of held-out environments: the test split, or the validation split for model selection."""
     if envs < 1 or offset < 0 or offset + envs > SPLIT_SIZE:
         raise ValueError(f"envs must be >= 1 and offset >= 0 with offset + envs <= {SPLIT_SIZE}, got {envs}, {offset}")
-    return [SPLIT_OFFSETS["test"] + offset + k for k in range(envs)]
+    if split not in ("test", "val"):
+        raise ValueError(f"split must be 'test' or 'val', got {split!r}")
+    return [SPLIT_OFFSETS[split] + offset + k for k in range(envs)]
 
 
 def start_pose(layout, task: str, seed: int, episode: int) -> tuple[int, int, int]:
@@ -248,8 +250,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tasks", nargs="+", choices=ALL_TASKS, default=None,
                    help="tasks to evaluate (default: those of the checkpoints; the expert alone needs this)")
     p.add_argument("--envs", type=positive_int, default=200, help="number of test environments")
+    p.add_argument("--split", choices=("test", "val"), default="test",
+                   help="environments to run on: the held-out test split, or the validation split "
+                        "(closed-loop model selection without touching the test seeds)")
     p.add_argument("--seed-offset", type=non_negative_int, default=0,
-                   help="first test environment inside the test seed range")
+                   help="first environment inside the split's seed range")
     p.add_argument("--episodes-per-env", type=positive_int, default=1, help="start poses per environment")
     p.add_argument("--max-steps", type=positive_int, default=MAX_STEPS, help="episode step limit")
     p.add_argument("--no-expert", action="store_true", help="skip the clairvoyant QMDP expert")
@@ -286,10 +291,10 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         parser.error(f"no checkpoint for tasks {missing} and --no-expert: nothing to evaluate there")
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-    seeds = held_out_seeds(args.envs, args.seed_offset)
+    seeds = held_out_seeds(args.envs, args.seed_offset, args.split)
     progress = not args.no_progress
     out: dict = {
-        "seeds": [seeds[0], seeds[-1] + 1], "envs": args.envs, "episodes_per_env": args.episodes_per_env,
+        "split": args.split, "seeds": [seeds[0], seeds[-1] + 1], "envs": args.envs, "episodes_per_env": args.episodes_per_env,
         "max_steps": args.max_steps, "tasks": {}, "checkpoints": {t: str(m[1]) for t, m in models.items()},
         "pictures": {},
     }

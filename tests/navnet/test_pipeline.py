@@ -55,6 +55,10 @@ def test_test_seeds_are_held_out():
     assert min(seeds) >= SPLIT_OFFSETS["test"] > SPLIT_OFFSETS["val"]
     with pytest.raises(ValueError, match="envs"):
         evaluate.held_out_seeds(0)
+    val = evaluate.held_out_seeds(50, split="val")
+    assert val[0] == SPLIT_OFFSETS["val"] and max(val) < SPLIT_OFFSETS["test"]
+    with pytest.raises(ValueError, match="split must be"):
+        evaluate.held_out_seeds(5, split="train")
 
 
 def test_format_table_layout():
