@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import multiprocessing as mp
 import os
 import sys
 import time
@@ -33,7 +34,7 @@ from examples.navnet.model import NavNetPolicy, load_model
 from examples.navnet.rollout import EpisodeResult, run_episode, summarize
 from examples.navnet.world.tasks import MAX_STEPS
 
-__all__ = ["build_parser", "main", "evaluate", "start_pose", "held_out_seeds", "format_table", "episode_frames",
+__all__ = ["build_parser", "main", "evaluate", "evaluate_in_workers", "start_pose", "held_out_seeds", "format_table", "episode_frames",
            "PAPER_TABLE"]
 
 #: The paper's Table I (percentages and steps), for side-by-side reports.
@@ -106,6 +107,77 @@ def evaluate(make_policy: Callable[[], object], task: str, seeds: Sequence[int],
                 scene.close()
     bar.close()
     return results
+
+
+# --------------------------------------------------------------------------- worker processes
+_POLICIES: dict = {}
+
+
+def _worker_policy(spec: Optional[tuple]):
+    """The policy of a worker: the expert (``spec`` None) or ``(checkpoint, device, sample, record)``."""
+    if spec is None:
+        from examples.navnet.expert import ClairvoyantExpert
+
+        return ClairvoyantExpert()
+    if spec not in _POLICIES:  # load the network once per worker process
+        model, _ = load_model(spec[0], map_location=spec[1])
+        _POLICIES[spec] = NavNetPolicy(model, spec[1], sample=spec[2], record=spec[3])
+    return _POLICIES[spec]
+
+
+def _evaluate_env(job: dict) -> tuple[int, list[EpisodeResult], dict[int, list[np.ndarray]]]:
+    """Every episode of one environment, in a worker; camera images are dropped except in pictures.
+
+    Returns:
+        ``(index of the environment's first episode, results, {episode index: frames})``.
+    """
+    torch.set_num_threads(1)
+    policy = _worker_policy(job["policy"])
+    frames: dict[int, list[np.ndarray]] = {}
+
+    def keep(k, layout, result, policy):
+        if k + job["first"] < job["pictures"]:
+            floor, _ = task_maps(layout, job["task"])
+            frames[k + job["first"]] = episode_frames(floor, tuple(layout.goal), result, getattr(policy, "beliefs", []))
+
+    results = evaluate(lambda: policy, job["task"], [job["seed"]], episodes_per_env=job["episodes_per_env"],
+                       render=job["render"], max_steps=job["max_steps"], progress=False, on_episode=keep)
+    for r in results:
+        r.images = None  # not needed by the metrics; keeps the transfer small
+    return job["first"], results, frames
+
+
+def evaluate_in_workers(policy: Optional[tuple], task: str, seeds: Sequence[int], *, workers: int,
+                        episodes_per_env: int = 1, render: bool = True, max_steps: int = MAX_STEPS,
+                        pictures: int = 0, progress: bool = True, desc: str = "",
+                        ) -> tuple[list[EpisodeResult], dict[int, list[np.ndarray]]]:
+    """``evaluate`` spread over ``workers`` processes, one environment per job.
+
+    Args:
+        policy: None for the clairvoyant expert, or ``(checkpoint path, device, sample, record)``
+            for a NavNet (each worker loads the checkpoint once).
+        pictures: draw the first ``pictures`` episodes (``record`` must be True for beliefs).
+
+    Returns:
+        ``(results in the order of `evaluate`, {episode index: frames})``. Camera images are
+        not returned. With argmax actions the results equal ``evaluate``'s; sampled actions
+        depend on how the environments fall to the workers.
+    """
+    from tqdm.auto import tqdm
+
+    jobs = [{"policy": policy, "task": task, "seed": int(seed), "first": k * episodes_per_env,
+             "episodes_per_env": episodes_per_env, "render": render, "max_steps": max_steps, "pictures": pictures}
+            for k, seed in enumerate(seeds)]
+    bar = tqdm(total=len(jobs) * episodes_per_env, desc=desc or task, unit="ep", disable=not progress,
+               dynamic_ncols=True, leave=False)
+    chunks, frames = {}, {}
+    with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
+        for first, results, pics in pool.imap_unordered(_evaluate_env, jobs):
+            chunks[first] = results
+            frames.update(pics)
+            bar.update(len(results))
+    bar.close()
+    return [r for first in sorted(chunks) for r in chunks[first]], frames
 
 
 # --------------------------------------------------------------------------- pictures
@@ -263,6 +335,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--paper", action="store_true", help="show the paper's numbers beside ours in the table")
     p.add_argument("--out", type=Path, default=None, help="output directory (results.json, table.md, pictures)")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
+    p.add_argument("--workers", type=positive_int, default=1,
+                   help="episode processes (one environment per job; each loads the checkpoint once)")
     p.add_argument("--device", default="cpu", help="torch device of the networks")
     p.add_argument("--no-progress", action="store_true", help="disable progress bars")
     return p
@@ -295,7 +369,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     progress = not args.no_progress
     out: dict = {
         "split": args.split, "seeds": [seeds[0], seeds[-1] + 1], "envs": args.envs, "episodes_per_env": args.episodes_per_env,
-        "max_steps": args.max_steps, "tasks": {}, "checkpoints": {t: str(m[1]) for t, m in models.items()},
+        "max_steps": args.max_steps, "workers": args.workers, "tasks": {}, "checkpoints": {t: str(m[1]) for t, m in models.items()},
         "pictures": {},
     }
     for task in tasks:
@@ -311,12 +385,22 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
                 frames = episode_frames(floor, tuple(layout.goal), result, policy.beliefs)
                 pictures.extend(_save_pictures(args.out, f"episode_{task}_{k}", frames))
 
-            make = lambda model=model: NavNetPolicy(model, args.device, sample=args.sample,  # noqa: E731
-                                                    record=args.out is not None and args.pictures > 0)
+            record = args.out is not None and args.pictures > 0
+            render = model.config.observation == "image"
             start = time.perf_counter()
-            results = evaluate(make, task, seeds, episodes_per_env=args.episodes_per_env,
-                               render=model.config.observation == "image", max_steps=args.max_steps,
-                               progress=progress, desc=f"NavNet {task}", on_episode=on_episode)
+            if args.workers > 1:
+                results, frames = evaluate_in_workers(
+                    (str(path), args.device, args.sample, record), task, seeds, workers=args.workers,
+                    episodes_per_env=args.episodes_per_env, render=render, max_steps=args.max_steps,
+                    pictures=args.pictures if args.out is not None else 0, progress=progress, desc=f"NavNet {task}")
+                for k in sorted(frames):
+                    pictures.extend(_save_pictures(args.out, f"episode_{task}_{k}", frames[k]))
+            else:
+                make = lambda model=model: NavNetPolicy(model, args.device, sample=args.sample,  # noqa: E731
+                                                        record=record)
+                results = evaluate(make, task, seeds, episodes_per_env=args.episodes_per_env, render=render,
+                                   max_steps=args.max_steps, progress=progress, desc=f"NavNet {task}",
+                                   on_episode=on_episode)
             seconds = time.perf_counter() - start
             entry["navnet"] = dict(summarize(results), seconds=seconds, episodes_per_second=len(results) / seconds,
                                    checkpoint=str(path), trained_epochs=int(ckpt.get("epoch", 0)))
@@ -325,8 +409,13 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
             from examples.navnet.expert import ClairvoyantExpert
 
             start = time.perf_counter()
-            results = evaluate(ClairvoyantExpert, task, seeds, episodes_per_env=args.episodes_per_env, render=False,
-                               max_steps=args.max_steps, progress=progress, desc=f"QMDP {task}")
+            if args.workers > 1:
+                results, _ = evaluate_in_workers(None, task, seeds, workers=args.workers,
+                                                 episodes_per_env=args.episodes_per_env, render=False,
+                                                 max_steps=args.max_steps, progress=progress, desc=f"QMDP {task}")
+            else:
+                results = evaluate(ClairvoyantExpert, task, seeds, episodes_per_env=args.episodes_per_env,
+                                   render=False, max_steps=args.max_steps, progress=progress, desc=f"QMDP {task}")
             seconds = time.perf_counter() - start
             entry["expert"] = dict(summarize(results), seconds=seconds, episodes_per_second=len(results) / seconds)
         out["tasks"][task] = entry

@@ -1,0 +1,69 @@
+"""Evaluation CLI: worker processes give the single process's results; validation split."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from examples.navnet import evaluate
+from examples.navnet.data import SPLIT_OFFSETS
+from examples.navnet.expert import ClairvoyantExpert
+from examples.navnet.model import NavNet, NavNetPolicy, config_for_task, load_model, save_checkpoint
+
+
+@pytest.fixture(scope="module")
+def checkpoints(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ckpt")
+    out = {}
+    for task, overrides in (("grid", {}), ("A", {"width": 0.25})):
+        torch.manual_seed(1)
+        config = config_for_task(task, planning_steps=4)
+        if overrides:
+            from examples.navnet.train import _scaled
+
+            config = _scaled(config, overrides["width"])
+        save_checkpoint(root / f"{task}.pt", {"task": task, "config": config.to_dict(), "model": NavNet(config).state_dict()})
+        out[task] = root / f"{task}.pt"
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task,envs,max_steps", [("grid", 4, 30), ("A", 2, 6)])
+def test_workers_reproduce_the_single_process(checkpoints, tmp_path, task, envs, max_steps):
+    seeds = evaluate.held_out_seeds(envs)
+    model, _ = load_model(checkpoints[task])
+    render = task != "grid"
+    for spec, make in (((str(checkpoints[task]), "cpu", False, False), lambda: NavNetPolicy(model)),
+                       (None, ClairvoyantExpert)):
+        alone = evaluate.evaluate(make, task, seeds, episodes_per_env=2, render=render and spec is not None,
+                                  max_steps=max_steps, progress=False)
+        spread, _ = evaluate.evaluate_in_workers(spec, task, seeds, workers=2, episodes_per_env=2,
+                                                 render=render and spec is not None, max_steps=max_steps,
+                                                 progress=False)
+        assert len(spread) == len(alone) == 2 * envs
+        for a, b in zip(alone, spread):
+            np.testing.assert_array_equal(a.actions, b.actions)
+            np.testing.assert_array_equal(a.poses, b.poses)
+            assert (a.success, a.collisions) == (b.success, b.collisions)
+    # The CLI draws the same picture files either way.
+    common = ["--checkpoint", f"{task}={checkpoints[task]}", "--envs", "1", "--max-steps", str(max_steps),
+              "--no-progress", "--pictures", "1", "--no-expert"]
+    two = evaluate.main([*common, "--workers", "2", "--out", str(tmp_path)])
+    assert two["pictures"] == {task: [f"episode_{task}_0.gif", f"episode_{task}_0.png"]}
+    assert (tmp_path / f"episode_{task}_0.gif").stat().st_size > 0
+
+
+def test_validation_split(checkpoints, tmp_path):
+    res = evaluate.main(["--checkpoint", f"grid={checkpoints['grid']}", "--envs", "1", "--split", "val",
+                         "--max-steps", "5", "--no-progress", "--no-expert", "--out", str(tmp_path)])
+    assert res["split"] == "val" and res["seeds"] == [SPLIT_OFFSETS["val"], SPLIT_OFFSETS["val"] + 1]
+    assert json.loads((tmp_path / "results.json").read_text())["split"] == "val"
+
+
+def test_bad_workers(capsys):
+    with pytest.raises(SystemExit):
+        evaluate.main(["--tasks", "grid", "--workers", "0"])
+    assert "--workers: expected a positive integer" in capsys.readouterr().err
