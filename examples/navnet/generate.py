@@ -410,8 +410,13 @@ def main(argv: list[str] | None = None) -> int:
     }
     previous = out / _manifest_name(args.shard)
     if previous.is_file():
-        old = _config_of(json.loads(previous.read_text()))
+        recorded = json.loads(previous.read_text())
+        old = _config_of(recorded)
         diff = sorted(k for k in _CONFIG_KEYS if old[k] != _config_of(config)[k])
+        if diff == ["code_version"] and recorded.get("complete"):
+            parser.error(f"--out {out} already holds this generation, complete, made by other sources "
+                         f"(source hash {old['code_version']}, now {_config_of(config)['code_version']}): "
+                         "use it as it is, or generate into a new directory")
         if diff:
             parser.error(f"--out {out} already holds a generation with other settings (differ in {diff}); use a new directory")
     n_blocks = math.ceil(args.envs / args.envs_per_shard)

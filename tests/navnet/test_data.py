@@ -201,6 +201,14 @@ def test_resume_with_other_settings_is_refused(tmp_path, capsys):
     assert "other settings" in capsys.readouterr().err
 
 
+def test_complete_dataset_from_other_sources_is_named_as_such(tmp_path, capsys, monkeypatch):
+    assert generate.main([*ARGS, "--out", str(tmp_path)]) == 0
+    monkeypatch.setattr(generate, "code_version", lambda: {"git": None, "package": None, "source_sha256": "0" * 16})
+    with pytest.raises(SystemExit):
+        generate.main([*ARGS, "--out", str(tmp_path)])
+    assert "already holds this generation, complete, made by other sources" in capsys.readouterr().err
+
+
 def test_dataset_errors(tmp_path):
     with pytest.raises(FileNotFoundError, match="manifest.json"):
         data.TrajectoryDataset(tmp_path)
