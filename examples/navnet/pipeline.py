@@ -88,24 +88,32 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
     gen, train, evaluate, dagger = [], [], [], {}
     workers = workers or preset.generate_workers
     quiet = [] if progress else ["--no-progress"]
-    for task in stages:
-        for split, envs in (("train", preset.envs), ("val", preset.val_envs)):
-            gen.append(["--task", task, "--envs", str(envs), "--trajectories", str(preset.trajectories),
-                        "--split", split, "--out", str(_data_dir(out, task, split)), "--workers", str(workers),
-                        "--max-steps", str(preset.max_steps), "--envs-per-shard", str(max(1, min(50, envs)))] + quiet)
-    with_dagger = [t for t in stages if preset.dagger_rollouts > 0 and t in preset.dagger_stages]
-    # The result of a stage: its network after the DAgger round, if it has one.
-    ckpt = lambda task: str(out / "train" / (f"{task}-dagger" if task in with_dagger else task) / "best.pt")  # noqa: E731
-    for task in stages:
-        args = ["--task", task, "--data", str(_data_dir(out, task, "train")),
-                "--val-data", str(_data_dir(out, task, "val")), "--out", str(out / "train" / task),
-                "--epochs", str(preset.epochs[task]), "--batch-size", str(preset.batch_size), "--lr", str(preset.lr),
-                "--planning-steps", str(preset.planning_steps), "--width", str(preset.width), "--seed", str(seed),
-                "--belief-loss", str(preset.belief_loss), "--device", device, "--resume"] + quiet
+
+    def generate_args(task: str, split: str, envs: int, trajectories: int, data: Path) -> list[str]:
+        return ["--task", task, "--envs", str(envs), "--trajectories", str(trajectories), "--split", split,
+                "--out", str(data), "--workers", str(workers), "--max-steps", str(preset.max_steps),
+                "--envs-per-shard", str(max(1, min(50, envs)))] + quiet
+
+    def train_args(task: str, data: list[Path], run: str, epochs: int, lr: float) -> list[str]:
+        args = ["--task", task, "--data", *map(str, data), "--val-data", str(_data_dir(out, task, "val")),
+                "--out", str(out / "train" / run), "--epochs", str(epochs), "--batch-size", str(preset.batch_size),
+                "--lr", str(lr), "--planning-steps", str(preset.planning_steps), "--width", str(preset.width),
+                "--seed", str(seed), "--belief-loss", str(preset.belief_loss), "--device", device, "--resume"] + quiet
         if preset.tbptt:
             args += ["--tbptt", str(preset.tbptt)]
         if threads:
             args += ["--threads", str(threads)]
+        return args
+
+    for task in stages:
+        for split, envs in (("train", preset.envs), ("val", preset.val_envs)):
+            gen.append(generate_args(task, split, envs, preset.trajectories, _data_dir(out, task, split)))
+    with_dagger = [t for t in stages if preset.dagger_rollouts > 0 and t in preset.dagger_stages]
+    # The result of a stage: its network after the DAgger round, if it has one.
+    ckpt = lambda task: str(out / "train" / (f"{task}-dagger" if task in with_dagger else task) / "best.pt")  # noqa: E731
+    for task in stages:
+        demos = _data_dir(out, task, "train")
+        args = train_args(task, [demos], task, preset.epochs[task], preset.lr)
         if task == "A" and "grid" in stages:
             args += ["--init", ckpt("grid")]
         elif task == "B" and "A" in stages:
@@ -117,24 +125,14 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
                 args += ["--init-actor-visual", ckpt("B")]
         train.append(args)
         if task in with_dagger:
+            # The stage's network drives; fine-tuning starts from it, on demonstrations + rollouts.
             rollouts = _data_dir(out, task, "dagger")
             learner = str(out / "train" / task / "best.pt")
-            fine_tune = [a for a in args]
-            for flag in ("--init", "--init-actor-visual"):  # fine-tuning starts from the stage's network
-                if flag in fine_tune:
-                    k = fine_tune.index(flag)
-                    del fine_tune[k : k + 2]
-            fine_tune[fine_tune.index("--data") + 1 : fine_tune.index("--data") + 2] = [
-                str(_data_dir(out, task, "train")), str(rollouts)]
-            fine_tune[fine_tune.index("--out") + 1] = str(out / "train" / f"{task}-dagger")
-            fine_tune[fine_tune.index("--epochs") + 1] = str(preset.dagger_epochs)
-            fine_tune[fine_tune.index("--lr") + 1] = str(preset.lr * preset.dagger_lr_scale)
             dagger[task] = {
-                "generate": ["--task", task, "--envs", str(preset.envs), "--trajectories", str(preset.dagger_rollouts),
-                             "--split", "train", "--out", str(rollouts), "--workers", str(workers),
-                             "--max-steps", str(preset.max_steps), "--envs-per-shard", str(max(1, min(50, preset.envs))),
-                             "--learner", learner] + quiet,
-                "train": fine_tune + ["--init", learner],
+                "generate": generate_args(task, "train", preset.envs, preset.dagger_rollouts, rollouts)
+                + ["--learner", learner],
+                "train": train_args(task, [demos, rollouts], f"{task}-dagger", preset.dagger_epochs,
+                                    preset.lr * preset.dagger_lr_scale) + ["--init", learner],
             }
     evaluated = [t for t in stages if t != "grid"]
     if evaluated:
