@@ -62,7 +62,8 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 # Settings that must agree between a resumed run, the parts of a split run and a merge.
 _CONFIG_KEYS = ("task", "split", "seed_offset", "envs", "trajectories", "envs_per_shard", "images", "max_steps", "expert",
                 "learner", "code_version")
-#: Seed stream of the learner rollouts' start poses (distinct from the demonstrations' starts).
+#: Seed stream of the learner rollouts' start poses (distinct from the demonstrations' starts);
+#: DAgger round r draws from stream ``_LEARNER_STREAM + r - 1``, so every round sees new starts.
 _LEARNER_STREAM = 0x646167
 
 
@@ -179,6 +180,7 @@ def _write_learner_block(job: dict, expert) -> dict:
     task, spec = job["task"], job["learner"]
     learner = NavNetPolicy(_learner_model(spec["checkpoint"]))
     sees_images = learner.model.config.observation == "image"
+    stream = _LEARNER_STREAM + spec.get("round", 1) - 1
     envs = []
     for seed in job["seeds"]:
         layout = make_layout(task, seed)
@@ -187,9 +189,9 @@ def _write_learner_block(job: dict, expert) -> dict:
         trajectories = []
         try:
             for attempt in range(job["trajectories"]):
-                rng = np.random.default_rng([seed, attempt, _LEARNER_STREAM])
+                rng = np.random.default_rng([seed, attempt, stream])
                 driver = ExpertLabelledPolicy(learner, expert, expert_probability=spec["expert_probability"],
-                                              seed=[seed, attempt, _LEARNER_STREAM])
+                                              seed=[seed, attempt, stream])
                 result = run_episode(layout, task, driver, sample_start(layout, task, rng), max_steps=job["max_steps"],
                                      render=scene.render if scene is not None else None)
                 # Failed episodes are kept: their states are the ones the learner needs labels for.
@@ -265,6 +267,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=probability,
         default=0.0,
         help="with --learner: probability that a step executes the expert's action instead (DAgger's beta; default 0)",
+    )
+    p.add_argument(
+        "--dagger-round",
+        type=positive_int,
+        default=1,
+        help="with --learner: DAgger round number; each round draws its own start poses (default 1)",
     )
     p.add_argument("--merge", nargs="+", type=Path, metavar="DIR", help="merge: OUT PART_DIR [PART_DIR ...] (other options ignored)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -389,9 +397,11 @@ def main(argv: list[str] | None = None) -> int:
         if learner_task != args.task:
             parser.error(f"--learner {args.learner} was trained for task {learner_task!r}, but --task is {args.task!r}")
         learner = {"checkpoint": str(args.learner.resolve()), "sha256": checkpoint_digest(args.learner),
-                   "expert_probability": args.expert_probability}
+                   "expert_probability": args.expert_probability, "round": args.dagger_round}
     elif args.expert_probability != 0.0:
         parser.error("--expert-probability applies to --learner rollouts only")
+    elif args.dagger_round != 1:
+        parser.error("--dagger-round applies to --learner rollouts only")
 
     first_seed = data.SPLIT_OFFSETS[args.split] + args.seed_offset
     config = {

@@ -170,10 +170,29 @@ def test_learner_rollouts_are_labelled_and_resume_exactly(grid_learner, tmp_path
     np.testing.assert_array_equal(item["labels"], item["actions"])
 
 
+def test_each_dagger_round_draws_its_own_starts(grid_learner, tmp_path):
+    def starts(round_):
+        out = tmp_path / f"round{round_}"
+        argv = [*LEARNER_ARGS, "--learner", str(grid_learner), "--dagger-round", str(round_), "--out", str(out)]
+        assert generate.main(argv) == 0
+        assert json.loads((out / "manifest.json").read_text())["learner"]["round"] == round_
+        ds = data.TrajectoryDataset(out)
+        return [tuple(ds[i]["poses"][0]) for i in range(len(ds))]
+
+    first, second = starts(1), starts(2)
+    layouts = [make_layout("grid", data.SPLIT_OFFSETS["train"] + i) for i in range(3)]
+    expected = [tuple(sample_start(lay, "grid", np.random.default_rng([data.SPLIT_OFFSETS["train"] + i, a, generate._LEARNER_STREAM])))
+                for i, lay in enumerate(layouts) for a in range(2)]
+    assert first == expected  # round 1 keeps the stream of earlier rollout datasets
+    assert first != second
+
+
 def test_learner_arguments_are_checked(grid_learner, tmp_path, capsys):
     cases = [
         ([*LEARNER_ARGS, "--learner", str(tmp_path / "missing.pt")], "no such checkpoint"),
         ([*LEARNER_ARGS, "--expert-probability", "0.5"], "applies to --learner"),
+        ([*LEARNER_ARGS, "--dagger-round", "2"], "applies to --learner"),
+        ([*LEARNER_ARGS, "--learner", str(grid_learner), "--dagger-round", "0"], "--dagger-round"),
         ([*LEARNER_ARGS, "--learner", str(grid_learner), "--expert-probability", "2"], "probability in [0, 1]"),
         ([*LEARNER_ARGS[:1], "A", *LEARNER_ARGS[2:], "--learner", str(grid_learner)], "trained for task 'grid'"),
     ]
