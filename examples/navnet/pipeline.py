@@ -12,9 +12,10 @@ Steps (each resumable: rerunning the same command skips finished work):
    train seed range, validation environments from the validation seed range;
 2. ``examples.navnet.train`` stage by stage: grid; A from grid; B from A; C with the planner and
    filter from A and the actor's visual block from B (paper footnote); after each stage of the
-   preset's ``dagger_stages`` one DAgger round (``generate --learner`` on the training
-   environments, then fine-tuning on demonstrations + rollouts into ``OUT/train/<task>-dagger``),
-   whose network is the stage's result;
+   preset's ``dagger_stages`` ``dagger_rounds`` DAgger rounds (``generate --learner`` on the
+   training environments, then fine-tuning on the demonstrations + every round's rollouts into
+   ``OUT/train/<task>-dagger``, ``<task>-dagger2``, ...); the last round's network is the stage's
+   result;
 3. ``examples.navnet.evaluate`` on held-out test environments for the A, B, C networks and the
    clairvoyant QMDP expert; prints the Table I layout and writes ``OUT/eval/results.json``.
 """
@@ -54,6 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override the weight of the auxiliary localisation loss (0 = imitation only)")
     p.add_argument("--dagger-rollouts", type=non_negative_int, default=None,
                    help="override the DAgger rollouts per training environment (0 = no DAgger round)")
+    p.add_argument("--dagger-rounds", type=non_negative_int, default=None,
+                   help="override the DAgger rounds after each image stage (0 = none)")
     p.add_argument("--nproc", type=positive_int, default=1, help="training processes (torchrun + DDP when > 1)")
     p.add_argument("--workers", type=positive_int, default=None, help="data-generation processes")
     p.add_argument("--threads", type=positive_int, default=None, help="torch threads per training process")
@@ -74,9 +77,9 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
     """The argument lists of every step.
 
     Returns:
-        ``{"generate": [...], "train": [...], "dagger": {task: {"generate": [...], "train": [...]}},
-        "evaluate": [...]}``: demonstrations, one training run per stage, the DAgger round of the
-        stages that have one (rollouts of the stage's network, then fine-tuning), evaluation.
+        ``{"generate": [...], "train": [...], "dagger": {task: [{"generate": [...], "train": [...]}, ...]},
+        "evaluate": [...]}``: demonstrations, one training run per stage, the DAgger rounds of the
+        stages that have them (rollouts of the previous network, then fine-tuning), evaluation.
 
     Example:
         >>> cmds = stage_commands(get_preset("tiny"), Path("runs/t"), stages=("grid", "A", "B"))
@@ -108,9 +111,11 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
     for task in stages:
         for split, envs in (("train", preset.envs), ("val", preset.val_envs)):
             gen.append(generate_args(task, split, envs, preset.trajectories, _data_dir(out, task, split)))
-    with_dagger = [t for t in stages if preset.dagger_rollouts > 0 and t in preset.dagger_stages]
-    # The result of a stage: its network after the DAgger round, if it has one.
-    ckpt = lambda task: str(out / "train" / (f"{task}-dagger" if task in with_dagger else task) / "best.pt")  # noqa: E731
+    rounds = preset.dagger_rounds if preset.dagger_rollouts > 0 else 0
+    with_dagger = [t for t in stages if rounds > 0 and t in preset.dagger_stages]
+    round_name = lambda task, r: f"{task}-dagger" if r == 1 else f"{task}-dagger{r}"  # noqa: E731
+    # The result of a stage: its network after the last DAgger round, if it has any.
+    ckpt = lambda task: str(out / "train" / (round_name(task, rounds) if task in with_dagger else task) / "best.pt")  # noqa: E731
     for task in stages:
         demos = _data_dir(out, task, "train")
         args = train_args(task, [demos], task, preset.epochs[task], preset.lr)
@@ -125,15 +130,19 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
                 args += ["--init-actor-visual", ckpt("B")]
         train.append(args)
         if task in with_dagger:
-            # The stage's network drives; fine-tuning starts from it, on demonstrations + rollouts.
-            rollouts = _data_dir(out, task, "dagger")
-            learner = str(out / "train" / task / "best.pt")
-            dagger[task] = {
-                "generate": generate_args(task, "train", preset.envs, preset.dagger_rollouts, rollouts)
-                + ["--learner", learner],
-                "train": train_args(task, [demos, rollouts], f"{task}-dagger", preset.dagger_epochs,
-                                    preset.lr * preset.dagger_lr_scale) + ["--init", learner],
-            }
+            # Each round: the previous network drives from new starts; fine-tuning starts from it,
+            # on the demonstrations + the rollouts of every round so far (DAgger's aggregation).
+            learner, data, dagger[task] = str(out / "train" / task / "best.pt"), [demos], []
+            for r in range(1, rounds + 1):
+                rollouts = out / "data" / round_name(task, r)
+                data = [*data, rollouts]
+                dagger[task].append({
+                    "generate": generate_args(task, "train", preset.envs, preset.dagger_rollouts, rollouts)
+                    + ["--learner", learner, "--dagger-round", str(r)],
+                    "train": train_args(task, data, round_name(task, r), preset.dagger_epochs,
+                                        preset.lr * preset.dagger_lr_scale) + ["--init", learner],
+                })
+                learner = str(out / "train" / round_name(task, r) / "best.pt")
     evaluated = [t for t in stages if t != "grid"]
     if evaluated:
         ev = ["--envs", str(preset.test_envs), "--episodes-per-env", str(preset.episodes_per_env),
@@ -208,8 +217,7 @@ def run_pipeline(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, n
     for task, args in zip(stages, cmds["train"]):
         print(f"[pipeline] train {' '.join(args)}", file=sys.stderr)
         _run_train(args, nproc)
-        if task in cmds["dagger"]:
-            rollouts = cmds["dagger"][task]
+        for rollouts in cmds["dagger"].get(task, []):
             if _dataset_complete(rollouts["generate"]):
                 print(f"[pipeline] reuse the finished rollouts {rollouts['generate'][rollouts['generate'].index('--out') + 1]}",
                       file=sys.stderr)
@@ -255,6 +263,8 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         changes["belief_loss"] = args.belief_loss
     if args.dagger_rollouts is not None:
         changes["dagger_rollouts"] = args.dagger_rollouts
+    if args.dagger_rounds is not None:
+        changes["dagger_rounds"] = args.dagger_rounds
     preset = preset.replace(**changes) if changes else preset
     stages = [t for t in STAGES if t in args.stages]
     out = args.out or Path("runs") / f"navnet-{preset.name}"

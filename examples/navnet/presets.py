@@ -51,7 +51,8 @@ class Preset:
         eval_max_steps: step limit of the evaluation episodes (default: ``max_steps``).
         dagger_rollouts: DAgger rollouts per training environment after each stage in
             ``dagger_stages`` (0 = no DAgger round: imitation of the demonstrations only).
-        dagger_stages: the stages followed by a DAgger round.
+        dagger_stages: the stages followed by DAgger rounds.
+        dagger_rounds: DAgger rounds per stage (each round's network drives the next round).
         dagger_epochs: fine-tuning epochs on demonstrations + rollouts.
         dagger_lr_scale: learning rate of the fine-tuning, relative to ``lr``.
     """
@@ -75,6 +76,7 @@ class Preset:
     eval_max_steps: int | None = None
     dagger_rollouts: int = 2
     dagger_stages: tuple = ("A", "B", "C")
+    dagger_rounds: int = 1
     dagger_epochs: int = 2
     dagger_lr_scale: float = 0.5
 

@@ -36,13 +36,17 @@ def test_curriculum_commands_follow_the_paper(tmp_path):
     splits = {(a[a.index("--task") + 1], a[a.index("--split") + 1]) for a in cmds["generate"]}
     assert splits == {(t, s) for t in STAGES for s in ("train", "val")}
     assert sorted(cmds["dagger"]) == ["A", "B", "C"]
-    for task, round_ in cmds["dagger"].items():
-        gen, fine = round_["generate"], round_["train"]
+    for task, rounds in cmds["dagger"].items():
+        assert len(rounds) == 1
+        gen, fine = rounds[0]["generate"], rounds[0]["train"]
         learner = gen[gen.index("--learner") + 1]
         assert learner == str(tmp_path / "train" / task / "best.pt")
         assert fine[fine.index("--init") + 1] == learner and "--init-actor-visual" not in fine
         data = fine[fine.index("--data") + 1 : fine.index("--data") + 3]
         assert data == [train[task][train[task].index("--data") + 1], gen[gen.index("--out") + 1]]
+    for off in (pipeline.stage_commands(get_preset("small").replace(dagger_rollouts=0), tmp_path),
+                pipeline.stage_commands(get_preset("small").replace(dagger_rounds=0), tmp_path)):
+        assert off["dagger"] == {}
     off = pipeline.stage_commands(get_preset("small").replace(dagger_rollouts=0), tmp_path)
     assert off["dagger"] == {}
     b = {a[a.index("--task") + 1]: a for a in off["train"]}["B"]
@@ -75,6 +79,22 @@ def test_cli_help():
         with pytest.raises(SystemExit) as info:
             module.main(["--help"])
         assert info.value.code == 0
+
+
+def test_dagger_rounds_chain_and_aggregate(tmp_path):
+    cmds = pipeline.stage_commands(get_preset("small").replace(dagger_rounds=3), tmp_path, stages=("A", "B"))
+    opt = lambda args, flag: args[args.index(flag) + 1]  # noqa: E731
+    rounds = cmds["dagger"]["A"]
+    assert [opt(r["generate"], "--dagger-round") for r in rounds] == ["1", "2", "3"]
+    assert [opt(r["generate"], "--learner") for r in rounds] == [
+        str(tmp_path / "train" / run / "best.pt") for run in ("A", "A-dagger", "A-dagger2")]
+    for r in rounds:
+        assert opt(r["train"], "--init") == opt(r["generate"], "--learner")
+    fine = rounds[-1]["train"]
+    data = fine[fine.index("--data") + 1 : fine.index("--val-data")]
+    assert data == [opt(cmds["train"][0], "--data")] + [opt(r["generate"], "--out") for r in rounds]  # all rounds
+    assert opt(fine, "--out") == str(tmp_path / "train" / "A-dagger3")
+    assert opt(cmds["train"][1], "--init") == str(tmp_path / "train" / "A-dagger3" / "best.pt")
 
 
 @pytest.mark.slow
@@ -112,3 +132,16 @@ def test_full_pipeline_tiny(tmp_path, capsys):
     pipeline.main(["--preset", "tiny", "--out", str(out), "--no-progress", "--threads", "1", "--device", "cpu",
                    "--skip-eval"])
     assert load_checkpoint(out / "train" / "A" / "last.pt")["epoch"] == 1
+
+
+@pytest.mark.slow
+def test_second_dagger_round_runs_from_the_first(tmp_path):
+    out = tmp_path / "run"
+    pipeline.main(["--preset", "tiny", "--out", str(out), "--stages", "A", "--dagger-rounds", "2", "--skip-eval",
+                   "--no-progress", "--threads", "1", "--device", "cpu"])
+    second = json.loads((out / "data" / "A-dagger2" / "manifest.json").read_text())
+    assert second["complete"] and second["learner"]["round"] == 2
+    assert second["learner"]["checkpoint"].endswith("train/A-dagger/best.pt")
+    summary = json.loads((out / "train" / "A-dagger2" / "summary.json").read_text())
+    assert summary["init"]["init"]["loaded"] > 0
+    assert load_checkpoint(out / "train" / "A-dagger2" / "last.pt")["epoch"] == 1
