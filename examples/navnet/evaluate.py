@@ -7,8 +7,9 @@ used for training or validation), from the same start poses for every policy::
     python -m examples.navnet.evaluate --checkpoint A=runs/A/best.pt --checkpoint B=runs/B/best.pt \\
         --checkpoint C=runs/C/best.pt --envs 200 --out results/
 
-Outputs in ``--out``: ``results.json`` (every metric and setting), ``table.md`` (also printed),
-and episode pictures ``episode_<task>_<k>.gif`` / ``.png`` (camera view, map with the path,
+Outputs in ``--out``: ``results.json`` (every metric and setting, each episode's outcome, the
+success rates' 95 % Wilson intervals and, per task, NavNet against the expert on the same
+episodes with McNemar's exact test; ``stats.py``), ``table.md`` (also printed), and episode pictures ``episode_<task>_<k>.gif`` / ``.png`` (camera view, map with the path,
 belief heatmap).
 """
 
@@ -32,10 +33,11 @@ from examples.navnet.data import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet.episodes import ALL_TASKS, GRID_TASK, make_layout, sample_start, task_maps
 from examples.navnet.model import NavNetPolicy, load_model
 from examples.navnet.rollout import EpisodeResult, run_episode, summarize
+from examples.navnet.stats import paired_comparison, success_interval
 from examples.navnet.world.tasks import MAX_STEPS
 
-__all__ = ["build_parser", "main", "evaluate", "evaluate_in_workers", "start_pose", "held_out_seeds", "format_table", "episode_frames",
-           "PAPER_TABLE"]
+__all__ = ["build_parser", "main", "evaluate", "evaluate_in_workers", "start_pose", "held_out_seeds", "format_table", "format_paired",
+           "episode_frames", "PAPER_TABLE"]
 
 #: The paper's Table I (percentages and steps), for side-by-side reports.
 PAPER_TABLE = {
@@ -288,6 +290,30 @@ def format_table(results: dict, *, paper: bool = False) -> str:
     return "\n".join(lines)
 
 
+def _metrics(results: Sequence[EpisodeResult], seeds: Sequence[int], episodes_per_env: int) -> dict:
+    """Table I metrics, the success rate's 95 % interval and every episode's outcome."""
+    metrics = summarize(results)
+    metrics["success_ci95"] = list(success_interval(sum(r.success for r in results), len(results)))
+    metrics["outcomes"] = [
+        {"seed": int(seeds[k // episodes_per_env]), "episode": k % episodes_per_env, "success": bool(r.success),
+         "collisions": int(r.collisions), "steps": int(r.steps)}
+        for k, r in enumerate(results)
+    ]
+    return metrics
+
+
+def format_paired(task: str, paired: dict) -> str:
+    """One line: NavNet against the expert on the same episodes.
+
+    Example:
+        >>> print(format_paired("B", {"both": 190, "first_only": 6, "second_only": 3, "neither": 1, "p_value": 0.51}))
+        Task B, same starts: both succeed 190, NavNet only 6, expert only 3, neither 1 (McNemar exact p = 0.51)
+    """
+    return (f"Task {task}, same starts: both succeed {paired['both']}, NavNet only {paired['first_only']}, "
+            f"expert only {paired['second_only']}, neither {paired['neither']} "
+            f"(McNemar exact p = {paired['p_value']:.2g})")
+
+
 def _json_safe(value):
     """NaN/inf -> None (strict JSON), recursively."""
     if isinstance(value, float) and not math.isfinite(value):
@@ -402,8 +428,9 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
                                    max_steps=args.max_steps, progress=progress, desc=f"NavNet {task}",
                                    on_episode=on_episode)
             seconds = time.perf_counter() - start
-            entry["navnet"] = dict(summarize(results), seconds=seconds, episodes_per_second=len(results) / seconds,
-                                   checkpoint=str(path), trained_epochs=int(ckpt.get("epoch", 0)))
+            entry["navnet"] = dict(_metrics(results, seeds, args.episodes_per_env), seconds=seconds,
+                                   episodes_per_second=len(results) / seconds, checkpoint=str(path),
+                                   trained_epochs=int(ckpt.get("epoch", 0)))
             out["pictures"][task] = pictures
         if not args.no_expert:
             from examples.navnet.expert import ClairvoyantExpert
@@ -417,12 +444,19 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
                 results = evaluate(ClairvoyantExpert, task, seeds, episodes_per_env=args.episodes_per_env,
                                    render=False, max_steps=args.max_steps, progress=progress, desc=f"QMDP {task}")
             seconds = time.perf_counter() - start
-            entry["expert"] = dict(summarize(results), seconds=seconds, episodes_per_second=len(results) / seconds)
+            entry["expert"] = dict(_metrics(results, seeds, args.episodes_per_env), seconds=seconds,
+                                   episodes_per_second=len(results) / seconds)
+        if "navnet" in entry and "expert" in entry:  # same environments and start poses: compare pairwise
+            entry["paired"] = paired_comparison([o["success"] for o in entry["navnet"]["outcomes"]],
+                                                [o["success"] for o in entry["expert"]["outcomes"]])
         out["tasks"][task] = entry
     out["wall_seconds"] = time.perf_counter() - wall
     table = format_table(out["tasks"], paper=args.paper)
     out["table_markdown"] = table
     print(table)
+    for task, entry in out["tasks"].items():
+        if "paired" in entry:
+            print(format_paired(task, entry["paired"]))
     if args.out is not None:
         (args.out / "table.md").write_text(table + "\n")
         tmp = args.out / ".results.json.tmp"

@@ -67,3 +67,24 @@ def test_bad_workers(capsys):
     with pytest.raises(SystemExit):
         evaluate.main(["--tasks", "grid", "--workers", "0"])
     assert "--workers: expected a positive integer" in capsys.readouterr().err
+
+
+def test_outcomes_intervals_and_paired_comparison(checkpoints, tmp_path, capsys):
+    res = evaluate.main(["--checkpoint", f"grid={checkpoints['grid']}", "--envs", "3", "--episodes-per-env", "2",
+                         "--max-steps", "20", "--no-progress", "--out", str(tmp_path)])
+    entry = json.loads((tmp_path / "results.json").read_text())["tasks"]["grid"]
+    seeds = evaluate.held_out_seeds(3)
+    for who in ("navnet", "expert"):
+        outcomes = entry[who]["outcomes"]
+        assert [(o["seed"], o["episode"]) for o in outcomes] == [(s, e) for s in seeds for e in range(2)]
+        wins = sum(o["success"] for o in outcomes)
+        assert entry[who]["success_rate"] == pytest.approx(wins / 6)
+        lo, hi = entry[who]["success_ci95"]
+        assert 0.0 <= lo <= wins / 6 <= hi <= 1.0
+    paired = entry["paired"]
+    net = [o["success"] for o in entry["navnet"]["outcomes"]]
+    ex = [o["success"] for o in entry["expert"]["outcomes"]]
+    assert paired["first_only"] == sum(a and not b for a, b in zip(net, ex))
+    assert paired["second_only"] == sum(b and not a for a, b in zip(net, ex))
+    assert res["tasks"]["grid"]["paired"] == paired
+    assert "Task grid, same starts: both succeed" in capsys.readouterr().out
