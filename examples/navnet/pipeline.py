@@ -12,7 +12,7 @@ Steps (each resumable: rerunning the same command skips finished work):
    train seed range, validation environments from the validation seed range;
 2. ``examples.navnet.train`` stage by stage: grid; A from grid; B from A; C with the planner and
    filter from A and the actor's visual block from B (paper footnote); after each stage of the
-   preset's ``dagger_stages`` ``dagger_rounds`` DAgger rounds (``generate --learner`` on the
+   preset's ``dagger_rounds`` (per stage) DAgger rounds (``generate --learner`` on the
    training environments, then fine-tuning on the demonstrations + every round's rollouts into
    ``OUT/train/<task>-dagger``, ``<task>-dagger2``, ...); the last round's network is the stage's
    result;
@@ -55,8 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override the weight of the auxiliary localisation loss (0 = imitation only)")
     p.add_argument("--dagger-rollouts", type=non_negative_int, default=None,
                    help="override the DAgger rollouts per training environment (0 = no DAgger round)")
-    p.add_argument("--dagger-rounds", type=non_negative_int, default=None,
-                   help="override the DAgger rounds after each image stage (0 = none)")
+    p.add_argument("--dagger-rounds", nargs="+", type=_rounds_spec, default=None, metavar="[STAGE=]N",
+                   help="override the DAgger rounds: N for every image stage, or per stage (A=1 C=3); 0 = none")
     p.add_argument("--nproc", type=positive_int, default=1, help="training processes (torchrun + DDP when > 1)")
     p.add_argument("--workers", type=positive_int, default=None, help="data-generation processes")
     p.add_argument("--threads", type=positive_int, default=None, help="torch threads per training process")
@@ -65,6 +65,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--skip-eval", action="store_true", help="stop after training")
     p.add_argument("--no-progress", action="store_true", help="disable progress bars")
     return p
+
+
+def _rounds_spec(text: str) -> tuple:
+    """``N`` or ``STAGE=N`` of ``--dagger-rounds``."""
+    stage, _, count = text.rpartition("=")
+    if stage and stage not in STAGES[1:]:
+        raise argparse.ArgumentTypeError(f"expected N or STAGE=N with STAGE one of {', '.join(STAGES[1:])}, got {text!r}")
+    return (stage or None, non_negative_int(count))
+
+
+def _rounds_of(parser: argparse.ArgumentParser, specs: list) -> dict:
+    """``{stage: rounds}`` from ``--dagger-rounds`` (one bare N sets every image stage)."""
+    bare = [n for stage, n in specs if stage is None]
+    if bare and len(specs) > 1:
+        parser.error("--dagger-rounds: give one N for every stage, or STAGE=N pairs, not both")
+    if bare:
+        return {t: bare[0] for t in STAGES[1:]}
+    return {t: n for t, n in specs}
 
 
 def _data_dir(out: Path, task: str, split: str) -> Path:
@@ -111,11 +129,11 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
     for task in stages:
         for split, envs in (("train", preset.envs), ("val", preset.val_envs)):
             gen.append(generate_args(task, split, envs, preset.trajectories, _data_dir(out, task, split)))
-    rounds = preset.dagger_rounds if preset.dagger_rollouts > 0 else 0
-    with_dagger = [t for t in stages if rounds > 0 and t in preset.dagger_stages]
+    rounds = {t: preset.dagger_rounds.get(t, 0) if preset.dagger_rollouts > 0 else 0 for t in stages}
+    with_dagger = [t for t in stages if rounds[t] > 0]
     round_name = lambda task, r: f"{task}-dagger" if r == 1 else f"{task}-dagger{r}"  # noqa: E731
     # The result of a stage: its network after the last DAgger round, if it has any.
-    ckpt = lambda task: str(out / "train" / (round_name(task, rounds) if task in with_dagger else task) / "best.pt")  # noqa: E731
+    ckpt = lambda task: str(out / "train" / (round_name(task, rounds[task]) if task in with_dagger else task) / "best.pt")  # noqa: E731
     for task in stages:
         demos = _data_dir(out, task, "train")
         args = train_args(task, [demos], task, preset.epochs[task], preset.lr)
@@ -133,7 +151,7 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
             # Each round: the previous network drives from new starts; fine-tuning starts from it,
             # on the demonstrations + the rollouts of every round so far (DAgger's aggregation).
             learner, data, dagger[task] = str(out / "train" / task / "best.pt"), [demos], []
-            for r in range(1, rounds + 1):
+            for r in range(1, rounds[task] + 1):
                 rollouts = out / "data" / round_name(task, r)
                 data = [*data, rollouts]
                 dagger[task].append({
@@ -264,7 +282,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     if args.dagger_rollouts is not None:
         changes["dagger_rollouts"] = args.dagger_rollouts
     if args.dagger_rounds is not None:
-        changes["dagger_rounds"] = args.dagger_rounds
+        changes["dagger_rounds"] = _rounds_of(parser, args.dagger_rounds)
     preset = preset.replace(**changes) if changes else preset
     stages = [t for t in STAGES if t in args.stages]
     out = args.out or Path("runs") / f"navnet-{preset.name}"

@@ -10,9 +10,10 @@ paper      10000 x 5          500          10-15   200         the paper's data 
 =========  =================  ===========  ======  ==========  ==============================
 
 The grid stage uses the same counts (its episodes are cheap: no rendering). After each image
-stage (A, B, C) one DAgger round runs: the stage's network drives ``dagger_rollouts`` episodes
-per training environment, the expert labels them, and the network is fine-tuned on the
-demonstrations plus the rollouts (``dagger.py``); the next stage starts from the fine-tuned one.
+stage (A, B, C) ``dagger_rounds[stage]`` DAgger rounds run: the latest network drives
+``dagger_rollouts`` episodes per training environment, the expert labels them, and the network
+is fine-tuned on the demonstrations plus every round's rollouts (``dagger.py``); the next stage
+starts from the last fine-tuned one.
 """
 
 from __future__ import annotations
@@ -49,10 +50,10 @@ class Preset:
         generate_workers: processes for data generation.
         max_steps: episode step limit of the expert demonstrations.
         eval_max_steps: step limit of the evaluation episodes (default: ``max_steps``).
-        dagger_rollouts: DAgger rollouts per training environment after each stage in
-            ``dagger_stages`` (0 = no DAgger round: imitation of the demonstrations only).
-        dagger_stages: the stages followed by DAgger rounds.
-        dagger_rounds: DAgger rounds per stage (each round's network drives the next round).
+        dagger_rollouts: DAgger rollouts per training environment and round (0 = no DAgger:
+            imitation of the demonstrations only).
+        dagger_rounds: DAgger rounds after each stage, ``{stage: rounds}`` (absent or 0 = none;
+            each round's network drives the next round).
         dagger_epochs: fine-tuning epochs on demonstrations + rollouts.
         dagger_lr_scale: learning rate of the fine-tuning, relative to ``lr``.
     """
@@ -75,8 +76,7 @@ class Preset:
     max_steps: int = 100
     eval_max_steps: int | None = None
     dagger_rollouts: int = 2
-    dagger_stages: tuple = ("A", "B", "C")
-    dagger_rounds: int = 1
+    dagger_rounds: dict = field(default_factory=lambda: {"A": 1, "B": 1, "C": 1})
     dagger_epochs: int = 2
     dagger_lr_scale: float = 0.5
 

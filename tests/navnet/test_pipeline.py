@@ -45,7 +45,7 @@ def test_curriculum_commands_follow_the_paper(tmp_path):
         data = fine[fine.index("--data") + 1 : fine.index("--data") + 3]
         assert data == [train[task][train[task].index("--data") + 1], gen[gen.index("--out") + 1]]
     for off in (pipeline.stage_commands(get_preset("small").replace(dagger_rollouts=0), tmp_path),
-                pipeline.stage_commands(get_preset("small").replace(dagger_rounds=0), tmp_path)):
+                pipeline.stage_commands(get_preset("small").replace(dagger_rounds={}), tmp_path)):
         assert off["dagger"] == {}
     off = pipeline.stage_commands(get_preset("small").replace(dagger_rollouts=0), tmp_path)
     assert off["dagger"] == {}
@@ -82,7 +82,8 @@ def test_cli_help():
 
 
 def test_dagger_rounds_chain_and_aggregate(tmp_path):
-    cmds = pipeline.stage_commands(get_preset("small").replace(dagger_rounds=3), tmp_path, stages=("A", "B"))
+    cmds = pipeline.stage_commands(get_preset("small").replace(dagger_rounds={"A": 3, "B": 0}), tmp_path, stages=("A", "B"))
+    assert "B" not in cmds["dagger"]
     opt = lambda args, flag: args[args.index(flag) + 1]  # noqa: E731
     rounds = cmds["dagger"]["A"]
     assert [opt(r["generate"], "--dagger-round") for r in rounds] == ["1", "2", "3"]
@@ -95,6 +96,21 @@ def test_dagger_rounds_chain_and_aggregate(tmp_path):
     assert data == [opt(cmds["train"][0], "--data")] + [opt(r["generate"], "--out") for r in rounds]  # all rounds
     assert opt(fine, "--out") == str(tmp_path / "train" / "A-dagger3")
     assert opt(cmds["train"][1], "--init") == str(tmp_path / "train" / "A-dagger3" / "best.pt")
+
+
+def test_dagger_rounds_argument(capsys):
+    parser = pipeline.build_parser()
+    args = parser.parse_args(["--dagger-rounds", "A=1", "C=3"])
+    assert pipeline._rounds_of(parser, args.dagger_rounds) == {"A": 1, "C": 3}
+    args = parser.parse_args(["--dagger-rounds", "2"])
+    assert pipeline._rounds_of(parser, args.dagger_rounds) == {"A": 2, "B": 2, "C": 2}
+    for bad, message in ((["--dagger-rounds", "grid=1"], "STAGE one of A, B, C"),
+                         (["--dagger-rounds", "C=-1"], "non-negative"),
+                         (["--dagger-rounds", "2", "C=3"], "not both")):
+        with pytest.raises(SystemExit):
+            args = parser.parse_args(bad)
+            pipeline._rounds_of(parser, args.dagger_rounds)
+        assert message in capsys.readouterr().err
 
 
 @pytest.mark.slow
