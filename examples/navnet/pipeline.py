@@ -34,7 +34,7 @@ from typing import Optional, Sequence
 from examples.navnet.cli import non_negative_float, non_negative_int, positive_int
 from examples.navnet.presets import PRESETS, STAGES, Preset, get_preset
 
-__all__ = ["build_parser", "main", "run_pipeline", "stage_commands"]
+__all__ = ["build_parser", "main", "preset_of", "run_pipeline", "stage_commands"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -56,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dagger-rollouts", type=non_negative_int, default=None,
                    help="override the DAgger rollouts per training environment (0 = no DAgger round)")
     p.add_argument("--dagger-rounds", nargs="+", type=_rounds_spec, default=None, metavar="[STAGE=]N",
-                   help="override the DAgger rounds: N for every image stage, or per stage (A=1 C=3); 0 = none")
+                   help="override the DAgger rounds: N for every image stage, or STAGE=N for some (C=3); 0 = none")
     p.add_argument("--nproc", type=positive_int, default=1, help="training processes (torchrun + DDP when > 1)")
     p.add_argument("--workers", type=positive_int, default=None, help="data-generation processes")
     p.add_argument("--threads", type=positive_int, default=None, help="torch threads per training process")
@@ -265,10 +265,8 @@ def run_pipeline(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, n
     return summary
 
 
-def main(argv: Optional[Sequence[str]] = None) -> dict:
-    """Entry point."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+def preset_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Preset:
+    """The named preset with the command line's overrides applied."""
     preset = get_preset(args.preset)
     changes = {}
     if args.envs is not None:
@@ -282,8 +280,15 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     if args.dagger_rollouts is not None:
         changes["dagger_rollouts"] = args.dagger_rollouts
     if args.dagger_rounds is not None:
-        changes["dagger_rounds"] = _rounds_of(parser, args.dagger_rounds)
-    preset = preset.replace(**changes) if changes else preset
+        changes["dagger_rounds"] = {**preset.dagger_rounds, **_rounds_of(parser, args.dagger_rounds)}
+    return preset.replace(**changes) if changes else preset
+
+
+def main(argv: Optional[Sequence[str]] = None) -> dict:
+    """Entry point."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    preset = preset_of(parser, args)
     stages = [t for t in STAGES if t in args.stages]
     out = args.out or Path("runs") / f"navnet-{preset.name}"
     summary = run_pipeline(preset, out, stages=stages, nproc=args.nproc, threads=args.threads, seed=args.seed,

@@ -100,6 +100,8 @@ def test_dagger_rounds_chain_and_aggregate(tmp_path):
 
 def test_dagger_rounds_argument(capsys):
     parser = pipeline.build_parser()
+    some = pipeline.preset_of(parser, parser.parse_args(["--preset", "small", "--dagger-rounds", "B=0", "C=3"]))
+    assert some.dagger_rounds == {"A": get_preset("small").dagger_rounds["A"], "B": 0, "C": 3}  # A keeps the preset's
     args = parser.parse_args(["--dagger-rounds", "A=1", "C=3"])
     assert pipeline._rounds_of(parser, args.dagger_rounds) == {"A": 1, "C": 3}
     args = parser.parse_args(["--dagger-rounds", "2"])
