@@ -383,7 +383,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         if task in models:
             parser.error(f"two checkpoints for task {task}")
         models[task] = (model, path, ckpt)
-    tasks = args.tasks or list(models)
+    tasks = args.tasks or [t for t in ALL_TASKS if t in models]  # table columns in curriculum order
     if not tasks:
         parser.error("give at least one --checkpoint, or --tasks for the expert alone")
     missing = [t for t in tasks if t not in models]

@@ -94,10 +94,13 @@ PRESETS = {
                    dagger_epochs=1),
     "small": Preset("small", envs=12, trajectories=5, val_envs=3, test_envs=10, epochs=_epochs(10, 6, 4, 4),
                     batch_size=16, planning_steps=40, width=0.5, pictures=2, generate_workers=2),
+    # DAgger rounds per stage as selected on validation at 1,300 environments per task (README).
     "medium": Preset("medium", envs=1000, trajectories=5, val_envs=100, test_envs=200, epochs=_epochs(10, 8, 6, 6),
-                     batch_size=16, planning_steps=60, width=1.0, generate_workers=2),
+                     batch_size=16, planning_steps=60, width=1.0, generate_workers=2,
+                     dagger_rounds={"A": 1, "B": 0, "C": 2}),
     "paper": Preset("paper", envs=10000, trajectories=5, val_envs=500, test_envs=200, epochs=_epochs(15, 15, 10, 10),
-                    batch_size=32, planning_steps=60, width=1.0, generate_workers=2),
+                    batch_size=32, planning_steps=60, width=1.0, generate_workers=2,
+                    dagger_rounds={"A": 1, "B": 0, "C": 2}),
 }
 
 
