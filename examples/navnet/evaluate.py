@@ -178,6 +178,8 @@ def evaluate_in_workers(policy: Optional[tuple], task: str, seeds: Sequence[int]
             chunks[first] = results
             frames.update(pics)
             bar.update(len(results))
+        pool.close()  # a clean shutdown: leaving the block alone terminates the workers
+        pool.join()
     bar.close()
     return [r for first in sorted(chunks) for r in chunks[first]], frames
 
