@@ -27,13 +27,12 @@ import torch
 
 from examples.navnet import data
 from examples.navnet.cli import positive_int
+from examples.navnet.train import batch_inputs
 
 __all__ = ["build_parser", "diagnose", "main"]
 
 
 def _episode_stats(model, item: dict, tail: int) -> dict:
-    from examples.navnet.train import batch_inputs
-
     batch = data.collate_trajectories([item])
     with torch.no_grad():
         logits, beliefs = model(*batch_inputs(batch, model.config), return_beliefs=True)

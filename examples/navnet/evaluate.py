@@ -9,8 +9,8 @@ used for training or validation), from the same start poses for every policy::
 
 Outputs in ``--out``: ``results.json`` (every metric and setting, each episode's outcome, the
 success rates' 95 % Wilson intervals and, per task, NavNet against the expert on the same
-episodes with McNemar's exact test; ``stats.py``), ``table.md`` (also printed), and episode pictures ``episode_<task>_<k>.gif`` / ``.png`` (camera view, map with the path,
-belief heatmap).
+episodes with McNemar's exact test; ``stats.py``), ``table.md`` (also printed), and episode
+pictures ``episode_<task>_<k>.gif`` / ``.png`` (camera view, map with the path, belief heatmap).
 """
 
 from __future__ import annotations

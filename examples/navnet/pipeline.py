@@ -130,10 +130,9 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
         for split, envs in (("train", preset.envs), ("val", preset.val_envs)):
             gen.append(generate_args(task, split, envs, preset.trajectories, _data_dir(out, task, split)))
     rounds = {t: preset.dagger_rounds.get(t, 0) if preset.dagger_rollouts > 0 else 0 for t in stages}
-    with_dagger = [t for t in stages if rounds[t] > 0]
     round_name = lambda task, r: f"{task}-dagger" if r == 1 else f"{task}-dagger{r}"  # noqa: E731
     # The result of a stage: its network after the last DAgger round, if it has any.
-    ckpt = lambda task: str(out / "train" / (round_name(task, rounds[task]) if task in with_dagger else task) / "best.pt")  # noqa: E731
+    ckpt = lambda task: str(out / "train" / (round_name(task, rounds[task]) if rounds[task] else task) / "best.pt")  # noqa: E731
     for task in stages:
         demos = _data_dir(out, task, "train")
         args = train_args(task, [demos], task, preset.epochs[task], preset.lr)
@@ -147,7 +146,7 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
             if "B" in stages:
                 args += ["--init-actor-visual", ckpt("B")]
         train.append(args)
-        if task in with_dagger:
+        if rounds[task]:
             # Each round: the previous network drives from new starts; fine-tuning starts from it,
             # on the demonstrations + the rollouts of every round so far (DAgger's aggregation).
             learner, data, dagger[task] = str(out / "train" / task / "best.pt"), [demos], []
