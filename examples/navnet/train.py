@@ -110,6 +110,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--belief-loss", type=non_negative_float, default=1.0,
                    help="weight of the auxiliary localisation loss, mean -log b_t(true pose) over the "
                         "demonstrations' poses (0 = imitation only, as in the paper)")
+    p.add_argument("--history", type=positive_int, default=None,
+                   help="Task C actor: steps of past action values and previous actions in pi_t (default 4, the paper's)")
     p.add_argument("--width", type=float, default=1.0,
                    help="scale the channel counts of every CNN (0.5 = half as wide, faster)")
     p.add_argument("--init", type=Path, default=None,
@@ -321,6 +323,8 @@ def model_config(args: argparse.Namespace) -> NavNetConfig:
         overrides["backward"] = args.backward
     if args.linear_filter:
         overrides["log_space"] = False
+    if args.history is not None:
+        overrides["history"] = args.history
     return _scaled(config_for_task(args.task, **overrides), args.width)
 
 
@@ -638,6 +642,8 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
             parser.error(f"--{name.replace('_', '-')} {path}: no such checkpoint file")
     if args.init_actor_visual is not None and args.task != "C":
         parser.error("--init-actor-visual applies to --task C only (the history actor)")
+    if args.history is not None and args.task != "C":
+        parser.error("--history applies to --task C only (the history actor's pi_t)")
     if args.gamma is not None and not 0.0 <= args.gamma < 1.0:
         parser.error(f"--gamma must be in [0, 1), got {args.gamma}")
     return train(args)

@@ -148,6 +148,8 @@ def test_curriculum_initialisation(tmp_path):
     (["--belief-loss", "-1"], "non-negative"),
     (["--init", "missing.pt"], "no such checkpoint"),
     (["--init-actor-visual", "x.pt"], ""),
+    (["--history", "6"], "--history applies to --task C"),
+    (["--history", "0"], "positive integer"),
 ])
 def test_bad_arguments_exit_with_message(grid_data, tmp_path, capsys, argv, message):
     with pytest.raises(SystemExit) as info:
@@ -167,8 +169,11 @@ def test_missing_dataset_and_task_mismatch(grid_data, tmp_path, capsys):
 def test_image_task_trains(tmp_path):
     root = make_dataset(tmp_path / "c", "C", envs=3, trajs=1)
     summary = train.main(["--task", "C", "--data", str(root), "--out", str(tmp_path / "run"), "--epochs", "1",
-                          "--val-fraction", "0.3", "--tbptt", "2", "--cache", *TINY])
+                          "--val-fraction", "0.3", "--tbptt", "2", "--cache", "--history", "6", *TINY])
     assert np.isfinite(summary["final"]["train_loss"])
+    net, _ = load_model(tmp_path / "run" / "last.pt")
+    assert net.actor.history == 6
+    assert net.actor.plan_fc[0].in_features == (6 + 1) * 4 + 6 * 4  # q_t..q_{t-6}, u_{t-1}..u_{t-6}
 
 
 @pytest.mark.slow
