@@ -48,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="run directory (default runs/navnet-<preset>)")
     p.add_argument("--stages", nargs="+", choices=STAGES, default=list(STAGES),
                    help="curriculum stages to run (later stages need the earlier checkpoints)")
-    p.add_argument("--envs", type=positive_int, default=None, help="override the preset's training environments")
+    p.add_argument("--envs", type=positive_int, default=None, help="override the preset's training environments (every stage)")
     p.add_argument("--test-envs", type=positive_int, default=None, help="override the preset's test environments")
     p.add_argument("--epochs", type=positive_int, default=None, help="override the epochs of every stage")
     p.add_argument("--belief-loss", type=non_negative_float, default=None,
@@ -127,7 +127,7 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
         return args
 
     for task in stages:
-        for split, envs in (("train", preset.envs), ("val", preset.val_envs)):
+        for split, envs in (("train", preset.envs_for(task)), ("val", preset.val_envs)):
             gen.append(generate_args(task, split, envs, preset.trajectories, _data_dir(out, task, split)))
     rounds = {t: preset.dagger_rounds.get(t, 0) if preset.dagger_rollouts > 0 else 0 for t in stages}
     round_name = lambda task, r: f"{task}-dagger" if r == 1 else f"{task}-dagger{r}"  # noqa: E731
@@ -154,7 +154,7 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
                 rollouts = out / "data" / round_name(task, r)
                 data = [*data, rollouts]
                 dagger[task].append({
-                    "generate": generate_args(task, "train", preset.envs, preset.dagger_rollouts, rollouts)
+                    "generate": generate_args(task, "train", preset.envs_for(task), preset.dagger_rollouts, rollouts)
                     + ["--learner", learner, "--dagger-round", str(r)],
                     "train": train_args(task, data, round_name(task, r), preset.dagger_epochs,
                                         preset.lr * preset.dagger_lr_scale) + ["--init", learner],
@@ -268,8 +268,8 @@ def preset_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Pres
     """The named preset with the command line's overrides applied."""
     preset = get_preset(args.preset)
     changes = {}
-    if args.envs is not None:
-        changes["envs"] = args.envs
+    if args.envs is not None:  # one count for every stage
+        changes["envs"], changes["task_envs"] = args.envs, {}
     if args.test_envs is not None:
         changes["test_envs"] = args.test_envs
     if args.epochs is not None:

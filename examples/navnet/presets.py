@@ -34,6 +34,8 @@ class Preset:
     Attributes:
         name: preset name.
         envs: training environments per task.
+        task_envs: training environments of particular stages, ``{stage: envs}``, in place of
+            ``envs`` (demonstrations and DAgger rollouts alike).
         trajectories: expert attempts per environment (only successful ones are kept).
         val_envs: validation environments per task (the validation seed range).
         test_envs: held-out test environments for the closed-loop evaluation.
@@ -64,6 +66,7 @@ class Preset:
     val_envs: int
     test_envs: int
     epochs: dict = field(default_factory=dict)
+    task_envs: dict = field(default_factory=dict)
     batch_size: int = 16
     lr: float = 1e-3
     planning_steps: int = 60
@@ -79,6 +82,10 @@ class Preset:
     dagger_rounds: dict = field(default_factory=lambda: {"A": 1, "B": 1, "C": 1})
     dagger_epochs: int = 2
     dagger_lr_scale: float = 0.5
+
+    def envs_for(self, stage: str) -> int:
+        """Training environments of ``stage``."""
+        return self.task_envs.get(stage, self.envs)
 
     def replace(self, **changes) -> "Preset":
         return dataclasses.replace(self, **changes)

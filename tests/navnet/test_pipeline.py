@@ -98,6 +98,22 @@ def test_dagger_rounds_chain_and_aggregate(tmp_path):
     assert opt(cmds["train"][1], "--init") == str(tmp_path / "train" / "A-dagger3" / "best.pt")
 
 
+def test_task_envs_override_one_stage(tmp_path, monkeypatch):
+    preset = get_preset("small").replace(envs=12, task_envs={"C": 30})
+    cmds = pipeline.stage_commands(preset, tmp_path)
+    opt = lambda args, flag: args[args.index(flag) + 1]  # noqa: E731
+    train_envs = {opt(a, "--task"): int(opt(a, "--envs")) for a in cmds["generate"] if opt(a, "--split") == "train"}
+    assert train_envs == {"grid": 12, "A": 12, "B": 12, "C": 30}
+    assert {t: int(opt(r[0]["generate"], "--envs")) for t, r in cmds["dagger"].items()} == {"A": 12, "B": 12, "C": 30}
+    val_envs = {int(opt(a, "--envs")) for a in cmds["generate"] if opt(a, "--split") == "val"}
+    assert val_envs == {preset.val_envs}
+    monkeypatch.setitem(PRESETS, "small", preset)
+    parser = pipeline.build_parser()
+    assert pipeline.preset_of(parser, parser.parse_args([])).envs_for("C") == 30
+    every = pipeline.preset_of(parser, parser.parse_args(["--envs", "5"]))
+    assert all(every.envs_for(t) == 5 for t in STAGES)  # --envs sets every stage
+
+
 def test_dagger_rounds_argument(capsys):
     parser = pipeline.build_parser()
     some = pipeline.preset_of(parser, parser.parse_args(["--preset", "small", "--dagger-rounds", "B=0", "C=3"]))
