@@ -112,6 +112,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "demonstrations' poses (0 = imitation only, as in the paper)")
     p.add_argument("--history", type=positive_int, default=None,
                    help="Task C actor: steps of past action values and previous actions in pi_t (default 4, the paper's)")
+    p.add_argument("--plan-window", type=non_negative_int, default=None, metavar="W",
+                   help="Task C actor: also feed the egocentric W x W section of the plan around the robot "
+                        "(odd W; default 0 = off, the paper's actor)")
+    p.add_argument("--image-history", action="store_true",
+                   help="Task C actor: also feed the image features of the past --history steps")
     p.add_argument("--width", type=float, default=1.0,
                    help="scale the channel counts of every CNN (0.5 = half as wide, faster)")
     p.add_argument("--init", type=Path, default=None,
@@ -325,6 +330,10 @@ def model_config(args: argparse.Namespace) -> NavNetConfig:
         overrides["log_space"] = False
     if args.history is not None:
         overrides["history"] = args.history
+    if args.plan_window is not None:
+        overrides["plan_window"] = args.plan_window
+    if args.image_history:
+        overrides["image_history"] = True
     return _scaled(config_for_task(args.task, **overrides), args.width)
 
 
@@ -642,8 +651,12 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
             parser.error(f"--{name.replace('_', '-')} {path}: no such checkpoint file")
     if args.init_actor_visual is not None and args.task != "C":
         parser.error("--init-actor-visual applies to --task C only (the history actor)")
-    if args.history is not None and args.task != "C":
-        parser.error("--history applies to --task C only (the history actor's pi_t)")
+    for flag, given in (("--history", args.history is not None), ("--plan-window", bool(args.plan_window)),
+                        ("--image-history", args.image_history)):
+        if given and args.task != "C":
+            parser.error(f"{flag} applies to --task C only (the history actor)")
+    if args.plan_window and args.plan_window % 2 == 0:
+        parser.error(f"--plan-window must be odd (the robot in the centre), got {args.plan_window}")
     if args.gamma is not None and not 0.0 <= args.gamma < 1.0:
         parser.error(f"--gamma must be in [0, 1), got {args.gamma}")
     return train(args)

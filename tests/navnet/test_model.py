@@ -66,6 +66,9 @@ def test_initial_belief_uniform_over_free_cells():
         torch.testing.assert_close(values, torch.full_like(values, 1.0 / free[b].sum().item()))
 
 
+#: The paper's proposed Task C extensions (Sec. V): past image features and a local plan section.
+EXTENDED = dict(plan_window=5, image_history=True)
+
 COMPONENTS = {
     "grid": ("map_encoder", "observation_encoder", "observation_head", "transition", "reward_model", "actor"),
     "A": ("map_encoder", "observation_encoder", "observation_head", "transition", "reward_model", "actor"),
@@ -74,9 +77,9 @@ COMPONENTS = {
 }
 
 
-@pytest.mark.parametrize("task", ["grid", "A", "C"])
-def test_gradients_reach_every_component(task):
-    net = _net(task)
+@pytest.mark.parametrize("task, extra", [("grid", {}), ("A", {}), ("C", {}), ("C", EXTENDED)])
+def test_gradients_reach_every_component(task, extra):
+    net = _net(task, **extra)
     floor, goal = _maps(2)
     actions = torch.randint(0, 4, (2, 6), generator=torch.Generator().manual_seed(1))
     logits = net(floor, goal, _obs(task, 2, 6), actions)
@@ -124,10 +127,10 @@ def test_tbptt_same_forward_as_full_bptt():
     torch.testing.assert_close(net(floor, goal, obs, actions, tbptt=3), net(floor, goal, obs, actions))
 
 
-@pytest.mark.parametrize("task", ["grid", "C"])
-def test_closed_loop_policy_matches_teacher_forcing(task):
+@pytest.mark.parametrize("task, extra", [("grid", {}), ("C", {}), ("C", EXTENDED)])
+def test_closed_loop_policy_matches_teacher_forcing(task, extra):
     """The policy's step-by-step logits equal forward() on the trajectory it produced."""
-    net = _net(task)
+    net = _net(task, **extra)
     floor, goal = _maps(1)
     obs = _obs(task, 1, 7)
     policy = NavNetPolicy(net, record=True)
@@ -159,8 +162,24 @@ def test_config_validation_names_the_argument():
         NavNetConfig(planning_steps=0)
     with pytest.raises(ValueError, match="history"):
         NavNetConfig(observation="cone", actor="history")
-    config = config_for_task("C", planning_steps=7)
+    for bad, message in ((dict(plan_window=4), "plan_window must be 0"), (dict(plan_window=True), "plan_window"),
+                         (dict(image_history=1), "image_history must be a bool"),
+                         (dict(plan_window=3, num_orientations=8), "num_orientations=4")):
+        with pytest.raises(ValueError, match=message):
+            config_for_task("C", **bad)
+    with pytest.raises(ValueError, match="extend the history actor"):
+        config_for_task("A", plan_window=3)
+    config = config_for_task("C", planning_steps=7, **EXTENDED)
     assert NavNetConfig.from_dict(config.to_dict()) == config
+    # A checkpoint's config from before these fields existed still loads (both off).
+    old = {k: v for k, v in config_for_task("C").to_dict().items() if k not in ("plan_window", "image_history")}
+    assert NavNetConfig.from_dict(old) == config_for_task("C")
+
+
+def test_history_actor_checks_the_plan_section():
+    net = _net("C", **EXTENDED)
+    with pytest.raises(ValueError, match=r"plan_section must have shape \(1, 3, 25\)"):
+        net.actor(torch.zeros(1, 3, 4), image_features=torch.zeros(1, 3, 8), actions=torch.zeros(1, 3, dtype=torch.long))
 
 
 def test_forward_rejects_bad_shapes():

@@ -149,6 +149,8 @@ def test_curriculum_initialisation(tmp_path):
     (["--init", "missing.pt"], "no such checkpoint"),
     (["--init-actor-visual", "x.pt"], ""),
     (["--history", "6"], "--history applies to --task C"),
+    (["--plan-window", "3"], "--plan-window applies to --task C"),
+    (["--image-history"], "--image-history applies to --task C"),
     (["--history", "0"], "positive integer"),
 ])
 def test_bad_arguments_exit_with_message(grid_data, tmp_path, capsys, argv, message):
@@ -174,6 +176,19 @@ def test_image_task_trains(tmp_path):
     net, _ = load_model(tmp_path / "run" / "last.pt")
     assert net.actor.history == 6
     assert net.actor.plan_fc[0].in_features == (6 + 1) * 4 + 6 * 4  # q_t..q_{t-6}, u_{t-1}..u_{t-6}
+
+
+def test_task_c_actor_extensions_train(tmp_path, capsys):
+    root = make_dataset(tmp_path / "c", "C", envs=3, trajs=1)
+    run = tmp_path / "run"
+    train.main(["--task", "C", "--data", str(root), "--out", str(run), "--epochs", "1", "--val-fraction", "0.3",
+                "--plan-window", "3", "--image-history", *TINY])
+    net, _ = load_model(run / "last.pt")
+    assert (net.config.plan_window, net.config.image_history) == (3, True)
+    assert net.actor.plan_fc[0].in_features == 5 * 4 + 4 * 4 + 9
+    with pytest.raises(SystemExit):
+        train.main(["--task", "C", "--data", str(root), "--out", str(run), "--plan-window", "4", *TINY])
+    assert "--plan-window must be odd" in capsys.readouterr().err
 
 
 @pytest.mark.slow

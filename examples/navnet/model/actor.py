@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Optional
+
 import torch
 from torch import nn
 from torch.nn import functional as F
@@ -102,9 +104,16 @@ class HistoryActor(nn.Module):
     ``history`` previous actions ``u_{t-tau}`` (one-hot). The image CNN has the structure of
     f_Z's F_o, with separate weights.
 
+    Two extensions the paper proposes for Task C (Sec. V: "multiple steps of past camera
+    observations" and "a larger local section of the high-level plan"), both off by default:
+    ``image_history`` feeds the image features of the past ``history`` steps as well, and
+    ``plan_window > 0`` adds the egocentric ``plan_window x plan_window`` section of the plan
+    (:func:`~examples.navnet.model.plan_section.plan_section`) to pi_t.
+
     Shape:
         - Input: ``q (B, T, A)``, ``image_features (B, T, F)`` from :attr:`image_encoder`,
-          ``prev_actions`` int64 ``(B, T)`` (the action taken at each step; shifted inside).
+          ``actions`` int64 ``(B, T)`` (the action taken at each step; shifted inside), and
+          with ``plan_window``: ``plan_section (B, T, plan_window ** 2)``.
         - Output: logits ``(B, T, A)``.
 
     Example:
@@ -115,21 +124,32 @@ class HistoryActor(nn.Module):
     """
 
     def __init__(self, num_actions: int, history: int, hidden: int, *, image_encoder: ImageEncoder,
-                 features: int) -> None:
+                 features: int, image_history: bool = False, plan_window: int = 0) -> None:
         super().__init__()
         self.num_actions = num_actions
         self.history = history
+        self.image_history = bool(image_history)
+        self.plan_window = int(plan_window)
         self.image_encoder = image_encoder
-        plan_size = (history + 1) * num_actions + history * num_actions
+        plan_size = (history + 1) * num_actions + history * num_actions + self.plan_window ** 2
         self.plan_fc = nn.Sequential(nn.Linear(plan_size, hidden), nn.ReLU(inplace=True))
+        image_size = features * (history + 1 if self.image_history else 1)
         self.head = nn.Sequential(
-            nn.Linear(hidden + features, hidden), nn.ReLU(inplace=True),
+            nn.Linear(hidden + image_size, hidden), nn.ReLU(inplace=True),
             nn.Linear(hidden, num_actions),
         )
         _small_init(self.head[-1])
 
     def forward(self, q_values: torch.Tensor, *, image_features: torch.Tensor, actions: torch.Tensor,
-                **_: torch.Tensor) -> torch.Tensor:
-        pi = torch.cat([value_history(center_values(q_values), self.history),
-                        action_history(actions, self.num_actions, self.history)], dim=2)
-        return self.head(torch.cat([self.plan_fc(pi), image_features], dim=2))
+                plan_section: Optional[torch.Tensor] = None, **_: torch.Tensor) -> torch.Tensor:
+        parts = [value_history(center_values(q_values), self.history),
+                 action_history(actions, self.num_actions, self.history)]
+        if self.plan_window:
+            want = (*q_values.shape[:2], self.plan_window ** 2)
+            if plan_section is None or tuple(plan_section.shape) != want:
+                got = None if plan_section is None else tuple(plan_section.shape)
+                raise ValueError(f"plan_section must have shape {want} for plan_window={self.plan_window}, got {got}")
+            parts.append(plan_section)
+        if self.image_history:
+            image_features = value_history(image_features, self.history)
+        return self.head(torch.cat([self.plan_fc(torch.cat(parts, dim=2)), image_features], dim=2))

@@ -52,6 +52,11 @@ class NavNetConfig:
             normalisations can overflow in the backward pass once f_T and f_Z are sharp.
         history: steps of past action values and actions fed to the history actor.
         actor_hidden: hidden units of the history actor's fc layers.
+        image_history: the history actor also sees the image features of the past ``history``
+            steps (an extension the paper proposes for Task C; off by default).
+        plan_window: if positive (odd), the history actor also sees the egocentric
+            ``plan_window x plan_window`` section of the plan around the robot (the paper's
+            other proposed extension; 0 = off, the paper's actor).
     """
 
     observation: str = "image"
@@ -73,6 +78,8 @@ class NavNetConfig:
     log_space: bool = True
     history: int = 4
     actor_hidden: int = 128
+    image_history: bool = False
+    plan_window: int = 0
 
     def __post_init__(self) -> None:
         if self.observation not in OBSERVATIONS:
@@ -91,6 +98,15 @@ class NavNetConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
+        if isinstance(self.plan_window, bool) or not isinstance(self.plan_window, int) or self.plan_window < 0 \
+                or (self.plan_window and self.plan_window % 2 == 0):
+            raise ValueError(f"plan_window must be 0 (off) or a positive odd int, got {self.plan_window!r}")
+        if not isinstance(self.image_history, bool):
+            raise ValueError(f"image_history must be a bool, got {self.image_history!r}")
+        if (self.plan_window or self.image_history) and self.actor != "history":
+            raise ValueError("plan_window and image_history extend the history actor (actor='history')")
+        if self.plan_window and self.num_orientations != 4:
+            raise ValueError(f"plan_window needs num_orientations=4 (the grid's headings), got {self.num_orientations}")
         if self.transition_kernel < 1 or self.transition_kernel % 2 == 0:
             raise ValueError(f"transition_kernel must be a positive odd int, got {self.transition_kernel}")
         # Tuples survive a JSON round trip as lists; normalise them back.

@@ -24,6 +24,7 @@ from algoprior import GridTransition, HistogramFilter, QMDPLayer, histogram_upda
 from .actor import HistoryActor, LinearActor
 from .config import NavNetConfig
 from .encoders import ConeEncoder, ImageEncoder, MapEncoder, RewardModel
+from .plan_section import cell_values, plan_section as egocentric_plan_section
 
 __all__ = ["NavNet", "LIKELIHOOD_FLOOR"]
 
@@ -75,7 +76,7 @@ class NavNet(nn.Module):
             self.actor = HistoryActor(
                 c.num_actions, c.history, c.actor_hidden,
                 image_encoder=ImageEncoder(c.image_shape, c.image_channels, c.image_features),
-                features=c.image_features,
+                features=c.image_features, image_history=c.image_history, plan_window=c.plan_window,
             )
 
     # ----------------------------------------------------------------- per environment
@@ -119,9 +120,15 @@ class NavNet(nn.Module):
         return belief.exp() if self.config.log_space else belief
 
     def act_logits(self, q_values: torch.Tensor, image_features: Optional[torch.Tensor],
-                   actions: torch.Tensor) -> torch.Tensor:
+                   actions: torch.Tensor, plan_section: Optional[torch.Tensor] = None) -> torch.Tensor:
         """Actor: ``q (B, T, A)`` -> logits ``(B, T, A)``."""
-        return self.actor(q_values, image_features=image_features, actions=actions)
+        return self.actor(q_values, image_features=image_features, actions=actions, plan_section=plan_section)
+
+    def plan_section(self, probabilities: torch.Tensor, q_values: torch.Tensor) -> Optional[torch.Tensor]:
+        """The egocentric plan section ``(B, T, w * w)`` for beliefs ``(B, T, L, M, N)`` (None if off)."""
+        if not self.config.plan_window:
+            return None
+        return egocentric_plan_section(probabilities, cell_values(q_values), self.config.plan_window)
 
     # ----------------------------------------------------------------- whole sequences
     def forward(self, floor_map: torch.Tensor, goal: torch.Tensor, observations: torch.Tensor,
@@ -175,7 +182,7 @@ class NavNet(nn.Module):
         image_features = None
         if c.actor == "history":
             image_features = self._scatter(self.actor.image_encoder(valid_obs), index, b * t).view(b, t, -1)
-        logits = self.act_logits(q, image_features, actions)
+        logits = self.act_logits(q, image_features, actions, self.plan_section(probabilities.transpose(0, 1), q_values))
         if return_beliefs:
             return logits, probabilities.transpose(0, 1)
         return logits

@@ -74,6 +74,7 @@ class NavNetPolicy:
             "q_history": [],
             "action_history": [],
             "image_history": [],
+            "section_history": [],
         }
         self.beliefs = []
 
@@ -109,11 +110,15 @@ class NavNetPolicy:
         if m.config.actor == "history":
             s["image_history"] = (s["image_history"] + [m.actor.image_encoder(obs)])[-keep:]
             image_features = torch.stack(s["image_history"], dim=1)
+        section = None
+        if m.config.plan_window:
+            s["section_history"] = (s["section_history"] + [m.plan_section(probabilities[:, None], s["q_values"])[:, 0]])[-keep:]
+            section = torch.stack(s["section_history"], dim=1)
         q_seq = torch.stack(s["q_history"], dim=1)  # (1, t', A)
         # The actor sees previous actions; the one of the current step is a placeholder (shifted out).
         past = s["action_history"][-(q_seq.shape[1] - 1):] if q_seq.shape[1] > 1 else []
         actions = torch.tensor([past + [0]], dtype=torch.long, device=self.device)
-        logits = m.act_logits(q_seq, image_features, actions)[0, -1]
+        logits = m.act_logits(q_seq, image_features, actions, section)[0, -1]
         self.last_logits = logits
         if self.sample:
             action = int(torch.multinomial(torch.softmax(logits.cpu(), -1), 1, generator=self.generator))
