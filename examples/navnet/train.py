@@ -240,19 +240,23 @@ def initialise_from(model: NavNet, path: Path, *, actor_visual: bool = False) ->
 
     Without ``actor_visual``: every parameter/buffer whose name and shape match, except the
     observation encoder and head when the source reads another observation type (cone vs
-    image), and except the actor when its architecture differs. With ``actor_visual``: the
-    source's f_Z image CNN (``observation_encoder.*``) into ``actor.image_encoder.*`` (the
-    paper's Task C footnote: the actor's visual block starts from Task B).
+    image), and except the actor when its architecture differs. A history actor that adds
+    the plan section or past image features to the source's (same ``history``) starts as the
+    source's function: the new inputs come after the old ones in its fc layers, so the old
+    weights fill the leading columns and the new columns start at zero ("widened"). With
+    ``actor_visual``: the source's f_Z image CNN (``observation_encoder.*``) into
+    ``actor.image_encoder.*`` (the paper's Task C footnote: the actor's visual block starts
+    from Task B).
 
     Returns:
-        ``{"loaded": n, "skipped": m}``.
+        ``{"loaded": n, "skipped": m}`` (plus ``"widened": k`` when layers were widened).
     """
     data = load_checkpoint(path)
     source = data["model"]
     src_config = data["config"]
     target = model.state_dict()
     updates: dict[str, torch.Tensor] = {}
-    skipped = 0
+    skipped = widened = 0
     if actor_visual:
         if model.config.actor != "history":
             raise ValueError("--init-actor-visual needs a network with the history actor (task C)")
@@ -279,13 +283,34 @@ def initialise_from(model: NavNet, path: Path, *, actor_visual: bool = False) ->
                 continue
             if key in target and target[key].shape == value.shape:
                 updates[key] = value
+            elif key in _WIDENED_INPUTS and key in target and _widens(src_config, model.config):
+                if target[key].shape[0] != value.shape[0] or target[key].shape[1] <= value.shape[1]:
+                    skipped += 1
+                    continue
+                wide = torch.zeros_like(target[key])
+                wide[:, : value.shape[1]] = value
+                updates[key] = wide
+                widened += 1
             else:
                 skipped += 1
         if not updates:
             raise ValueError(f"--init: no weight of {path} fits this network")
     target.update(updates)
     model.load_state_dict(target)
-    return {"loaded": len(updates), "skipped": skipped}
+    report = {"loaded": len(updates), "skipped": skipped}
+    return {**report, "widened": widened} if widened else report
+
+
+#: History-actor layers whose inputs the plan section and past image features extend (appended).
+_WIDENED_INPUTS = ("actor.plan_fc.0.weight", "actor.head.0.weight")
+
+
+def _widens(source: dict, config) -> bool:
+    """True if ``config``'s history actor only appends inputs to the ``source`` config's."""
+    return (config.actor == "history" and source.get("actor") == "history"
+            and source.get("history") == config.history
+            and source.get("plan_window", 0) in (0, config.plan_window)
+            and (not source.get("image_history", False) or config.image_history))
 
 
 def param_groups(model: NavNet, lr: float, transition_lr_scale: float = 1.0) -> list[dict]:

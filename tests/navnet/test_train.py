@@ -142,6 +142,34 @@ def test_curriculum_initialisation(tmp_path):
         train.initialise_from(NavNet(config_for_task("A", **small)), tmp_path / "B.pt", actor_visual=True)
 
 
+def test_extended_actor_starts_as_the_paper_actor(tmp_path):
+    """--init from a paper-actor C network into one with the plan section and past images: same logits."""
+    small = dict(planning_steps=3, match_channels=4, map_channels=4, image_channels=(4, 4, 4), image_features=4,
+                 reward_channels=4, actor_hidden=8)
+    torch.manual_seed(0)
+    paper = NavNet(config_for_task("C", **small))
+    for param in paper.actor.parameters():  # non-trivial weights everywhere (the output layer starts near 0)
+        torch.nn.init.normal_(param)
+    save_checkpoint(tmp_path / "C.pt", {"task": "C", "config": paper.config.to_dict(), "model": paper.state_dict()})
+    wide = NavNet(config_for_task("C", **small, plan_window=3, image_history=True))
+    report = train.initialise_from(wide, tmp_path / "C.pt")
+    assert report == {"loaded": len(paper.state_dict()), "skipped": 0, "widened": 2}
+    g = torch.Generator().manual_seed(3)
+    floor = torch.ones(1, 19, 19)
+    floor[0, 1:-1, 1:-1] = 0.0
+    goal = torch.zeros(1, 19, 19)
+    goal[0, 5, 5] = 1.0
+    obs = torch.randint(0, 256, (1, 6, 60, 80, 3), generator=g, dtype=torch.uint8)
+    actions = torch.randint(0, 4, (1, 6), generator=g)
+    with torch.no_grad():
+        torch.testing.assert_close(wide(floor, goal, obs, actions), paper(floor, goal, obs, actions))
+    # Another history length moves pi_t's columns: plan_fc's first layer is left as built, not widened.
+    longer = NavNet(config_for_task("C", **small, history=6, plan_window=3))
+    before = longer.actor.plan_fc[0].weight.clone()
+    assert train.initialise_from(longer, tmp_path / "C.pt") == {"loaded": len(paper.state_dict()) - 1, "skipped": 1}
+    assert torch.equal(longer.actor.plan_fc[0].weight, before)
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--epochs", "0"], "positive integer"),
     (["--val-fraction", "1.5"], "[0, 1)"),
