@@ -1,6 +1,7 @@
 """NavNet training and evaluation throughput (not a timed test).
 
-Measures, per network variant (grid, A/B, C):
+Measures, per network variant (grid, A/B, C, and ``C-ext``: Task C's actor with the plan
+section and past image features, ``train.py --plan-window 5 --image-history``):
 
 * training throughput: trajectory-steps per second of forward + backward + Adam step (action
   cross-entropy plus the localisation loss, as ``train.py`` trains) on random batches of
@@ -35,6 +36,15 @@ from examples.navnet.model import NavNet, NavNetPolicy, config_for_task  # noqa:
 from examples.navnet.train import belief_nll, masked_loss  # noqa: E402
 
 
+#: Benchmark variants beyond the curriculum's tasks: (task, config overrides).
+VARIANTS = {"C-ext": ("C", dict(plan_window=5, image_history=True))}
+
+
+def _config(variant: str, **overrides):
+    task, extra = VARIANTS.get(variant, (variant, {}))
+    return config_for_task(task, **extra, **overrides)
+
+
 def _batch(task: str, b: int, t: int, device: torch.device) -> tuple[torch.Tensor, ...]:
     g = torch.Generator().manual_seed(0)
     floor = (torch.rand(b, 19, 19, generator=g) < 0.2).float()
@@ -60,7 +70,7 @@ def _peak_rss_mb() -> float:
 def bench_train(task: str, log_space: bool, args: argparse.Namespace, device: torch.device) -> dict:
     """One training step as train.py takes it: action cross-entropy + localisation loss."""
     torch.manual_seed(0)
-    config = config_for_task(task, planning_steps=args.planning_steps, backward=args.backward, log_space=log_space)
+    config = _config(task, planning_steps=args.planning_steps, backward=args.backward, log_space=log_space)
     model = NavNet(config).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
     floor, goal, obs, actions, mask, poses = _batch(task, args.batch_size, args.steps, device)
@@ -102,10 +112,11 @@ def bench_train(task: str, log_space: bool, args: argparse.Namespace, device: to
 def bench_eval(task: str, args: argparse.Namespace) -> dict:
     from examples.navnet.evaluate import evaluate, held_out_seeds
 
-    model = NavNet(config_for_task(task, planning_steps=args.planning_steps))
+    model = NavNet(_config(task, planning_steps=args.planning_steps))
     seeds = held_out_seeds(args.eval_envs)
     start = time.perf_counter()
-    results = evaluate(lambda: NavNetPolicy(model), task, seeds, render=task != "grid", progress=False)
+    world_task = VARIANTS.get(task, (task,))[0]
+    results = evaluate(lambda: NavNetPolicy(model), world_task, seeds, render=task != "grid", progress=False)
     seconds = time.perf_counter() - start
     steps = sum(r.steps for r in results)
     return {"task": task, "episodes": len(results), "episodes_per_second": len(results) / seconds,
@@ -114,7 +125,7 @@ def bench_eval(task: str, args: argparse.Namespace) -> dict:
 
 def main() -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--tasks", nargs="+", default=["grid", "A", "C"], choices=["grid", "A", "B", "C"])
+    p.add_argument("--tasks", nargs="+", default=["grid", "A", "C"], choices=["grid", "A", "B", "C", *VARIANTS])
     p.add_argument("--batch-size", type=int, default=16)
     p.add_argument("--steps", type=int, default=40, help="steps per trajectory")
     p.add_argument("--planning-steps", type=int, default=60)
