@@ -344,19 +344,10 @@ def _scaled(config: NavNetConfig, width: float) -> NavNetConfig:
 
 def model_config(args: argparse.Namespace) -> NavNetConfig:
     """The network config implied by the command line."""
-    overrides: dict[str, Any] = {}
-    if args.planning_steps is not None:
-        overrides["planning_steps"] = args.planning_steps
-    if args.gamma is not None:
-        overrides["gamma"] = args.gamma
-    if args.backward is not None:
-        overrides["backward"] = args.backward
+    given = {name: getattr(args, name) for name in ("planning_steps", "gamma", "backward", "history", "plan_window")}
+    overrides: dict[str, Any] = {name: value for name, value in given.items() if value is not None}
     if args.linear_filter:
         overrides["log_space"] = False
-    if args.history is not None:
-        overrides["history"] = args.history
-    if args.plan_window is not None:
-        overrides["plan_window"] = args.plan_window
     if args.image_history:
         overrides["image_history"] = True
     return _scaled(config_for_task(args.task, **overrides), args.width)
