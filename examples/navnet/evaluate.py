@@ -28,7 +28,7 @@ from typing import Callable, Optional, Sequence
 import numpy as np
 import torch
 
-from examples.navnet.cli import non_negative_int, positive_int
+from examples.navnet.cli import non_negative_int, positive_float, positive_int
 from examples.navnet.data import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet.episodes import ALL_TASKS, GRID_TASK, make_layout, sample_start, task_maps
 from examples.navnet.model import NavNetPolicy, load_model
@@ -62,6 +62,15 @@ def start_pose(layout, task: str, seed: int, episode: int) -> tuple[int, int, in
     return sample_start(layout, task, rng)
 
 
+def sampling_seed(seed: int, episode: int, stream: int = 0) -> int:
+    """The seed of a sampled policy's actions in episode ``episode`` of environment ``seed``.
+
+    One per episode, so sampled results do not depend on the order the episodes ran in, nor on
+    how they fell to worker processes; ``stream`` draws an independent set.
+    """
+    return int(np.random.SeedSequence([int(seed), 0x73616D70, int(episode), int(stream)]).generate_state(1)[0])
+
+
 def _open_scene(layout, task):
     from examples.navnet.world.scene import Scene
 
@@ -70,7 +79,8 @@ def _open_scene(layout, task):
 
 def evaluate(make_policy: Callable[[], object], task: str, seeds: Sequence[int], *, episodes_per_env: int = 1,
              render: bool = True, max_steps: int = MAX_STEPS, progress: bool = True, desc: str = "",
-             on_episode: Optional[Callable[[int, object, EpisodeResult, object], None]] = None) -> list[EpisodeResult]:
+             on_episode: Optional[Callable[[int, object, EpisodeResult, object], None]] = None,
+             sample_seed: int = 0) -> list[EpisodeResult]:
     """Run a policy on every (environment, episode) pair.
 
     Args:
@@ -83,6 +93,8 @@ def evaluate(make_policy: Callable[[], object], task: str, seeds: Sequence[int],
         progress: show a progress bar.
         desc: progress-bar label.
         on_episode: optional callback ``(index, layout, result, policy)`` after each episode.
+        sample_seed: stream of :func:`sampling_seed`; a policy with a ``reseed`` method (a
+            sampling :class:`NavNetPolicy`) is reseeded before every episode.
 
     Returns:
         One ``EpisodeResult`` per episode, environment-major.
@@ -90,6 +102,7 @@ def evaluate(make_policy: Callable[[], object], task: str, seeds: Sequence[int],
     from tqdm.auto import tqdm
 
     policy = make_policy()
+    reseed = getattr(policy, "reseed", None)
     results = []
     total = len(seeds) * episodes_per_env
     bar = tqdm(total=total, desc=desc or task, unit="ep", disable=not progress, dynamic_ncols=True, leave=False)
@@ -98,6 +111,8 @@ def evaluate(make_policy: Callable[[], object], task: str, seeds: Sequence[int],
         scene = _open_scene(layout, task) if render and task != GRID_TASK else None
         try:
             for e in range(episodes_per_env):
+                if reseed is not None:
+                    reseed(sampling_seed(seed, e, sample_seed))
                 result = run_episode(layout, task, policy, start_pose(layout, task, seed, e), max_steps=max_steps,
                                      render=scene.render if scene is not None else None)
                 if on_episode is not None:
@@ -116,14 +131,14 @@ _POLICIES: dict = {}
 
 
 def _worker_policy(spec: Optional[tuple]):
-    """The policy of a worker: the expert (``spec`` None) or ``(checkpoint, device, sample, record)``."""
+    """The policy of a worker: the expert (``spec`` None) or ``(checkpoint, device, sample, temperature, record)``."""
     if spec is None:
         from examples.navnet.expert import ClairvoyantExpert
 
         return ClairvoyantExpert()
     if spec not in _POLICIES:  # load the network once per worker process
         model, _ = load_model(spec[0], map_location=spec[1])
-        _POLICIES[spec] = NavNetPolicy(model, spec[1], sample=spec[2], record=spec[3])
+        _POLICIES[spec] = NavNetPolicy(model, spec[1], sample=spec[2], temperature=spec[3], record=spec[4])
     return _POLICIES[spec]
 
 
@@ -143,7 +158,8 @@ def _evaluate_env(job: dict) -> tuple[int, list[EpisodeResult], dict[int, list[n
             frames[k + job["first"]] = episode_frames(floor, tuple(layout.goal), result, getattr(policy, "beliefs", []))
 
     results = evaluate(lambda: policy, job["task"], [job["seed"]], episodes_per_env=job["episodes_per_env"],
-                       render=job["render"], max_steps=job["max_steps"], progress=False, on_episode=keep)
+                       render=job["render"], max_steps=job["max_steps"], progress=False, on_episode=keep,
+                       sample_seed=job["sample_seed"])
     for r in results:
         r.images = None  # not needed by the metrics; keeps the transfer small
     return job["first"], results, frames
@@ -151,24 +167,25 @@ def _evaluate_env(job: dict) -> tuple[int, list[EpisodeResult], dict[int, list[n
 
 def evaluate_in_workers(policy: Optional[tuple], task: str, seeds: Sequence[int], *, workers: int,
                         episodes_per_env: int = 1, render: bool = True, max_steps: int = MAX_STEPS,
-                        pictures: int = 0, progress: bool = True, desc: str = "",
+                        pictures: int = 0, progress: bool = True, desc: str = "", sample_seed: int = 0,
                         ) -> tuple[list[EpisodeResult], dict[int, list[np.ndarray]]]:
     """``evaluate`` spread over ``workers`` processes, one environment per job.
 
     Args:
-        policy: None for the clairvoyant expert, or ``(checkpoint path, device, sample, record)``
+        policy: None for the clairvoyant expert, or ``(checkpoint path, device, sample, temperature, record)``
             for a NavNet (each worker loads the checkpoint once).
         pictures: draw the first ``pictures`` episodes (``record`` must be True for beliefs).
 
     Returns:
         ``(results in the order of `evaluate`, {episode index: frames})``. Camera images are
-        not returned. With argmax actions the results equal ``evaluate``'s; sampled actions
-        depend on how the environments fall to the workers.
+        not returned. The results equal ``evaluate``'s, sampled actions included (they are
+        seeded per episode).
     """
     from tqdm.auto import tqdm
 
     jobs = [{"policy": policy, "task": task, "seed": int(seed), "first": k * episodes_per_env,
-             "episodes_per_env": episodes_per_env, "render": render, "max_steps": max_steps, "pictures": pictures}
+             "episodes_per_env": episodes_per_env, "render": render, "max_steps": max_steps, "pictures": pictures,
+             "sample_seed": sample_seed}
             for k, seed in enumerate(seeds)]
     bar = tqdm(total=len(jobs) * episodes_per_env, desc=desc or task, unit="ep", disable=not progress,
                dynamic_ncols=True, leave=False)
@@ -360,6 +377,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-expert", action="store_true", help="skip the clairvoyant QMDP expert")
     p.add_argument("--pictures", type=non_negative_int, default=2, help="episodes per task drawn as GIF + PNG")
     p.add_argument("--sample", action="store_true", help="sample actions instead of the argmax")
+    p.add_argument("--temperature", type=positive_float, default=1.0,
+                   help="with --sample: actions from softmax(logits / TEMPERATURE); lower is greedier")
+    p.add_argument("--sample-seed", type=non_negative_int, default=0,
+                   help="with --sample: stream of the per-episode action seeds")
     p.add_argument("--paper", action="store_true", help="show the paper's numbers beside ours in the table")
     p.add_argument("--out", type=Path, default=None, help="output directory (results.json, table.md, pictures)")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
@@ -397,7 +418,10 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     progress = not args.no_progress
     out: dict = {
         "split": args.split, "seeds": [seeds[0], seeds[-1] + 1], "envs": args.envs, "episodes_per_env": args.episodes_per_env,
-        "max_steps": args.max_steps, "workers": args.workers, "tasks": {}, "checkpoints": {t: str(m[1]) for t, m in models.items()},
+        "max_steps": args.max_steps, "workers": args.workers,
+        "actions": ({"sample": True, "temperature": args.temperature, "sample_seed": args.sample_seed}
+                    if args.sample else {"sample": False}),
+        "tasks": {}, "checkpoints": {t: str(m[1]) for t, m in models.items()},
         "pictures": {},
     }
     for task in tasks:
@@ -418,17 +442,18 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
             start = time.perf_counter()
             if args.workers > 1:
                 results, frames = evaluate_in_workers(
-                    (str(path), args.device, args.sample, record), task, seeds, workers=args.workers,
+                    (str(path), args.device, args.sample, args.temperature, record), task, seeds, workers=args.workers,
                     episodes_per_env=args.episodes_per_env, render=render, max_steps=args.max_steps,
-                    pictures=args.pictures if args.out is not None else 0, progress=progress, desc=f"NavNet {task}")
+                    pictures=args.pictures if args.out is not None else 0, progress=progress, desc=f"NavNet {task}",
+                    sample_seed=args.sample_seed)
                 for k in sorted(frames):
                     pictures.extend(_save_pictures(args.out, f"episode_{task}_{k}", frames[k]))
             else:
                 make = lambda model=model: NavNetPolicy(model, args.device, sample=args.sample,  # noqa: E731
-                                                        record=record)
+                                                        temperature=args.temperature, record=record)
                 results = evaluate(make, task, seeds, episodes_per_env=args.episodes_per_env, render=render,
                                    max_steps=args.max_steps, progress=progress, desc=f"NavNet {task}",
-                                   on_episode=on_episode)
+                                   on_episode=on_episode, sample_seed=args.sample_seed)
             seconds = time.perf_counter() - start
             entry["navnet"] = dict(_metrics(results, seeds, args.episodes_per_env), seconds=seconds,
                                    episodes_per_second=len(results) / seconds, checkpoint=str(path),

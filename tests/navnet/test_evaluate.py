@@ -36,7 +36,9 @@ def test_workers_reproduce_the_single_process(checkpoints, tmp_path, task, envs,
     seeds = evaluate.held_out_seeds(envs)
     model, _ = load_model(checkpoints[task])
     render = task != "grid"
-    for spec, make in (((str(checkpoints[task]), "cpu", False, False), lambda: NavNetPolicy(model)),
+    sampled = (str(checkpoints[task]), "cpu", True, 0.5, False)
+    for spec, make in (((str(checkpoints[task]), "cpu", False, 1.0, False), lambda: NavNetPolicy(model)),
+                       (sampled, lambda: NavNetPolicy(model, sample=True, temperature=0.5, seed=123)),
                        (None, ClairvoyantExpert)):
         alone = evaluate.evaluate(make, task, seeds, episodes_per_env=2, render=render and spec is not None,
                                   max_steps=max_steps, progress=False)

@@ -153,6 +153,29 @@ def test_policy_rejects_missing_observation():
         policy.act({"cone": np.zeros(9, np.float32)}, {})
 
 
+def _sampled_actions(policy, seed, steps=12):
+    floor, goal = _maps(1)
+    policy.reset(None, "grid", floor[0].numpy(), goal[0].numpy())
+    policy.reseed(seed)
+    return [policy.act({"cone": np.zeros(9, np.float32)}, {}) for _ in range(steps)]
+
+
+def test_sampled_actions_follow_the_seed_and_the_temperature():
+    net = _net("grid")
+    with torch.no_grad():  # a strong, state-independent preference for action 2
+        net.actor.fc.bias.copy_(torch.tensor([0.0, 0.0, 3.0, 0.0]))
+    policy = NavNetPolicy(net, sample=True)
+    first = _sampled_actions(policy, 7)
+    assert _sampled_actions(policy, 7) == first  # reseeding replays the episode
+    assert any(_sampled_actions(policy, s) != first for s in range(8, 12))
+    # Temperature: near 0 is the argmax, large is near uniform.
+    assert set(_sampled_actions(NavNetPolicy(net, sample=True, temperature=1e-3), 0, 40)) == {2}
+    assert len(set(_sampled_actions(NavNetPolicy(net, sample=True, temperature=100.0), 0, 40))) == 4
+    for bad in (0, -1.0, float("nan"), "1"):
+        with pytest.raises(ValueError, match="temperature"):
+            NavNetPolicy(net, sample=True, temperature=bad)
+
+
 def test_config_validation_names_the_argument():
     with pytest.raises(ValueError, match="observation"):
         NavNetConfig(observation="lidar")

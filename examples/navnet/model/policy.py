@@ -24,7 +24,9 @@ class NavNetPolicy:
         model: the network (put in eval mode here).
         device: where to run.
         sample: sample from the action distribution instead of taking the argmax.
-        seed: seed of the sampling generator.
+        temperature: sampled actions come from ``softmax(logits / temperature)``; lower is
+            greedier (the argmax in the limit). Must be positive.
+        seed: seed of the sampling generator (see :meth:`reseed`).
         record: keep every belief (for episode pictures) in :attr:`beliefs`.
 
     The observation dict must hold ``"image"`` (uint8 ``(60, 80, 3)``) for image models and
@@ -42,18 +44,26 @@ class NavNetPolicy:
     """
 
     def __init__(self, model: NavNet, device: Union[str, torch.device] = "cpu", *, sample: bool = False,
-                 seed: int = 0, record: bool = False) -> None:
+                 temperature: float = 1.0, seed: int = 0, record: bool = False) -> None:
         if not isinstance(model, NavNet):
             raise TypeError(f"model must be a NavNet, got {type(model).__name__}")
+        if not (isinstance(temperature, (int, float)) and np.isfinite(temperature) and temperature > 0):
+            raise ValueError(f"temperature must be a finite number > 0, got {temperature!r}")
         self.model = model.to(device).eval()
         self.device = torch.device(device)
         self.sample = bool(sample)
+        self.temperature = float(temperature)
         self.record = bool(record)
         self.generator = torch.Generator().manual_seed(int(seed))
         self.beliefs: list[np.ndarray] = []
         #: Action logits ``(A,)`` of the latest step.
         self.last_logits: Optional[torch.Tensor] = None
         self._state: Optional[dict] = None
+
+    def reseed(self, seed: int) -> None:
+        """Restart the sampling generator, e.g. once per episode so that sampled episodes do not
+        depend on which episodes the same policy object ran before."""
+        self.generator.manual_seed(int(seed))
 
     @torch.no_grad()
     def reset(self, layout, task: str, floor_map: np.ndarray, goal: np.ndarray) -> None:
@@ -121,7 +131,7 @@ class NavNetPolicy:
         logits = m.act_logits(q_seq, image_features, actions, section)[0, -1]
         self.last_logits = logits
         if self.sample:
-            action = int(torch.multinomial(torch.softmax(logits.cpu(), -1), 1, generator=self.generator))
+            action = int(torch.multinomial(torch.softmax(logits.cpu() / self.temperature, -1), 1, generator=self.generator))
         else:
             action = int(torch.argmax(logits))
         s["action_history"].append(action)
