@@ -22,7 +22,8 @@ from examples.navnet.world.grid import GRID_SIZE, NUM_ORIENTATIONS, bfs_distance
 from examples.navnet.world.layout import Layout, generate_layout
 from examples.navnet.world import tasks as world_tasks
 
-__all__ = ["GRID_TASK", "ALL_TASKS", "OBSTACLE_PROBABILITY", "make_layout", "generate_grid_layout", "task_maps", "sample_start"]
+__all__ = ["GRID_TASK", "ALL_TASKS", "OBSTACLE_PROBABILITY", "make_layout", "generate_grid_layout", "task_maps", "sample_start",
+           "sampling_seed"]
 
 GRID_TASK = "grid"
 #: Every task name the expert, the rollout and the dataset understand.
@@ -112,3 +113,16 @@ def sample_start(layout: Layout, task: str, rng: np.random.Generator) -> tuple[i
     cells = np.argwhere(reach)
     i, j = cells[int(rng.integers(len(cells)))]
     return (int(i), int(j), int(rng.integers(NUM_ORIENTATIONS)))
+
+
+def sampling_seed(seed: int, episode: int, stream: int = 0) -> int:
+    """The seed of a sampled policy's actions in episode ``episode`` of environment ``seed``.
+
+    One per episode, so sampled episodes do not depend on the order they ran in, nor on how
+    they fell to worker processes; each ``stream`` is an independent set.
+
+    Example:
+        >>> sampling_seed(7, 0) == sampling_seed(7, 0) != sampling_seed(7, 0, stream=1)
+        True
+    """
+    return int(np.random.SeedSequence([int(seed), 0x73616D70, int(episode), int(stream)]).generate_state(1)[0])

@@ -30,7 +30,7 @@ import torch
 
 from examples.navnet.cli import non_negative_int, positive_float, positive_int
 from examples.navnet.data import SPLIT_OFFSETS, SPLIT_SIZE
-from examples.navnet.episodes import ALL_TASKS, GRID_TASK, make_layout, sample_start, task_maps
+from examples.navnet.episodes import ALL_TASKS, GRID_TASK, make_layout, sample_start, sampling_seed, task_maps
 from examples.navnet.model import NavNetPolicy, load_model
 from examples.navnet.rollout import EpisodeResult, run_episode, summarize
 from examples.navnet.stats import paired_comparison, success_interval
@@ -60,15 +60,6 @@ def start_pose(layout, task: str, seed: int, episode: int) -> tuple[int, int, in
     """The start pose of episode ``episode`` in environment ``seed`` (the same for every policy)."""
     rng = np.random.default_rng([int(seed), 0x74657374, int(episode)])
     return sample_start(layout, task, rng)
-
-
-def sampling_seed(seed: int, episode: int, stream: int = 0) -> int:
-    """The seed of a sampled policy's actions in episode ``episode`` of environment ``seed``.
-
-    One per episode, so sampled results do not depend on the order the episodes ran in, nor on
-    how they fell to worker processes; ``stream`` draws an independent set.
-    """
-    return int(np.random.SeedSequence([int(seed), 0x73616D70, int(episode), int(stream)]).generate_state(1)[0])
 
 
 def _open_scene(layout, task):

@@ -37,9 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
-from examples.navnet.cli import non_negative_int, positive_int, probability
+from examples.navnet.cli import non_negative_int, positive_float, positive_int, probability
 from examples.navnet import data
-from examples.navnet.episodes import ALL_TASKS, GRID_TASK, make_layout, sample_start, task_maps
+from examples.navnet.episodes import ALL_TASKS, GRID_TASK, make_layout, sample_start, sampling_seed, task_maps
 from examples.navnet.world.tasks import MAX_STEPS
 
 __all__ = ["main", "build_parser", "generate_block", "code_version", "merge"]
@@ -178,7 +178,9 @@ def _write_learner_block(job: dict, expert) -> dict:
     from examples.navnet.rollout import run_episode
 
     task, spec = job["task"], job["learner"]
-    learner = NavNetPolicy(_learner_model(spec["checkpoint"]))
+    temperature = spec.get("temperature")  # None: the learner takes its argmax
+    learner = NavNetPolicy(_learner_model(spec["checkpoint"]), sample=temperature is not None,
+                           temperature=temperature or 1.0)
     sees_images = learner.model.config.observation == "image"
     stream = _LEARNER_STREAM + spec.get("round", 1) - 1
     envs = []
@@ -192,6 +194,7 @@ def _write_learner_block(job: dict, expert) -> dict:
                 rng = np.random.default_rng([seed, attempt, stream])
                 driver = ExpertLabelledPolicy(learner, expert, expert_probability=spec["expert_probability"],
                                               seed=[seed, attempt, stream])
+                learner.reseed(sampling_seed(seed, attempt, stream))
                 result = run_episode(layout, task, driver, sample_start(layout, task, rng), max_steps=job["max_steps"],
                                      render=scene.render if scene is not None else None)
                 # Failed episodes are kept: their states are the ones the learner needs labels for.
@@ -273,6 +276,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=positive_int,
         default=1,
         help="with --learner: DAgger round number; each round draws its own start poses (default 1)",
+    )
+    p.add_argument(
+        "--learner-temperature",
+        type=positive_float,
+        default=None,
+        help="with --learner: the learner samples its actions from softmax(logits / T) (default: its argmax)",
     )
     p.add_argument("--merge", nargs="+", type=Path, metavar="DIR", help="merge: OUT PART_DIR [PART_DIR ...] (other options ignored)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -398,10 +407,14 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--learner {args.learner} was trained for task {learner_task!r}, but --task is {args.task!r}")
         learner = {"checkpoint": str(args.learner.resolve()), "sha256": checkpoint_digest(args.learner),
                    "expert_probability": args.expert_probability, "round": args.dagger_round}
+        if args.learner_temperature is not None:  # recorded only when set: older manifests stay comparable
+            learner["temperature"] = args.learner_temperature
     elif args.expert_probability != 0.0:
         parser.error("--expert-probability applies to --learner rollouts only")
     elif args.dagger_round != 1:
         parser.error("--dagger-round applies to --learner rollouts only")
+    elif args.learner_temperature is not None:
+        parser.error("--learner-temperature applies to --learner rollouts only")
 
     first_seed = data.SPLIT_OFFSETS[args.split] + args.seed_offset
     config = {

@@ -187,11 +187,31 @@ def test_each_dagger_round_draws_its_own_starts(grid_learner, tmp_path):
     assert first != second
 
 
+def test_sampling_learner_rollouts_are_reproducible(grid_learner, tmp_path):
+    def actions(name, *extra):
+        out = tmp_path / name
+        assert generate.main([*LEARNER_ARGS, "--learner", str(grid_learner), *extra, "--out", str(out)]) == 0
+        ds = data.TrajectoryDataset(out)
+        return out, [ds[i]["actions"].tolist() for i in range(len(ds))]
+
+    greedy_out, greedy = actions("greedy")
+    assert "temperature" not in json.loads((greedy_out / "manifest.json").read_text())["learner"]
+    out, sampled = actions("sampled", "--learner-temperature", "2")
+    assert json.loads((out / "manifest.json").read_text())["learner"]["temperature"] == 2.0
+    assert sampled != greedy
+    before = shard_contents(out)
+    data.shard_path(out, 0).unlink()  # a resumed shard samples the same actions
+    assert actions("sampled", "--learner-temperature", "2")[1] == sampled
+    assert_same_contents(before, shard_contents(out))
+
+
 def test_learner_arguments_are_checked(grid_learner, tmp_path, capsys):
     cases = [
         ([*LEARNER_ARGS, "--learner", str(tmp_path / "missing.pt")], "no such checkpoint"),
         ([*LEARNER_ARGS, "--expert-probability", "0.5"], "applies to --learner"),
         ([*LEARNER_ARGS, "--dagger-round", "2"], "applies to --learner"),
+        ([*LEARNER_ARGS, "--learner-temperature", "0.5"], "applies to --learner"),
+        ([*LEARNER_ARGS, "--learner", str(grid_learner), "--learner-temperature", "0"], "--learner-temperature"),
         ([*LEARNER_ARGS, "--learner", str(grid_learner), "--dagger-round", "0"], "--dagger-round"),
         ([*LEARNER_ARGS, "--learner", str(grid_learner), "--expert-probability", "2"], "probability in [0, 1]"),
         ([*LEARNER_ARGS[:1], "A", *LEARNER_ARGS[2:], "--learner", str(grid_learner)], "trained for task 'grid'"),
