@@ -31,7 +31,7 @@ import time
 from pathlib import Path
 from typing import Optional, Sequence
 
-from examples.navnet.cli import non_negative_float, non_negative_int, positive_int
+from examples.navnet.cli import non_negative_float, non_negative_int, positive_float, positive_int
 from examples.navnet.presets import PRESETS, STAGES, Preset, get_preset
 
 __all__ = ["build_parser", "main", "preset_of", "run_pipeline", "stage_commands"]
@@ -57,6 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override the DAgger rollouts per training environment (0 = no DAgger round)")
     p.add_argument("--dagger-rounds", nargs="+", type=_rounds_spec, default=None, metavar="[STAGE=]N",
                    help="override the DAgger rounds: N for every image stage, or STAGE=N for some (C=3); 0 = none")
+    p.add_argument("--temperature", type=positive_float, default=None,
+                   help="evaluate with actions sampled at this temperature (default: the argmax; choose it on --split val)")
     p.add_argument("--nproc", type=positive_int, default=1, help="training processes (torchrun + DDP when > 1)")
     p.add_argument("--workers", type=positive_int, default=None, help="data-generation processes")
     p.add_argument("--threads", type=positive_int, default=None, help="torch threads per training process")
@@ -165,6 +167,8 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
         ev = ["--envs", str(preset.test_envs), "--episodes-per-env", str(preset.episodes_per_env),
               "--max-steps", str(preset.eval_max_steps or preset.max_steps), "--pictures", str(preset.pictures), "--paper",
               "--out", str(out / "eval")] + quiet
+        if preset.eval_temperature is not None:
+            ev += ["--sample", "--temperature", str(preset.eval_temperature)]
         for task in evaluated:
             ev += ["--checkpoint", f"{task}={ckpt(task)}"]
         evaluate.append(ev)
@@ -272,6 +276,8 @@ def preset_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Pres
         changes["envs"], changes["task_envs"] = args.envs, {}
     if args.test_envs is not None:
         changes["test_envs"] = args.test_envs
+    if args.temperature is not None:
+        changes["eval_temperature"] = args.temperature
     if args.epochs is not None:
         changes["epochs"] = {t: args.epochs for t in STAGES}
     if args.belief_loss is not None:

@@ -52,6 +52,9 @@ class Preset:
         generate_workers: processes for data generation.
         max_steps: episode step limit of the expert demonstrations.
         eval_max_steps: step limit of the evaluation episodes (default: ``max_steps``).
+        eval_temperature: evaluate with actions sampled from ``softmax(logits / T)`` at this
+            temperature (``evaluate --sample --temperature``; None = the argmax). Choose it on
+            the validation split: no preset sets it.
         dagger_rollouts: DAgger rollouts per training environment and round (0 = no DAgger:
             imitation of the demonstrations only).
         dagger_rounds: DAgger rounds after each stage, ``{stage: rounds}`` (absent or 0 = none;
@@ -78,6 +81,7 @@ class Preset:
     generate_workers: int = 1
     max_steps: int = 100
     eval_max_steps: int | None = None
+    eval_temperature: float | None = None
     dagger_rollouts: int = 2
     dagger_rounds: dict = field(default_factory=lambda: {"A": 1, "B": 1, "C": 1})
     dagger_epochs: int = 2

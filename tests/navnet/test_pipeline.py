@@ -114,6 +114,21 @@ def test_task_envs_override_one_stage(tmp_path, monkeypatch):
     assert all(every.envs_for(t) == 5 for t in STAGES)  # --envs sets every stage
 
 
+def test_temperature_reaches_the_evaluation(tmp_path, capsys):
+    parser = pipeline.build_parser()
+    opt = lambda args, flag: args[args.index(flag) + 1]  # noqa: E731
+    greedy = pipeline.stage_commands(pipeline.preset_of(parser, parser.parse_args([])), tmp_path)["evaluate"][0]
+    assert "--sample" not in greedy
+    preset = pipeline.preset_of(parser, parser.parse_args(["--temperature", "0.5"]))
+    sampled = pipeline.stage_commands(preset, tmp_path)["evaluate"][0]
+    assert "--sample" in sampled and float(opt(sampled, "--temperature")) == 0.5
+    parsed = evaluate.build_parser().parse_args(sampled)  # evaluate understands them
+    assert parsed.sample and parsed.temperature == 0.5
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--temperature", "0"])
+    assert "--temperature" in capsys.readouterr().err
+
+
 def test_dagger_rounds_argument(capsys):
     parser = pipeline.build_parser()
     some = pipeline.preset_of(parser, parser.parse_args(["--preset", "small", "--dagger-rounds", "B=0", "C=3"]))
