@@ -386,6 +386,8 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     """Entry point; returns the results dict (also written to OUT/results.json)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if not args.sample and (args.temperature != 1.0 or args.sample_seed != 0):
+        parser.error("--temperature and --sample-seed apply to sampled actions: add --sample")
     torch.set_num_threads(args.threads)
     wall = time.perf_counter()
     models = {}

@@ -65,6 +65,19 @@ def test_validation_split(checkpoints, tmp_path):
     assert json.loads((tmp_path / "results.json").read_text())["split"] == "val"
 
 
+def test_sampling_options(checkpoints, capsys):
+    common = ["--checkpoint", f"grid={checkpoints['grid']}", "--envs", "1", "--max-steps", "5", "--no-progress",
+              "--no-expert"]
+    res = evaluate.main([*common, "--sample", "--temperature", "0.5", "--sample-seed", "3"])
+    assert res["actions"] == {"sample": True, "temperature": 0.5, "sample_seed": 3}
+    assert evaluate.main(common)["actions"] == {"sample": False}
+    for bad, message in ((["--temperature", "0.5"], "add --sample"), (["--sample-seed", "1"], "add --sample"),
+                         (["--sample", "--temperature", "-1"], "--temperature")):
+        with pytest.raises(SystemExit):
+            evaluate.main([*common, *bad])
+        assert message in capsys.readouterr().err
+
+
 def test_bad_workers(capsys):
     with pytest.raises(SystemExit):
         evaluate.main(["--tasks", "grid", "--workers", "0"])
