@@ -368,10 +368,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-expert", action="store_true", help="skip the clairvoyant QMDP expert")
     p.add_argument("--pictures", type=non_negative_int, default=2, help="episodes per task drawn as GIF + PNG")
     p.add_argument("--sample", action="store_true", help="sample actions instead of the argmax")
-    p.add_argument("--temperature", type=positive_float, default=1.0,
-                   help="with --sample: actions from softmax(logits / TEMPERATURE); lower is greedier")
-    p.add_argument("--sample-seed", type=non_negative_int, default=0,
-                   help="with --sample: stream of the per-episode action seeds")
+    p.add_argument("--temperature", type=positive_float, default=None,
+                   help="with --sample: actions from softmax(logits / TEMPERATURE); lower is greedier (default 1)")
+    p.add_argument("--sample-seed", type=non_negative_int, default=None,
+                   help="with --sample: stream of the per-episode action seeds (default 0)")
     p.add_argument("--paper", action="store_true", help="show the paper's numbers beside ours in the table")
     p.add_argument("--out", type=Path, default=None, help="output directory (results.json, table.md, pictures)")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
@@ -386,8 +386,10 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     """Entry point; returns the results dict (also written to OUT/results.json)."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    if not args.sample and (args.temperature != 1.0 or args.sample_seed != 0):
+    if not args.sample and (args.temperature is not None or args.sample_seed is not None):
         parser.error("--temperature and --sample-seed apply to sampled actions: add --sample")
+    args.temperature = 1.0 if args.temperature is None else args.temperature
+    args.sample_seed = 0 if args.sample_seed is None else args.sample_seed
     torch.set_num_threads(args.threads)
     wall = time.perf_counter()
     models = {}
