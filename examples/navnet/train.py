@@ -17,12 +17,18 @@ the network's filter is fed the actions that were executed)::
     python -m examples.navnet.generate --task A --envs 1000 --trajectories 2 --learner runs/A/best.pt --out data/A-dagger
     python -m examples.navnet.train --task A --data data/A data/A-dagger --out runs/A-dagger --init runs/A/best.pt
 
+Task C with occupancy mapping (:mod:`examples.navnet.model.mapping`): add the obstacle
+detector to a trained Task C network and train only it, on the demonstrations' cone readings::
+
+    python -m examples.navnet.train --task C --mapping --data data/C --out runs/C-map \
+        --init runs/C/best.pt --train-only obstacle_detector
+
 Multi-process (DistributedDataParallel; gloo on CPU, nccl on GPU; only rank 0 writes)::
 
     torchrun --nproc_per_node 2 -m examples.navnet.train --task A --data data/A --out runs/A
 
 Outputs in ``--out``: ``last.pt`` (every epoch, atomic), ``best.pt`` (lowest validation
-loss), ``log.csv``, ``curve.png``, ``summary.json``. ``--resume`` continues from ``last.pt``
+loss; with ``--mapping`` plus ``--cone-loss`` times the detector's), ``log.csv``, ``curve.png``, ``summary.json``. ``--resume`` continues from ``last.pt``
 exactly (weights, optimiser, scheduler, epoch, RNG states; the data order is a function of
 the seed and the epoch).
 """
@@ -61,11 +67,12 @@ from examples.navnet.model import (
 )
 
 __all__ = ["build_parser", "main", "train", "split_by_seed", "trajectory_seeds", "initialise_from",
-           "masked_loss", "belief_nll", "batch_inputs", "param_groups", "seed_everything", "CachedDataset", "TASKS"]
+           "masked_loss", "belief_nll", "cone_bce", "freeze_except", "batch_inputs", "param_groups", "seed_everything", "CachedDataset", "TASKS"]
 
 TASKS = ("grid", "A", "B", "C")
 LOG_FIELDS = ("epoch", "train_loss", "train_accuracy", "val_loss", "val_accuracy", "train_belief_nll",
-              "val_belief_nll", "lr", "epoch_seconds", "train_steps_per_second", "skipped_batches")
+              "val_belief_nll", "train_cone_bce", "val_cone_bce", "lr", "epoch_seconds", "train_steps_per_second",
+              "skipped_batches")
 
 
 # --------------------------------------------------------------------------- arguments
@@ -117,6 +124,16 @@ def build_parser() -> argparse.ArgumentParser:
                         "(odd W; default 0 = off, the paper's actor)")
     p.add_argument("--image-history", action="store_true",
                    help="Task C actor: also feed the image features of the past --history steps")
+    p.add_argument("--mapping", action="store_true",
+                   help="add the obstacle detector and occupancy mapping (re-planning in closed loop on what the "
+                        "camera saw; an extension for Task C)")
+    p.add_argument("--map-threshold", type=non_negative_float, default=None, metavar="LOG_ODDS",
+                   help="with --mapping: log-odds above which a mapped cell is occupied for the planner (default 3)")
+    p.add_argument("--cone-loss", type=non_negative_float, default=1.0,
+                   help="with --mapping: weight of the detector's loss, binary cross-entropy against the "
+                        "demonstrations' cone readings")
+    p.add_argument("--train-only", nargs="+", default=None, metavar="MODULE",
+                   help="train only these submodules (e.g. obstacle_detector, actor); the rest stays frozen")
     p.add_argument("--width", type=float, default=1.0,
                    help="scale the channel counts of every CNN (0.5 = half as wide, faster)")
     p.add_argument("--init", type=Path, default=None,
@@ -235,6 +252,35 @@ def belief_nll(beliefs: torch.Tensor, poses: torch.Tensor, mask: torch.Tensor) -
     return -(torch.log(p_true.clamp_min(1e-30)) * mask).sum() / mask.sum().clamp_min(1)
 
 
+def cone_bce(cone_logits: torch.Tensor, cones: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean binary cross-entropy of the obstacle detector against the cone readings, over real steps.
+
+    Args:
+        cone_logits: ``(B, T, 9)``; cones: ``(B, T, 9)`` in {0, 1}; mask: bool ``(B, T)``.
+    """
+    return F.binary_cross_entropy_with_logits(cone_logits[mask], cones[mask])
+
+
+def freeze_except(model: NavNet, modules: Sequence[str]) -> int:
+    """Stop gradients to every parameter outside the named submodules; returns how many stay trainable.
+
+    Raises:
+        ValueError: if a name is not a submodule of ``model`` or names no parameter.
+    """
+    known = dict(model.named_modules())
+    for name in modules:
+        if name not in known or name == "":
+            top = sorted(n for n, _ in model.named_children())
+            raise ValueError(f"--train-only: {name!r} is not a submodule of this network (top level: {top})")
+        if not any(True for _ in known[name].parameters()):
+            raise ValueError(f"--train-only: {name!r} has no parameters")
+    trainable = 0
+    for key, param in model.named_parameters():
+        param.requires_grad_(any(key.startswith(name + ".") for name in modules))
+        trainable += param.numel() if param.requires_grad else 0
+    return trainable
+
+
 def initialise_from(model: NavNet, path: Path, *, actor_visual: bool = False) -> dict[str, int]:
     """Copy weights from a checkpoint into ``model`` (curriculum initialisation).
 
@@ -246,7 +292,9 @@ def initialise_from(model: NavNet, path: Path, *, actor_visual: bool = False) ->
     weights fill the leading columns and the new columns start at zero ("widened"). With
     ``actor_visual``: the source's f_Z image CNN (``observation_encoder.*``) into
     ``actor.image_encoder.*`` (the paper's Task C footnote: the actor's visual block starts
-    from Task B).
+    from Task B). A mapping network initialised from one without a detector starts its
+    detector's image CNN from the source's actor image CNN (Task C), which already tells
+    furniture ahead apart.
 
     Returns:
         ``{"loaded": n, "skipped": m}`` (plus ``"widened": k`` when layers were widened).
@@ -293,6 +341,11 @@ def initialise_from(model: NavNet, path: Path, *, actor_visual: bool = False) ->
                 widened += 1
             else:
                 skipped += 1
+        if model.config.mapping and not any(k.startswith("obstacle_detector.") for k in source):
+            for key, value in source.items():
+                name = "obstacle_detector.encoder." + key[len("actor.image_encoder."):]
+                if key.startswith("actor.image_encoder.") and name in target and target[name].shape == value.shape:
+                    updates[name] = value
         if not updates:
             raise ValueError(f"--init: no weight of {path} fits this network")
     target.update(updates)
@@ -314,13 +367,14 @@ def _widens(source: dict, config) -> bool:
 
 
 def param_groups(model: NavNet, lr: float, transition_lr_scale: float = 1.0) -> list[dict]:
-    """Adam parameter groups: the transition logits at ``lr * transition_lr_scale``, the rest at ``lr``."""
-    transition = {id(p) for p in model.transition.parameters()}
-    rest = [p for p in model.parameters() if id(p) not in transition]
-    groups = [{"params": rest, "lr": lr, "name": "network"}]
+    """Adam parameter groups: the transition logits at ``lr * transition_lr_scale``, the rest at ``lr``
+    (trainable parameters only, see :func:`freeze_except`)."""
+    transition = [p for p in model.transition.parameters() if p.requires_grad]
+    ids = {id(p) for p in transition}
+    rest = [p for p in model.parameters() if p.requires_grad and id(p) not in ids]
+    groups = [{"params": rest, "lr": lr, "name": "network"}] if rest else []
     if transition:
-        groups.append({"params": list(model.transition.parameters()), "lr": lr * transition_lr_scale,
-                       "name": "transition"})
+        groups.append({"params": transition, "lr": lr * transition_lr_scale, "name": "transition"})
     return groups
 
 
@@ -350,6 +404,10 @@ def model_config(args: argparse.Namespace) -> NavNetConfig:
         overrides["log_space"] = False
     if args.image_history:
         overrides["image_history"] = True
+    if args.mapping:
+        overrides["mapping"] = True
+        if args.map_threshold is not None:
+            overrides["map_threshold"] = float(args.map_threshold)
     return _scaled(config_for_task(args.task, **overrides), args.width)
 
 
@@ -463,27 +521,32 @@ def _progress(iterable, enabled: bool, **kwargs):
 
 
 # --------------------------------------------------------------------------- training
-def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=None, belief_loss=0.0, device,
-               progress, desc, dist_):
+def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=None, belief_loss=0.0, cone_loss=0.0,
+               device, progress, desc, dist_):
     training = optimizer is not None
     model.train(training)
-    total_loss = total_correct = total_steps = total_nll = 0.0
+    total_loss = total_correct = total_steps = total_nll = total_bce = 0.0
     skipped = 0
     start = time.perf_counter()
     bar = _progress(loader, progress, desc=desc, unit="batch")
     with torch.set_grad_enabled(training):
         for batch in bar:
             floor, goal, obs, actions, mask = (t.to(device) for t in batch_inputs(batch, config))
-            logits, beliefs = model(floor, goal, obs, actions, mask, tbptt=tbptt if training else None,
-                                    return_beliefs=True)
+            outputs = model(floor, goal, obs, actions, mask, tbptt=tbptt if training else None,
+                            return_beliefs=True, return_cone_logits=config.mapping)
+            logits, beliefs = outputs[:2]
             # The target is the expert's action: the executed one in demonstrations, the
             # expert's label in DAgger rollouts (where the network drove).
             labels = batch.get("labels", batch["actions"]).to(device)
             loss, correct, steps = masked_loss(logits, labels, mask)
             nll = belief_nll(beliefs, batch["poses"].to(device), mask)
+            bce = cone_bce(outputs[2], batch["observations"].to(device), mask) if config.mapping else None
             if training:
                 optimizer.zero_grad(set_to_none=True)
-                (loss + belief_loss * nll if belief_loss > 0 else loss).backward()
+                objective = loss + belief_loss * nll if belief_loss > 0 else loss
+                if bce is not None and cone_loss > 0:
+                    objective = objective + cone_loss * bce
+                objective.backward()
                 norm = torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip if grad_clip > 0 else math.inf)
                 # DDP has already averaged the gradients, so every process takes the same branch.
                 if torch.isfinite(norm):
@@ -493,18 +556,21 @@ def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=No
             n = float(steps)
             total_loss += float(loss.detach()) * n
             total_nll += float(nll.detach()) * n
+            total_bce += float(bce.detach()) * n if bce is not None else math.nan
             total_correct += float(correct)
             total_steps += n
             if progress:
                 bar.set_postfix(loss=f"{total_loss / max(total_steps, 1):.3f}",
                                 acc=f"{total_correct / max(total_steps, 1):.3f}")
     elapsed = time.perf_counter() - start
-    total_loss, total_correct, total_steps, total_nll = dist_.sum(total_loss, total_correct, total_steps, total_nll)
+    total_loss, total_correct, total_steps, total_nll, total_bce = dist_.sum(
+        total_loss, total_correct, total_steps, total_nll, total_bce)
     if total_steps == 0:
-        return dict(loss=float("nan"), accuracy=float("nan"), belief_nll=float("nan"), seconds=elapsed,
-                    steps=0.0, skipped=skipped)
+        return dict(loss=float("nan"), accuracy=float("nan"), belief_nll=float("nan"), cone_bce=float("nan"),
+                    seconds=elapsed, steps=0.0, skipped=skipped)
     return dict(loss=total_loss / total_steps, accuracy=total_correct / total_steps,
-                belief_nll=total_nll / total_steps, seconds=elapsed, steps=total_steps, skipped=skipped)
+                belief_nll=total_nll / total_steps, cone_bce=total_bce / total_steps, seconds=elapsed,
+                steps=total_steps, skipped=skipped)
 
 
 def train(args: argparse.Namespace) -> dict:
@@ -561,6 +627,8 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
     seed_everything(args.seed)
     config = model_config(args)
     model = NavNet(config).to(device)
+    if args.train_only:
+        freeze_except(model, args.train_only)
     optimizer = torch.optim.Adam(param_groups(model, args.lr, args.transition_lr_scale), lr=args.lr,
                                  weight_decay=args.weight_decay)
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, factor=0.5, patience=args.lr_patience)
@@ -601,17 +669,20 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
     for epoch in epochs:
         sampler.set_epoch(epoch)
         tr = _run_epoch(net, train_loader, config, optimizer=optimizer, grad_clip=args.grad_clip, tbptt=args.tbptt,
-                        belief_loss=args.belief_loss, device=device, progress=progress, desc=f"epoch {epoch + 1}",
-                        dist_=dist_)
+                        belief_loss=args.belief_loss, cone_loss=args.cone_loss, device=device, progress=progress,
+                        desc=f"epoch {epoch + 1}", dist_=dist_)
         nan = float("nan")
         va = (_run_epoch(model, val_loader, config, device=device, progress=False, desc="val", dist_=dist_)
-              if val_loader is not None else dict(loss=nan, accuracy=nan, belief_nll=nan))
+              if val_loader is not None else dict(loss=nan, accuracy=nan, belief_nll=nan, cone_bce=nan))
         train_loss, val_loss, val_acc, skipped = tr["loss"], va["loss"], va["accuracy"], tr["skipped"]
         monitored = val_loss if not math.isnan(val_loss) else train_loss
+        if config.mapping:  # the detector's loss counts too (it is all that changes with --train-only obstacle_detector)
+            monitored += args.cone_loss * (va["cone_bce"] if not math.isnan(val_loss) else tr["cone_bce"])
         scheduler.step(monitored)
         seconds = tr["seconds"]
         row = {"epoch": epoch + 1, "train_loss": train_loss, "train_accuracy": tr["accuracy"], "val_loss": val_loss,
                "val_accuracy": val_acc, "train_belief_nll": tr["belief_nll"], "val_belief_nll": va["belief_nll"],
+               "train_cone_bce": tr["cone_bce"], "val_cone_bce": va["cone_bce"],
                "lr": optimizer.param_groups[0]["lr"], "epoch_seconds": seconds,
                "train_steps_per_second": tr["steps"] / seconds if seconds > 0 else nan,
                "skipped_batches": skipped}
@@ -633,7 +704,8 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
                 epochs.set_postfix(train=f"{train_loss:.3f}", val=f"{val_loss:.3f}", acc=f"{val_acc:.3f}")
             print(f"[train] task {args.task} epoch {epoch + 1}/{args.epochs}: train loss {train_loss:.4f} "
                   f"acc {tr['accuracy']:.3f} | val loss {val_loss:.4f} acc {val_acc:.3f} "
-                  f"belief nll {va['belief_nll']:.3f} | "
+                  f"belief nll {va['belief_nll']:.3f}"
+                  + (f" cone bce {va['cone_bce']:.4f}" if config.mapping else "") + " | "
                   f"{row['train_steps_per_second']:.0f} steps/s"
                   + (f" | {skipped} batches skipped (non-finite gradient)" if skipped else ""), file=sys.stderr)
         dist_.barrier()
@@ -671,6 +743,10 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
                         ("--image-history", args.image_history)):
         if given and args.task != "C":
             parser.error(f"{flag} applies to --task C only (the history actor)")
+    if args.mapping and args.task == "grid":
+        parser.error("--mapping needs camera images (--task A, B or C)")
+    if args.map_threshold is not None and not args.mapping:
+        parser.error("--map-threshold applies with --mapping only")
     if args.plan_window and args.plan_window % 2 == 0:
         parser.error(f"--plan-window must be odd (the robot in the centre), got {args.plan_window}")
     if args.gamma is not None and not 0.0 <= args.gamma < 1.0:

@@ -18,6 +18,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+from .mapping import LOG_ODDS_LIMIT
+
 __all__ = ["NavNetConfig", "OBSERVATIONS", "ACTORS", "config_for_task"]
 
 OBSERVATIONS = ("cone", "image")
@@ -57,6 +59,9 @@ class NavNetConfig:
         plan_window: if positive (odd), the history actor also sees the egocentric
             ``plan_window x plan_window`` section of the plan around the robot (the paper's
             other proposed extension; 0 = off, the paper's actor).
+        mapping: keep an occupancy map of the obstacles the camera sees and re-plan on it
+            (:mod:`~examples.navnet.model.mapping`; an extension for Task C, off by default).
+        map_threshold: log-odds above which a mapped cell counts as occupied for the planner.
     """
 
     observation: str = "image"
@@ -80,6 +85,8 @@ class NavNetConfig:
     actor_hidden: int = 128
     image_history: bool = False
     plan_window: int = 0
+    mapping: bool = False
+    map_threshold: float = 3.0
 
     def __post_init__(self) -> None:
         if self.observation not in OBSERVATIONS:
@@ -103,6 +110,14 @@ class NavNetConfig:
             raise ValueError(f"plan_window must be 0 (off) or a positive odd int, got {self.plan_window!r}")
         if not isinstance(self.image_history, bool):
             raise ValueError(f"image_history must be a bool, got {self.image_history!r}")
+        if not isinstance(self.mapping, bool):
+            raise ValueError(f"mapping must be a bool, got {self.mapping!r}")
+        if self.mapping and self.observation != "image":
+            raise ValueError("mapping=True needs observation='image' (its detector reads camera images)")
+        if isinstance(self.map_threshold, bool) or not isinstance(self.map_threshold, (int, float)) \
+                or not 0 <= self.map_threshold < LOG_ODDS_LIMIT:
+            raise ValueError(f"map_threshold must be a number in [0, {LOG_ODDS_LIMIT:g}) (log-odds; the map "
+                             f"saturates at {LOG_ODDS_LIMIT:g}), got {self.map_threshold!r}")
         if (self.plan_window or self.image_history) and self.actor != "history":
             raise ValueError("plan_window and image_history extend the history actor (actor='history')")
         if self.plan_window and self.num_orientations != 4:

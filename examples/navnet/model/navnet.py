@@ -24,6 +24,7 @@ from algoprior import GridTransition, HistogramFilter, QMDPLayer, histogram_upda
 from .actor import HistoryActor, LinearActor
 from .config import NavNetConfig
 from .encoders import ConeEncoder, ImageEncoder, MapEncoder, RewardModel
+from .mapping import ObstacleDetector
 from .plan_section import cell_values, plan_section as egocentric_plan_section
 
 __all__ = ["NavNet", "LIKELIHOOD_FLOOR"]
@@ -42,6 +43,7 @@ class NavNet(nn.Module):
     - ``reward_model``: f_R
     - ``filter``: ``HistogramFilter``; ``planner``: ``QMDPLayer``
     - ``actor``: ``LinearActor`` or ``HistoryActor`` (with ``actor.image_encoder``)
+    - ``obstacle_detector`` (only with ``mapping``): :class:`~.mapping.ObstacleDetector`
 
     Example:
         >>> from examples.navnet.model.config import config_for_task
@@ -78,6 +80,8 @@ class NavNet(nn.Module):
                 image_encoder=ImageEncoder(c.image_shape, c.image_channels, c.image_features),
                 features=c.image_features, image_history=c.image_history, plan_window=c.plan_window,
             )
+        if c.mapping:
+            self.obstacle_detector = ObstacleDetector(c.image_shape, c.image_channels, c.image_features)
 
     # ----------------------------------------------------------------- per environment
     def initial_belief(self, floor_map: torch.Tensor) -> torch.Tensor:
@@ -133,7 +137,7 @@ class NavNet(nn.Module):
     # ----------------------------------------------------------------- whole sequences
     def forward(self, floor_map: torch.Tensor, goal: torch.Tensor, observations: torch.Tensor,
                 actions: torch.Tensor, mask: Optional[torch.Tensor] = None, *,
-                tbptt: Optional[int] = None, return_beliefs: bool = False):
+                tbptt: Optional[int] = None, return_beliefs: bool = False, return_cone_logits: bool = False):
         """Action logits for demonstrated trajectories (teacher forcing on the actions).
 
         Args:
@@ -145,9 +149,12 @@ class NavNet(nn.Module):
             mask: bool ``(B, T)``, True on real (not padding) steps; padding skips the image CNNs.
             tbptt: if set, gradients through the belief are cut every ``tbptt`` steps.
             return_beliefs: also return the beliefs ``(B, T, L, M, N)``.
+            return_cone_logits: also return the obstacle detector's cone logits ``(B, T, 9)``
+                (zero on padding; needs ``mapping``). In training the plan stays the floor
+                map's: the map is built and re-planned on only in closed loop (:class:`NavNetPolicy`).
 
         Returns:
-            logits ``(B, T, A)`` (and beliefs if asked).
+            logits ``(B, T, A)``, then the beliefs and the cone logits if asked, in that order.
         """
         b, t = actions.shape
         c = self.config
@@ -162,6 +169,8 @@ class NavNet(nn.Module):
             mask = torch.ones(b, t, dtype=torch.bool, device=actions.device)
         if mask.shape != (b, t):
             raise ValueError(f"mask must have shape (B, T) = ({b}, {t}), got {tuple(mask.shape)}")
+        if return_cone_logits and not c.mapping:
+            raise ValueError("return_cone_logits needs a network with mapping=True (it has no obstacle detector)")
         if tbptt is not None and (isinstance(tbptt, bool) or int(tbptt) < 1):
             raise ValueError(f"tbptt must be a positive int or None, got {tbptt!r}")
         actions = actions.clamp(0, c.num_actions - 1)  # padding may carry -1
@@ -183,9 +192,12 @@ class NavNet(nn.Module):
         if c.actor == "history":
             image_features = self._scatter(self.actor.image_encoder(valid_obs), index, b * t).view(b, t, -1)
         logits = self.act_logits(q, image_features, actions, self.plan_section(probabilities.transpose(0, 1), q_values))
+        outputs = [logits]
         if return_beliefs:
-            return logits, probabilities.transpose(0, 1)
-        return logits
+            outputs.append(probabilities.transpose(0, 1))
+        if return_cone_logits:
+            outputs.append(self._scatter(self.obstacle_detector(valid_obs), index, b * t).view(b, t, -1))
+        return outputs[0] if len(outputs) == 1 else tuple(outputs)
 
     def _filter(self, initial_belief, actions_tb, z_tb, tbptt):
         t = z_tb.shape[0]

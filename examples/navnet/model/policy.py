@@ -3,6 +3,9 @@
 It runs exactly the computations of :meth:`NavNet.forward`, one step at a time: plan once on
 ``reset`` (f_R + K value-iteration steps), then every step encode the observation, update
 the belief (predicting with the action the policy itself took last), read out q(a) and act.
+A network with ``mapping`` also adds what its obstacle detector sees to an occupancy map
+after each belief update and plans again whenever the map's occupied cells change
+(:mod:`~examples.navnet.model.mapping`).
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from typing import Optional, Union
 import numpy as np
 import torch
 
+from .mapping import planning_map, update_log_odds
 from .navnet import NavNet
 
 __all__ = ["NavNetPolicy"]
@@ -27,7 +31,8 @@ class NavNetPolicy:
         temperature: sampled actions come from ``softmax(logits / temperature)``; lower is
             greedier (the argmax in the limit). Must be positive.
         seed: seed of the sampling generator (see :meth:`reseed`).
-        record: keep every belief (for episode pictures) in :attr:`beliefs`.
+        record: keep every belief (for episode pictures) in :attr:`beliefs` (and, with
+            ``mapping``, the planner's map of every step in :attr:`planning_maps`).
 
     The observation dict must hold ``"image"`` (uint8 ``(60, 80, 3)``) for image models and
     ``"cone"`` (``(9,)``) for the grid-stage model; ``info`` is not read (no ground truth).
@@ -56,6 +61,9 @@ class NavNetPolicy:
         self.record = bool(record)
         self.generator = torch.Generator().manual_seed(int(seed))
         self.beliefs: list[np.ndarray] = []
+        self.planning_maps: list[np.ndarray] = []
+        #: Re-plans of the current episode (``mapping`` only).
+        self.replans = 0
         #: Action logits ``(A,)`` of the latest step.
         self.last_logits: Optional[torch.Tensor] = None
         self._state: Optional[dict] = None
@@ -86,7 +94,13 @@ class NavNetPolicy:
             "image_history": [],
             "section_history": [],
         }
-        self.beliefs = []
+        if m.config.mapping:
+            s = self._state
+            s["floor"], s["goal"] = floor, goal_t
+            s["log_odds"] = torch.zeros_like(floor)
+            s["writable"] = (floor < 0.5) & (goal_t < 0.5)
+            s["planning_map"] = floor
+        self.beliefs, self.planning_maps, self.replans = [], [], 0
 
     @torch.no_grad()
     def act(self, observation: dict, info: Optional[dict] = None) -> int:
@@ -110,8 +124,12 @@ class NavNetPolicy:
             belief = m.filter(s["belief"], action, z)
         s["belief"] = belief
         probabilities = m.belief_probabilities(belief)
+        if m.config.mapping:
+            self._map_and_replan(probabilities, obs)
         if self.record:
             self.beliefs.append(probabilities[0].cpu().numpy())
+            if m.config.mapping:
+                self.planning_maps.append(s["planning_map"][0].cpu().numpy())
         q = m.planner.readout(probabilities, s["q_values"])  # (1, A)
 
         keep = m.config.history + 1
@@ -136,6 +154,15 @@ class NavNetPolicy:
             action = int(torch.argmax(logits))
         s["action_history"].append(action)
         return action
+
+    def _map_and_replan(self, probabilities: torch.Tensor, obs: torch.Tensor) -> None:
+        m, s = self.model, self._state
+        s["log_odds"] = update_log_odds(s["log_odds"], probabilities, m.obstacle_detector(obs), s["writable"])
+        new_map = planning_map(s["floor"], s["log_odds"], m.config.map_threshold)
+        if not torch.equal(new_map, s["planning_map"]):
+            s["planning_map"] = new_map
+            s["q_values"] = m.plan(new_map, s["goal"])
+            self.replans += 1
 
     def executed(self, action: int) -> None:
         """Record that ``action``, not the one :meth:`act` returned, was executed (DAgger mixing)."""

@@ -1,0 +1,132 @@
+"""Occupancy mapping: write the obstacles the camera sees into the map the planner uses.
+
+In Task C the floor map shows only walls, so the plan leads through furniture and the
+paper's actor must "deviate locally from the high-level plan" from q(a) and one image
+(Sec. V). Measured on validation environments, most of the remaining failures are not
+collisions but loops in front of furniture the plan does not know. With ``mapping`` on, a
+NavNet also keeps a map of what it has seen and re-plans on it:
+
+1. an :class:`ObstacleDetector` reads the occupancy of the 3 x 3 cone of cells in front of
+   the robot (the clairvoyant expert's sensor, :mod:`examples.navnet.sensing`) from the
+   camera image, trained with the demonstrations' cone readings as labels;
+2. :func:`update_log_odds` adds that evidence to a log-odds occupancy grid at every pose the
+   belief allows, weighted by the belief (:func:`scatter_cone`), so an unlocalised robot
+   writes almost nothing;
+3. :func:`planning_map` marks cells above a log-odds threshold as occupied, and the planner
+   runs again (f_R + K value-iteration steps) whenever that set changes.
+
+f_Z keeps matching images against the floor map (walls only), as in training.
+
+Example:
+    >>> belief = torch.zeros(1, 4, 7, 7); belief[0, 0, 3, 2] = 1.0  # at (3, 2) facing east
+    >>> cone = torch.full((1, 9), -10.0); cone[0, 1] = 10.0  # "the cell straight ahead is occupied"
+    >>> log_odds = update_log_odds(torch.zeros(1, 7, 7), belief, cone, torch.ones(1, 7, 7, dtype=torch.bool))
+    >>> planning_map(torch.zeros(1, 7, 7), update_log_odds(log_odds, belief, cone,
+    ...              torch.ones(1, 7, 7, dtype=torch.bool)), 3.0)[0].nonzero().tolist()
+    [[3, 3]]
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from ..sensing import NUM_CONE_CELLS, cone_offsets
+from ..world.grid import NUM_ORIENTATIONS
+from .encoders import ImageEncoder
+
+__all__ = ["ObstacleDetector", "CONE_OFFSETS", "EVIDENCE_LIMIT", "LOG_ODDS_LIMIT", "scatter_cone",
+           "update_log_odds", "planning_map"]
+
+#: ``(L, 9, 2)`` grid offsets of the cone cells per heading, in the bit order of the sensor.
+CONE_OFFSETS = torch.stack([torch.from_numpy(cone_offsets(l)) for l in range(NUM_ORIENTATIONS)])
+#: One reading moves a cell's log-odds by at most this much (a detector is never more than
+#: 95 % sure), so one confident mistake cannot cross a threshold above it.
+EVIDENCE_LIMIT = math.log(0.95 / 0.05)
+#: Log-odds are kept in ``[-LOG_ODDS_LIMIT, LOG_ODDS_LIMIT]`` so that a cell seen free many
+#: times can still be marked occupied after a few readings, and the other way round.
+LOG_ODDS_LIMIT = 6.0
+
+
+class ObstacleDetector(nn.Module):
+    """Camera image -> logits of the 9 cone cells being occupied (bit order of the sensor).
+
+    The image CNN has the structure of f_Z's F_o (:class:`ImageEncoder`), with its own weights.
+
+    Shape:
+        - Input: uint8 ``(n, H, W, 3)``.
+        - Output: ``(n, 9)`` logits.
+
+    Example:
+        >>> ObstacleDetector((60, 80, 3), (4, 4, 4), 8)(torch.zeros(2, 60, 80, 3, dtype=torch.uint8)).shape
+        torch.Size([2, 9])
+    """
+
+    def __init__(self, image_shape=(60, 80, 3), channels=(16, 32, 32), features: int = 64) -> None:
+        super().__init__()
+        self.encoder = ImageEncoder(image_shape, channels, features)
+        self.head = nn.Linear(features, NUM_CONE_CELLS)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        return self.head(self.encoder(images))
+
+
+def scatter_cone(belief: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
+    """Expected value written to each cell: ``sum_{l,i,j} b(l,i,j) sum_e values_e [cell_e(i,j,l) = (m,n)]``.
+
+    The adjoint of reading the cone under the belief: cone cell ``e`` of a robot at
+    ``(i, j)`` facing ``l`` is ``(i, j) + CONE_OFFSETS[l, e]``; cells off the grid are dropped.
+
+    Args:
+        belief: probabilities ``(B, L, M, N)``.
+        values: ``(B, 9)``, one value per cone cell.
+
+    Returns:
+        ``(B, M, N)``.
+
+    Example:
+        >>> belief = torch.zeros(1, 4, 5, 5); belief[0, 1, 4, 2] = 1.0  # at (4, 2) facing north
+        >>> scatter_cone(belief, torch.arange(9.0)[None])[0, 1:4, 1:4].tolist()  # depth 3 on top
+        [[6.0, 7.0, 8.0], [3.0, 4.0, 5.0], [0.0, 1.0, 2.0]]
+    """
+    if belief.dim() != 4 or belief.shape[1] != NUM_ORIENTATIONS:
+        raise ValueError(f"belief must have shape (B, {NUM_ORIENTATIONS}, M, N), got {tuple(belief.shape)}")
+    if values.shape != (belief.shape[0], NUM_CONE_CELLS):
+        raise ValueError(f"values must have shape (B, {NUM_CONE_CELLS}) = ({belief.shape[0]}, {NUM_CONE_CELLS}), "
+                         f"got {tuple(values.shape)}")
+    b, _, m, n = belief.shape
+    r = int(CONE_OFFSETS.abs().max())
+    out = belief.new_zeros(b, m + 2 * r, n + 2 * r)
+    for l in range(NUM_ORIENTATIONS):
+        for e, (di, dj) in enumerate(CONE_OFFSETS[l].tolist()):
+            out[:, r + di: r + di + m, r + dj: r + dj + n] += belief[:, l] * values[:, e, None, None]
+    return out[:, r: r + m, r: r + n]
+
+
+def update_log_odds(log_odds: torch.Tensor, belief: torch.Tensor, cone_logits: torch.Tensor,
+                    writable: torch.Tensor) -> torch.Tensor:
+    """One mapping step: add the belief-weighted detector evidence to the occupancy log-odds.
+
+    Args:
+        log_odds: ``(B, M, N)`` current log-odds of each cell being an obstacle (0 = unknown).
+        belief: probabilities ``(B, L, M, N)`` after this step's observation.
+        cone_logits: ``(B, 9)`` detector logits (clipped to ``+-EVIDENCE_LIMIT``).
+        writable: bool ``(B, M, N)``, cells the map may mark (not walls of the floor map, not the goal).
+
+    Returns:
+        the new log-odds ``(B, M, N)``, in ``[-LOG_ODDS_LIMIT, LOG_ODDS_LIMIT]`` on writable cells.
+    """
+    if log_odds.shape != writable.shape or log_odds.shape != (belief.shape[0], *belief.shape[2:]):
+        raise ValueError(f"log_odds and writable must have shape (B, M, N) = ({belief.shape[0]}, "
+                         f"{belief.shape[2]}, {belief.shape[3]}), got {tuple(log_odds.shape)} and "
+                         f"{tuple(writable.shape)}")
+    evidence = scatter_cone(belief, cone_logits.clamp(-EVIDENCE_LIMIT, EVIDENCE_LIMIT))
+    updated = (log_odds + evidence).clamp(-LOG_ODDS_LIMIT, LOG_ODDS_LIMIT)
+    return torch.where(writable, updated, log_odds)
+
+
+def planning_map(floor_map: torch.Tensor, log_odds: torch.Tensor, threshold: float) -> torch.Tensor:
+    """The floor map plus every cell whose log-odds exceed ``threshold``: ``(B, M, N)``, 1 = occupied."""
+    return torch.maximum(floor_map, (log_odds > threshold).to(floor_map.dtype))
