@@ -265,15 +265,13 @@ def freeze_except(model: NavNet, modules: Sequence[str]) -> int:
     """Stop gradients to every parameter outside the named submodules; returns how many stay trainable.
 
     Raises:
-        ValueError: if a name is not a submodule of ``model`` or names no parameter.
+        ValueError: if a name is not a submodule of ``model``.
     """
     known = dict(model.named_modules())
     for name in modules:
         if name not in known or name == "":
             top = sorted(n for n, _ in model.named_children())
             raise ValueError(f"--train-only: {name!r} is not a submodule of this network (top level: {top})")
-        if not any(True for _ in known[name].parameters()):
-            raise ValueError(f"--train-only: {name!r} has no parameters")
     trainable = 0
     for key, param in model.named_parameters():
         param.requires_grad_(any(key.startswith(name + ".") for name in modules))
@@ -532,8 +530,9 @@ def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=No
     with torch.set_grad_enabled(training):
         for batch in bar:
             floor, goal, obs, actions, mask = (t.to(device) for t in batch_inputs(batch, config))
+            cones = {"return_cone_logits": True} if config.mapping else {}
             outputs = model(floor, goal, obs, actions, mask, tbptt=tbptt if training else None,
-                            return_beliefs=True, return_cone_logits=config.mapping)
+                            return_beliefs=True, **cones)
             logits, beliefs = outputs[:2]
             # The target is the expert's action: the executed one in demonstrations, the
             # expert's label in DAgger rollouts (where the network drove).

@@ -268,3 +268,56 @@ def test_non_finite_gradient_skips_the_step(grid_data):
                               device=torch.device("cpu"), progress=False, desc="t", dist_=train._Dist("cpu"))
     assert result["skipped"] == 1
     assert torch.isfinite(model.weight).all() and model.weight.abs().sum() > 0  # first step taken, second not
+
+
+def test_mapping_detector_trains_alone_from_a_task_c_network(tmp_path):
+    """--mapping --train-only obstacle_detector: the detector starts from the actor's image CNN, learns
+    from the cone readings, and nothing else moves."""
+    root = make_dataset(tmp_path / "c", "C", envs=3, trajs=2)
+    train.main(["--task", "C", "--data", str(root), "--out", str(tmp_path / "C"), "--epochs", "1",
+                "--val-fraction", "0.3", *TINY])
+    run = tmp_path / "C-map"
+    summary = train.main(["--task", "C", "--mapping", "--map-threshold", "2.5", "--data", str(root), "--out", str(run),
+                          "--epochs", "2", "--val-fraction", "0.3", "--init", str(tmp_path / "C" / "last.pt"),
+                          "--train-only", "obstacle_detector", "--lr", "0.01", *TINY])
+    source, _ = load_model(tmp_path / "C" / "last.pt")
+    mapped, _ = load_model(run / "last.pt")
+    assert (mapped.config.mapping, mapped.config.map_threshold) == (True, 2.5)
+    for name, value in source.state_dict().items():
+        assert torch.equal(mapped.state_dict()[name], value), name
+    moved = [not torch.equal(mapped.obstacle_detector.encoder.state_dict()[k], v)
+             for k, v in source.actor.image_encoder.state_dict().items()]
+    assert any(moved)
+    history = summary["final"]
+    assert np.isfinite(history["train_cone_bce"]) and np.isfinite(history["val_cone_bce"])
+    with open(run / "log.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert float(rows[1]["train_cone_bce"]) < float(rows[0]["train_cone_bce"])
+    # Initialisation alone copies the actor's image CNN into the detector.
+    fresh = NavNet(mapped.config)
+    train.initialise_from(fresh, tmp_path / "C" / "last.pt")
+    for key, value in source.actor.image_encoder.state_dict().items():
+        assert torch.equal(fresh.obstacle_detector.encoder.state_dict()[key], value), key
+
+
+def test_freeze_except_rejects_unknown_modules():
+    net = NavNet(config_for_task("C", planning_steps=3, match_channels=4, map_channels=4, image_channels=(4, 4, 4),
+                                 image_features=4, reward_channels=4, actor_hidden=8))
+    with pytest.raises(ValueError, match="'obstacle_detector' is not a submodule"):
+        train.freeze_except(net, ["obstacle_detector"])
+    with pytest.raises(ValueError, match="is not a submodule"):
+        train.freeze_except(net, [""])
+    trainable = train.freeze_except(net, ["actor"])
+    assert trainable == sum(p.numel() for p in net.actor.parameters())
+    assert all(not g["params"] or all(p.requires_grad for p in g["params"]) for g in train.param_groups(net, 1e-3))
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--task", "grid", "--mapping"], "--mapping needs camera images"),
+    (["--task", "grid", "--map-threshold", "2"], "--map-threshold applies with --mapping only"),
+])
+def test_mapping_arguments(grid_data, tmp_path, capsys, argv, message):
+    with pytest.raises(SystemExit) as info:
+        train.main(["--data", str(grid_data), "--out", str(tmp_path / "r"), *argv])
+    assert info.value.code == 2
+    assert message in capsys.readouterr().err

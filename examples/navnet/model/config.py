@@ -18,7 +18,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from .mapping import LOG_ODDS_LIMIT
+from .mapping import LOG_ODDS_LIMIT, MIN_CONFIDENCE
 
 __all__ = ["NavNetConfig", "OBSERVATIONS", "ACTORS", "config_for_task"]
 
@@ -62,6 +62,8 @@ class NavNetConfig:
         mapping: keep an occupancy map of the obstacles the camera sees and re-plan on it
             (:mod:`~examples.navnet.model.mapping`; an extension for Task C, off by default).
         map_threshold: log-odds above which a mapped cell counts as occupied for the planner.
+        map_confidence: the map is written only while the belief holds at least this mass on
+            its most likely pose.
     """
 
     observation: str = "image"
@@ -87,6 +89,7 @@ class NavNetConfig:
     plan_window: int = 0
     mapping: bool = False
     map_threshold: float = 3.0
+    map_confidence: float = MIN_CONFIDENCE
 
     def __post_init__(self) -> None:
         if self.observation not in OBSERVATIONS:
@@ -118,6 +121,9 @@ class NavNetConfig:
                 or not 0 <= self.map_threshold < LOG_ODDS_LIMIT:
             raise ValueError(f"map_threshold must be a number in [0, {LOG_ODDS_LIMIT:g}) (log-odds; the map "
                              f"saturates at {LOG_ODDS_LIMIT:g}), got {self.map_threshold!r}")
+        if isinstance(self.map_confidence, bool) or not isinstance(self.map_confidence, (int, float)) \
+                or not 0 <= self.map_confidence <= 1:
+            raise ValueError(f"map_confidence must be a probability in [0, 1], got {self.map_confidence!r}")
         if (self.plan_window or self.image_history) and self.actor != "history":
             raise ValueError("plan_window and image_history extend the history actor (actor='history')")
         if self.plan_window and self.num_orientations != 4:

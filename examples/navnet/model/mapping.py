@@ -10,8 +10,10 @@ NavNet also keeps a map of what it has seen and re-plans on it:
    the robot (the clairvoyant expert's sensor, :mod:`examples.navnet.sensing`) from the
    camera image, trained with the demonstrations' cone readings as labels;
 2. :func:`update_log_odds` adds that evidence to a log-odds occupancy grid at every pose the
-   belief allows, weighted by the belief (:func:`scatter_cone`), so an unlocalised robot
-   writes almost nothing;
+   belief allows, weighted by the belief (:func:`scatter_cone`), once the belief is
+   concentrated enough (``MIN_CONFIDENCE`` on its most likely pose): spread evenly, a belief
+   would still write a ninth of every reading to every cell (each cell lies in the cone of a
+   ninth of the states), and a few readings of "occupied ahead" would fill the map;
 3. :func:`planning_map` marks cells above a log-odds threshold as occupied, and the planner
    runs again (f_R + K value-iteration steps) whenever that set changes.
 
@@ -37,7 +39,7 @@ from ..sensing import NUM_CONE_CELLS, cone_offsets
 from ..world.grid import NUM_ORIENTATIONS
 from .encoders import ImageEncoder
 
-__all__ = ["ObstacleDetector", "CONE_OFFSETS", "EVIDENCE_LIMIT", "LOG_ODDS_LIMIT", "scatter_cone",
+__all__ = ["ObstacleDetector", "CONE_OFFSETS", "EVIDENCE_LIMIT", "LOG_ODDS_LIMIT", "MIN_CONFIDENCE", "scatter_cone",
            "update_log_odds", "planning_map"]
 
 #: ``(L, 9, 2)`` grid offsets of the cone cells per heading, in the bit order of the sensor.
@@ -48,6 +50,8 @@ EVIDENCE_LIMIT = math.log(0.95 / 0.05)
 #: Log-odds are kept in ``[-LOG_ODDS_LIMIT, LOG_ODDS_LIMIT]`` so that a cell seen free many
 #: times can still be marked occupied after a few readings, and the other way round.
 LOG_ODDS_LIMIT = 6.0
+#: The map is written only while the belief puts at least this much mass on one pose.
+MIN_CONFIDENCE = 0.5
 
 
 class ObstacleDetector(nn.Module):
@@ -106,7 +110,7 @@ def scatter_cone(belief: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
 
 
 def update_log_odds(log_odds: torch.Tensor, belief: torch.Tensor, cone_logits: torch.Tensor,
-                    writable: torch.Tensor) -> torch.Tensor:
+                    writable: torch.Tensor, min_confidence: float = MIN_CONFIDENCE) -> torch.Tensor:
     """One mapping step: add the belief-weighted detector evidence to the occupancy log-odds.
 
     Args:
@@ -114,6 +118,7 @@ def update_log_odds(log_odds: torch.Tensor, belief: torch.Tensor, cone_logits: t
         belief: probabilities ``(B, L, M, N)`` after this step's observation.
         cone_logits: ``(B, 9)`` detector logits (clipped to ``+-EVIDENCE_LIMIT``).
         writable: bool ``(B, M, N)``, cells the map may mark (not walls of the floor map, not the goal).
+        min_confidence: maps whose belief has less mass than this on its most likely pose stay as they are.
 
     Returns:
         the new log-odds ``(B, M, N)``, in ``[-LOG_ODDS_LIMIT, LOG_ODDS_LIMIT]`` on writable cells.
@@ -124,7 +129,8 @@ def update_log_odds(log_odds: torch.Tensor, belief: torch.Tensor, cone_logits: t
                          f"{tuple(writable.shape)}")
     evidence = scatter_cone(belief, cone_logits.clamp(-EVIDENCE_LIMIT, EVIDENCE_LIMIT))
     updated = (log_odds + evidence).clamp(-LOG_ODDS_LIMIT, LOG_ODDS_LIMIT)
-    return torch.where(writable, updated, log_odds)
+    confident = belief.flatten(1).amax(1) >= min_confidence
+    return torch.where(writable & confident.view(-1, 1, 1), updated, log_odds)
 
 
 def planning_map(floor_map: torch.Tensor, log_odds: torch.Tensor, threshold: float) -> torch.Tensor:

@@ -157,7 +157,8 @@ class NavNetPolicy:
 
     def _map_and_replan(self, probabilities: torch.Tensor, obs: torch.Tensor) -> None:
         m, s = self.model, self._state
-        s["log_odds"] = update_log_odds(s["log_odds"], probabilities, m.obstacle_detector(obs), s["writable"])
+        s["log_odds"] = update_log_odds(s["log_odds"], probabilities, m.obstacle_detector(obs), s["writable"],
+                                        m.config.map_confidence)
         new_map = planning_map(s["floor"], s["log_odds"], m.config.map_threshold)
         if not torch.equal(new_map, s["planning_map"]):
             s["planning_map"] = new_map

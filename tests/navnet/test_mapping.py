@@ -1,0 +1,218 @@
+"""Occupancy mapping: the cone scatter against a loop reference and the sensor, log-odds updates,
+the planner's map, the detector inside NavNet, and re-planning in the closed-loop policy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from examples.navnet import sensing
+from examples.navnet.model import NavNet, NavNetPolicy, config_for_task
+from examples.navnet.model.mapping import (
+    EVIDENCE_LIMIT,
+    LOG_ODDS_LIMIT,
+    ObstacleDetector,
+    planning_map,
+    scatter_cone,
+    update_log_odds,
+)
+
+SMALL = dict(planning_steps=3, match_channels=4, map_channels=4, image_channels=(4, 4, 4), image_features=4,
+             reward_channels=4, actor_hidden=8)
+
+
+def reference_scatter(belief: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Straight from the definition: every state, every cone cell of the sensor (``sensing.cone_cells``)."""
+    b, _, m, n = belief.shape
+    out = np.zeros((b, m, n))
+    for k in range(b):
+        for l, i, j in np.ndindex(4, m, n):
+            for e, (ci, cj) in enumerate(sensing.cone_cells((i, j, l))):
+                if 0 <= ci < m and 0 <= cj < n:
+                    out[k, ci, cj] += belief[k, l, i, j] * values[k, e]
+    return out
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), m=st.integers(1, 7), n=st.integers(1, 7), batch=st.integers(1, 3))
+def test_scatter_matches_the_sensor_reference(seed, m, n, batch):
+    rng = np.random.default_rng(seed)
+    belief = rng.random((batch, 4, m, n))
+    belief /= belief.sum(axis=(1, 2, 3), keepdims=True)
+    values = rng.normal(size=(batch, 9))
+    got = scatter_cone(torch.from_numpy(belief), torch.from_numpy(values))
+    np.testing.assert_allclose(got.numpy(), reference_scatter(belief, values), rtol=1e-10, atol=1e-10)
+
+
+@settings(max_examples=25, deadline=None)
+@given(i=st.integers(0, 8), j=st.integers(0, 8), l=st.integers(0, 3))
+def test_a_sure_belief_writes_the_reading_where_the_sensor_looks(i, j, l):
+    """With the robot's pose known, mapping the true cone reading marks exactly the occupied cone cells."""
+    rng = np.random.default_rng(i * 100 + j * 10 + l)
+    occupied = rng.random((9, 9)) < 0.4
+    reading = sensing.cone_observation(occupied, (i, j, l))
+    belief = torch.zeros(1, 4, 9, 9, dtype=torch.float64)
+    belief[0, l, i, j] = 1.0
+    logits = torch.from_numpy(np.where(reading > 0.5, 10.0, -10.0))[None]
+    log_odds = torch.zeros(1, 9, 9, dtype=torch.float64)
+    writable = torch.ones(1, 9, 9, dtype=torch.bool)
+    for _ in range(2):  # two readings cross a threshold above one reading's evidence
+        log_odds = update_log_odds(log_odds, belief, logits, writable)
+    marked = planning_map(torch.zeros(1, 9, 9, dtype=torch.float64), log_odds, EVIDENCE_LIMIT + 0.1)[0].numpy() > 0
+    cells = sensing.cone_cells((i, j, l))
+    inside = (cells >= 0).all(1) & (cells < 9).all(1)
+    want = np.zeros((9, 9), bool)
+    want[cells[inside, 0], cells[inside, 1]] = reading[inside] > 0.5
+    assert (marked == want).all()
+
+
+def test_one_reading_stays_below_a_threshold_above_its_evidence():
+    belief = torch.zeros(1, 4, 5, 5)
+    belief[0, 0, 2, 1] = 1.0
+    once = update_log_odds(torch.zeros(1, 5, 5), belief, torch.full((1, 9), 50.0), torch.ones(1, 5, 5, dtype=torch.bool))
+    assert float(once.max()) == pytest.approx(EVIDENCE_LIMIT)
+    assert not planning_map(torch.zeros(1, 5, 5), once, EVIDENCE_LIMIT + 0.01).any()
+
+
+def test_log_odds_saturate_and_respect_writable():
+    belief = torch.zeros(1, 4, 5, 5)
+    belief[0, 0, 2, 1] = 1.0  # facing east: (2, 2) lies ahead
+    writable = torch.ones(1, 5, 5, dtype=torch.bool)
+    writable[0, 2, 2] = False
+    log_odds = torch.zeros(1, 5, 5)
+    for _ in range(200):
+        log_odds = update_log_odds(log_odds, belief, torch.full((1, 9), 50.0), writable)
+    assert float(log_odds.max()) == LOG_ODDS_LIMIT
+    assert float(log_odds[0, 2, 2]) == 0.0 and float(log_odds[0, 2, 3]) == LOG_ODDS_LIMIT
+
+
+def test_an_unsure_robot_writes_nothing():
+    """Below MIN_CONFIDENCE on its best pose the map stays; above it, the reading lands (batched)."""
+    unsure = torch.full((1, 4, 9, 9), 1 / (4 * 81))
+    sure = torch.zeros(1, 4, 9, 9)
+    sure[0, 0, 4, 4] = 0.6
+    sure[0, 0, 4, 3] = 0.4
+    belief = torch.cat([unsure, sure])
+    log_odds = update_log_odds(torch.zeros(2, 9, 9), belief, torch.full((2, 9), 50.0), torch.ones(2, 9, 9, dtype=torch.bool))
+    assert float(log_odds[0].abs().max()) == 0.0
+    torch.testing.assert_close(log_odds[1], scatter_cone(sure, torch.full((1, 9), EVIDENCE_LIMIT))[0])
+    assert float(log_odds[1].max()) == pytest.approx(EVIDENCE_LIMIT)  # (4, 5): ahead of both poses
+
+
+def test_scatter_gradcheck():
+    g = torch.Generator().manual_seed(0)
+    belief = torch.rand(2, 4, 4, 5, generator=g, dtype=torch.float64, requires_grad=True)
+    values = torch.randn(2, 9, generator=g, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(scatter_cone, (belief, values))
+
+
+@pytest.mark.parametrize("belief, values, match", [
+    (torch.zeros(1, 3, 5, 5), torch.zeros(1, 9), "belief must have shape"),
+    (torch.zeros(1, 4, 5, 5), torch.zeros(1, 8), "values must have shape"),
+    (torch.zeros(2, 4, 5, 5), torch.zeros(1, 9), "values must have shape"),
+])
+def test_scatter_rejects_bad_shapes(belief, values, match):
+    with pytest.raises(ValueError, match=match):
+        scatter_cone(belief, values)
+
+
+def test_update_rejects_mismatched_maps():
+    with pytest.raises(ValueError, match="log_odds and writable"):
+        update_log_odds(torch.zeros(1, 5, 4), torch.zeros(1, 4, 5, 5), torch.zeros(1, 9),
+                        torch.ones(1, 5, 5, dtype=torch.bool))
+
+
+@pytest.mark.parametrize("changes, match", [
+    (dict(mapping="yes"), "mapping must be a bool"),
+    (dict(mapping=True, map_threshold=6.0), "map_threshold"),
+    (dict(mapping=True, map_threshold=-1), "map_threshold"),
+    (dict(mapping=True, map_threshold=True), "map_threshold"),
+    (dict(mapping=True, map_confidence=1.5), "map_confidence"),
+])
+def test_config_validation(changes, match):
+    with pytest.raises(ValueError, match=match):
+        config_for_task("C", **changes)
+    with pytest.raises(ValueError, match="needs observation='image'"):
+        config_for_task("grid", mapping=True)
+
+
+def test_detector_in_the_network_gets_gradients():
+    torch.manual_seed(0)
+    net = NavNet(config_for_task("C", **SMALL, mapping=True))
+    floor = torch.ones(2, 19, 19)
+    floor[:, 1:-1, 1:-1] = 0
+    goal = torch.zeros(2, 19, 19)
+    goal[:, 5, 5] = 1
+    obs = torch.randint(0, 256, (2, 4, 60, 80, 3), dtype=torch.uint8)
+    mask = torch.tensor([[True] * 4, [True, True, False, False]])
+    logits, cones = net(floor, goal, obs, torch.zeros(2, 4, dtype=torch.long), mask, return_cone_logits=True)
+    assert logits.shape == (2, 4, 4) and cones.shape == (2, 4, 9)
+    assert torch.equal(cones[1, 2:], torch.zeros(2, 9))  # padding skips the detector
+    torch.testing.assert_close(cones[0], net.obstacle_detector(obs[0]))
+    cones.sum().backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in net.obstacle_detector.parameters())
+    with pytest.raises(ValueError, match="return_cone_logits needs"):
+        NavNet(config_for_task("C", **SMALL))(floor, goal, obs, torch.zeros(2, 4, dtype=torch.long),
+                                              return_cone_logits=True)
+
+
+def _open_room(goal=(9, 9)):
+    floor = np.zeros((19, 19), np.float32)
+    floor[0] = floor[-1] = floor[:, 0] = floor[:, -1] = 1
+    goal_map = np.zeros((19, 19), np.float32)
+    goal_map[goal] = 1
+    return floor, goal_map
+
+
+def test_policy_replans_when_the_detector_sees_obstacles():
+    torch.manual_seed(0)
+    # An untrained network is never sure where it is: write the map whatever the belief.
+    net = NavNet(config_for_task("C", **SMALL, mapping=True, map_threshold=0.25, map_confidence=0.0))
+    with torch.no_grad():  # a detector that reports every cone cell occupied
+        net.obstacle_detector.head.weight.zero_()
+        net.obstacle_detector.head.bias.fill_(20.0)
+    policy = NavNetPolicy(net, record=True)
+    floor, goal = _open_room()
+    policy.reset(None, "C", floor, goal)
+    first_plan = policy._state["q_values"].clone()
+    image = np.zeros((60, 80, 3), np.uint8)
+    for _ in range(4):  # spread over ~1,150 free states, a reading adds ~0.09 to a cell
+        policy.act({"image": image})
+    assert policy.replans >= 1
+    assert not torch.equal(policy._state["q_values"], first_plan)
+    marked = policy.planning_maps[-1]
+    assert marked.shape == (19, 19) and (marked >= floor).all() and (marked > floor).any()
+    assert marked[9, 9] == 0  # the goal is never marked
+    torch.testing.assert_close(policy._state["q_values"],
+                               net.plan(torch.from_numpy(marked)[None], torch.from_numpy(goal)[None]))
+    policy.reset(None, "C", floor, goal)  # a new episode starts from the floor map again
+    assert policy.replans == 0 and torch.equal(policy._state["q_values"], first_plan)
+
+
+def test_policy_without_evidence_keeps_the_floor_plan():
+    """A detector that sees only free cells never changes the plan: mapping on = mapping off."""
+    torch.manual_seed(1)
+    net = NavNet(config_for_task("C", **SMALL, mapping=True, map_confidence=0.0))
+    with torch.no_grad():
+        net.obstacle_detector.head.weight.zero_()
+        net.obstacle_detector.head.bias.fill_(-20.0)
+    plain = NavNet(config_for_task("C", **SMALL))
+    plain.load_state_dict({k: v for k, v in net.state_dict().items() if not k.startswith("obstacle_detector.")})
+    floor, goal = _open_room()
+    images = torch.randint(0, 256, (5, 60, 80, 3), dtype=torch.uint8, generator=torch.Generator().manual_seed(2))
+    actions = []
+    for model in (net, plain):
+        policy = NavNetPolicy(model)
+        policy.reset(None, "C", floor, goal)
+        actions.append([policy.act({"image": im.numpy()}) for im in images])
+        if model is net:
+            assert policy.replans == 0
+    assert actions[0] == actions[1]
+
+
+def test_detector_shapes():
+    det = ObstacleDetector((60, 80, 3), (4, 4, 4), 8)
+    assert det(torch.zeros(3, 60, 80, 3, dtype=torch.uint8)).shape == (3, 9)
