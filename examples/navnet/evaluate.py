@@ -145,8 +145,7 @@ def _evaluate_env(job: dict) -> tuple[int, list[EpisodeResult], dict[int, list[n
 
     def keep(k, layout, result, policy):
         if k + job["first"] < job["pictures"]:
-            floor, _ = task_maps(layout, job["task"])
-            frames[k + job["first"]] = episode_frames(floor, tuple(layout.goal), result, getattr(policy, "beliefs", []))
+            frames[k + job["first"]] = policy_frames(layout, job["task"], result, policy)
 
     results = evaluate(lambda: policy, job["task"], [job["seed"]], episodes_per_env=job["episodes_per_env"],
                        render=job["render"], max_steps=job["max_steps"], progress=False, on_episode=keep,
@@ -198,7 +197,8 @@ def _upscale(image: np.ndarray, factor: int) -> np.ndarray:
 
 
 def episode_frames(floor_map: np.ndarray, goal: tuple[int, int], result: EpisodeResult,
-                   beliefs: Sequence[np.ndarray], cell: int = 10) -> list[np.ndarray]:
+                   beliefs: Sequence[np.ndarray], cell: int = 10,
+                   planning_maps: Sequence[np.ndarray] = ()) -> list[np.ndarray]:
     """RGB frames of an episode: camera view | map with path and pose | belief heatmap.
 
     Args:
@@ -207,6 +207,8 @@ def episode_frames(floor_map: np.ndarray, goal: tuple[int, int], result: Episode
         result: the episode (with images when rendered).
         beliefs: one ``(L, M, N)`` belief per step (may be empty).
         cell: pixels per grid cell.
+        planning_maps: one ``(M, N)`` planner map per step of a mapping network (may be
+            empty); the cells it added to the floor map are drawn orange.
 
     Returns:
         uint8 frames ``(H, W, 3)``, one per step.
@@ -219,6 +221,8 @@ def episode_frames(floor_map: np.ndarray, goal: tuple[int, int], result: Episode
     base = np.where(floor_map[..., None] > 0.5, 40, 235).astype(np.uint8).repeat(3, axis=2)
     for t in range(result.steps):
         panel_map = base.copy()
+        if t < len(planning_maps):
+            panel_map[(planning_maps[t] > 0.5) & (floor_map < 0.5)] = (255, 150, 40)
         for (i, j, _) in result.poses[: t + 1]:
             panel_map[i, j] = (120, 170, 255)
         panel_map[goal[0], goal[1]] = (0, 200, 0)
@@ -244,6 +248,13 @@ def episode_frames(floor_map: np.ndarray, goal: tuple[int, int], result: Episode
         pad = lambda x: np.pad(x, ((0, canvas_h - x.shape[0]), (0, 4), (0, 0)), constant_values=255)  # noqa: E731
         frames.append(np.concatenate([pad(cam), pad(panel_map), pad(panel_belief)], axis=1))
     return frames
+
+
+def policy_frames(layout, task: str, result: EpisodeResult, policy) -> list[np.ndarray]:
+    """:func:`episode_frames` of an episode with what the policy recorded (beliefs, planner maps)."""
+    floor, _ = task_maps(layout, task)
+    return episode_frames(floor, tuple(layout.goal), result, getattr(policy, "beliefs", []),
+                          planning_maps=getattr(policy, "planning_maps", []))
 
 
 def _save_pictures(out: Path, name: str, frames: list[np.ndarray]) -> list[str]:
@@ -428,9 +439,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
             def on_episode(k, layout, result, policy, task=task, pictures=pictures):
                 if args.out is None or k >= args.pictures:
                     return
-                floor, _ = task_maps(layout, task)
-                frames = episode_frames(floor, tuple(layout.goal), result, policy.beliefs)
-                pictures.extend(_save_pictures(args.out, f"episode_{task}_{k}", frames))
+                pictures.extend(_save_pictures(args.out, f"episode_{task}_{k}", policy_frames(layout, task, result, policy)))
 
             record = args.out is not None and args.pictures > 0
             render = model.config.observation == "image"

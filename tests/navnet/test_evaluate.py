@@ -103,3 +103,22 @@ def test_outcomes_intervals_and_paired_comparison(checkpoints, tmp_path, capsys)
     assert paired["second_only"] == sum(b and not a for a, b in zip(net, ex))
     assert res["tasks"]["grid"]["paired"] == paired
     assert "Task grid, same starts: both succeed" in capsys.readouterr().out
+
+
+def test_episode_frames_draw_the_mapped_cells():
+    from examples.navnet.rollout import EpisodeResult
+
+    floor = np.zeros((19, 19), np.float32)
+    floor[0] = 1
+    planned = floor.copy()
+    planned[4, 4] = 1
+    result = EpisodeResult(success=False, collided=False, collisions=0, steps=2,
+                           poses=np.array([[2, 2, 0], [2, 3, 0]]), actions=np.array([0, 0]),
+                           observations=np.zeros((2, 9), np.float32), final_pose=(2, 4, 0), images=None)
+    plain = evaluate.episode_frames(floor, (9, 9), result, [], cell=1)
+    mapped = evaluate.episode_frames(floor, (9, 9), result, [], cell=1, planning_maps=[floor, planned])
+    assert (mapped[0] == plain[0]).all()  # nothing mapped yet at step 0
+    # camera placeholder (19 x 25) + 4 columns of padding, then the map panel: cell (4, 4) is column 33
+    changed = np.argwhere((mapped[1] != plain[1]).any(-1))
+    assert changed.tolist() == [[4, 25 + 4 + 4]]
+    assert tuple(mapped[1][4, 33]) == (255, 150, 40)
