@@ -1,7 +1,8 @@
 """NavNet training and evaluation throughput (not a timed test).
 
-Measures, per network variant (grid, A/B, C, and ``C-ext``: Task C's actor with the plan
-section and past image features, ``train.py --plan-window 5 --image-history``):
+Measures, per network variant (grid, A/B, C, ``C-ext``: Task C's actor with the plan
+section and past image features, ``train.py --plan-window 5 --image-history``, and
+``C-map``: Task C with the obstacle detector and occupancy mapping, ``train.py --mapping``):
 
 * training throughput: trajectory-steps per second of forward + backward + Adam step (action
   cross-entropy plus the localisation loss, as ``train.py`` trains) on random batches of
@@ -10,7 +11,9 @@ section and past image features, ``train.py --plan-window 5 --image-history``):
 * peak memory: CUDA peak allocation on a GPU; on the CPU the growth of the process's peak
   resident set size (``ru_maxrss``) over the measurement;
 * evaluation: closed-loop episodes per second of an untrained network in the simulator on
-  test environments (``--eval-envs``; 0 skips it), camera rendering included.
+  test environments (``--eval-envs``; 0 skips it), camera rendering included, and the time
+  of one plan (f_R + K value-iteration steps for one environment), which a mapping network
+  pays again at every change of its map (an untrained one never localises, so never re-plans).
 
 Usage::
 
@@ -33,11 +36,11 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from examples.navnet.model import NavNet, NavNetPolicy, config_for_task  # noqa: E402
-from examples.navnet.train import belief_nll, masked_loss  # noqa: E402
+from examples.navnet.train import belief_nll, cone_bce, masked_loss  # noqa: E402
 
 
 #: Benchmark variants beyond the curriculum's tasks: (task, config overrides).
-VARIANTS = {"C-ext": ("C", dict(plan_window=5, image_history=True))}
+VARIANTS = {"C-ext": ("C", dict(plan_window=5, image_history=True)), "C-map": ("C", dict(mapping=True))}
 
 
 def _config(variant: str, **overrides):
@@ -68,16 +71,21 @@ def _peak_rss_mb() -> float:
 
 
 def bench_train(task: str, log_space: bool, args: argparse.Namespace, device: torch.device) -> dict:
-    """One training step as train.py takes it: action cross-entropy + localisation loss."""
+    """One training step as train.py takes it: action cross-entropy + localisation loss (+ the
+    detector's loss with mapping; the cone labels are random bits)."""
     torch.manual_seed(0)
     config = _config(task, planning_steps=args.planning_steps, backward=args.backward, log_space=log_space)
     model = NavNet(config).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
     floor, goal, obs, actions, mask, poses = _batch(task, args.batch_size, args.steps, device)
 
+    cones = (torch.rand(*actions.shape, 9, generator=torch.Generator().manual_seed(1)) < 0.3).float().to(device)
+
     def step() -> None:
-        logits, beliefs = model(floor, goal, obs, actions, mask, return_beliefs=True)
-        loss = masked_loss(logits, actions, mask)[0] + belief_nll(beliefs, poses, mask)
+        outputs = model(floor, goal, obs, actions, mask, return_beliefs=True, return_cone_logits=config.mapping)
+        loss = masked_loss(outputs[0], actions, mask)[0] + belief_nll(outputs[1], poses, mask)
+        if config.mapping:
+            loss = loss + cone_bce(outputs[2], cones, mask)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -119,8 +127,17 @@ def bench_eval(task: str, args: argparse.Namespace) -> dict:
     results = evaluate(lambda: NavNetPolicy(model), world_task, seeds, render=task != "grid", progress=False)
     seconds = time.perf_counter() - start
     steps = sum(r.steps for r in results)
+    floor, goal = _batch(world_task, 1, 1, torch.device("cpu"))[:2]
+    with torch.no_grad():
+        model.plan(floor, goal)  # warm-up
+        times = []
+        for _ in range(5):
+            tic = time.perf_counter()
+            model.plan(floor, goal)
+            times.append(time.perf_counter() - tic)
     return {"task": task, "episodes": len(results), "episodes_per_second": len(results) / seconds,
-            "env_steps_per_second": steps / seconds, "mean_episode_steps": steps / len(results)}
+            "env_steps_per_second": steps / seconds, "mean_episode_steps": steps / len(results),
+            "plan_ms_median": 1000 * sorted(times)[len(times) // 2]}
 
 
 def main() -> dict:

@@ -15,7 +15,9 @@ Steps (each resumable: rerunning the same command skips finished work):
    preset's ``dagger_rounds`` (per stage) DAgger rounds (``generate --learner`` on the
    training environments, then fine-tuning on the demonstrations + every round's rollouts into
    ``OUT/train/<task>-dagger``, ``<task>-dagger2``, ...); the last round's network is the stage's
-   result;
+   result; with the preset's ``mapping_epochs`` (``--mapping-epochs``), Task C's result then
+   gains the obstacle detector and occupancy mapping (``OUT/train/C-map``, trained on C's
+   demonstrations and rollouts with the rest of the network frozen);
 3. ``examples.navnet.evaluate`` on held-out test environments for the A, B, C networks and the
    clairvoyant QMDP expert; prints the Table I layout and writes ``OUT/eval/results.json``.
 """
@@ -57,6 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override the DAgger rollouts per training environment (0 = no DAgger round)")
     p.add_argument("--dagger-rounds", nargs="+", type=_rounds_spec, default=None, metavar="[STAGE=]N",
                    help="override the DAgger rounds: N for every image stage, or STAGE=N for some (C=3); 0 = none")
+    p.add_argument("--mapping-epochs", type=non_negative_int, default=None,
+                   help="override the epochs of Task C's obstacle detector (0 = no mapping: the paper's network)")
     p.add_argument("--temperature", type=positive_float, default=None,
                    help="evaluate with actions sampled at this temperature (default: the argmax; choose it on --split val)")
     p.add_argument("--nproc", type=positive_int, default=1, help="training processes (torchrun + DDP when > 1)")
@@ -98,8 +102,9 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
 
     Returns:
         ``{"generate": [...], "train": [...], "dagger": {task: [{"generate": [...], "train": [...]}, ...]},
-        "evaluate": [...]}``: demonstrations, one training run per stage, the DAgger rounds of the
-        stages that have them (rollouts of the previous network, then fine-tuning), evaluation.
+        "mapping": [...], "evaluate": [...]}``: demonstrations, one training run per stage, the
+        DAgger rounds of the stages that have them (rollouts of the previous network, then
+        fine-tuning), Task C's detector (empty without ``mapping_epochs``), evaluation.
 
     Example:
         >>> cmds = stage_commands(get_preset("tiny"), Path("runs/t"), stages=("grid", "A", "B"))
@@ -108,7 +113,7 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
         >>> cmds["train"][2][cmds["train"][2].index("--init") + 1]  # B starts from A after its DAgger round
         'runs/t/train/A-dagger/best.pt'
     """
-    gen, train, evaluate, dagger = [], [], [], {}
+    gen, train, evaluate, dagger, mapping = [], [], [], {}, []
     workers = workers or preset.generate_workers
     quiet = [] if progress else ["--no-progress"]
 
@@ -162,6 +167,10 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
                                         preset.lr * preset.dagger_lr_scale) + ["--init", learner],
                 })
                 learner = str(out / "train" / round_name(task, r) / "best.pt")
+        if task == "C" and preset.mapping_epochs:
+            data = [demos, *(out / "data" / round_name(task, r) for r in range(1, rounds[task] + 1))]
+            mapping.append(train_args(task, data, "C-map", preset.mapping_epochs, preset.lr)
+                           + ["--mapping", "--init", ckpt(task), "--train-only", "obstacle_detector"])
     evaluated = [t for t in stages if t != "grid"]
     if evaluated:
         ev = ["--envs", str(preset.test_envs), "--episodes-per-env", str(preset.episodes_per_env),
@@ -170,9 +179,10 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
         if preset.eval_temperature is not None:
             ev += ["--sample", "--temperature", str(preset.eval_temperature)]
         for task in evaluated:
-            ev += ["--checkpoint", f"{task}={ckpt(task)}"]
+            result = str(out / "train" / "C-map" / "best.pt") if task == "C" and mapping else ckpt(task)
+            ev += ["--checkpoint", f"{task}={result}"]
         evaluate.append(ev)
-    return {"generate": gen, "train": train, "dagger": dagger, "evaluate": evaluate}
+    return {"generate": gen, "train": train, "dagger": dagger, "mapping": mapping, "evaluate": evaluate}
 
 
 def _dataset_complete(args: list[str]) -> bool:
@@ -249,6 +259,10 @@ def run_pipeline(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, n
                     raise RuntimeError(f"generate failed with exit status {rc}: {' '.join(rollouts['generate'])}")
             print(f"[pipeline] DAgger fine-tuning: train {' '.join(rollouts['train'])}", file=sys.stderr)
             _run_train(rollouts["train"], nproc)
+        if task == "C":
+            for args in cmds["mapping"]:
+                print(f"[pipeline] Task C mapping: train {' '.join(args)}", file=sys.stderr)
+                _run_train(args, nproc)
     seconds["train"] = time.perf_counter() - start
     results = None
     if evaluate and cmds["evaluate"]:
@@ -284,6 +298,8 @@ def preset_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Pres
         changes["belief_loss"] = args.belief_loss
     if args.dagger_rollouts is not None:
         changes["dagger_rollouts"] = args.dagger_rollouts
+    if args.mapping_epochs is not None:
+        changes["mapping_epochs"] = args.mapping_epochs
     if args.dagger_rounds is not None:
         changes["dagger_rounds"] = {**preset.dagger_rounds, **_rounds_of(parser, args.dagger_rounds)}
     return preset.replace(**changes) if changes else preset

@@ -13,7 +13,9 @@ The grid stage uses the same counts (its episodes are cheap: no rendering). Afte
 stage (A, B, C) ``dagger_rounds[stage]`` DAgger rounds run: the latest network drives
 ``dagger_rollouts`` episodes per training environment, the expert labels them, and the network
 is fine-tuned on the demonstrations plus every round's rollouts (``dagger.py``); the next stage
-starts from the last fine-tuned one.
+starts from the last fine-tuned one. With ``mapping_epochs`` the Task C network then gains
+the obstacle detector and occupancy mapping (``train.py --mapping --train-only
+obstacle_detector``, on C's demonstrations and rollouts), and that network is evaluated.
 """
 
 from __future__ import annotations
@@ -61,6 +63,8 @@ class Preset:
             each round's network drives the next round).
         dagger_epochs: fine-tuning epochs on demonstrations + rollouts.
         dagger_lr_scale: learning rate of the fine-tuning, relative to ``lr``.
+        mapping_epochs: epochs of training Task C's obstacle detector after C's last round
+            (0 = no mapping: the paper's network).
     """
 
     name: str
@@ -86,6 +90,7 @@ class Preset:
     dagger_rounds: dict = field(default_factory=lambda: {"A": 1, "B": 1, "C": 1})
     dagger_epochs: int = 2
     dagger_lr_scale: float = 0.5
+    mapping_epochs: int = 0
 
     def envs_for(self, stage: str) -> int:
         """Training environments of ``stage``."""
@@ -102,16 +107,16 @@ def _epochs(grid: int, a: int, b: int, c: int) -> dict:
 PRESETS = {
     "tiny": Preset("tiny", envs=2, trajectories=1, val_envs=1, test_envs=1, epochs=_epochs(1, 1, 1, 1),
                    batch_size=4, planning_steps=8, width=0.25, pictures=1, eval_max_steps=15, dagger_rollouts=1,
-                   dagger_epochs=1),
+                   dagger_epochs=1, mapping_epochs=1),
     "small": Preset("small", envs=12, trajectories=5, val_envs=3, test_envs=10, epochs=_epochs(10, 6, 4, 4),
-                    batch_size=16, planning_steps=40, width=0.5, pictures=2, generate_workers=2),
+                    batch_size=16, planning_steps=40, width=0.5, pictures=2, generate_workers=2, mapping_epochs=2),
     # DAgger rounds per stage as selected on validation at 1,300 environments per task (README).
     "medium": Preset("medium", envs=1000, trajectories=5, val_envs=100, test_envs=200, epochs=_epochs(10, 8, 6, 6),
                      batch_size=16, planning_steps=60, width=1.0, generate_workers=2,
-                     dagger_rounds={"A": 1, "B": 0, "C": 2}),
+                     dagger_rounds={"A": 1, "B": 0, "C": 2}, mapping_epochs=3),
     "paper": Preset("paper", envs=10000, trajectories=5, val_envs=500, test_envs=200, epochs=_epochs(15, 15, 10, 10),
                     batch_size=32, planning_steps=60, width=1.0, generate_workers=2,
-                    dagger_rounds={"A": 1, "B": 0, "C": 2}),
+                    dagger_rounds={"A": 1, "B": 0, "C": 2}, mapping_epochs=3),
 }
 
 

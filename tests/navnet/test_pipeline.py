@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from examples.navnet import evaluate, pipeline
+from examples.navnet import train as train_module
 from examples.navnet.data import SPLIT_OFFSETS
 from examples.navnet.model import load_checkpoint
 from examples.navnet.presets import PRESETS, STAGES, get_preset
@@ -129,6 +130,28 @@ def test_temperature_reaches_the_evaluation(tmp_path, capsys):
     assert "--temperature" in capsys.readouterr().err
 
 
+def test_mapping_stage_trains_the_detector_of_task_c(tmp_path, capsys):
+    opt = lambda args, flag: args[args.index(flag) + 1]  # noqa: E731
+    preset = get_preset("small").replace(dagger_rounds={"A": 1, "B": 1, "C": 2}, mapping_epochs=3)
+    cmds = pipeline.stage_commands(preset, tmp_path)
+    (args,) = cmds["mapping"]
+    assert opt(args, "--task") == "C" and "--mapping" in args and opt(args, "--epochs") == "3"
+    assert opt(args, "--init") == str(tmp_path / "train" / "C-dagger2" / "best.pt")  # C's result
+    assert opt(args, "--train-only") == "obstacle_detector"
+    data = args[args.index("--data") + 1: args.index("--val-data")]
+    assert data == [str(tmp_path / "data" / n) for n in ("C-train", "C-dagger", "C-dagger2")]
+    evaluated = cmds["evaluate"][0]
+    checkpoints = [evaluated[k + 1] for k, a in enumerate(evaluated) if a == "--checkpoint"]
+    assert checkpoints[-1] == f"C={tmp_path / 'train' / 'C-map' / 'best.pt'}"
+    assert train_module.build_parser().parse_args(args).mapping  # train understands them
+    parser = pipeline.build_parser()
+    off = pipeline.stage_commands(pipeline.preset_of(parser, parser.parse_args(["--mapping-epochs", "0"])), tmp_path)
+    assert off["mapping"] == []
+    checkpoints = [off["evaluate"][0][k + 1] for k, a in enumerate(off["evaluate"][0]) if a == "--checkpoint"]
+    assert checkpoints[-1].endswith("train/C-dagger/best.pt")
+    assert pipeline.stage_commands(preset, tmp_path, stages=("grid", "A", "B"))["mapping"] == []
+
+
 def test_dagger_rounds_argument(capsys):
     parser = pipeline.build_parser()
     some = pipeline.preset_of(parser, parser.parse_args(["--preset", "small", "--dagger-rounds", "B=0", "C=3"]))
@@ -162,7 +185,10 @@ def test_full_pipeline_tiny(tmp_path, capsys):
         assert rollouts["learner"]["checkpoint"].endswith(f"train/{task}/best.pt") and rollouts["complete"]
     init = json.loads((out / "train" / "C" / "summary.json").read_text())["init"]
     assert init["init"]["loaded"] > 0 and init["init_actor_visual"]["loaded"] > 0
+    mapped = load_checkpoint(out / "train" / "C-map" / "last.pt")  # the tiny preset maps in Task C
+    assert mapped["config"]["mapping"] and mapped["epoch"] == 1
     results = json.loads((out / "eval" / "results.json").read_text())
+    assert results["checkpoints"]["C"].endswith("train/C-map/best.pt")
     assert set(results["tasks"]) == {"A", "B", "C"}
     for task, entry in results["tasks"].items():
         for who in ("navnet", "expert"):
