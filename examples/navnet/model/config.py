@@ -64,6 +64,8 @@ class NavNetConfig:
         map_threshold: log-odds above which a mapped cell counts as occupied for the planner.
         map_confidence: the map is written only while the belief holds at least this mass on
             its most likely pose.
+        map_connected: the planner's map keeps only marks that leave the free cells connected
+            (the world's furniture never disconnects them).
     """
 
     observation: str = "image"
@@ -90,6 +92,7 @@ class NavNetConfig:
     mapping: bool = False
     map_threshold: float = 3.0
     map_confidence: float = MIN_CONFIDENCE
+    map_connected: bool = True
 
     def __post_init__(self) -> None:
         if self.observation not in OBSERVATIONS:
@@ -113,8 +116,9 @@ class NavNetConfig:
             raise ValueError(f"plan_window must be 0 (off) or a positive odd int, got {self.plan_window!r}")
         if not isinstance(self.image_history, bool):
             raise ValueError(f"image_history must be a bool, got {self.image_history!r}")
-        if not isinstance(self.mapping, bool):
-            raise ValueError(f"mapping must be a bool, got {self.mapping!r}")
+        for name in ("mapping", "map_connected"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if self.mapping and self.observation != "image":
             raise ValueError("mapping=True needs observation='image' (its detector reads camera images)")
         if isinstance(self.map_threshold, bool) or not isinstance(self.map_threshold, (int, float)) \

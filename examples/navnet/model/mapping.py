@@ -15,7 +15,10 @@ NavNet also keeps a map of what it has seen and re-plans on it:
    would still write a ninth of every reading to every cell (each cell lies in the cone of a
    ninth of the states), and a few readings of "occupied ahead" would fill the map;
 3. :func:`planning_map` marks cells above a log-odds threshold as occupied, and the planner
-   runs again (f_R + K value-iteration steps) whenever that set changes.
+   runs again (f_R + K value-iteration steps) whenever that set changes. Optionally (on in
+   NavNet, ``map_connected``) it keeps only marks that leave the free space in one piece, most
+   certain first: the world's furniture never cuts it (``world.layout`` places an object only
+   if the free cells stay connected), so a mark that would close a doorway is a false one.
 
 f_Z keeps matching images against the floor map (walls only), as in training.
 
@@ -32,11 +35,12 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from torch import nn
 
 from ..sensing import NUM_CONE_CELLS, cone_offsets
-from ..world.grid import NUM_ORIENTATIONS
+from ..world.grid import NUM_ORIENTATIONS, is_connected
 from .encoders import ImageEncoder
 
 __all__ = ["ObstacleDetector", "CONE_OFFSETS", "EVIDENCE_LIMIT", "LOG_ODDS_LIMIT", "MIN_CONFIDENCE", "scatter_cone",
@@ -133,6 +137,34 @@ def update_log_odds(log_odds: torch.Tensor, belief: torch.Tensor, cone_logits: t
     return torch.where(writable & confident.view(-1, 1, 1), updated, log_odds)
 
 
-def planning_map(floor_map: torch.Tensor, log_odds: torch.Tensor, threshold: float) -> torch.Tensor:
-    """The floor map plus every cell whose log-odds exceed ``threshold``: ``(B, M, N)``, 1 = occupied."""
-    return torch.maximum(floor_map, (log_odds > threshold).to(floor_map.dtype))
+def planning_map(floor_map: torch.Tensor, log_odds: torch.Tensor, threshold: float, *,
+                 keep_connected: bool = False) -> torch.Tensor:
+    """The floor map plus the cells whose log-odds exceed ``threshold``: ``(B, M, N)``, 1 = occupied.
+
+    Args:
+        floor_map: ``(B, M, N)``, 1 = wall.
+        log_odds: ``(B, M, N)``.
+        threshold: log-odds above which a cell is marked.
+        keep_connected: mark the cells in order of decreasing log-odds and skip any that would
+            split the free cells into more than one 4-connected region.
+
+    Example:
+        >>> floor = torch.zeros(1, 3, 5); floor[0, [0, 2], 2] = 1.0  # a wall with a doorway at (1, 2)
+        >>> log_odds = torch.zeros(1, 3, 5); log_odds[0, 1, 2] = 5.0; log_odds[0, 0, 0] = 4.0
+        >>> planning_map(floor, log_odds, 3.0)[0, 1].tolist()
+        [0.0, 0.0, 1.0, 0.0, 0.0]
+        >>> planning_map(floor, log_odds, 3.0, keep_connected=True)[0, :2].tolist()  # the doorway stays open
+        [[1.0, 0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]]
+    """
+    marked = log_odds > threshold
+    if keep_connected and bool(marked.any()):
+        walls = (floor_map > 0.5).cpu().numpy()
+        scores = log_odds.detach().cpu().numpy()
+        kept = np.zeros_like(walls)
+        for b, i, j in sorted(map(tuple, marked.nonzero().tolist()), key=lambda c: -scores[c]):
+            trial = walls[b] | kept[b]
+            trial[i, j] = True
+            if is_connected(trial):
+                kept[b, i, j] = True
+        marked = torch.from_numpy(kept).to(log_odds.device)
+    return torch.maximum(floor_map, marked.to(floor_map.dtype))

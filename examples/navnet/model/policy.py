@@ -159,7 +159,7 @@ class NavNetPolicy:
         m, s = self.model, self._state
         s["log_odds"] = update_log_odds(s["log_odds"], probabilities, m.obstacle_detector(obs), s["writable"],
                                         m.config.map_confidence)
-        new_map = planning_map(s["floor"], s["log_odds"], m.config.map_threshold)
+        new_map = planning_map(s["floor"], s["log_odds"], m.config.map_threshold, keep_connected=m.config.map_connected)
         if not torch.equal(new_map, s["planning_map"]):
             s["planning_map"] = new_map
             s["q_values"] = m.plan(new_map, s["goal"])
