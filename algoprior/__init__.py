@@ -2,7 +2,7 @@
 
 A histogram Bayes filter, value iteration and the QMDP belief readout, built on
 transition models that are shared by the filter (push-forward) and the planner
-(pull-back). Everything is batch first: grid beliefs ``(B, L, M, N)``, tabular
+(pull-back), and occupancy mapping under the belief. Everything is batch first: grid beliefs ``(B, L, M, N)``, tabular
 beliefs ``(B, S)``, state-action tensors ``(B, A, *state)``.
 """
 
@@ -17,6 +17,7 @@ from .filter import (
 )
 from .grid import grid_expectation, grid_log_predict, grid_log_predict_all, grid_predict, grid_predict_all
 from .indexing import soft_index
+from .mapping import belief_scatter, log_odds_update
 from .planning import BackwardMode, ValueIteration, value_iteration
 from .qmdp import QMDPLayer, belief_readout
 from .tabular import (
@@ -39,6 +40,7 @@ __all__ = [
     "Transition",
     "ValueIteration",
     "belief_readout",
+    "belief_scatter",
     "grid_expectation",
     "grid_log_predict",
     "grid_log_predict_all",
@@ -50,6 +52,7 @@ __all__ = [
     "log_histogram_filter",
     "log_histogram_step",
     "log_histogram_update",
+    "log_odds_update",
     "soft_index",
     "tabular_expectation",
     "tabular_log_predict",

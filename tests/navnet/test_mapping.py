@@ -120,7 +120,7 @@ def test_scatter_rejects_bad_shapes(belief, values, match):
 
 
 def test_update_rejects_mismatched_maps():
-    with pytest.raises(ValueError, match="log_odds and writable"):
+    with pytest.raises(ValueError, match="log_odds must have shape"):
         update_log_odds(torch.zeros(1, 5, 4), torch.zeros(1, 4, 5, 5), torch.zeros(1, 9),
                         torch.ones(1, 5, 5, dtype=torch.bool))
 

@@ -39,6 +39,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from algoprior import belief_scatter, log_odds_update
+
 from ..sensing import NUM_CONE_CELLS, cone_offsets
 from ..world.grid import NUM_ORIENTATIONS, is_connected
 from .encoders import ImageEncoder
@@ -84,7 +86,7 @@ class ObstacleDetector(nn.Module):
 def scatter_cone(belief: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
     """Expected value written to each cell: ``sum_{l,i,j} b(l,i,j) sum_e values_e [cell_e(i,j,l) = (m,n)]``.
 
-    The adjoint of reading the cone under the belief: cone cell ``e`` of a robot at
+    :func:`algoprior.belief_scatter` with the cone's offsets: cone cell ``e`` of a robot at
     ``(i, j)`` facing ``l`` is ``(i, j) + CONE_OFFSETS[l, e]``; cells off the grid are dropped.
 
     Args:
@@ -101,21 +103,12 @@ def scatter_cone(belief: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
     """
     if belief.dim() != 4 or belief.shape[1] != NUM_ORIENTATIONS:
         raise ValueError(f"belief must have shape (B, {NUM_ORIENTATIONS}, M, N), got {tuple(belief.shape)}")
-    if values.shape != (belief.shape[0], NUM_CONE_CELLS):
-        raise ValueError(f"values must have shape (B, {NUM_CONE_CELLS}) = ({belief.shape[0]}, {NUM_CONE_CELLS}), "
-                         f"got {tuple(values.shape)}")
-    b, _, m, n = belief.shape
-    r = int(CONE_OFFSETS.abs().max())
-    out = belief.new_zeros(b, m + 2 * r, n + 2 * r)
-    for l in range(NUM_ORIENTATIONS):
-        for e, (di, dj) in enumerate(CONE_OFFSETS[l].tolist()):
-            out[:, r + di: r + di + m, r + dj: r + dj + n] += belief[:, l] * values[:, e, None, None]
-    return out[:, r: r + m, r: r + n]
+    return belief_scatter(belief, values, CONE_OFFSETS.to(belief.device))
 
 
 def update_log_odds(log_odds: torch.Tensor, belief: torch.Tensor, cone_logits: torch.Tensor,
                     writable: torch.Tensor, min_confidence: float = MIN_CONFIDENCE) -> torch.Tensor:
-    """One mapping step: add the belief-weighted detector evidence to the occupancy log-odds.
+    """One mapping step: :func:`algoprior.log_odds_update` with the cone and this module's limits.
 
     Args:
         log_odds: ``(B, M, N)`` current log-odds of each cell being an obstacle (0 = unknown).
@@ -127,14 +120,8 @@ def update_log_odds(log_odds: torch.Tensor, belief: torch.Tensor, cone_logits: t
     Returns:
         the new log-odds ``(B, M, N)``, in ``[-LOG_ODDS_LIMIT, LOG_ODDS_LIMIT]`` on writable cells.
     """
-    if log_odds.shape != writable.shape or log_odds.shape != (belief.shape[0], *belief.shape[2:]):
-        raise ValueError(f"log_odds and writable must have shape (B, M, N) = ({belief.shape[0]}, "
-                         f"{belief.shape[2]}, {belief.shape[3]}), got {tuple(log_odds.shape)} and "
-                         f"{tuple(writable.shape)}")
-    evidence = scatter_cone(belief, cone_logits.clamp(-EVIDENCE_LIMIT, EVIDENCE_LIMIT))
-    updated = (log_odds + evidence).clamp(-LOG_ODDS_LIMIT, LOG_ODDS_LIMIT)
-    confident = belief.flatten(1).amax(1) >= min_confidence
-    return torch.where(writable & confident.view(-1, 1, 1), updated, log_odds)
+    return log_odds_update(log_odds, belief, cone_logits, CONE_OFFSETS.to(belief.device), writable=writable,
+                           evidence_limit=EVIDENCE_LIMIT, log_odds_limit=LOG_ODDS_LIMIT, min_confidence=min_confidence)
 
 
 def planning_map(floor_map: torch.Tensor, log_odds: torch.Tensor, threshold: float, *,
