@@ -28,9 +28,9 @@ Multi-process (DistributedDataParallel; gloo on CPU, nccl on GPU; only rank 0 wr
     torchrun --nproc_per_node 2 -m examples.navnet.train --task A --data data/A --out runs/A
 
 Outputs in ``--out``: ``last.pt`` (every epoch, atomic), ``best.pt`` (lowest validation
-loss; with ``--mapping`` plus ``--cone-loss`` times the detector's), ``log.csv``, ``curve.png``, ``summary.json``. ``--resume`` continues from ``last.pt``
-exactly (weights, optimiser, scheduler, epoch, RNG states; the data order is a function of
-the seed and the epoch).
+loss; with ``--mapping`` plus ``--cone-loss`` times the detector's), ``log.csv``,
+``curve.png``, ``summary.json``. ``--resume`` continues from ``last.pt`` exactly (weights,
+optimiser, scheduler, epoch, RNG states; the data order is a function of the seed and the epoch).
 """
 
 from __future__ import annotations
@@ -67,7 +67,8 @@ from examples.navnet.model import (
 )
 
 __all__ = ["build_parser", "main", "train", "split_by_seed", "trajectory_seeds", "initialise_from",
-           "masked_loss", "belief_nll", "cone_bce", "freeze_except", "batch_inputs", "param_groups", "seed_everything", "CachedDataset", "TASKS"]
+           "masked_loss", "belief_nll", "cone_bce", "freeze_except", "batch_inputs", "param_groups",
+           "seed_everything", "CachedDataset", "TASKS"]
 
 TASKS = ("grid", "A", "B", "C")
 LOG_FIELDS = ("epoch", "train_loss", "train_accuracy", "val_loss", "val_accuracy", "train_belief_nll",

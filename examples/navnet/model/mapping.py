@@ -12,8 +12,8 @@ NavNet also keeps a map of what it has seen and re-plans on it:
 2. :func:`update_log_odds` adds that evidence to a log-odds occupancy grid at every pose the
    belief allows, weighted by the belief (:func:`scatter_cone`), once the belief is
    concentrated enough (``MIN_CONFIDENCE`` on its most likely pose): spread evenly, a belief
-   would still write a ninth of every reading to every cell (each cell lies in the cone of a
-   ninth of the states), and a few readings of "occupied ahead" would fill the map;
+   would still write to every cell the share of poses whose cone covers it, and repeated
+   readings of "occupied ahead" by a robot that does not know where it is would fill the map;
 3. :func:`planning_map` marks cells above a log-odds threshold as occupied, and the planner
    runs again (f_R + K value-iteration steps) whenever that set changes. Optionally (on in
    NavNet, ``map_connected``) it keeps only marks that leave the free space in one piece, most
