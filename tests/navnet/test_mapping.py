@@ -125,6 +125,21 @@ def test_update_rejects_mismatched_maps():
                         torch.ones(1, 5, 5, dtype=torch.bool))
 
 
+def test_planning_map_keeps_every_free_region_in_one_piece():
+    floor = torch.zeros(1, 5, 7)
+    floor[0, :, 3] = 1.0  # a wall splits the grid into two rooms (a disconnected floor map)
+    floor[0, 2, 3] = 0.0  # ... with one doorway at (2, 3)
+    floor[0, :, 5] = 1.0  # and a second wall closes off column 6 entirely
+    log_odds = torch.zeros(1, 5, 7)
+    log_odds[0, 2, 3] = 5.0  # the doorway: marking it splits a region
+    log_odds[0, 0, 0] = 4.5  # a corner: harmless
+    log_odds[0, 0, 6] = 4.0  # the end of the closed-off column: harmless (it stays one region)
+    log_odds[0, 2, 6] = 3.5  # its middle: that would cut it in two
+    kept = planning_map(floor, log_odds, 3.0, keep_connected=True)[0]
+    assert kept[2, 3] == 0 and kept[0, 0] == 1 and kept[0, 6] == 1 and kept[2, 6] == 0
+    assert planning_map(floor, log_odds, 3.0)[0, 2, 3] == 1  # without the rule the doorway closes
+
+
 @pytest.mark.parametrize("changes, match", [
     (dict(mapping="yes"), "mapping must be a bool"),
     (dict(mapping=True, map_threshold=6.0), "map_threshold"),

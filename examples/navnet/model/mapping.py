@@ -37,12 +37,13 @@ import math
 
 import numpy as np
 import torch
+from scipy.ndimage import label
 from torch import nn
 
 from algoprior import belief_scatter, log_odds_update
 
 from ..sensing import NUM_CONE_CELLS, cone_offsets
-from ..world.grid import NUM_ORIENTATIONS, is_connected
+from ..world.grid import NUM_ORIENTATIONS
 from .encoders import ImageEncoder
 
 __all__ = ["ObstacleDetector", "CONE_OFFSETS", "EVIDENCE_LIMIT", "LOG_ODDS_LIMIT", "MIN_CONFIDENCE", "scatter_cone",
@@ -124,6 +125,11 @@ def update_log_odds(log_odds: torch.Tensor, belief: torch.Tensor, cone_logits: t
                            evidence_limit=EVIDENCE_LIMIT, log_odds_limit=LOG_ODDS_LIMIT, min_confidence=min_confidence)
 
 
+def _free_regions(occupied: np.ndarray) -> int:
+    """Number of 4-connected regions of free cells."""
+    return int(label(~occupied)[1])
+
+
 def planning_map(floor_map: torch.Tensor, log_odds: torch.Tensor, threshold: float, *,
                  keep_connected: bool = False) -> torch.Tensor:
     """The floor map plus the cells whose log-odds exceed ``threshold``: ``(B, M, N)``, 1 = occupied.
@@ -133,7 +139,7 @@ def planning_map(floor_map: torch.Tensor, log_odds: torch.Tensor, threshold: flo
         log_odds: ``(B, M, N)``.
         threshold: log-odds above which a cell is marked.
         keep_connected: mark the cells in order of decreasing log-odds and skip any that would
-            split the free cells into more than one 4-connected region.
+            split a 4-connected region of free cells in two.
 
     Example:
         >>> floor = torch.zeros(1, 3, 5); floor[0, [0, 2], 2] = 1.0  # a wall with a doorway at (1, 2)
@@ -150,8 +156,9 @@ def planning_map(floor_map: torch.Tensor, log_odds: torch.Tensor, threshold: flo
         kept = np.zeros_like(walls)
         for b, i, j in sorted(map(tuple, marked.nonzero().tolist()), key=lambda c: -scores[c]):
             trial = walls[b] | kept[b]
+            before = _free_regions(trial)
             trial[i, j] = True
-            if is_connected(trial):
+            if _free_regions(trial) <= before:
                 kept[b, i, j] = True
         marked = torch.from_numpy(kept).to(log_odds.device)
     return torch.maximum(floor_map, marked.to(floor_map.dtype))
