@@ -64,7 +64,7 @@ class NavNetConfig:
         map_threshold: log-odds above which a mapped cell counts as occupied for the planner.
         map_confidence: the map is written only while the belief holds at least this mass on
             its most likely pose.
-        map_connected: the planner's map keeps only marks that leave the free cells connected
+        map_connected: the planner's map keeps only marks that split no region of free cells
             (the world's furniture never disconnects them).
     """
 

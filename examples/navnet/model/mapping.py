@@ -16,7 +16,7 @@ NavNet also keeps a map of what it has seen and re-plans on it:
    readings of "occupied ahead" by a robot that does not know where it is would fill the map;
 3. :func:`planning_map` marks cells above a log-odds threshold as occupied, and the planner
    runs again (f_R + K value-iteration steps) whenever that set changes. Optionally (on in
-   NavNet, ``map_connected``) it keeps only marks that leave the free space in one piece, most
+   NavNet, ``map_connected``) it keeps only marks that split no region of free cells, most
    certain first: the world's furniture never cuts it (``world.layout`` places an object only
    if the free cells stay connected), so a mark that would close a doorway is a false one.
 
