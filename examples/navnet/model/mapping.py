@@ -37,13 +37,12 @@ import math
 
 import numpy as np
 import torch
-from scipy.ndimage import label
 from torch import nn
 
 from algoprior import belief_scatter, log_odds_update
 
 from ..sensing import NUM_CONE_CELLS, cone_offsets
-from ..world.grid import NUM_ORIENTATIONS
+from ..world.grid import NUM_ORIENTATIONS, free_regions
 from .encoders import ImageEncoder
 
 __all__ = ["ObstacleDetector", "CONE_OFFSETS", "EVIDENCE_LIMIT", "LOG_ODDS_LIMIT", "MIN_CONFIDENCE", "scatter_cone",
@@ -125,11 +124,6 @@ def update_log_odds(log_odds: torch.Tensor, belief: torch.Tensor, cone_logits: t
                            evidence_limit=EVIDENCE_LIMIT, log_odds_limit=LOG_ODDS_LIMIT, min_confidence=min_confidence)
 
 
-def _free_regions(occupied: np.ndarray) -> int:
-    """Number of 4-connected regions of free cells."""
-    return int(label(~occupied)[1])
-
-
 def planning_map(floor_map: torch.Tensor, log_odds: torch.Tensor, threshold: float, *,
                  keep_connected: bool = False) -> torch.Tensor:
     """The floor map plus the cells whose log-odds exceed ``threshold``: ``(B, M, N)``, 1 = occupied.
@@ -156,9 +150,9 @@ def planning_map(floor_map: torch.Tensor, log_odds: torch.Tensor, threshold: flo
         kept = np.zeros_like(walls)
         for b, i, j in sorted(map(tuple, marked.nonzero().tolist()), key=lambda c: -scores[c]):
             trial = walls[b] | kept[b]
-            before = _free_regions(trial)
+            before = free_regions(trial)
             trial[i, j] = True
-            if _free_regions(trial) <= before:
+            if free_regions(trial) <= before:
                 kept[b, i, j] = True
         marked = torch.from_numpy(kept).to(log_odds.device)
     return torch.maximum(floor_map, marked.to(floor_map.dtype))

@@ -35,6 +35,7 @@ __all__ = [
     "step_pose",
     "bfs_distances",
     "is_connected",
+    "free_regions",
     "all_pairs_distances",
 ]
 
@@ -209,6 +210,19 @@ def all_pairs_distances(occupied: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return cells.astype(np.int64), dist
 
 
+def free_regions(occupied: np.ndarray) -> int:
+    """Number of 4-connected regions of free cells (flood fill).
+
+    Example:
+        >>> occ = np.zeros((3, 3), bool); occ[:, 1] = True
+        >>> free_regions(occ)
+        2
+    """
+    from scipy.ndimage import label
+
+    return int(label(~_as_occupied(occupied))[1])  # default structure: 4-connectivity
+
+
 def is_connected(occupied: np.ndarray) -> bool:
     """Whether all free cells form one 4-connected region (flood fill).
 
@@ -217,10 +231,4 @@ def is_connected(occupied: np.ndarray) -> bool:
         >>> is_connected(occ)
         False
     """
-    occupied = _as_occupied(occupied)
-    if occupied.all():
-        return False
-    from scipy.ndimage import label
-
-    _, count = label(~occupied)  # default structure: 4-connectivity
-    return count == 1
+    return free_regions(occupied) == 1
