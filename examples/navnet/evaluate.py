@@ -122,14 +122,16 @@ _POLICIES: dict = {}
 
 
 def _worker_policy(spec: Optional[tuple]):
-    """The policy of a worker: the expert (``spec`` None) or ``(checkpoint, device, sample, temperature, record)``."""
+    """The policy of a worker: the expert (``spec`` None) or
+    ``(checkpoint, device, sample, temperature, record, true_cones)``."""
     if spec is None:
         from examples.navnet.expert import ClairvoyantExpert
 
         return ClairvoyantExpert()
     if spec not in _POLICIES:  # load the network once per worker process
         model, _ = load_model(spec[0], map_location=spec[1])
-        _POLICIES[spec] = NavNetPolicy(model, spec[1], sample=spec[2], temperature=spec[3], record=spec[4])
+        _POLICIES[spec] = NavNetPolicy(model, spec[1], sample=spec[2], temperature=spec[3], record=spec[4],
+                                       true_cones=spec[5])
     return _POLICIES[spec]
 
 
@@ -162,8 +164,8 @@ def evaluate_in_workers(policy: Optional[tuple], task: str, seeds: Sequence[int]
     """``evaluate`` spread over ``workers`` processes, one environment per job.
 
     Args:
-        policy: None for the clairvoyant expert, or ``(checkpoint path, device, sample, temperature, record)``
-            for a NavNet (each worker loads the checkpoint once).
+        policy: None for the clairvoyant expert, or ``(checkpoint path, device, sample, temperature, record,
+            true_cones)`` for a NavNet (each worker loads the checkpoint once; see ``NavNetPolicy``).
         pictures: draw the first ``pictures`` episodes (``record`` must be True for beliefs).
 
     Returns:
@@ -383,6 +385,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --sample: actions from softmax(logits / TEMPERATURE); lower is greedier (default 1)")
     p.add_argument("--sample-seed", type=non_negative_int, default=None,
                    help="with --sample: stream of the per-episode action seeds (default 0)")
+    p.add_argument("--true-cones", action="store_true",
+                   help="ablation for mapping networks: write the map from the true cone readings instead of the "
+                        "obstacle detector (a perfect detector; privileged)")
     p.add_argument("--paper", action="store_true", help="show the paper's numbers beside ours in the table")
     p.add_argument("--out", type=Path, default=None, help="output directory (results.json, table.md, pictures)")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
@@ -411,6 +416,8 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         task = task or ckpt["task"]
         if task in models:
             parser.error(f"two checkpoints for task {task}")
+        if args.true_cones and not model.config.mapping:
+            parser.error(f"--true-cones: {path} is not a mapping network (train.py --mapping)")
         models[task] = (model, path, ckpt)
     tasks = args.tasks or [t for t in ALL_TASKS if t in models]  # table columns in curriculum order
     if not tasks:
@@ -425,6 +432,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     out: dict = {
         "split": args.split, "seeds": [seeds[0], seeds[-1] + 1], "envs": args.envs, "episodes_per_env": args.episodes_per_env,
         "max_steps": args.max_steps, "workers": args.workers,
+        "true_cones": args.true_cones,
         "actions": ({"sample": True, "temperature": args.temperature, "sample_seed": args.sample_seed}
                     if args.sample else {"sample": False}),
         "tasks": {}, "checkpoints": {t: str(m[1]) for t, m in models.items()},
@@ -446,7 +454,8 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
             start = time.perf_counter()
             if args.workers > 1:
                 results, frames = evaluate_in_workers(
-                    (str(path), args.device, args.sample, args.temperature, record), task, seeds, workers=args.workers,
+                    (str(path), args.device, args.sample, args.temperature, record, args.true_cones), task, seeds,
+                    workers=args.workers,
                     episodes_per_env=args.episodes_per_env, render=render, max_steps=args.max_steps,
                     pictures=args.pictures if args.out is not None else 0, progress=progress, desc=f"NavNet {task}",
                     sample_seed=args.sample_seed)
@@ -454,7 +463,8 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
                     pictures.extend(_save_pictures(args.out, f"episode_{task}_{k}", frames[k]))
             else:
                 make = lambda model=model: NavNetPolicy(model, args.device, sample=args.sample,  # noqa: E731
-                                                        temperature=args.temperature, record=record)
+                                                        temperature=args.temperature, record=record,
+                                                        true_cones=args.true_cones)
                 results = evaluate(make, task, seeds, episodes_per_env=args.episodes_per_env, render=render,
                                    max_steps=args.max_steps, progress=progress, desc=f"NavNet {task}",
                                    on_episode=on_episode, sample_seed=args.sample_seed)

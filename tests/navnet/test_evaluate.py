@@ -36,8 +36,8 @@ def test_workers_reproduce_the_single_process(checkpoints, tmp_path, task, envs,
     seeds = evaluate.held_out_seeds(envs)
     model, _ = load_model(checkpoints[task])
     render = task != "grid"
-    sampled = (str(checkpoints[task]), "cpu", True, 0.5, False)
-    for spec, make in (((str(checkpoints[task]), "cpu", False, 1.0, False), lambda: NavNetPolicy(model)),
+    sampled = (str(checkpoints[task]), "cpu", True, 0.5, False, False)
+    for spec, make in (((str(checkpoints[task]), "cpu", False, 1.0, False, False), lambda: NavNetPolicy(model)),
                        (sampled, lambda: NavNetPolicy(model, sample=True, temperature=0.5, seed=123)),
                        (None, ClairvoyantExpert)):
         alone = evaluate.evaluate(make, task, seeds, episodes_per_env=2, render=render and spec is not None,
@@ -76,6 +76,13 @@ def test_sampling_options(checkpoints, capsys):
         with pytest.raises(SystemExit):
             evaluate.main([*common, *bad])
         assert message in capsys.readouterr().err
+
+
+def test_true_cones_need_a_mapping_checkpoint(checkpoints, capsys):
+    with pytest.raises(SystemExit):
+        evaluate.main(["--checkpoint", f"grid={checkpoints['grid']}", "--envs", "1", "--no-expert", "--true-cones"])
+    err = capsys.readouterr().err
+    assert "--true-cones" in err and "not a mapping network" in err
 
 
 def test_bad_workers(capsys):

@@ -231,3 +231,33 @@ def test_policy_without_evidence_keeps_the_floor_plan():
 def test_detector_shapes():
     det = ObstacleDetector((60, 80, 3), (4, 4, 4), 8)
     assert det(torch.zeros(3, 60, 80, 3, dtype=torch.uint8)).shape == (3, 9)
+
+
+def test_true_cones_replace_the_detector():
+    """The ablation writes the sensor's readings, whatever the detector says."""
+    torch.manual_seed(3)
+    net = NavNet(config_for_task("C", **SMALL, mapping=True, map_threshold=0.25, map_confidence=0.0))
+    with torch.no_grad():  # a detector that reports every cone cell occupied: ignored below
+        net.obstacle_detector.head.weight.zero_()
+        net.obstacle_detector.head.bias.fill_(20.0)
+    floor, goal = _open_room()
+    image = np.zeros((60, 80, 3), np.uint8)
+    for reading, replans in ((0.0, False), (1.0, True)):
+        policy = NavNetPolicy(net, true_cones=True)
+        policy.reset(None, "C", floor, goal)
+        for _ in range(4):
+            policy.act({"image": image, "cone": np.full(9, reading, np.float32)})
+        assert (policy.replans > 0) == replans
+        # Every cell of the map moved towards the reading, never against it.
+        log_odds = policy._state["log_odds"]
+        assert bool((log_odds <= 0).all() if reading == 0 else (log_odds >= 0).all())
+        assert bool((log_odds != 0).any())
+
+
+def test_true_cones_need_a_mapping_network_and_the_reading():
+    with pytest.raises(ValueError, match="true_cones .* config.mapping = False"):
+        NavNetPolicy(NavNet(config_for_task("C", **SMALL)), true_cones=True)
+    policy = NavNetPolicy(NavNet(config_for_task("C", **SMALL, mapping=True)), true_cones=True)
+    policy.reset(None, "C", *_open_room())
+    with pytest.raises(ValueError, match=r"must contain \['cone', 'image'\].*with true_cones"):
+        policy.act({"image": np.zeros((60, 80, 3), np.uint8)})

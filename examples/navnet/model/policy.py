@@ -15,7 +15,7 @@ from typing import Optional, Union
 import numpy as np
 import torch
 
-from .mapping import planning_map, update_log_odds
+from .mapping import EVIDENCE_LIMIT, planning_map, update_log_odds
 from .navnet import NavNet
 
 __all__ = ["NavNetPolicy"]
@@ -33,9 +33,14 @@ class NavNetPolicy:
         seed: seed of the sampling generator (see :meth:`reseed`).
         record: keep every belief (for episode pictures) in :attr:`beliefs` (and, with
             ``mapping``, the planner's map of every step in :attr:`planning_maps`).
+        true_cones: an ablation for ``mapping`` networks: the occupancy map is written from the
+            true cone readings (``observation["cone"]``, as evidence of +-``EVIDENCE_LIMIT``)
+            instead of the obstacle detector's logits, i.e. with a perfect detector. Privileged:
+            it measures what the detector costs, it is not a deployable policy.
 
     The observation dict must hold ``"image"`` (uint8 ``(60, 80, 3)``) for image models and
-    ``"cone"`` (``(9,)``) for the grid-stage model; ``info`` is not read (no ground truth).
+    ``"cone"`` (``(9,)``) for the grid-stage model (and with ``true_cones``); ``info`` is not
+    read (no ground truth).
 
     Example:
         >>> from examples.navnet.model.config import config_for_task
@@ -49,9 +54,12 @@ class NavNetPolicy:
     """
 
     def __init__(self, model: NavNet, device: Union[str, torch.device] = "cpu", *, sample: bool = False,
-                 temperature: float = 1.0, seed: int = 0, record: bool = False) -> None:
+                 temperature: float = 1.0, seed: int = 0, record: bool = False, true_cones: bool = False) -> None:
         if not isinstance(model, NavNet):
             raise TypeError(f"model must be a NavNet, got {type(model).__name__}")
+        if true_cones and not model.config.mapping:
+            raise ValueError("true_cones replaces the obstacle detector of a mapping network; this model has "
+                             "config.mapping = False")
         if not (isinstance(temperature, (int, float)) and np.isfinite(temperature) and temperature > 0):
             raise ValueError(f"temperature must be a finite number > 0, got {temperature!r}")
         self.model = model.to(device).eval()
@@ -59,6 +67,7 @@ class NavNetPolicy:
         self.sample = bool(sample)
         self.temperature = float(temperature)
         self.record = bool(record)
+        self.true_cones = bool(true_cones)
         self.generator = torch.Generator().manual_seed(int(seed))
         self.beliefs: list[np.ndarray] = []
         self.planning_maps: list[np.ndarray] = []
@@ -109,9 +118,10 @@ class NavNetPolicy:
             raise RuntimeError("call reset() before act()")
         m, s = self.model, self._state
         key = "image" if m.config.observation == "image" else "cone"
-        if key not in observation:
-            raise ValueError(f"observation must contain {key!r} for a {m.config.observation!r} model, "
-                             f"got keys {sorted(observation)}")
+        needed = {key, "cone"} if self.true_cones else {key}
+        if not needed <= set(observation):
+            raise ValueError(f"observation must contain {sorted(needed)} for a {m.config.observation!r} model"
+                             f"{' with true_cones' if self.true_cones else ''}, got keys {sorted(observation)}")
         obs = torch.as_tensor(np.asarray(observation[key]), device=self.device)[None]
         if key == "cone":
             obs = obs.float()
@@ -125,7 +135,7 @@ class NavNetPolicy:
         s["belief"] = belief
         probabilities = m.belief_probabilities(belief)
         if m.config.mapping:
-            self._map_and_replan(probabilities, obs)
+            self._map_and_replan(probabilities, self._cone_logits(obs, observation))
         if self.record:
             self.beliefs.append(probabilities[0].cpu().numpy())
             if m.config.mapping:
@@ -155,9 +165,16 @@ class NavNetPolicy:
         s["action_history"].append(action)
         return action
 
-    def _map_and_replan(self, probabilities: torch.Tensor, obs: torch.Tensor) -> None:
+    def _cone_logits(self, obs: torch.Tensor, observation: dict) -> torch.Tensor:
+        """``(1, 9)`` occupancy logits of the cone ahead: the detector's, or the sensor's with ``true_cones``."""
+        if not self.true_cones:
+            return self.model.obstacle_detector(obs)
+        cone = torch.as_tensor(np.asarray(observation["cone"], np.float32), device=self.device)[None]
+        return (2.0 * cone - 1.0) * EVIDENCE_LIMIT
+
+    def _map_and_replan(self, probabilities: torch.Tensor, cone_logits: torch.Tensor) -> None:
         m, s = self.model, self._state
-        s["log_odds"] = update_log_odds(s["log_odds"], probabilities, m.obstacle_detector(obs), s["writable"],
+        s["log_odds"] = update_log_odds(s["log_odds"], probabilities, cone_logits, s["writable"],
                                         m.config.map_confidence)
         new_map = planning_map(s["floor"], s["log_odds"], m.config.map_threshold, keep_connected=m.config.map_connected)
         if not torch.equal(new_map, s["planning_map"]):
