@@ -23,7 +23,7 @@ import os
 import sys
 import time
 from pathlib import Path
-from typing import Callable, Optional, Sequence
+from typing import Callable, NamedTuple, Optional, Sequence
 
 import numpy as np
 import torch
@@ -37,7 +37,7 @@ from examples.navnet.stats import paired_comparison, success_interval
 from examples.navnet.world.tasks import MAX_STEPS
 
 __all__ = ["build_parser", "main", "evaluate", "evaluate_in_workers", "start_pose", "held_out_seeds", "format_table", "format_paired",
-           "episode_frames", "PAPER_TABLE"]
+           "episode_frames", "PAPER_TABLE", "PolicySpec"]
 
 #: The paper's Table I (percentages and steps), for side-by-side reports.
 PAPER_TABLE = {
@@ -118,20 +118,40 @@ def evaluate(make_policy: Callable[[], object], task: str, seeds: Sequence[int],
 
 
 # --------------------------------------------------------------------------- worker processes
+class PolicySpec(NamedTuple):
+    """What a worker process needs to build a NavNet policy (picklable, hashable)."""
+
+    checkpoint: str
+    device: str = "cpu"
+    sample: bool = False
+    temperature: float = 1.0
+    record: bool = False
+    true_cones: bool = False
+    #: Value-iteration steps of the planner; None keeps the checkpoint's.
+    planning_steps: Optional[int] = None
+
+    def load_model(self):
+        """``(model, checkpoint dict)``, the planner with ``planning_steps`` if set."""
+        changes = None if self.planning_steps is None else {"planning_steps": self.planning_steps}
+        return load_model(self.checkpoint, map_location=self.device, config_changes=changes)
+
+    def policy(self, model=None) -> NavNetPolicy:
+        """The policy around ``model`` (loaded from the checkpoint if not given)."""
+        return NavNetPolicy(self.load_model()[0] if model is None else model, self.device, sample=self.sample,
+                            temperature=self.temperature, record=self.record, true_cones=self.true_cones)
+
+
 _POLICIES: dict = {}
 
 
-def _worker_policy(spec: Optional[tuple]):
-    """The policy of a worker: the expert (``spec`` None) or
-    ``(checkpoint, device, sample, temperature, record, true_cones)``."""
+def _worker_policy(spec: Optional[PolicySpec]):
+    """The policy of a worker: the expert (``spec`` None) or the NavNet ``spec`` describes."""
     if spec is None:
         from examples.navnet.expert import ClairvoyantExpert
 
         return ClairvoyantExpert()
     if spec not in _POLICIES:  # load the network once per worker process
-        model, _ = load_model(spec[0], map_location=spec[1])
-        _POLICIES[spec] = NavNetPolicy(model, spec[1], sample=spec[2], temperature=spec[3], record=spec[4],
-                                       true_cones=spec[5])
+        _POLICIES[spec] = spec.policy()
     return _POLICIES[spec]
 
 
@@ -157,15 +177,15 @@ def _evaluate_env(job: dict) -> tuple[int, list[EpisodeResult], dict[int, list[n
     return job["first"], results, frames
 
 
-def evaluate_in_workers(policy: Optional[tuple], task: str, seeds: Sequence[int], *, workers: int,
+def evaluate_in_workers(policy: Optional[PolicySpec], task: str, seeds: Sequence[int], *, workers: int,
                         episodes_per_env: int = 1, render: bool = True, max_steps: int = MAX_STEPS,
                         pictures: int = 0, progress: bool = True, desc: str = "", sample_seed: int = 0,
                         ) -> tuple[list[EpisodeResult], dict[int, list[np.ndarray]]]:
     """``evaluate`` spread over ``workers`` processes, one environment per job.
 
     Args:
-        policy: None for the clairvoyant expert, or ``(checkpoint path, device, sample, temperature, record,
-            true_cones)`` for a NavNet (each worker loads the checkpoint once; see ``NavNetPolicy``).
+        policy: None for the clairvoyant expert, or a ``PolicySpec`` for a NavNet (each worker
+            loads the checkpoint once).
         pictures: draw the first ``pictures`` episodes (``record`` must be True for beliefs).
 
     Returns:
@@ -385,6 +405,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --sample: actions from softmax(logits / TEMPERATURE); lower is greedier (default 1)")
     p.add_argument("--sample-seed", type=non_negative_int, default=None,
                    help="with --sample: stream of the per-episode action seeds (default 0)")
+    p.add_argument("--planning-steps", type=positive_int, default=None, metavar="K",
+                   help="value-iteration steps of every network's planner (default: each checkpoint's own K); "
+                        "a goal more than K steps away gets no value (the expert plans with 120)")
     p.add_argument("--true-cones", action="store_true",
                    help="ablation for mapping networks: write the map from the true cone readings instead of the "
                         "obstacle detector (a perfect detector; privileged)")
@@ -408,17 +431,20 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     args.sample_seed = 0 if args.sample_seed is None else args.sample_seed
     torch.set_num_threads(args.threads)
     wall = time.perf_counter()
+    record = args.out is not None and args.pictures > 0
     models = {}
     for task, path in args.checkpoint:
         if not path.is_file():
             parser.error(f"--checkpoint {path}: no such file")
-        model, ckpt = load_model(path, map_location=args.device)
+        spec = PolicySpec(str(path), args.device, args.sample, args.temperature, record, args.true_cones,
+                          args.planning_steps)
+        model, ckpt = spec.load_model()
         task = task or ckpt["task"]
         if task in models:
             parser.error(f"two checkpoints for task {task}")
         if args.true_cones and not model.config.mapping:
             parser.error(f"--true-cones: {path} is not a mapping network (train.py --mapping)")
-        models[task] = (model, path, ckpt)
+        models[task] = (model, path, ckpt, spec)
     tasks = args.tasks or [t for t in ALL_TASKS if t in models]  # table columns in curriculum order
     if not tasks:
         parser.error("give at least one --checkpoint, or --tasks for the expert alone")
@@ -432,7 +458,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     out: dict = {
         "split": args.split, "seeds": [seeds[0], seeds[-1] + 1], "envs": args.envs, "episodes_per_env": args.episodes_per_env,
         "max_steps": args.max_steps, "workers": args.workers,
-        "true_cones": args.true_cones,
+        "true_cones": args.true_cones, "planning_steps": args.planning_steps,
         "actions": ({"sample": True, "temperature": args.temperature, "sample_seed": args.sample_seed}
                     if args.sample else {"sample": False}),
         "tasks": {}, "checkpoints": {t: str(m[1]) for t, m in models.items()},
@@ -441,7 +467,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     for task in tasks:
         entry: dict = {}
         if task in models:
-            model, path, ckpt = models[task]
+            model, path, ckpt, spec = models[task]
             pictures = []
 
             def on_episode(k, layout, result, policy, task=task, pictures=pictures):
@@ -449,28 +475,25 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
                     return
                 pictures.extend(_save_pictures(args.out, f"episode_{task}_{k}", policy_frames(layout, task, result, policy)))
 
-            record = args.out is not None and args.pictures > 0
             render = model.config.observation == "image"
             start = time.perf_counter()
             if args.workers > 1:
                 results, frames = evaluate_in_workers(
-                    (str(path), args.device, args.sample, args.temperature, record, args.true_cones), task, seeds,
-                    workers=args.workers,
+                    spec, task, seeds, workers=args.workers,
                     episodes_per_env=args.episodes_per_env, render=render, max_steps=args.max_steps,
                     pictures=args.pictures if args.out is not None else 0, progress=progress, desc=f"NavNet {task}",
                     sample_seed=args.sample_seed)
                 for k in sorted(frames):
                     pictures.extend(_save_pictures(args.out, f"episode_{task}_{k}", frames[k]))
             else:
-                make = lambda model=model: NavNetPolicy(model, args.device, sample=args.sample,  # noqa: E731
-                                                        temperature=args.temperature, record=record,
-                                                        true_cones=args.true_cones)
+                make = lambda model=model, spec=spec: spec.policy(model)  # noqa: E731
                 results = evaluate(make, task, seeds, episodes_per_env=args.episodes_per_env, render=render,
                                    max_steps=args.max_steps, progress=progress, desc=f"NavNet {task}",
                                    on_episode=on_episode, sample_seed=args.sample_seed)
             seconds = time.perf_counter() - start
             entry["navnet"] = dict(_metrics(results, seeds, args.episodes_per_env), seconds=seconds,
                                    episodes_per_second=len(results) / seconds, checkpoint=str(path),
+                                   planning_steps=model.config.planning_steps,
                                    trained_epochs=int(ckpt.get("epoch", 0)))
             out["pictures"][task] = pictures
         if not args.no_expert:

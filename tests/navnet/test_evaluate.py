@@ -36,8 +36,8 @@ def test_workers_reproduce_the_single_process(checkpoints, tmp_path, task, envs,
     seeds = evaluate.held_out_seeds(envs)
     model, _ = load_model(checkpoints[task])
     render = task != "grid"
-    sampled = (str(checkpoints[task]), "cpu", True, 0.5, False, False)
-    for spec, make in (((str(checkpoints[task]), "cpu", False, 1.0, False, False), lambda: NavNetPolicy(model)),
+    sampled = evaluate.PolicySpec(str(checkpoints[task]), sample=True, temperature=0.5)
+    for spec, make in ((evaluate.PolicySpec(str(checkpoints[task])), lambda: NavNetPolicy(model)),
                        (sampled, lambda: NavNetPolicy(model, sample=True, temperature=0.5, seed=123)),
                        (None, ClairvoyantExpert)):
         alone = evaluate.evaluate(make, task, seeds, episodes_per_env=2, render=render and spec is not None,
@@ -76,6 +76,27 @@ def test_sampling_options(checkpoints, capsys):
         with pytest.raises(SystemExit):
             evaluate.main([*common, *bad])
         assert message in capsys.readouterr().err
+
+
+def test_planning_steps_override(checkpoints):
+    """``--planning-steps`` rebuilds the planner with K steps; the checkpoint's own K otherwise."""
+    common = ["--checkpoint", f"grid={checkpoints['grid']}", "--envs", "2", "--max-steps", "15", "--no-progress",
+              "--no-expert"]
+    assert evaluate.main(common)["tasks"]["grid"]["navnet"]["planning_steps"] == 4
+    res = evaluate.main([*common, "--planning-steps", "9", "--workers", "2"])
+    assert res["planning_steps"] == 9 and res["tasks"]["grid"]["navnet"]["planning_steps"] == 9
+    spec = evaluate.PolicySpec(str(checkpoints["grid"]), planning_steps=9)
+    model, ckpt = spec.load_model()
+    assert model.planner.num_iterations == 9 and ckpt["config"]["planning_steps"] == 4
+    # Same weights, more value iteration: the plan differs, the rest of the network does not.
+    plain, _ = load_model(checkpoints["grid"])
+    for (name, a), (_, b) in zip(model.state_dict().items(), plain.state_dict().items()):
+        assert torch.equal(a, b), name
+    floor = torch.zeros(1, 19, 19)
+    floor[:, 0] = floor[:, -1] = floor[:, :, 0] = floor[:, :, -1] = 1
+    goal = torch.zeros(1, 19, 19)
+    goal[0, 2, 2] = 1
+    assert not torch.equal(model.plan(floor, goal), plain.plan(floor, goal))
 
 
 def test_true_cones_need_a_mapping_checkpoint(checkpoints, capsys):

@@ -229,6 +229,18 @@ def test_checkpoint_round_trip(tmp_path):
     assert not list(tmp_path.glob(".*.tmp"))  # the temporary file was moved, not left behind
 
 
+def test_config_changes_at_load(tmp_path):
+    net = _net("A")
+    path = save_checkpoint(tmp_path / "ck.pt", _payload(net))
+    model, data = load_model(path, config_changes={"planning_steps": net.config.planning_steps + 5})
+    assert model.config == net.config.replace(planning_steps=net.config.planning_steps + 5)
+    assert data["config"] == net.config.to_dict()
+    with pytest.raises(CheckpointError, match="weights do not fit"):
+        load_model(path, config_changes={"reward_channels": net.config.reward_channels + 1})
+    with pytest.raises(ValueError, match="planning_steps"):
+        load_model(path, config_changes={"planning_steps": 0})
+
+
 def test_corrupted_checkpoint_gives_clear_error(tmp_path):
     path = save_checkpoint(tmp_path / "ck.pt", _payload(_net("grid")))
     raw = path.read_bytes()

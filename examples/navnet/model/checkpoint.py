@@ -15,7 +15,7 @@ import os
 import random
 import tempfile
 from pathlib import Path
-from typing import Any, Union
+from typing import Any, Optional, Union
 
 import numpy as np
 import torch
@@ -97,13 +97,21 @@ def load_checkpoint(path: PathLike, map_location: Union[str, torch.device] = "cp
     return data
 
 
-def load_model(path: PathLike, map_location: Union[str, torch.device] = "cpu") -> tuple[NavNet, dict[str, Any]]:
-    """Build the network a checkpoint describes and load its weights: ``(model, checkpoint)``."""
+def load_model(path: PathLike, map_location: Union[str, torch.device] = "cpu", *,
+               config_changes: Optional[dict[str, Any]] = None) -> tuple[NavNet, dict[str, Any]]:
+    """Build the network a checkpoint describes and load its weights: ``(model, checkpoint)``.
+
+    ``config_changes`` replaces config fields before the network is built, for settings that
+    leave the weights' shapes alone (e.g. ``{"planning_steps": 120}``: more value-iteration
+    steps at test time); the returned checkpoint dict is the file's, unchanged.
+    """
     data = load_checkpoint(path, map_location)
     try:
         config = NavNetConfig.from_dict(dict(data["config"]))
     except (TypeError, ValueError) as err:
         raise CheckpointError(f"{str(path)!r} holds an invalid network config: {err}") from err
+    if config_changes:
+        config = config.replace(**config_changes)
     model = NavNet(config)
     try:
         model.load_state_dict(data["model"])
