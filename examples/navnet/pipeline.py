@@ -63,6 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override the epochs of Task C's obstacle detector (0 = no mapping: the paper's network)")
     p.add_argument("--temperature", type=positive_float, default=None,
                    help="evaluate with actions sampled at this temperature (default: the argmax; choose it on --split val)")
+    p.add_argument("--eval-planning-steps", type=positive_int, default=None, metavar="K",
+                   help="evaluate with K value-iteration steps (default: the K trained with; choose it on --split val)")
     p.add_argument("--nproc", type=positive_int, default=1, help="training processes (torchrun + DDP when > 1)")
     p.add_argument("--workers", type=positive_int, default=None, help="data-generation processes")
     p.add_argument("--threads", type=positive_int, default=None, help="torch threads per training process")
@@ -178,6 +180,8 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
               "--out", str(out / "eval")] + quiet
         if preset.eval_temperature is not None:
             ev += ["--sample", "--temperature", str(preset.eval_temperature)]
+        if preset.eval_planning_steps is not None:
+            ev += ["--planning-steps", str(preset.eval_planning_steps)]
         for task in evaluated:
             result = str(out / "train" / "C-map" / "best.pt") if task == "C" and mapping else ckpt(task)
             ev += ["--checkpoint", f"{task}={result}"]
@@ -292,6 +296,8 @@ def preset_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Pres
         changes["test_envs"] = args.test_envs
     if args.temperature is not None:
         changes["eval_temperature"] = args.temperature
+    if args.eval_planning_steps is not None:
+        changes["eval_planning_steps"] = args.eval_planning_steps
     if args.epochs is not None:
         changes["epochs"] = {t: args.epochs for t in STAGES}
     if args.belief_loss is not None:

@@ -57,6 +57,9 @@ class Preset:
         eval_temperature: evaluate with actions sampled from ``softmax(logits / T)`` at this
             temperature (``evaluate --sample --temperature``; None = the argmax). Choose it on
             the validation split: no preset sets it.
+        eval_planning_steps: value-iteration steps of the networks' planners at evaluation
+            (``evaluate --planning-steps``; None = ``planning_steps``, as trained). Choose it on
+            the validation split: no preset sets it.
         dagger_rollouts: DAgger rollouts per training environment and round (0 = no DAgger:
             imitation of the demonstrations only).
         dagger_rounds: DAgger rounds after each stage, ``{stage: rounds}`` (absent or 0 = none;
@@ -86,6 +89,7 @@ class Preset:
     max_steps: int = 100
     eval_max_steps: int | None = None
     eval_temperature: float | None = None
+    eval_planning_steps: int | None = None
     dagger_rollouts: int = 2
     dagger_rounds: dict = field(default_factory=lambda: {"A": 1, "B": 1, "C": 1})
     dagger_epochs: int = 2

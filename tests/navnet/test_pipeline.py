@@ -130,6 +130,22 @@ def test_temperature_reaches_the_evaluation(tmp_path, capsys):
     assert "--temperature" in capsys.readouterr().err
 
 
+def test_eval_planning_steps_reach_the_evaluation(tmp_path, capsys):
+    parser = pipeline.build_parser()
+    plain = pipeline.stage_commands(pipeline.preset_of(parser, parser.parse_args([])), tmp_path)["evaluate"][0]
+    assert "--planning-steps" not in plain
+    preset = pipeline.preset_of(parser, parser.parse_args(["--eval-planning-steps", "90"]))
+    assert preset.eval_planning_steps == 90 and preset.planning_steps == PRESETS["small"].planning_steps
+    longer = pipeline.stage_commands(preset, tmp_path)["evaluate"][0]
+    assert evaluate.build_parser().parse_args(longer).planning_steps == 90
+    opt = lambda args, flag: args[args.index(flag) + 1]  # noqa: E731
+    trains = pipeline.stage_commands(preset, tmp_path)["train"]
+    assert trains and all(int(opt(cmd, "--planning-steps")) == preset.planning_steps for cmd in trains)  # training keeps its K
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--eval-planning-steps", "0"])
+    assert "--eval-planning-steps" in capsys.readouterr().err
+
+
 def test_mapping_stage_trains_the_detector_of_task_c(tmp_path, capsys):
     opt = lambda args, flag: args[args.index(flag) + 1]  # noqa: E731
     preset = get_preset("small").replace(dagger_rounds={"A": 1, "B": 1, "C": 2}, mapping_epochs=3)
