@@ -129,6 +129,7 @@ class PolicySpec(NamedTuple):
     true_cones: bool = False
     #: Value-iteration steps of the planner; None keeps the checkpoint's.
     planning_steps: Optional[int] = None
+    sensor_likelihood: bool = False
 
     def load_model(self):
         """``(model, checkpoint dict)``, the planner with ``planning_steps`` if set."""
@@ -138,7 +139,8 @@ class PolicySpec(NamedTuple):
     def policy(self, model=None) -> NavNetPolicy:
         """The policy around ``model`` (loaded from the checkpoint if not given)."""
         return NavNetPolicy(self.load_model()[0] if model is None else model, self.device, sample=self.sample,
-                            temperature=self.temperature, record=self.record, true_cones=self.true_cones)
+                            temperature=self.temperature, record=self.record, true_cones=self.true_cones,
+                            sensor_likelihood=self.sensor_likelihood)
 
 
 _POLICIES: dict = {}
@@ -411,6 +413,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--true-cones", action="store_true",
                    help="ablation for mapping networks: write the map from the true cone readings instead of the "
                         "obstacle detector (a perfect detector; privileged)")
+    p.add_argument("--sensor-likelihood", action="store_true",
+                   help="ablation for image networks: the filter uses the cone sensor's likelihood on the floor map "
+                        "(the expert's observation model) instead of f_Z on the camera image (privileged)")
     p.add_argument("--paper", action="store_true", help="show the paper's numbers beside ours in the table")
     p.add_argument("--out", type=Path, default=None, help="output directory (results.json, table.md, pictures)")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
@@ -437,7 +442,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         if not path.is_file():
             parser.error(f"--checkpoint {path}: no such file")
         spec = PolicySpec(str(path), args.device, args.sample, args.temperature, record, args.true_cones,
-                          args.planning_steps)
+                          args.planning_steps, args.sensor_likelihood)
         model, ckpt = spec.load_model()
         task = task or ckpt["task"]
         if task in models:
@@ -458,7 +463,8 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     out: dict = {
         "split": args.split, "seeds": [seeds[0], seeds[-1] + 1], "envs": args.envs, "episodes_per_env": args.episodes_per_env,
         "max_steps": args.max_steps, "workers": args.workers,
-        "true_cones": args.true_cones, "planning_steps": args.planning_steps,
+        "true_cones": args.true_cones, "sensor_likelihood": args.sensor_likelihood,
+        "planning_steps": args.planning_steps,
         "actions": ({"sample": True, "temperature": args.temperature, "sample_seed": args.sample_seed}
                     if args.sample else {"sample": False}),
         "tasks": {}, "checkpoints": {t: str(m[1]) for t, m in models.items()},

@@ -68,7 +68,7 @@ class ExpertConfig:
             Task C unmapped furniture then surprises the filter).
     """
 
-    noise: float = 0.05
+    noise: float = sensing.CONE_NOISE
     goal_reward: float = 20.0
     step_cost: float = 0.1
     collision_penalty: float = 10.0

@@ -32,6 +32,7 @@ __all__ = [
     "CONE_DEPTH",
     "CONE_WIDTH",
     "NUM_CONE_CELLS",
+    "CONE_NOISE",
     "cone_offsets",
     "cone_cells",
     "cone_observation",
@@ -42,6 +43,8 @@ __all__ = [
 CONE_DEPTH = 3
 CONE_WIDTH = 3
 NUM_CONE_CELLS = CONE_DEPTH * CONE_WIDTH
+#: Bit-flip probability of the cone sensor model the expert's filter assumes.
+CONE_NOISE = 0.05
 
 
 def cone_offsets(orientation: int) -> np.ndarray:

@@ -153,6 +153,38 @@ def test_policy_rejects_missing_observation():
         policy.act({"cone": np.zeros(9, np.float32)}, {})
 
 
+@pytest.mark.parametrize("log_space", [True, False])
+def test_sensor_likelihood_replaces_the_observation_model(log_space):
+    """The ablation's first belief is Bayes' rule with the cone sensor's likelihood (a numpy reference),
+    whatever the image; the next steps predict with f_T as usual."""
+    from examples.navnet import sensing
+
+    net = _net("A", log_space=log_space)
+    floor, goal = _maps(1)
+    floor_np = floor[0].numpy()
+    occupied = floor_np > 0.5
+    pose = tuple(int(v) for v in np.argwhere(~occupied)[7]) + (1,)
+    cone = sensing.cone_observation(occupied, (pose[0], pose[1], pose[2]))
+    beliefs = []
+    for seed in (0, 1):  # two unrelated images
+        image = np.random.default_rng(seed).integers(0, 256, (60, 80, 3), dtype=np.uint8)
+        policy = NavNetPolicy(net, record=True, sensor_likelihood=True)
+        policy.reset(None, "A", floor_np, goal[0].numpy())
+        policy.act({"image": image, "cone": cone}, {})
+        beliefs.append(policy.beliefs[0])
+    z = sensing.cone_likelihood(cone, occupied, noise=sensing.CONE_NOISE)
+    prior = np.broadcast_to(~occupied, z.shape).astype(np.float64)
+    expected = z * prior / (z * prior).sum()
+    np.testing.assert_allclose(beliefs[0], expected, rtol=1e-4, atol=1e-7)
+    np.testing.assert_array_equal(beliefs[0], beliefs[1])
+    plain = NavNetPolicy(net, record=True)
+    plain.reset(None, "A", floor_np, goal[0].numpy())
+    plain.act({"image": image}, {})
+    assert not np.allclose(plain.beliefs[0], expected, atol=1e-3)  # f_Z's belief is another one
+    with pytest.raises(ValueError, match=r"\['cone', 'image'\].*sensor_likelihood"):
+        policy.act({"image": image}, {})
+
+
 def _sampled_actions(policy, seed, steps=12):
     floor, goal = _maps(1)
     policy.reset(None, "grid", floor[0].numpy(), goal[0].numpy())

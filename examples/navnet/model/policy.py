@@ -15,6 +15,7 @@ from typing import Optional, Union
 import numpy as np
 import torch
 
+from .. import sensing
 from .mapping import EVIDENCE_LIMIT, planning_map, update_log_odds
 from .navnet import NavNet
 
@@ -37,9 +38,14 @@ class NavNetPolicy:
             true cone readings (``observation["cone"]``, as evidence of +-``EVIDENCE_LIMIT``)
             instead of the obstacle detector's logits, i.e. with a perfect detector. Privileged:
             it measures what the detector costs, it is not a deployable policy.
+        sensor_likelihood: an ablation for image networks: the filter's ``z(s)`` is the cone
+            sensor's likelihood of ``observation["cone"]`` on the floor map (the expert's
+            observation model, bit-flip noise ``sensing.CONE_NOISE``) instead of ``f_Z`` on the camera
+            image; the actor still sees the image. Privileged: it measures what the learned
+            observation model costs.
 
     The observation dict must hold ``"image"`` (uint8 ``(60, 80, 3)``) for image models and
-    ``"cone"`` (``(9,)``) for the grid-stage model (and with ``true_cones``); ``info`` is not
+    ``"cone"`` (``(9,)``) for the grid-stage model (and with either ablation); ``info`` is not
     read (no ground truth).
 
     Example:
@@ -54,7 +60,8 @@ class NavNetPolicy:
     """
 
     def __init__(self, model: NavNet, device: Union[str, torch.device] = "cpu", *, sample: bool = False,
-                 temperature: float = 1.0, seed: int = 0, record: bool = False, true_cones: bool = False) -> None:
+                 temperature: float = 1.0, seed: int = 0, record: bool = False, true_cones: bool = False,
+                 sensor_likelihood: bool = False) -> None:
         if not isinstance(model, NavNet):
             raise TypeError(f"model must be a NavNet, got {type(model).__name__}")
         if true_cones and not model.config.mapping:
@@ -68,6 +75,7 @@ class NavNetPolicy:
         self.temperature = float(temperature)
         self.record = bool(record)
         self.true_cones = bool(true_cones)
+        self.sensor_likelihood = bool(sensor_likelihood)
         self.generator = torch.Generator().manual_seed(int(seed))
         self.beliefs: list[np.ndarray] = []
         self.planning_maps: list[np.ndarray] = []
@@ -109,6 +117,9 @@ class NavNetPolicy:
             s["log_odds"] = torch.zeros_like(floor)
             s["writable"] = (floor < 0.5) & (goal_t < 0.5)
             s["planning_map"] = floor
+        if self.sensor_likelihood:
+            self._state["floor_np"] = np.asarray(floor_map, np.float32)
+            self._state["expected"] = sensing.expected_cone_observations(self._state["floor_np"])
         self.beliefs, self.planning_maps, self.replans = [], [], 0
 
     @torch.no_grad()
@@ -118,15 +129,22 @@ class NavNetPolicy:
             raise RuntimeError("call reset() before act()")
         m, s = self.model, self._state
         key = "image" if m.config.observation == "image" else "cone"
-        needed = {key, "cone"} if self.true_cones else {key}
+        ablations = [name for name in ("true_cones", "sensor_likelihood") if getattr(self, name)]
+        needed = {key, "cone"} if ablations else {key}
         if not needed <= set(observation):
             raise ValueError(f"observation must contain {sorted(needed)} for a {m.config.observation!r} model"
-                             f"{' with true_cones' if self.true_cones else ''}, got keys {sorted(observation)}")
+                             f"{' with ' + ', '.join(ablations) if ablations else ''}, got keys {sorted(observation)}")
         obs = torch.as_tensor(np.asarray(observation[key]), device=self.device)[None]
         if key == "cone":
             obs = obs.float()
-        features = m.encode_observations(obs)  # (1, F)
-        z = m.likelihood_input(m.log_likelihood(s["map_embedding"], features[:, None]))[:, 0]
+        if self.sensor_likelihood:
+            z_sensor = sensing.cone_likelihood(observation["cone"], s["floor_np"], noise=sensing.CONE_NOISE,
+                                               expected=s["expected"])
+            log_z = torch.log(torch.as_tensor(z_sensor, device=self.device))[None]  # (1, L, M, N)
+        else:
+            features = m.encode_observations(obs)  # (1, F)
+            log_z = m.log_likelihood(s["map_embedding"], features[:, None])[:, 0]
+        z = m.likelihood_input(log_z)
         if s["belief"] is None:
             belief = m.first_update(s["initial"], z)
         else:
