@@ -137,14 +137,7 @@ class NavNetPolicy:
         obs = torch.as_tensor(np.asarray(observation[key]), device=self.device)[None]
         if key == "cone":
             obs = obs.float()
-        if self.sensor_likelihood:
-            z_sensor = sensing.cone_likelihood(observation["cone"], s["floor_np"], noise=sensing.CONE_NOISE,
-                                               expected=s["expected"])
-            log_z = torch.log(torch.as_tensor(z_sensor, device=self.device))[None]  # (1, L, M, N)
-        else:
-            features = m.encode_observations(obs)  # (1, F)
-            log_z = m.log_likelihood(s["map_embedding"], features[:, None])[:, 0]
-        z = m.likelihood_input(log_z)
+        z = m.likelihood_input(self._log_likelihood(obs, observation))
         if s["belief"] is None:
             belief = m.first_update(s["initial"], z)
         else:
@@ -182,6 +175,16 @@ class NavNetPolicy:
             action = int(torch.argmax(logits))
         s["action_history"].append(action)
         return action
+
+    def _log_likelihood(self, obs: torch.Tensor, observation: dict) -> torch.Tensor:
+        """``(1, L, M, N)`` unnormalised ``log z(s)``: f_Z's, or the cone sensor's with ``sensor_likelihood``."""
+        s = self._state
+        if self.sensor_likelihood:
+            z = sensing.cone_likelihood(observation["cone"], s["floor_np"], noise=sensing.CONE_NOISE,
+                                        expected=s["expected"])
+            return torch.log(torch.as_tensor(z, device=self.device))[None]
+        features = self.model.encode_observations(obs)  # (1, F)
+        return self.model.log_likelihood(s["map_embedding"], features[:, None])[:, 0]
 
     def _cone_logits(self, obs: torch.Tensor, observation: dict) -> torch.Tensor:
         """``(1, 9)`` occupancy logits of the cone ahead: the detector's, or the sensor's with ``true_cones``."""
