@@ -17,7 +17,9 @@ Steps (each resumable: rerunning the same command skips finished work):
    ``OUT/train/<task>-dagger``, ``<task>-dagger2``, ...); the last round's network is the stage's
    result; with the preset's ``mapping_epochs`` (``--mapping-epochs``), Task C's result then
    gains the obstacle detector and occupancy mapping (``OUT/train/C-map``, trained on C's
-   demonstrations and rollouts with the rest of the network frozen);
+   demonstrations and rollouts with the rest of the network frozen), and
+   ``examples.navnet.calibrate`` bounds the detector's evidence per cone cell by what it
+   reads right on C's validation demonstrations (``OUT/train/C-map/calibrated.pt``);
 3. ``examples.navnet.evaluate`` on held-out test environments for the A, B, C networks and the
    clairvoyant QMDP expert; prints the Table I layout and writes ``OUT/eval/results.json``.
 """
@@ -104,9 +106,10 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
 
     Returns:
         ``{"generate": [...], "train": [...], "dagger": {task: [{"generate": [...], "train": [...]}, ...]},
-        "mapping": [...], "evaluate": [...]}``: demonstrations, one training run per stage, the
-        DAgger rounds of the stages that have them (rollouts of the previous network, then
-        fine-tuning), Task C's detector (empty without ``mapping_epochs``), evaluation.
+        "mapping": [...], "calibrate": [...], "evaluate": [...]}``: demonstrations, one training
+        run per stage, the DAgger rounds of the stages that have them (rollouts of the previous
+        network, then fine-tuning), Task C's detector and its calibration (both empty without
+        ``mapping_epochs``), evaluation.
 
     Example:
         >>> cmds = stage_commands(get_preset("tiny"), Path("runs/t"), stages=("grid", "A", "B"))
@@ -115,7 +118,7 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
         >>> cmds["train"][2][cmds["train"][2].index("--init") + 1]  # B starts from A after its DAgger round
         'runs/t/train/A-dagger/best.pt'
     """
-    gen, train, evaluate, dagger, mapping = [], [], [], {}, []
+    gen, train, evaluate, dagger, mapping, calibrate = [], [], [], {}, [], []
     workers = workers or preset.generate_workers
     quiet = [] if progress else ["--no-progress"]
 
@@ -173,6 +176,9 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
             data = [demos, *(out / "data" / round_name(task, r) for r in range(1, rounds[task] + 1))]
             mapping.append(train_args(task, data, "C-map", preset.mapping_epochs, preset.lr)
                            + ["--mapping", "--init", ckpt(task), "--train-only", "obstacle_detector"])
+            calibrate.append(["--checkpoint", str(out / "train" / "C-map" / "best.pt"), "--data",
+                              str(_data_dir(out, task, "val")), "--out", str(out / "train" / "C-map" / "calibrated.pt")]
+                             + quiet + (["--threads", str(threads)] if threads else []))
     evaluated = [t for t in stages if t != "grid"]
     if evaluated:
         ev = ["--envs", str(preset.test_envs), "--episodes-per-env", str(preset.episodes_per_env),
@@ -183,10 +189,11 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
         if preset.eval_planning_steps is not None:
             ev += ["--planning-steps", str(preset.eval_planning_steps)]
         for task in evaluated:
-            result = str(out / "train" / "C-map" / "best.pt") if task == "C" and mapping else ckpt(task)
+            result = str(out / "train" / "C-map" / "calibrated.pt") if task == "C" and mapping else ckpt(task)
             ev += ["--checkpoint", f"{task}={result}"]
         evaluate.append(ev)
-    return {"generate": gen, "train": train, "dagger": dagger, "mapping": mapping, "evaluate": evaluate}
+    return {"generate": gen, "train": train, "dagger": dagger, "mapping": mapping, "calibrate": calibrate,
+            "evaluate": evaluate}
 
 
 def _dataset_complete(args: list[str]) -> bool:
@@ -232,6 +239,7 @@ def run_pipeline(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, n
                  threads: Optional[int] = None, seed: int = 0, device: str = "auto", workers: Optional[int] = None,
                  progress: bool = True, evaluate: bool = True) -> dict:
     """Run every step; returns ``{"seconds": {...}, "results": evaluate's dict or None}``."""
+    from examples.navnet import calibrate as calibrate_mod
     from examples.navnet import evaluate as evaluate_mod
     from examples.navnet import generate
 
@@ -267,6 +275,9 @@ def run_pipeline(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, n
             for args in cmds["mapping"]:
                 print(f"[pipeline] Task C mapping: train {' '.join(args)}", file=sys.stderr)
                 _run_train(args, nproc)
+            for args in cmds["calibrate"]:
+                print(f"[pipeline] Task C mapping: calibrate {' '.join(args)}", file=sys.stderr)
+                calibrate_mod.main(args)
     seconds["train"] = time.perf_counter() - start
     results = None
     if evaluate and cmds["evaluate"]:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from examples.navnet import evaluate, pipeline
+from examples.navnet import calibrate as calibrate_module
 from examples.navnet import train as train_module
 from examples.navnet.data import SPLIT_OFFSETS
 from examples.navnet.model import load_checkpoint
@@ -158,11 +159,15 @@ def test_mapping_stage_trains_the_detector_of_task_c(tmp_path, capsys):
     assert data == [str(tmp_path / "data" / n) for n in ("C-train", "C-dagger", "C-dagger2")]
     evaluated = cmds["evaluate"][0]
     checkpoints = [evaluated[k + 1] for k, a in enumerate(evaluated) if a == "--checkpoint"]
-    assert checkpoints[-1] == f"C={tmp_path / 'train' / 'C-map' / 'best.pt'}"
+    (calibration,) = cmds["calibrate"]  # the detector's evidence, measured on C's validation demonstrations
+    assert opt(calibration, "--checkpoint") == str(tmp_path / "train" / "C-map" / "best.pt")
+    assert opt(calibration, "--data") == str(tmp_path / "data" / "C-val")
+    assert checkpoints[-1] == f"C={opt(calibration, '--out')}" == f"C={tmp_path / 'train' / 'C-map' / 'calibrated.pt'}"
+    assert calibrate_module.build_parser().parse_args(calibration).data.name == "C-val"
     assert train_module.build_parser().parse_args(args).mapping  # train understands them
     parser = pipeline.build_parser()
     off = pipeline.stage_commands(pipeline.preset_of(parser, parser.parse_args(["--mapping-epochs", "0"])), tmp_path)
-    assert off["mapping"] == []
+    assert off["mapping"] == [] and off["calibrate"] == []
     checkpoints = [off["evaluate"][0][k + 1] for k, a in enumerate(off["evaluate"][0]) if a == "--checkpoint"]
     assert checkpoints[-1].endswith("train/C-dagger/best.pt")
     assert pipeline.stage_commands(preset, tmp_path, stages=("grid", "A", "B"))["mapping"] == []
@@ -203,8 +208,11 @@ def test_full_pipeline_tiny(tmp_path, capsys):
     assert init["init"]["loaded"] > 0 and init["init_actor_visual"]["loaded"] > 0
     mapped = load_checkpoint(out / "train" / "C-map" / "last.pt")  # the tiny preset maps in Task C
     assert mapped["config"]["mapping"] and mapped["epoch"] == 1
+    calibrated = load_checkpoint(out / "train" / "C-map" / "calibrated.pt")
+    free, occupied = calibrated["config"]["map_evidence"]
+    assert len(free) == len(occupied) == 9 and all(v > 0 for v in free + occupied)
     results = json.loads((out / "eval" / "results.json").read_text())
-    assert results["checkpoints"]["C"].endswith("train/C-map/best.pt")
+    assert results["checkpoints"]["C"].endswith("train/C-map/calibrated.pt")
     assert set(results["tasks"]) == {"A", "B", "C"}
     for task, entry in results["tasks"].items():
         for who in ("navnet", "expert"):

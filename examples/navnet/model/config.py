@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Optional
 
 from .mapping import LOG_ODDS_LIMIT, MIN_CONFIDENCE
 
@@ -66,6 +66,10 @@ class NavNetConfig:
             its most likely pose.
         map_connected: the planner's map keeps only marks that split no region of free cells
             (the world's furniture never disconnects them).
+        map_evidence: ``(free, occupied)``, ``cone_bits`` positive numbers each: how far one
+            "free" / "occupied" reading of each cone cell moves the map's log-odds at most
+            (the detector's log-likelihood ratios, measured by ``examples.navnet.calibrate``);
+            None: ``+-EVIDENCE_LIMIT`` for every cell.
     """
 
     observation: str = "image"
@@ -93,6 +97,7 @@ class NavNetConfig:
     map_threshold: float = 3.0
     map_confidence: float = MIN_CONFIDENCE
     map_connected: bool = True
+    map_evidence: Optional[tuple[tuple[float, ...], tuple[float, ...]]] = None
 
     def __post_init__(self) -> None:
         if self.observation not in OBSERVATIONS:
@@ -128,6 +133,8 @@ class NavNetConfig:
         if isinstance(self.map_confidence, bool) or not isinstance(self.map_confidence, (int, float)) \
                 or not 0 <= self.map_confidence <= 1:
             raise ValueError(f"map_confidence must be a probability in [0, 1], got {self.map_confidence!r}")
+        if self.map_evidence is not None:
+            object.__setattr__(self, "map_evidence", self._check_evidence(self.map_evidence))
         if (self.plan_window or self.image_history) and self.actor != "history":
             raise ValueError("plan_window and image_history extend the history actor (actor='history')")
         if self.plan_window and self.num_orientations != 4:
@@ -142,6 +149,18 @@ class NavNetConfig:
         if len(self.image_channels) != 3:
             raise ValueError(f"image_channels must hold 3 ints, got {self.image_channels}")
 
+    def _check_evidence(self, value: Any) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        try:
+            free, occupied = (tuple(float(v) for v in limits) for limits in value)
+        except (TypeError, ValueError):
+            raise ValueError(f"map_evidence must be None or (free, occupied), two sequences of {self.cone_bits} "
+                             f"numbers, got {value!r}") from None
+        for name, limits in (("free", free), ("occupied", occupied)):
+            if len(limits) != self.cone_bits or not all(0 < v <= LOG_ODDS_LIMIT for v in limits):
+                raise ValueError(f"map_evidence {name} limits must be {self.cone_bits} numbers in (0, "
+                                 f"{LOG_ODDS_LIMIT:g}], got {limits!r}")
+        return free, occupied
+
     @property
     def state_shape(self) -> tuple[int, int, int]:
         """``(L, M, N)``."""
@@ -152,6 +171,8 @@ class NavNetConfig:
         out = dataclasses.asdict(self)
         out["image_shape"] = list(self.image_shape)
         out["image_channels"] = list(self.image_channels)
+        if self.map_evidence is not None:
+            out["map_evidence"] = [list(limits) for limits in self.map_evidence]
         return out
 
     @classmethod

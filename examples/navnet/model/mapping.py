@@ -14,6 +14,12 @@ NavNet also keeps a map of what it has seen and re-plans on it:
    concentrated enough (``MIN_CONFIDENCE`` on its most likely pose): spread evenly, a belief
    would still write to every cell the share of poses whose cone covers it, and repeated
    readings of "occupied ahead" by a robot that does not know where it is would fill the map;
+   One reading's evidence is bounded per cone cell: by ``EVIDENCE_LIMIT`` by default, or,
+   once ``python -m examples.navnet.calibrate`` has measured the detector on validation
+   demonstrations, by its log-likelihood ratios there (:func:`detector_evidence_limits`):
+   how much a "free" and an "occupied" reading of that cell say. A cell straight ahead is
+   read far more reliably than one three cells away, and "occupied" means more than "free"
+   (furniture fills a few percent of the floor);
 3. :func:`planning_map` marks cells above a log-odds threshold as occupied, and the planner
    runs again (f_R + K value-iteration steps) whenever that set changes. Optionally (on in
    NavNet, ``map_connected``) it keeps only marks that split no region of free cells, most
@@ -34,6 +40,7 @@ Example:
 from __future__ import annotations
 
 import math
+from typing import Optional, Sequence
 
 import numpy as np
 import torch
@@ -46,7 +53,7 @@ from ..world.grid import NUM_ORIENTATIONS, free_regions
 from .encoders import ImageEncoder
 
 __all__ = ["ObstacleDetector", "CONE_OFFSETS", "EVIDENCE_LIMIT", "LOG_ODDS_LIMIT", "MIN_CONFIDENCE", "scatter_cone",
-           "update_log_odds", "planning_map"]
+           "update_log_odds", "planning_map", "detector_evidence_limits", "cone_cell_writable"]
 
 #: ``(L, 9, 2)`` grid offsets of the cone cells per heading, in the bit order of the sensor.
 CONE_OFFSETS = torch.stack([torch.from_numpy(cone_offsets(l)) for l in range(NUM_ORIENTATIONS)])
@@ -107,21 +114,101 @@ def scatter_cone(belief: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
 
 
 def update_log_odds(log_odds: torch.Tensor, belief: torch.Tensor, cone_logits: torch.Tensor,
-                    writable: torch.Tensor, min_confidence: float = MIN_CONFIDENCE) -> torch.Tensor:
+                    writable: torch.Tensor, min_confidence: float = MIN_CONFIDENCE,
+                    evidence_limits: Optional[tuple[Sequence[float], Sequence[float]]] = None) -> torch.Tensor:
     """One mapping step: :func:`algoprior.log_odds_update` with the cone and this module's limits.
 
     Args:
         log_odds: ``(B, M, N)`` current log-odds of each cell being an obstacle (0 = unknown).
         belief: probabilities ``(B, L, M, N)`` after this step's observation.
-        cone_logits: ``(B, 9)`` detector logits (clipped to ``+-EVIDENCE_LIMIT``).
+        cone_logits: ``(B, 9)`` detector logits.
         writable: bool ``(B, M, N)``, cells the map may mark (not walls of the floor map, not the goal).
         min_confidence: maps whose belief has less mass than this on its most likely pose stay as they are.
+        evidence_limits: ``(free, occupied)``, 9 positive numbers each: cone cell ``e``'s logit is
+            clipped to ``[-free[e], occupied[e]]`` (:func:`detector_evidence_limits`); None clips
+            every cell to ``+-EVIDENCE_LIMIT``.
 
     Returns:
         the new log-odds ``(B, M, N)``, in ``[-LOG_ODDS_LIMIT, LOG_ODDS_LIMIT]`` on writable cells.
+
+    Example:
+        >>> belief = torch.zeros(1, 4, 5, 5); belief[0, 0, 2, 1] = 1.0  # at (2, 1) facing east
+        >>> limits = ([1.0] * 9, [4.0] + [2.0] * 8)  # cone cell 0 (ahead, left) is read reliably
+        >>> cone = torch.tensor([[9.0, 9.0, -9.0, 0, 0, 0, 0, 0, 0]])
+        >>> update_log_odds(torch.zeros(1, 5, 5), belief, cone, torch.ones(1, 5, 5, dtype=torch.bool),
+        ...                 evidence_limits=limits)[0, 1:4, 2].tolist()
+        [4.0, 2.0, -1.0]
     """
-    return log_odds_update(log_odds, belief, cone_logits, CONE_OFFSETS.to(belief.device), writable=writable,
-                           evidence_limit=EVIDENCE_LIMIT, log_odds_limit=LOG_ODDS_LIMIT, min_confidence=min_confidence)
+    offsets = CONE_OFFSETS.to(belief.device)
+    if evidence_limits is None:
+        return log_odds_update(log_odds, belief, cone_logits, offsets, writable=writable, evidence_limit=EVIDENCE_LIMIT,
+                               log_odds_limit=LOG_ODDS_LIMIT, min_confidence=min_confidence)
+    free, occupied = (torch.as_tensor(v, dtype=cone_logits.dtype, device=cone_logits.device) for v in evidence_limits)
+    evidence = torch.minimum(torch.maximum(cone_logits, -free), occupied)
+    return log_odds_update(log_odds, belief, evidence, offsets, writable=writable, log_odds_limit=LOG_ODDS_LIMIT,
+                           min_confidence=min_confidence)
+
+
+def cone_cell_writable(floor_map: np.ndarray, poses: np.ndarray) -> np.ndarray:
+    """Which cone cells of each pose a map can write: inside the grid and not a wall of ``floor_map``.
+
+    Args:
+        floor_map: ``(M, N)``, 1 = wall.
+        poses: int ``(T, 3)`` rows ``(i, j, l)``.
+
+    Returns:
+        bool ``(T, 9)``.
+
+    Example:
+        >>> floor = np.zeros((4, 4)); floor[:, 3] = 1  # a wall in the last column
+        >>> cone_cell_writable(floor, np.array([[1, 1, 0]]))[0].tolist()  # facing east: depth 2 and 3 fall on it
+        [True, True, True, False, False, False, False, False, False]
+    """
+    poses = np.asarray(poses, dtype=np.int64).reshape(-1, 3)
+    floor_map = np.asarray(floor_map)
+    cells = poses[:, None, :2] + CONE_OFFSETS.numpy()[poses[:, 2]]  # (T, 9, 2)
+    inside = (cells >= 0).all(-1) & (cells[..., 0] < floor_map.shape[0]) & (cells[..., 1] < floor_map.shape[1])
+    clipped = np.minimum(np.maximum(cells, 0), np.array(floor_map.shape) - 1)
+    return inside & (floor_map[clipped[..., 0], clipped[..., 1]] < 0.5)
+
+
+def detector_evidence_limits(cone_logits: np.ndarray, occupied: np.ndarray, counted: np.ndarray,
+                             ) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The log-likelihood ratios of the detector's readings, per cone cell: ``(free, occupied)`` limits.
+
+    A reading ``d = [logit > 0]`` of a cell whose true state is ``y`` says
+    ``log P(d = 1 | y = 1) / P(d = 1 | y = 0) = log(TPR / FPR)`` for "occupied" and
+    ``log P(d = 0 | y = 0) / P(d = 0 | y = 1) = log(TNR / FNR)`` for "free": the most that
+    one reading of that quality can move the map's log-odds. Rates use add-one counts (never
+    0 or 1), and each limit lies in ``[0.01, LOG_ODDS_LIMIT]``: a detector no better than chance
+    still writes a little, and none writes past the map's saturation.
+
+    Args:
+        cone_logits: ``(S, 9)`` the detector's logits on ``S`` images.
+        occupied: bool ``(S, 9)`` the true cone readings.
+        counted: bool ``(S, 9)`` which readings to count (those a map can write, :func:`cone_cell_writable`).
+
+    Returns:
+        ``(free, occupied)``, 9 floats each.
+
+    Example:
+        >>> logits = np.array([[5.0], [4.0], [-3.0], [-2.0], [-1.0], [2.0]]).repeat(9, 1)
+        >>> truth = np.array([[1], [1], [1], [0], [0], [0]], bool).repeat(9, 1)
+        >>> free, occupied = detector_evidence_limits(logits, truth, np.ones_like(truth))
+        >>> round(occupied[0], 4), round(free[0], 4)  # TPR 3/5, FPR 2/5; TNR 3/5, FNR 2/5
+        (0.4055, 0.4055)
+    """
+    logits, truth, counted = (np.asarray(a) for a in (cone_logits, occupied, counted))
+    if logits.ndim != 2 or logits.shape[1] != NUM_CONE_CELLS or truth.shape != logits.shape or counted.shape != logits.shape:
+        raise ValueError(f"cone_logits, occupied and counted must share the shape (S, {NUM_CONE_CELLS}), got "
+                         f"{logits.shape}, {truth.shape}, {counted.shape}")
+    said, truth, counted = logits > 0, truth.astype(bool), counted.astype(bool)
+    true_pos = (said & truth & counted).sum(0) + 1.0
+    false_pos = (said & ~truth & counted).sum(0) + 1.0
+    positives, negatives = (truth & counted).sum(0) + 2.0, (~truth & counted).sum(0) + 2.0
+    tpr, fpr = true_pos / positives, false_pos / negatives
+    bounded = lambda x: tuple(float(v) for v in np.clip(x, 0.01, LOG_ODDS_LIMIT))  # noqa: E731
+    return bounded(np.log((1 - fpr) / (1 - tpr))), bounded(np.log(tpr / fpr))
 
 
 def planning_map(floor_map: torch.Tensor, log_odds: torch.Tensor, threshold: float, *,

@@ -195,8 +195,10 @@ class NavNetPolicy:
 
     def _map_and_replan(self, probabilities: torch.Tensor, cone_logits: torch.Tensor) -> None:
         m, s = self.model, self._state
+        # The sensor's own readings (true_cones) are exact: only the detector's are bounded by its calibration.
+        limits = None if self.true_cones else m.config.map_evidence
         s["log_odds"] = update_log_odds(s["log_odds"], probabilities, cone_logits, s["writable"],
-                                        m.config.map_confidence)
+                                        m.config.map_confidence, limits)
         new_map = planning_map(s["floor"], s["log_odds"], m.config.map_threshold, keep_connected=m.config.map_connected)
         if not torch.equal(new_map, s["planning_map"]):
             s["planning_map"] = new_map
