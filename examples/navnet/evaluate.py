@@ -130,6 +130,7 @@ class PolicySpec(NamedTuple):
     #: Value-iteration steps of the planner; None keeps the checkpoint's.
     planning_steps: Optional[int] = None
     sensor_likelihood: bool = False
+    detect_blocked: bool = False
 
     def load_model(self):
         """``(model, checkpoint dict)``, the planner with ``planning_steps`` if set."""
@@ -140,7 +141,7 @@ class PolicySpec(NamedTuple):
         """The policy around ``model`` (loaded from the checkpoint if not given)."""
         return NavNetPolicy(self.load_model()[0] if model is None else model, self.device, sample=self.sample,
                             temperature=self.temperature, record=self.record, true_cones=self.true_cones,
-                            sensor_likelihood=self.sensor_likelihood)
+                            sensor_likelihood=self.sensor_likelihood, detect_blocked=self.detect_blocked)
 
 
 _POLICIES: dict = {}
@@ -416,6 +417,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sensor-likelihood", action="store_true",
                    help="ablation for image networks: the filter uses the cone sensor's likelihood on the floor map "
                         "(the expert's observation model) instead of f_Z on the camera image (privileged)")
+    p.add_argument("--detect-blocked", action="store_true",
+                   help="image networks notice failed forward moves from the camera (an unchanged image): they do "
+                        "not repeat the move, and mapping networks mark the cell ahead as occupied")
     p.add_argument("--paper", action="store_true", help="show the paper's numbers beside ours in the table")
     p.add_argument("--out", type=Path, default=None, help="output directory (results.json, table.md, pictures)")
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
@@ -442,13 +446,15 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         if not path.is_file():
             parser.error(f"--checkpoint {path}: no such file")
         spec = PolicySpec(str(path), args.device, args.sample, args.temperature, record, args.true_cones,
-                          args.planning_steps, args.sensor_likelihood)
+                          args.planning_steps, args.sensor_likelihood, args.detect_blocked)
         model, ckpt = spec.load_model()
         task = task or ckpt["task"]
         if task in models:
             parser.error(f"two checkpoints for task {task}")
         if args.true_cones and not model.config.mapping:
             parser.error(f"--true-cones: {path} is not a mapping network (train.py --mapping)")
+        if args.detect_blocked and model.config.observation != "image":
+            parser.error(f"--detect-blocked: {path} reads {model.config.observation!r} observations, not camera images")
         models[task] = (model, path, ckpt, spec)
     tasks = args.tasks or [t for t in ALL_TASKS if t in models]  # table columns in curriculum order
     if not tasks:
@@ -464,6 +470,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         "split": args.split, "seeds": [seeds[0], seeds[-1] + 1], "envs": args.envs, "episodes_per_env": args.episodes_per_env,
         "max_steps": args.max_steps, "workers": args.workers,
         "true_cones": args.true_cones, "sensor_likelihood": args.sensor_likelihood,
+        "detect_blocked": args.detect_blocked,
         "planning_steps": args.planning_steps,
         "actions": ({"sample": True, "temperature": args.temperature, "sample_seed": args.sample_seed}
                     if args.sample else {"sample": False}),

@@ -67,6 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="evaluate with actions sampled at this temperature (default: the argmax; choose it on --split val)")
     p.add_argument("--eval-planning-steps", type=positive_int, default=None, metavar="K",
                    help="evaluate with K value-iteration steps (default: the K trained with; choose it on --split val)")
+    p.add_argument("--detect-blocked", action="store_true",
+                   help="evaluate with evaluate --detect-blocked (failed forward moves noticed from the camera)")
     p.add_argument("--nproc", type=positive_int, default=1, help="training processes (torchrun + DDP when > 1)")
     p.add_argument("--workers", type=positive_int, default=None, help="data-generation processes")
     p.add_argument("--threads", type=positive_int, default=None, help="torch threads per training process")
@@ -188,6 +190,8 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
             ev += ["--sample", "--temperature", str(preset.eval_temperature)]
         if preset.eval_planning_steps is not None:
             ev += ["--planning-steps", str(preset.eval_planning_steps)]
+        if preset.eval_detect_blocked:
+            ev += ["--detect-blocked"]
         for task in evaluated:
             result = str(out / "train" / "C-map" / "calibrated.pt") if task == "C" and mapping else ckpt(task)
             ev += ["--checkpoint", f"{task}={result}"]
@@ -309,6 +313,8 @@ def preset_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Pres
         changes["eval_temperature"] = args.temperature
     if args.eval_planning_steps is not None:
         changes["eval_planning_steps"] = args.eval_planning_steps
+    if args.detect_blocked:
+        changes["eval_detect_blocked"] = True
     if args.epochs is not None:
         changes["epochs"] = {t: args.epochs for t in STAGES}
     if args.belief_loss is not None:

@@ -60,6 +60,8 @@ class Preset:
         eval_planning_steps: value-iteration steps of the networks' planners at evaluation
             (``evaluate --planning-steps``; None = ``planning_steps``, as trained). Choose it on
             the validation split: no preset sets it.
+        eval_detect_blocked: evaluate with ``evaluate --detect-blocked`` (image networks notice
+            failed forward moves from the camera). Off in every preset, like the two above.
         dagger_rollouts: DAgger rollouts per training environment and round (0 = no DAgger:
             imitation of the demonstrations only).
         dagger_rounds: DAgger rounds after each stage, ``{stage: rounds}`` (absent or 0 = none;
@@ -90,6 +92,7 @@ class Preset:
     eval_max_steps: int | None = None
     eval_temperature: float | None = None
     eval_planning_steps: int | None = None
+    eval_detect_blocked: bool = False
     dagger_rollouts: int = 2
     dagger_rounds: dict = field(default_factory=lambda: {"A": 1, "B": 1, "C": 1})
     dagger_epochs: int = 2

@@ -106,6 +106,20 @@ def test_true_cones_need_a_mapping_checkpoint(checkpoints, capsys):
     assert "--true-cones" in err and "not a mapping network" in err
 
 
+@pytest.mark.slow
+def test_detect_blocked_option(checkpoints, capsys):
+    """--detect-blocked reaches the policy in the workers, is recorded, and needs an image network."""
+    common = ["--checkpoint", f"A={checkpoints['A']}", "--envs", "1", "--max-steps", "4", "--no-progress",
+              "--no-expert", "--pictures", "0"]
+    assert evaluate.main(common)["detect_blocked"] is False
+    assert evaluate.main([*common, "--detect-blocked", "--workers", "2"])["detect_blocked"] is True
+    assert evaluate.PolicySpec(str(checkpoints["A"]), detect_blocked=True).policy().detect_blocked
+    with pytest.raises(SystemExit):
+        evaluate.main(["--checkpoint", f"grid={checkpoints['grid']}", "--envs", "1", "--no-expert", "--detect-blocked"])
+    err = capsys.readouterr().err
+    assert "--detect-blocked" in err and "not camera images" in err
+
+
 def test_bad_workers(capsys):
     with pytest.raises(SystemExit):
         evaluate.main(["--tasks", "grid", "--workers", "0"])

@@ -147,6 +147,17 @@ def test_eval_planning_steps_reach_the_evaluation(tmp_path, capsys):
     assert "--eval-planning-steps" in capsys.readouterr().err
 
 
+def test_detect_blocked_reaches_the_evaluation(tmp_path):
+    parser = pipeline.build_parser()
+    for argv, flagged in (([], False), (["--detect-blocked"], True)):
+        preset = pipeline.preset_of(parser, parser.parse_args(argv))
+        assert preset.eval_detect_blocked is flagged
+        cmds = pipeline.stage_commands(preset, tmp_path)
+        assert ("--detect-blocked" in cmds["evaluate"][0]) is flagged
+        assert not any("--detect-blocked" in args for args in cmds["train"])
+    assert evaluate.build_parser().parse_args(cmds["evaluate"][0]).detect_blocked
+
+
 def test_mapping_stage_trains_the_detector_of_task_c(tmp_path, capsys):
     opt = lambda args, flag: args[args.index(flag) + 1]  # noqa: E731
     preset = get_preset("small").replace(dagger_rounds={"A": 1, "B": 1, "C": 2}, mapping_epochs=3)

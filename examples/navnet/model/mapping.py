@@ -52,11 +52,13 @@ from ..sensing import NUM_CONE_CELLS, cone_offsets
 from ..world.grid import NUM_ORIENTATIONS, free_regions
 from .encoders import ImageEncoder
 
-__all__ = ["ObstacleDetector", "CONE_OFFSETS", "EVIDENCE_LIMIT", "LOG_ODDS_LIMIT", "MIN_CONFIDENCE", "scatter_cone",
+__all__ = ["ObstacleDetector", "CONE_OFFSETS", "CELL_AHEAD", "EVIDENCE_LIMIT", "LOG_ODDS_LIMIT", "MIN_CONFIDENCE", "scatter_cone",
            "update_log_odds", "planning_map", "detector_evidence_limits", "cone_cell_writable"]
 
 #: ``(L, 9, 2)`` grid offsets of the cone cells per heading, in the bit order of the sensor.
 CONE_OFFSETS = torch.stack([torch.from_numpy(cone_offsets(l)) for l in range(NUM_ORIENTATIONS)])
+#: The cone cell straight ahead of the robot (depth 1, centre): where a blocked forward move bumped.
+CELL_AHEAD = 1
 #: One reading moves a cell's log-odds by at most this much (a detector is never more than
 #: 95 % sure), so one confident mistake cannot cross a threshold above it.
 EVIDENCE_LIMIT = math.log(0.95 / 0.05)

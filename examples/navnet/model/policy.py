@@ -16,10 +16,16 @@ import numpy as np
 import torch
 
 from .. import sensing
-from .mapping import EVIDENCE_LIMIT, planning_map, update_log_odds
+from ..world.grid import FORWARD
+from .mapping import CELL_AHEAD, EVIDENCE_LIMIT, LOG_ODDS_LIMIT, planning_map, update_log_odds
 from .navnet import NavNet
 
-__all__ = ["NavNetPolicy"]
+__all__ = ["NavNetPolicy", "BLOCKED_IMAGE_TOLERANCE"]
+
+#: A forward move after which the camera image changed by at most this mean absolute
+#: difference (of 255) did not happen: the robot stands where it stood (the renderer is
+#: deterministic, so an unchanged pose gives the same image; a real camera needs more).
+BLOCKED_IMAGE_TOLERANCE = 0.5
 
 
 class NavNetPolicy:
@@ -43,6 +49,12 @@ class NavNetPolicy:
             observation model, bit-flip noise ``sensing.CONE_NOISE``) instead of ``f_Z`` on the camera
             image; the actor still sees the image. Privileged: it measures what the learned
             observation model costs.
+        detect_blocked: notice forward moves that failed, from the camera alone: after a
+            forward move that left the image unchanged (``BLOCKED_IMAGE_TOLERANCE``) the next
+            action is not forward again (nothing changed that would let it succeed; a network
+            otherwise sees the same inputs and pushes on), and a ``mapping`` network writes the
+            cell ahead of every pose the belief allows as occupied with full confidence
+            (``LOG_ODDS_LIMIT``: the robot has run into it). Image networks only.
 
     The observation dict must hold ``"image"`` (uint8 ``(60, 80, 3)``) for image models and
     ``"cone"`` (``(9,)``) for the grid-stage model (and with either ablation); ``info`` is not
@@ -61,12 +73,15 @@ class NavNetPolicy:
 
     def __init__(self, model: NavNet, device: Union[str, torch.device] = "cpu", *, sample: bool = False,
                  temperature: float = 1.0, seed: int = 0, record: bool = False, true_cones: bool = False,
-                 sensor_likelihood: bool = False) -> None:
+                 sensor_likelihood: bool = False, detect_blocked: bool = False) -> None:
         if not isinstance(model, NavNet):
             raise TypeError(f"model must be a NavNet, got {type(model).__name__}")
         if true_cones and not model.config.mapping:
             raise ValueError("true_cones replaces the obstacle detector of a mapping network; this model has "
                              "config.mapping = False")
+        if detect_blocked and model.config.observation != "image":
+            raise ValueError("detect_blocked compares camera images; this model reads "
+                             f"{model.config.observation!r} observations")
         if not (isinstance(temperature, (int, float)) and np.isfinite(temperature) and temperature > 0):
             raise ValueError(f"temperature must be a finite number > 0, got {temperature!r}")
         self.model = model.to(device).eval()
@@ -76,11 +91,14 @@ class NavNetPolicy:
         self.record = bool(record)
         self.true_cones = bool(true_cones)
         self.sensor_likelihood = bool(sensor_likelihood)
+        self.detect_blocked = bool(detect_blocked)
         self.generator = torch.Generator().manual_seed(int(seed))
         self.beliefs: list[np.ndarray] = []
         self.planning_maps: list[np.ndarray] = []
         #: Re-plans of the current episode (``mapping`` only).
         self.replans = 0
+        #: Forward moves of the current episode seen to fail (``detect_blocked`` only).
+        self.blocked_moves = 0
         #: Action logits ``(A,)`` of the latest step.
         self.last_logits: Optional[torch.Tensor] = None
         self._state: Optional[dict] = None
@@ -110,6 +128,7 @@ class NavNetPolicy:
             "action_history": [],
             "image_history": [],
             "section_history": [],
+            "previous_image": None,
         }
         if m.config.mapping:
             s = self._state
@@ -120,7 +139,7 @@ class NavNetPolicy:
         if self.sensor_likelihood:
             self._state["floor_np"] = np.asarray(floor_map, np.float32)
             self._state["expected"] = sensing.expected_cone_observations(self._state["floor_np"])
-        self.beliefs, self.planning_maps, self.replans = [], [], 0
+        self.beliefs, self.planning_maps, self.replans, self.blocked_moves = [], [], 0, 0
 
     @torch.no_grad()
     def act(self, observation: dict, info: Optional[dict] = None) -> int:
@@ -137,6 +156,7 @@ class NavNetPolicy:
         obs = torch.as_tensor(np.asarray(observation[key]), device=self.device)[None]
         if key == "cone":
             obs = obs.float()
+        blocked = self.detect_blocked and self._was_blocked(observation["image"])
         z = m.likelihood_input(self._log_likelihood(obs, observation))
         if s["belief"] is None:
             belief = m.first_update(s["initial"], z)
@@ -146,7 +166,7 @@ class NavNetPolicy:
         s["belief"] = belief
         probabilities = m.belief_probabilities(belief)
         if m.config.mapping:
-            self._map_and_replan(probabilities, self._cone_logits(obs, observation))
+            self._map_and_replan(probabilities, self._cone_logits(obs, observation), blocked)
         if self.record:
             self.beliefs.append(probabilities[0].cpu().numpy())
             if m.config.mapping:
@@ -169,6 +189,9 @@ class NavNetPolicy:
         actions = torch.tensor([past + [0]], dtype=torch.long, device=self.device)
         logits = m.act_logits(q_seq, image_features, actions, section)[0, -1]
         self.last_logits = logits
+        if blocked:
+            logits = logits.clone()
+            logits[FORWARD] = -float("inf")
         if self.sample:
             action = int(torch.multinomial(torch.softmax(logits.cpu() / self.temperature, -1), 1, generator=self.generator))
         else:
@@ -193,12 +216,28 @@ class NavNetPolicy:
         cone = torch.as_tensor(np.asarray(observation["cone"], np.float32), device=self.device)[None]
         return (2.0 * cone - 1.0) * EVIDENCE_LIMIT
 
-    def _map_and_replan(self, probabilities: torch.Tensor, cone_logits: torch.Tensor) -> None:
+    def _was_blocked(self, image) -> bool:
+        """Did the last action, a forward move, leave the camera image as it was?"""
+        s = self._state
+        image = np.asarray(image)
+        previous, s["previous_image"] = s["previous_image"], image
+        if previous is None or not s["action_history"] or s["action_history"][-1] != FORWARD:
+            return False
+        blocked = float(np.abs(image.astype(np.int16) - previous).mean()) <= BLOCKED_IMAGE_TOLERANCE
+        self.blocked_moves += blocked
+        return blocked
+
+    def _map_and_replan(self, probabilities: torch.Tensor, cone_logits: torch.Tensor, blocked: bool = False) -> None:
         m, s = self.model, self._state
         # The sensor's own readings (true_cones) are exact: only the detector's are bounded by its calibration.
         limits = None if self.true_cones else m.config.map_evidence
         s["log_odds"] = update_log_odds(s["log_odds"], probabilities, cone_logits, s["writable"],
                                         m.config.map_confidence, limits)
+        if blocked:  # the robot ran into the cell ahead: certain evidence there, nowhere else
+            bump = torch.zeros_like(cone_logits)
+            bump[:, CELL_AHEAD] = LOG_ODDS_LIMIT
+            full = ([LOG_ODDS_LIMIT] * bump.shape[1],) * 2
+            s["log_odds"] = update_log_odds(s["log_odds"], probabilities, bump, s["writable"], m.config.map_confidence, full)
         new_map = planning_map(s["floor"], s["log_odds"], m.config.map_threshold, keep_connected=m.config.map_connected)
         if not torch.equal(new_map, s["planning_map"]):
             s["planning_map"] = new_map
