@@ -18,7 +18,7 @@ from .filter import (
 from .grid import grid_expectation, grid_log_predict, grid_log_predict_all, grid_predict, grid_predict_all
 from .indexing import soft_index
 from .mapping import belief_scatter, log_odds_update
-from .planning import BackwardMode, ValueIteration, value_iteration
+from .planning import BackwardMode, ValueIteration, hold_blocked, value_iteration
 from .qmdp import QMDPLayer, belief_readout
 from .tabular import (
     tabular_expectation,
@@ -49,6 +49,7 @@ __all__ = [
     "histogram_filter",
     "histogram_step",
     "histogram_update",
+    "hold_blocked",
     "log_histogram_filter",
     "log_histogram_step",
     "log_histogram_update",

@@ -8,6 +8,13 @@ Convention:
     transition's pull-back ``expectation`` supplies ``T V``; the max routes gradients
     to the argmax action (the greedy policy).
 
+Blocked states (``blocked``, optional): states the agent can never occupy, such as the
+obstacle cells of a grid map. In every pull-back their value is replaced by the lowest value
+of the batch element's unblocked states, ``T V`` with ``V(s) = min_{s' free} V(s')`` for
+blocked ``s``. A learned model whose transitions ignore the map penalises entering an
+obstacle only through its reward, and a value carried through a one-cell obstacle can then
+beat a long way round it; held at the worst free value, an obstacle is never worth entering.
+
 Backward modes (:class:`BackwardMode`):
 
 * ``"unrolled"``: autograd through all ``K`` steps; memory grows linearly in ``K``.
@@ -35,7 +42,7 @@ from torch.utils.checkpoint import checkpoint
 from . import _validation as V
 from .transitions import Transition
 
-__all__ = ["BackwardMode", "ValueIteration", "value_iteration"]
+__all__ = ["BackwardMode", "ValueIteration", "hold_blocked", "value_iteration"]
 
 
 class BackwardMode(str, Enum):
@@ -170,6 +177,26 @@ def _implicit(reward: torch.Tensor, op: Op, values: torch.Tensor, steps: int) ->
     return _bellman(reward, op, v_hooked)
 
 
+def hold_blocked(values: torch.Tensor, blocked: torch.Tensor) -> torch.Tensor:
+    """``values`` with every blocked state set to the lowest value of its batch element's free states.
+
+    Args:
+        values: ``(B, *state)``.
+        blocked: bool ``(B, *state)``; a batch element without a free state is left as it is.
+
+    Example:
+        >>> import torch
+        >>> hold_blocked(torch.tensor([[3.0, 9.0, 1.0, 5.0]]), torch.tensor([[False, True, False, False]]))
+        tensor([[3., 1., 1., 5.]])
+    """
+    flat_blocked = blocked.flatten(1)
+    lowest = values.flatten(1).masked_fill(flat_blocked, math.inf).amin(1)
+    has_free = ~flat_blocked.all(1)
+    shape = (-1,) + (1,) * (values.ndim - 1)
+    held = blocked & has_free.view(shape)
+    return torch.where(held, lowest.masked_fill(~has_free, 0.0).view(shape).expand_as(values), values)
+
+
 def value_iteration(
     reward: torch.Tensor,
     transition: Transition,
@@ -178,6 +205,7 @@ def value_iteration(
     num_iterations: int,
     initial_values: torch.Tensor | None = None,
     backward: BackwardMode | str = "unrolled",
+    blocked: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Run ``K`` steps of value iteration (paper eqs. 3-4).
 
@@ -190,10 +218,13 @@ def value_iteration(
         num_iterations: ``K >= 1``.
         initial_values: ``V_0``, ``(B, *state)``; zeros if None.
         backward: ``"unrolled"``, ``"checkpoint"`` or ``"implicit"``.
+        blocked: optional bool ``(B, *state)``, states the agent can never occupy: their value
+            is held at the lowest free value in every pull-back (module docstring).
 
     Returns:
         ``(q_values, values)``: ``Q_K`` of shape ``(B, A, *state)`` and ``V_K = max_a Q_K``
-        of shape ``(B, *state)``. All three backward modes give the same forward values.
+        of shape ``(B, *state)`` (at blocked states too: only what the pull-back sees is held).
+        All three backward modes give the same forward values.
 
     Raises:
         ValueError: bad shapes, non-finite rewards, ``gamma`` outside ``[0, 1)``, ``K < 1``.
@@ -214,15 +245,23 @@ def value_iteration(
     _check_inputs(reward, transition, initial_values)
     if initial_values is None:
         initial_values = reward.new_zeros((reward.shape[0],) + tuple(reward.shape[2:]))
+    if blocked is not None:
+        blocked = V.check_tensor(blocked, "blocked")
+        if blocked.dtype != torch.bool:
+            raise V.InputTypeError(f"blocked must be a bool tensor, got dtype {blocked.dtype}")
+        V.check_shape(blocked, "blocked", ("B",) + tuple(f"s{i}" for i in range(reward.ndim - 2)),
+                      (reward.shape[0],) + tuple(reward.shape[2:]))
+    hold = (lambda v: v) if blocked is None else (lambda v: hold_blocked(v, blocked))
     # The first pull-back goes through the public, checked method (state shape, dtype,
     # batch of spatial models); later ones use the unchecked operator when there is one.
-    first = gamma * transition.expectation(initial_values)
+    first = gamma * transition.expectation(hold(initial_values))
     syms = ("B", "A") + tuple(f"s{i}" for i in range(reward.ndim - 2))
     V.check_shape(first, "transition.expectation(values)", syms, tuple(reward.shape))
     q = reward + first
     values = max_over_actions(q)
     factory = getattr(transition, "_expectation_op", None)
-    op: Op = factory(gamma) if factory is not None else (lambda v: gamma * transition.expectation(v))
+    pull_back: Op = factory(gamma) if factory is not None else (lambda v: gamma * transition.expectation(v))
+    op: Op = pull_back if blocked is None else (lambda v: pull_back(hold(v)))
     steps = num_iterations - 1
     if steps == 0:
         return q, values
@@ -280,7 +319,7 @@ class ValueIteration(nn.Module):
         self.backward = BackwardMode(V.check_choice(backward, "backward", _MODES))
 
     def forward(
-        self, reward: torch.Tensor, initial_values: torch.Tensor | None = None
+        self, reward: torch.Tensor, initial_values: torch.Tensor | None = None, blocked: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """``(Q_K, V_K)`` for ``reward (B, A, *state)``; see :func:`value_iteration`."""
         return value_iteration(
@@ -290,6 +329,7 @@ class ValueIteration(nn.Module):
             num_iterations=self.num_iterations,
             initial_values=initial_values,
             backward=self.backward,
+            blocked=blocked,
         )
 
     def extra_repr(self) -> str:

@@ -66,9 +66,10 @@ class QMDPLayer(ValueIteration):
         tensor([[1.5000, 0.5000]])
     """
 
-    def plan(self, reward: torch.Tensor, initial_values: torch.Tensor | None = None) -> torch.Tensor:
-        """``Q_K`` for ``reward (B, A, *state)``: ``(B, A, *state)``."""
-        q, _ = super().forward(reward, initial_values)
+    def plan(self, reward: torch.Tensor, initial_values: torch.Tensor | None = None,
+             blocked: torch.Tensor | None = None) -> torch.Tensor:
+        """``Q_K`` for ``reward (B, A, *state)``: ``(B, A, *state)``; ``blocked`` as in :func:`~algoprior.value_iteration`."""
+        q, _ = super().forward(reward, initial_values, blocked)
         return q
 
     def readout(self, belief: torch.Tensor, q_values: torch.Tensor) -> torch.Tensor:

@@ -131,11 +131,15 @@ class PolicySpec(NamedTuple):
     planning_steps: Optional[int] = None
     sensor_likelihood: bool = False
     detect_blocked: bool = False
+    #: Plan with the map's occupied cells as blocked states (``NavNetConfig.block_obstacles``).
+    block_obstacles: bool = False
 
     def load_model(self):
-        """``(model, checkpoint dict)``, the planner with ``planning_steps`` if set."""
-        changes = None if self.planning_steps is None else {"planning_steps": self.planning_steps}
-        return load_model(self.checkpoint, map_location=self.device, config_changes=changes)
+        """``(model, checkpoint dict)``, the planner with ``planning_steps`` and ``block_obstacles`` if set."""
+        changes = {} if self.planning_steps is None else {"planning_steps": self.planning_steps}
+        if self.block_obstacles:
+            changes["block_obstacles"] = True
+        return load_model(self.checkpoint, map_location=self.device, config_changes=changes or None)
 
     def policy(self, model=None) -> NavNetPolicy:
         """The policy around ``model`` (loaded from the checkpoint if not given)."""
@@ -417,6 +421,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sensor-likelihood", action="store_true",
                    help="ablation for image networks: the filter uses the cone sensor's likelihood on the floor map "
                         "(the expert's observation model) instead of f_Z on the camera image (privileged)")
+    p.add_argument("--block-obstacles", action="store_true",
+                   help="every network's planner holds the value of the map's occupied cells at the lowest free "
+                        "value, so no plan leads through an obstacle (NavNetConfig.block_obstacles)")
     p.add_argument("--detect-blocked", action="store_true",
                    help="image networks notice failed forward moves from the camera (an unchanged image): they do "
                         "not repeat the move, and mapping networks mark the cell ahead as occupied")
@@ -446,7 +453,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         if not path.is_file():
             parser.error(f"--checkpoint {path}: no such file")
         spec = PolicySpec(str(path), args.device, args.sample, args.temperature, record, args.true_cones,
-                          args.planning_steps, args.sensor_likelihood, args.detect_blocked)
+                          args.planning_steps, args.sensor_likelihood, args.detect_blocked, args.block_obstacles)
         model, ckpt = spec.load_model()
         task = task or ckpt["task"]
         if task in models:
@@ -470,7 +477,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         "split": args.split, "seeds": [seeds[0], seeds[-1] + 1], "envs": args.envs, "episodes_per_env": args.episodes_per_env,
         "max_steps": args.max_steps, "workers": args.workers,
         "true_cones": args.true_cones, "sensor_likelihood": args.sensor_likelihood,
-        "detect_blocked": args.detect_blocked,
+        "detect_blocked": args.detect_blocked, "block_obstacles": args.block_obstacles,
         "planning_steps": args.planning_steps,
         "actions": ({"sample": True, "temperature": args.temperature, "sample_seed": args.sample_seed}
                     if args.sample else {"sample": False}),

@@ -69,6 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="evaluate with K value-iteration steps (default: the K trained with; choose it on --split val)")
     p.add_argument("--detect-blocked", action="store_true",
                    help="evaluate with evaluate --detect-blocked (failed forward moves noticed from the camera)")
+    p.add_argument("--block-obstacles", action="store_true",
+                   help="evaluate with evaluate --block-obstacles (no plan through an occupied map cell)")
     p.add_argument("--nproc", type=positive_int, default=1, help="training processes (torchrun + DDP when > 1)")
     p.add_argument("--workers", type=positive_int, default=None, help="data-generation processes")
     p.add_argument("--threads", type=positive_int, default=None, help="torch threads per training process")
@@ -192,6 +194,8 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
             ev += ["--planning-steps", str(preset.eval_planning_steps)]
         if preset.eval_detect_blocked:
             ev += ["--detect-blocked"]
+        if preset.eval_block_obstacles:
+            ev += ["--block-obstacles"]
         for task in evaluated:
             result = str(out / "train" / "C-map" / "calibrated.pt") if task == "C" and mapping else ckpt(task)
             ev += ["--checkpoint", f"{task}={result}"]
@@ -315,6 +319,8 @@ def preset_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Pres
         changes["eval_planning_steps"] = args.eval_planning_steps
     if args.detect_blocked:
         changes["eval_detect_blocked"] = True
+    if args.block_obstacles:
+        changes["eval_block_obstacles"] = True
     if args.epochs is not None:
         changes["epochs"] = {t: args.epochs for t in STAGES}
     if args.belief_loss is not None:

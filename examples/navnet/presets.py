@@ -62,6 +62,8 @@ class Preset:
             the validation split: no preset sets it.
         eval_detect_blocked: evaluate with ``evaluate --detect-blocked`` (image networks notice
             failed forward moves from the camera). Off in every preset, like the two above.
+        eval_block_obstacles: evaluate with ``evaluate --block-obstacles`` (no plan through an
+            occupied map cell). Off in every preset.
         dagger_rollouts: DAgger rollouts per training environment and round (0 = no DAgger:
             imitation of the demonstrations only).
         dagger_rounds: DAgger rounds after each stage, ``{stage: rounds}`` (absent or 0 = none;
@@ -93,6 +95,7 @@ class Preset:
     eval_temperature: float | None = None
     eval_planning_steps: int | None = None
     eval_detect_blocked: bool = False
+    eval_block_obstacles: bool = False
     dagger_rollouts: int = 2
     dagger_rounds: dict = field(default_factory=lambda: {"A": 1, "B": 1, "C": 1})
     dagger_epochs: int = 2

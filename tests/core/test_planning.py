@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 import algoprior as ap
 
-from ._reference import batch_grid_matrix, dense_value_iteration, policy_iteration
+from ._reference import batch_grid_matrix, dense_expectation, dense_value_iteration, policy_iteration
 from ._strategies import grid_problems, make_grid_problem, make_tabular_problem, seeds, tabular_problems
 
 BACKWARDS = ["unrolled", "checkpoint", "implicit"]
@@ -57,6 +57,93 @@ def test_grid_vi_matches_dense_reference(p, gamma, K, with_v0, seed, assert_clos
     assert v.shape == (p.batch,) + p.state_shape
     assert_close(q.reshape(p.batch, p.num_actions, -1), Q_ref)
     assert_close(v.reshape(p.batch, -1), V_ref)
+
+
+def dense_blocked_value_iteration(reward, T, gamma, num_iterations, blocked, initial_values=None):
+    """K Bellman backups whose pull-backs see blocked states at the lowest free value (numpy loop)."""
+    V = np.zeros(reward.shape[:1] + reward.shape[2:]) if initial_values is None else initial_values.copy()
+    for _ in range(num_iterations):
+        held = V.copy()
+        for b in range(V.shape[0]):
+            if (~blocked[b]).any():
+                held[b, blocked[b]] = V[b, ~blocked[b]].min()
+        Q = reward + gamma * dense_expectation(held, T)
+        V = Q.max(axis=1)
+    return Q, V
+
+
+@given(p=grid_problems(max_side=5), gamma=gammas, K=st.integers(1, 6), seed=seeds)
+def test_blocked_states_match_the_dense_reference(p, gamma, K, seed, assert_close):
+    rng = np.random.default_rng(seed)
+    T = batch_grid_matrix(p.kernel, p.batch, p.grid, p.boundary)
+    R = p.reward.reshape(p.batch, p.num_actions, -1)
+    V0 = rng.normal(size=(p.batch, p.num_states))
+    blocked = rng.random((p.batch, p.num_states)) < 0.3
+    blocked[0] = True  # a batch element with no free state is left as it is
+    Q_ref, V_ref = dense_blocked_value_iteration(R, T, gamma, K, blocked, V0)
+    q, v = ap.value_iteration(p.t("reward"), _grid_transition(p), gamma=gamma, num_iterations=K,
+                              initial_values=torch.as_tensor(V0).reshape(p.batch, *p.state_shape),
+                              blocked=torch.as_tensor(blocked).reshape(p.batch, *p.state_shape))
+    assert_close(q.reshape(p.batch, p.num_actions, -1), Q_ref)
+    assert_close(v.reshape(p.batch, -1), V_ref)
+
+
+def test_a_blocked_wall_is_not_worth_crossing():
+    """A corridor 0-1-2-3-4, goal reward in 4, a wall at 3 with a way round 2 -> 5 -> ... -> 4.
+
+    Without blocking, the value of the wall state (next to the goal) pulls the agent through it;
+    held at the lowest free value, the long way round wins.
+    """
+    S = 10  # 0..4 the corridor (3 the wall), 5..9 the detour from 2 to 4
+    right, detour = np.zeros((S, S)), np.zeros((S, S))
+    for s in range(S):
+        right[s, s] = 1.0
+        detour[s, s] = 1.0
+    for a, b in ((0, 1), (1, 2), (2, 3), (3, 4)):
+        right[a] = 0.0
+        right[a, b] = 1.0
+    for a, b in ((2, 5), (5, 6), (6, 7), (7, 8), (8, 9), (9, 4)):
+        detour[a] = 0.0
+        detour[a, b] = 1.0
+    matrix = torch.as_tensor(np.stack([right, detour]))[None]  # (B=1, A=2, S, S)
+    reward = torch.zeros(1, 2, S, dtype=torch.float64)
+    reward[0, :, 4] = 10.0  # being at the goal
+    reward[0, 0, 2] = -3.0  # stepping into the wall costs a little, as a learned f_R may say
+    transition = ap.TabularTransition.from_matrix(matrix)
+    blocked = torch.zeros(1, S, dtype=torch.bool)
+    blocked[0, 3] = True
+    kwargs = dict(gamma=0.9, num_iterations=40)
+    q_free, _ = ap.value_iteration(reward, transition, **kwargs)
+    q_held, _ = ap.value_iteration(reward, transition, blocked=blocked, **kwargs)
+    assert int(q_free[0, :, 2].argmax()) == 0 and int(q_held[0, :, 2].argmax()) == 1
+    qmdp = ap.QMDPLayer(transition, **kwargs)
+    torch.testing.assert_close(qmdp.plan(reward, blocked=blocked), q_held)
+
+
+@pytest.mark.parametrize("backward", BACKWARDS)
+def test_gradcheck_with_blocked_states(backward):
+    p = make_tabular_problem(5, batch=2, num_actions=2, num_states=5, batched=True)
+    gen = torch.Generator().manual_seed(5)
+    logits = torch.randn(p.matrix.shape, dtype=torch.float64, generator=gen, requires_grad=True)
+    reward = p.t("reward").requires_grad_()
+    blocked = torch.tensor([[False, True, False, False, True], [True, False, False, False, False]])
+    gamma, K = (0.5, 60) if backward == "implicit" else (0.9, 5)
+
+    def f(r, lg):
+        return ap.value_iteration(r, ap.TabularTransition.from_matrix(lg.softmax(-1)), gamma=gamma, num_iterations=K,
+                                  backward=backward, blocked=blocked)
+
+    assert torch.autograd.gradcheck(f, (reward, logits))
+
+
+def test_blocked_rejects_bad_input():
+    p = make_tabular_problem(6, batch=2, num_actions=2, num_states=4, batched=True)
+    transition = ap.TabularTransition.from_matrix(p.t("matrix"))
+    with pytest.raises(ValueError, match="blocked must be a bool tensor"):
+        ap.value_iteration(p.t("reward"), transition, gamma=0.9, num_iterations=2, blocked=torch.zeros(2, 4))
+    with pytest.raises(ValueError, match="blocked must have shape"):
+        ap.value_iteration(p.t("reward"), transition, gamma=0.9, num_iterations=2,
+                           blocked=torch.zeros(2, 5, dtype=torch.bool))
 
 
 @given(p=tabular_problems(), gamma=gammas, K=st.integers(1, 6))

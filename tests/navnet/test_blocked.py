@@ -57,13 +57,13 @@ def test_a_forward_move_that_changes_nothing_is_not_repeated():
     assert policy.act(_image(10)) == FORWARD and policy.blocked_moves == 0
 
 
-def test_the_tolerance_separates_noise_from_motion():
+def test_any_change_of_the_image_means_the_move_happened():
     policy = NavNetPolicy(_forward_loving("A"), detect_blocked=True)
     policy.reset(None, "A", *_room())
-    noisy = np.full((60, 80, 3), 10, np.uint8)
-    noisy[:10] = 12  # mean difference 2 * 10 / 60 = 0.33 <= 0.5: still the same view
+    moved = np.full((60, 80, 3), 10, np.uint8)
+    moved[0, 0, 0] = 11  # one pixel: a move can change a far, plain view that little
     policy.act(_image(10))
-    assert policy.act({"image": noisy}) == TURN_LEFT
+    assert policy.act({"image": moved}) == FORWARD and policy.blocked_moves == 0
 
 
 def test_a_mapping_network_marks_the_cell_it_ran_into():
@@ -92,3 +92,24 @@ def test_a_mapping_network_marks_the_cell_it_ran_into():
 def test_detect_blocked_needs_images():
     with pytest.raises(ValueError, match="detect_blocked compares camera images"):
         NavNetPolicy(NavNet(config_for_task("grid", planning_steps=2)), detect_blocked=True)
+
+
+def test_block_obstacles_plans_with_the_map_cells_blocked():
+    torch.manual_seed(2)
+    net = NavNet(config_for_task("B", **SMALL))
+    blocking = NavNet(net.config.replace(block_obstacles=True))
+    blocking.load_state_dict(net.state_dict())
+    floor, goal = (torch.from_numpy(a)[None] for a in _room())
+    floor[0, 5:12, 9] = 1.0  # a wall between the robot's side and the goal
+    reward = net.reward_model(floor, goal)
+    blocked = (floor > 0.5)[:, None].expand(-1, 4, -1, -1)
+    torch.testing.assert_close(blocking.plan(floor, goal), net.planner.plan(reward, blocked=blocked))
+    assert not torch.allclose(blocking.plan(floor, goal), net.plan(floor, goal))
+    blocking.plan(floor, goal).square().mean().backward()  # trainable: gradients reach f_R and f_T
+    assert all(p.grad is not None and p.grad.abs().sum() > 0
+               for p in (*blocking.reward_model.parameters(), *blocking.transition.parameters()))
+
+
+def test_block_obstacles_is_a_bool():
+    with pytest.raises(ValueError, match="block_obstacles must be a bool"):
+        config_for_task("B", block_obstacles=1)

@@ -147,15 +147,17 @@ def test_eval_planning_steps_reach_the_evaluation(tmp_path, capsys):
     assert "--eval-planning-steps" in capsys.readouterr().err
 
 
-def test_detect_blocked_reaches_the_evaluation(tmp_path):
+@pytest.mark.parametrize("flag, field", [("--detect-blocked", "eval_detect_blocked"),
+                                         ("--block-obstacles", "eval_block_obstacles")])
+def test_evaluation_options_reach_the_evaluation_only(tmp_path, flag, field):
     parser = pipeline.build_parser()
-    for argv, flagged in (([], False), (["--detect-blocked"], True)):
+    for argv, flagged in (([], False), ([flag], True)):
         preset = pipeline.preset_of(parser, parser.parse_args(argv))
-        assert preset.eval_detect_blocked is flagged
+        assert getattr(preset, field) is flagged
         cmds = pipeline.stage_commands(preset, tmp_path)
-        assert ("--detect-blocked" in cmds["evaluate"][0]) is flagged
-        assert not any("--detect-blocked" in args for args in cmds["train"])
-    assert evaluate.build_parser().parse_args(cmds["evaluate"][0]).detect_blocked
+        assert (flag in cmds["evaluate"][0]) is flagged
+        assert not any(flag in args for args in cmds["train"])
+    assert getattr(evaluate.build_parser().parse_args(cmds["evaluate"][0]), flag[2:].replace("-", "_"))
 
 
 def test_mapping_stage_trains_the_detector_of_task_c(tmp_path, capsys):

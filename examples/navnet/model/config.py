@@ -52,6 +52,10 @@ class NavNetConfig:
         log_space: run the histogram filter in log space (default): its gradients stay
             bounded however sharp the belief gets; linear space is faster but its
             normalisations can overflow in the backward pass once f_T and f_Z are sharp.
+        block_obstacles: the planner holds the value of the map's occupied cells at the lowest
+            free value (``algoprior.value_iteration(blocked=...)``): f_T ignores the map and f_R
+            alone makes an obstacle costly, so without it a value carried through a one-cell
+            obstacle can beat a long way round (off by default: the paper's planner).
         history: steps of past action values and actions fed to the history actor.
         actor_hidden: hidden units of the history actor's fc layers.
         image_history: the history actor also sees the image features of the past ``history``
@@ -89,6 +93,7 @@ class NavNetConfig:
     planning_steps: int = 60
     backward: str = "unrolled"
     log_space: bool = True
+    block_obstacles: bool = False
     history: int = 4
     actor_hidden: int = 128
     image_history: bool = False
@@ -121,7 +126,7 @@ class NavNetConfig:
             raise ValueError(f"plan_window must be 0 (off) or a positive odd int, got {self.plan_window!r}")
         if not isinstance(self.image_history, bool):
             raise ValueError(f"image_history must be a bool, got {self.image_history!r}")
-        for name in ("mapping", "map_connected"):
+        for name in ("mapping", "map_connected", "block_obstacles", "log_space"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if self.mapping and self.observation != "image":

@@ -93,8 +93,15 @@ class NavNet(nn.Module):
         return belief / belief.flatten(1).sum(1).view(-1, 1, 1, 1)
 
     def plan(self, floor_map: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        """f_R then K steps of value iteration: Q ``(B, A, L, M, N)`` (once per environment)."""
-        return self.planner.plan(self.reward_model(floor_map, goal))
+        """f_R then K steps of value iteration: Q ``(B, A, L, M, N)`` (once per environment).
+
+        With ``block_obstacles`` the occupied cells of ``floor_map`` (in closed loop: the
+        planner's map, walls plus marks) are blocked states of the value iteration.
+        """
+        blocked = None
+        if self.config.block_obstacles:
+            blocked = (floor_map > 0.5).unsqueeze(1).expand(-1, self.config.num_orientations, -1, -1)
+        return self.planner.plan(self.reward_model(floor_map, goal), blocked=blocked)
 
     # ----------------------------------------------------------------- per step
     def encode_observations(self, observations: torch.Tensor) -> torch.Tensor:

@@ -23,9 +23,11 @@ from .navnet import NavNet
 __all__ = ["NavNetPolicy", "BLOCKED_IMAGE_TOLERANCE"]
 
 #: A forward move after which the camera image changed by at most this mean absolute
-#: difference (of 255) did not happen: the robot stands where it stood (the renderer is
-#: deterministic, so an unchanged pose gives the same image; a real camera needs more).
-BLOCKED_IMAGE_TOLERANCE = 0.5
+#: difference (of 255) did not happen: the robot stands where it stood. The renderer is
+#: deterministic (an unchanged pose gives the same image) while a move that did happen can
+#: change the image by less than 0.5 on average (measured: a far, plain wall ahead), so only
+#: an identical image counts here; a real camera would need a bump sensor instead.
+BLOCKED_IMAGE_TOLERANCE = 0.0
 
 
 class NavNetPolicy:
