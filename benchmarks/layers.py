@@ -9,7 +9,8 @@ Workloads (NavNet sizes: B=64, L=4 orientations, 19 x 19 grid, |A|=4, 3 x 3 kern
 * ``filter_step``: :class:`~algoprior.HistogramFilter` step (predict under int64 actions, update);
 * ``readout``: :func:`~algoprior.belief_readout`;
 * ``value_iteration``: :class:`~algoprior.ValueIteration` for K in {25, 50, 100, 200} and each
-  backward mode (unrolled, checkpoint, implicit); learned kernel and reward both require grad.
+  backward mode (unrolled, checkpoint, implicit), and unrolled with a quarter of the cells
+  ``blocked``; learned kernel and reward both require grad.
 
 Each is measured side by side in one run with a straightforward reference: a Python loop over
 the actions doing one ``conv2d`` / ``conv_transpose2d`` (or one product-sum) per action, the
@@ -255,6 +256,10 @@ def value_iteration_impls(k_iter: int) -> dict[str, Impl]:
     for mode in ("unrolled", "checkpoint", "implicit"):
         vi = ap.ValueIteration(transition, gamma=GAMMA, num_iterations=k_iter, backward=mode)
         impls[mode] = Impl(lambda vi=vi: vi(reward), params, flops)
+    # The cost of blocked states (obstacle cells held at the lowest free value), a quarter of the cells.
+    blocked = (torch.rand(B, 1, M, N, generator=g) < 0.25).expand(-1, L, -1, -1)
+    unrolled = ap.ValueIteration(transition, gamma=GAMMA, num_iterations=k_iter)
+    impls["unrolled_blocked"] = Impl(lambda: unrolled(reward, blocked=blocked), params, flops)
     impls["loop_reference"] = Impl(lambda: _loop_value_iteration(reward, transition.kernel, k_iter), params, flops)
     return impls
 
