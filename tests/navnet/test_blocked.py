@@ -9,18 +9,7 @@ import torch
 from examples.navnet.model import NavNet, NavNetPolicy, config_for_task
 from examples.navnet.model.mapping import CELL_AHEAD, CONE_OFFSETS, LOG_ODDS_LIMIT, scatter_cone
 from examples.navnet.world.grid import FORWARD, HEADINGS, TURN_LEFT
-
-SMALL = dict(planning_steps=3, match_channels=4, map_channels=4, image_channels=(4, 4, 4), image_features=4,
-             reward_channels=4, actor_hidden=8)
-
-
-def _room():
-    floor = np.zeros((19, 19), np.float32)
-    floor[0] = floor[-1] = floor[:, 0] = floor[:, -1] = 1
-    goal = np.zeros((19, 19), np.float32)
-    goal[9, 9] = 1
-    return floor, goal
-
+from small_worlds import SMALL, open_room
 
 def _forward_loving(task: str, **changes) -> NavNet:
     """A network whose actor always prefers FORWARD (then TURN_LEFT)."""
@@ -44,22 +33,22 @@ def test_cell_ahead_is_the_heading():
 
 def test_a_forward_move_that_changes_nothing_is_not_repeated():
     policy = NavNetPolicy(_forward_loving("B"), detect_blocked=True)
-    policy.reset(None, "B", *_room())
+    policy.reset(None, "B", *open_room())
     assert policy.act(_image(10)) == FORWARD
     assert policy.act(_image(10)) == TURN_LEFT  # the same image: the move failed
     assert policy.act(_image(10)) == FORWARD  # a turn that changes nothing is no failed move
     assert policy.act(_image(11)) == FORWARD  # the image changed: the move happened
     assert policy.blocked_moves == 1
     plain = NavNetPolicy(_forward_loving("B"))
-    plain.reset(None, "B", *_room())
+    plain.reset(None, "B", *open_room())
     assert [plain.act(_image(10)) for _ in range(3)] == [FORWARD] * 3 and plain.blocked_moves == 0
-    policy.reset(None, "B", *_room())  # a new episode has no previous image
+    policy.reset(None, "B", *open_room())  # a new episode has no previous image
     assert policy.act(_image(10)) == FORWARD and policy.blocked_moves == 0
 
 
 def test_any_change_of_the_image_means_the_move_happened():
     policy = NavNetPolicy(_forward_loving("A"), detect_blocked=True)
-    policy.reset(None, "A", *_room())
+    policy.reset(None, "A", *open_room())
     moved = np.full((60, 80, 3), 10, np.uint8)
     moved[0, 0, 0] = 11  # one pixel: a move can change a far, plain view that little
     policy.act(_image(10))
@@ -71,7 +60,7 @@ def test_a_mapping_network_marks_the_cell_it_ran_into():
     with torch.no_grad():  # a detector that sees nothing anywhere
         net.obstacle_detector.head.weight.zero_()
         net.obstacle_detector.head.bias.fill_(0.0)
-    floor, goal = _room()
+    floor, goal = open_room()
     logs = []
     for detect in (False, True):
         policy = NavNetPolicy(net, detect_blocked=detect, record=True)
@@ -99,7 +88,7 @@ def test_block_obstacles_plans_with_the_map_cells_blocked():
     net = NavNet(config_for_task("B", **SMALL))
     blocking = NavNet(net.config.replace(block_obstacles=True))
     blocking.load_state_dict(net.state_dict())
-    floor, goal = (torch.from_numpy(a)[None] for a in _room())
+    floor, goal = (torch.from_numpy(a)[None] for a in open_room())
     floor[0, 5:12, 9] = 1.0  # a wall between the robot's side and the goal
     reward = net.reward_model(floor, goal)
     blocked = (floor > 0.5)[:, None].expand(-1, 4, -1, -1)

@@ -20,10 +20,9 @@ from examples.navnet.model.mapping import (
     scatter_cone,
     update_log_odds,
 )
+from small_worlds import SMALL, open_room
 from test_train import make_dataset
 
-SMALL = dict(planning_steps=3, match_channels=4, map_channels=4, image_channels=(4, 4, 4), image_features=4,
-             reward_channels=4, actor_hidden=8)
 
 
 def reference_limits(logits, truth, counted):
@@ -140,14 +139,6 @@ def test_config_evidence_round_trips_through_a_checkpoint(tmp_path):
     assert NavNetConfig.from_dict(dict(load_checkpoint(tmp_path / "c.pt")["config"])) == config
 
 
-def _room():
-    floor = np.zeros((19, 19), np.float32)
-    floor[0] = floor[-1] = floor[:, 0] = floor[:, -1] = 1
-    goal = np.zeros((19, 19), np.float32)
-    goal[9, 9] = 1
-    return floor, goal
-
-
 def test_policy_writes_the_detector_within_its_limits():
     torch.manual_seed(0)
     base = config_for_task("C", **SMALL, mapping=True, map_confidence=0.0)
@@ -157,7 +148,7 @@ def test_policy_writes_the_detector_within_its_limits():
         net.obstacle_detector.head.bias.fill_(20.0)
     limited = NavNet(base.replace(map_evidence=([1.0] * 9, [0.25] * 9)))
     limited.load_state_dict(net.state_dict())
-    floor, goal = _room()
+    floor, goal = open_room()
     maps = []
     for model in (net, limited):
         policy = NavNetPolicy(model)

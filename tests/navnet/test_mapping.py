@@ -19,9 +19,7 @@ from examples.navnet.model.mapping import (
     scatter_cone,
     update_log_odds,
 )
-
-SMALL = dict(planning_steps=3, match_channels=4, map_channels=4, image_channels=(4, 4, 4), image_features=4,
-             reward_channels=4, actor_hidden=8)
+from small_worlds import SMALL, open_room
 
 
 def reference_scatter(belief: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -174,14 +172,6 @@ def test_detector_in_the_network_gets_gradients():
                                               return_cone_logits=True)
 
 
-def _open_room(goal=(9, 9)):
-    floor = np.zeros((19, 19), np.float32)
-    floor[0] = floor[-1] = floor[:, 0] = floor[:, -1] = 1
-    goal_map = np.zeros((19, 19), np.float32)
-    goal_map[goal] = 1
-    return floor, goal_map
-
-
 def test_policy_replans_when_the_detector_sees_obstacles():
     torch.manual_seed(0)
     # An untrained network is never sure where it is: write the map whatever the belief.
@@ -190,7 +180,7 @@ def test_policy_replans_when_the_detector_sees_obstacles():
         net.obstacle_detector.head.weight.zero_()
         net.obstacle_detector.head.bias.fill_(20.0)
     policy = NavNetPolicy(net, record=True)
-    floor, goal = _open_room()
+    floor, goal = open_room()
     policy.reset(None, "C", floor, goal)
     first_plan = policy._state["q_values"].clone()
     image = np.zeros((60, 80, 3), np.uint8)
@@ -216,7 +206,7 @@ def test_policy_without_evidence_keeps_the_floor_plan():
         net.obstacle_detector.head.bias.fill_(-20.0)
     plain = NavNet(config_for_task("C", **SMALL))
     plain.load_state_dict({k: v for k, v in net.state_dict().items() if not k.startswith("obstacle_detector.")})
-    floor, goal = _open_room()
+    floor, goal = open_room()
     images = torch.randint(0, 256, (5, 60, 80, 3), dtype=torch.uint8, generator=torch.Generator().manual_seed(2))
     actions = []
     for model in (net, plain):
@@ -240,7 +230,7 @@ def test_true_cones_replace_the_detector():
     with torch.no_grad():  # a detector that reports every cone cell occupied: ignored below
         net.obstacle_detector.head.weight.zero_()
         net.obstacle_detector.head.bias.fill_(20.0)
-    floor, goal = _open_room()
+    floor, goal = open_room()
     image = np.zeros((60, 80, 3), np.uint8)
     for reading, replans in ((0.0, False), (1.0, True)):
         policy = NavNetPolicy(net, true_cones=True)
@@ -258,6 +248,6 @@ def test_true_cones_need_a_mapping_network_and_the_reading():
     with pytest.raises(ValueError, match="true_cones .* config.mapping = False"):
         NavNetPolicy(NavNet(config_for_task("C", **SMALL)), true_cones=True)
     policy = NavNetPolicy(NavNet(config_for_task("C", **SMALL, mapping=True)), true_cones=True)
-    policy.reset(None, "C", *_open_room())
+    policy.reset(None, "C", *open_room())
     with pytest.raises(ValueError, match=r"must contain \['cone', 'image'\].*with true_cones"):
         policy.act({"image": np.zeros((60, 80, 3), np.uint8)})
