@@ -107,10 +107,12 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         parser.error(f"--data {args.data}: a test-split dataset; calibrate on validation or training demonstrations")
     if len(dataset) == 0:
         parser.error(f"--data {args.data}: no trajectories")
+    out = args.out or args.checkpoint.with_name("calibrated.pt")
+    if out.resolve() == args.checkpoint.resolve():
+        parser.error(f"--out {out}: the same file as --checkpoint; write the calibrated copy elsewhere")
     model.eval()
     result = calibrate(*detector_readings(model, dataset, progress=not args.no_progress))
     config = model.config.replace(map_evidence=tuple(tuple(v) for v in result["map_evidence"]))
-    out = args.out or args.checkpoint.with_name("calibrated.pt")
     result.update(checkpoint=str(args.checkpoint), data=str(args.data), out=str(out))
     save_checkpoint(out, {k: v for k, v in checkpoint.items() if k not in ("format", "version")}
                     | {"config": config.to_dict(), "calibration": {"data": str(args.data), "cells": result["cells"]}})

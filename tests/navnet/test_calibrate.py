@@ -197,7 +197,12 @@ def test_cli_errors(tmp_path, capsys):
     demos = make_dataset(tmp_path / "C-val", "C", envs=1, trajs=1)
     grid = make_dataset(tmp_path / "grid", "grid", envs=1, trajs=1)
     (tmp_path / "broken.pt").write_bytes(b"not a checkpoint")
+    held_out = make_dataset(tmp_path / "C-test", "C", envs=1, trajs=1)
+    data.write_manifest(held_out, {"task": "C", "images": True, "envs_per_shard": 1, "split": "test"})
     cases = [
+        (["--checkpoint", str(tmp_path / "C.pt"), "--data", str(held_out)], "a test-split dataset"),
+        (["--checkpoint", str(tmp_path / "C.pt"), "--data", str(demos), "--out", str(tmp_path / "C.pt")],
+         "the same file as --checkpoint"),
         (["--checkpoint", str(tmp_path / "plain.pt"), "--data", str(demos)], "not a mapping network"),
         (["--checkpoint", str(tmp_path / "broken.pt"), "--data", str(demos)], "--checkpoint"),
         (["--checkpoint", str(tmp_path / "C.pt"), "--data", str(grid)], "stores no camera images"),

@@ -5,7 +5,8 @@ It runs exactly the computations of :meth:`NavNet.forward`, one step at a time: 
 the belief (predicting with the action the policy itself took last), read out q(a) and act.
 A network with ``mapping`` also adds what its obstacle detector sees to an occupancy map
 after each belief update and plans again whenever the map's occupied cells change
-(:mod:`~examples.navnet.model.mapping`).
+(:mod:`~examples.navnet.model.mapping`). With ``detect_blocked`` the policy also notices, from
+the camera alone, a forward move that failed.
 """
 
 from __future__ import annotations
