@@ -23,12 +23,17 @@ detector to a trained Task C network and train only it, on the demonstrations' c
     python -m examples.navnet.train --task C --mapping --data data/C --out runs/C-map \
         --init runs/C/best.pt --train-only obstacle_detector
 
+Trained alone, the detector needs nothing but images and cone readings, so those epochs run
+the detector only (the rest of the network is frozen, its loss columns stay empty) at about
+three times the speed of a pass through the whole network.
+
 Multi-process (DistributedDataParallel; gloo on CPU, nccl on GPU; only rank 0 writes)::
 
     torchrun --nproc_per_node 2 -m examples.navnet.train --task A --data data/A --out runs/A
 
 Outputs in ``--out``: ``last.pt`` (every epoch, atomic), ``best.pt`` (lowest validation
-loss; with ``--mapping`` plus ``--cone-loss`` times the detector's), ``log.csv``,
+loss; with ``--mapping`` plus ``--cone-loss`` times the detector's; the detector's alone
+when only it trains), ``log.csv``,
 ``curve.png``, ``summary.json``. ``--resume`` continues from ``last.pt`` exactly (weights,
 optimiser, scheduler, epoch, RNG states; the data order is a function of the seed and the epoch).
 """
@@ -37,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import json
 import math
 import os
@@ -103,8 +109,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "lr per step, and a sharp motion model needs logit gaps of several units)")
     p.add_argument("--weight-decay", type=float, default=0.0, help="Adam weight decay")
     p.add_argument("--grad-clip", type=float, default=10.0, help="max gradient norm (0 = off)")
+    p.add_argument("--lr-schedule", choices=("plateau", "cosine"), default="plateau",
+                   help="plateau: halve the learning rate when validation stalls (--lr-patience); "
+                        "cosine: anneal it from --lr to 0 over --epochs")
     p.add_argument("--lr-patience", type=non_negative_int, default=2,
-                   help="halve the learning rate after this many epochs without validation improvement")
+                   help="plateau schedule: halve the learning rate after this many epochs without validation improvement")
     p.add_argument("--tbptt", type=positive_int, default=None,
                    help="truncate backpropagation through the belief every TBPTT steps (default: full BPTT)")
     p.add_argument("--max-train-trajectories", type=positive_int, default=None,
@@ -491,19 +500,25 @@ def _write_log(out: Path, history: list[dict]) -> None:
     except ImportError:  # plotting is optional
         return
     epochs = [r["epoch"] for r in history]
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.5))
+    logged = lambda values: any(v is not None and not math.isnan(v) for v in values)  # noqa: E731
+    detector = logged([r.get(f"{key}_cone_bce") for r in history for key in ("train", "val")])
+    fig, axes = plt.subplots(1, 4 if detector else 3, figsize=(17 if detector else 13, 3.5))
     for key, style in (("train", "-o"), ("val", "--s")):
-        loss = [r.get(f"{key}_loss") for r in history]
-        if any(v is not None and not math.isnan(v) for v in loss):
-            axes[0].plot(epochs, loss, style, label=key)
+        if logged([r.get(f"{key}_loss") for r in history]):
+            axes[0].plot(epochs, [r.get(f"{key}_loss") for r in history], style, label=key)
             axes[1].plot(epochs, [r.get(f"{key}_accuracy") for r in history], style, label=key)
             axes[2].plot(epochs, [r.get(f"{key}_belief_nll") for r in history], style, label=key)
+        if detector and logged([r.get(f"{key}_cone_bce") for r in history]):
+            axes[3].plot(epochs, [r.get(f"{key}_cone_bce") for r in history], style, label=key)
     axes[0].set(xlabel="epoch", ylabel="cross-entropy", title="action loss")
     axes[1].set(xlabel="epoch", ylabel="expert action accuracy", title="accuracy")
     axes[2].set(xlabel="epoch", ylabel="-log b_t(true pose)", title="localisation")
+    if detector:
+        axes[3].set(xlabel="epoch", ylabel="binary cross-entropy", title="obstacle detector (cone readings)")
     for ax in axes:
         ax.grid(alpha=0.3)
-        ax.legend()
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend()
     fig.tight_layout()
     tmp_png = out / ".curve.png.tmp"
     fig.savefig(tmp_png, format="png", dpi=100)
@@ -573,6 +588,45 @@ def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=No
                 steps=total_steps, skipped=skipped)
 
 
+def _run_detector_epoch(detector, loader, config, *, optimizer=None, grad_clip=0.0, device, progress, desc, dist_):
+    """One epoch of the obstacle detector alone: its cone BCE on every real step's image.
+
+    What ``_run_epoch`` computes for the detector when nothing else trains (its gradient
+    comes from the cone loss only), without running the filter, the planner or the actor;
+    the action and belief entries are NaN.
+    """
+    training = optimizer is not None
+    detector.train(training)
+    total_bce = total_steps = 0.0
+    skipped = 0
+    start = time.perf_counter()
+    bar = _progress(loader, progress, desc=desc, unit="batch")
+    with torch.set_grad_enabled(training):
+        for batch in bar:
+            _, _, obs, _, mask = batch_inputs(batch, config)
+            mask = mask.to(device)
+            images, cones = obs.to(device)[mask], batch["observations"].to(device)[mask]
+            bce = F.binary_cross_entropy_with_logits(detector(images), cones)
+            if training:
+                optimizer.zero_grad(set_to_none=True)
+                bce.backward()
+                norm = torch.nn.utils.clip_grad_norm_(detector.parameters(), grad_clip if grad_clip > 0 else math.inf)
+                if torch.isfinite(norm):
+                    optimizer.step()
+                else:
+                    skipped += 1
+            n = float(mask.sum())
+            total_bce += float(bce.detach()) * n
+            total_steps += n
+            if progress:
+                bar.set_postfix(bce=f"{total_bce / max(total_steps, 1):.4f}")
+    elapsed = time.perf_counter() - start
+    total_bce, total_steps = dist_.sum(total_bce, total_steps)
+    nan = float("nan")
+    return dict(loss=nan, accuracy=nan, belief_nll=nan, cone_bce=total_bce / total_steps if total_steps else nan,
+                seconds=elapsed, steps=total_steps, skipped=skipped)
+
+
 def train(args: argparse.Namespace) -> dict:
     """Run training as configured by parsed ``args``; returns the summary dict (also written to OUT/summary.json)."""
     wall = time.perf_counter()
@@ -631,7 +685,12 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
         freeze_except(model, args.train_only)
     optimizer = torch.optim.Adam(param_groups(model, args.lr, args.transition_lr_scale), lr=args.lr,
                                  weight_decay=args.weight_decay)
-    scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, factor=0.5, patience=args.lr_patience)
+    if args.lr_schedule == "cosine":
+        scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=args.epochs)
+    else:
+        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, factor=0.5, patience=args.lr_patience)
+    # Only the detector trains: run it alone (the frozen rest cannot change its loss).
+    detector_only = config.mapping and set(args.train_only or ()) == {"obstacle_detector"}
     history: list[dict] = []
     start_epoch, best_val, init_report = 0, float("inf"), {}
     last = out / "last.pt"
@@ -641,6 +700,13 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
         if ckpt["task"] != args.task or NavNetConfig.from_dict(dict(ckpt["config"])) != config:
             raise CheckpointError(f"{last} was written for another task or network (task {ckpt['task']!r}); "
                                   f"refusing to resume with --task {args.task!r} and these network options")
+        written_schedule = ckpt.get("train_args", {}).get("lr_schedule", "plateau")
+        if written_schedule != args.lr_schedule:
+            raise CheckpointError(f"{last} was trained with --lr-schedule {written_schedule}; refusing to resume "
+                                  f"with --lr-schedule {args.lr_schedule}")
+        if args.lr_schedule == "cosine" and ckpt["train_args"]["epochs"] != args.epochs:
+            raise CheckpointError(f"{last} anneals its learning rate over --epochs {ckpt['train_args']['epochs']}; "
+                                  f"resume with that, not --epochs {args.epochs} (a cosine schedule is fixed at the start)")
         model.load_state_dict(ckpt["model"])
         optimizer.load_state_dict(ckpt["optimizer"])
         scheduler.load_state_dict(ckpt["scheduler"])
@@ -659,26 +725,38 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
     if dist_.main and resumed:
         print(f"[train] resumed {last} at epoch {start_epoch}", file=sys.stderr)
 
-    net = model
+    net = model.obstacle_detector if detector_only else model
     if dist_.enabled:
         ids = [device.index] if device.type == "cuda" else None
-        net = torch.nn.parallel.DistributedDataParallel(model, device_ids=ids)
+        net = torch.nn.parallel.DistributedDataParallel(net, device_ids=ids)
+    if detector_only:
+        run_epoch = functools.partial(_run_detector_epoch, grad_clip=args.grad_clip)
+        val_net = model.obstacle_detector
+    else:
+        run_epoch = functools.partial(_run_epoch, grad_clip=args.grad_clip, tbptt=args.tbptt,
+                                      belief_loss=args.belief_loss, cone_loss=args.cone_loss)
+        val_net = model
 
     epochs = _progress(range(start_epoch, args.epochs), progress, desc=f"task {args.task}", unit="epoch",
                        initial=start_epoch, total=args.epochs)
     for epoch in epochs:
         sampler.set_epoch(epoch)
-        tr = _run_epoch(net, train_loader, config, optimizer=optimizer, grad_clip=args.grad_clip, tbptt=args.tbptt,
-                        belief_loss=args.belief_loss, cone_loss=args.cone_loss, device=device, progress=progress,
-                        desc=f"epoch {epoch + 1}", dist_=dist_)
+        tr = run_epoch(net, train_loader, config, optimizer=optimizer, device=device, progress=progress,
+                       desc=f"epoch {epoch + 1}", dist_=dist_)
         nan = float("nan")
-        va = (_run_epoch(model, val_loader, config, device=device, progress=False, desc="val", dist_=dist_)
+        va = (run_epoch(val_net, val_loader, config, device=device, progress=False, desc="val", dist_=dist_)
               if val_loader is not None else dict(loss=nan, accuracy=nan, belief_nll=nan, cone_bce=nan))
         train_loss, val_loss, val_acc, skipped = tr["loss"], va["loss"], va["accuracy"], tr["skipped"]
-        monitored = val_loss if not math.isnan(val_loss) else train_loss
-        if config.mapping:  # the detector's loss counts too (it is all that changes with --train-only obstacle_detector)
-            monitored += args.cone_loss * (va["cone_bce"] if not math.isnan(val_loss) else tr["cone_bce"])
-        scheduler.step(monitored)
+        if detector_only:
+            monitored = va["cone_bce"] if val_loader is not None else tr["cone_bce"]
+        else:
+            monitored = val_loss if not math.isnan(val_loss) else train_loss
+            if config.mapping:  # the detector's loss counts too
+                monitored += args.cone_loss * (va["cone_bce"] if not math.isnan(val_loss) else tr["cone_bce"])
+        if args.lr_schedule == "cosine":
+            scheduler.step()
+        else:
+            scheduler.step(monitored)
         seconds = tr["seconds"]
         row = {"epoch": epoch + 1, "train_loss": train_loss, "train_accuracy": tr["accuracy"], "val_loss": val_loss,
                "val_accuracy": val_acc, "train_belief_nll": tr["belief_nll"], "val_belief_nll": va["belief_nll"],
@@ -702,10 +780,12 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
             _write_log(out, history)
             if progress:
                 epochs.set_postfix(train=f"{train_loss:.3f}", val=f"{val_loss:.3f}", acc=f"{val_acc:.3f}")
-            print(f"[train] task {args.task} epoch {epoch + 1}/{args.epochs}: train loss {train_loss:.4f} "
-                  f"acc {tr['accuracy']:.3f} | val loss {val_loss:.4f} acc {val_acc:.3f} "
-                  f"belief nll {va['belief_nll']:.3f}"
-                  + (f" cone bce {va['cone_bce']:.4f}" if config.mapping else "") + " | "
+            scores = (f"detector only: train cone bce {tr['cone_bce']:.4f} | val cone bce {va['cone_bce']:.4f}"
+                      if detector_only else
+                      f"train loss {train_loss:.4f} acc {tr['accuracy']:.3f} | val loss {val_loss:.4f} "
+                      f"acc {val_acc:.3f} belief nll {va['belief_nll']:.3f}"
+                      + (f" cone bce {va['cone_bce']:.4f}" if config.mapping else ""))
+            print(f"[train] task {args.task} epoch {epoch + 1}/{args.epochs}: {scores} | "
                   f"{row['train_steps_per_second']:.0f} steps/s"
                   + (f" | {skipped} batches skipped (non-finite gradient)" if skipped else ""), file=sys.stderr)
         dist_.barrier()
@@ -747,6 +827,8 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         parser.error("--mapping needs camera images (--task A, B or C)")
     if args.map_threshold is not None and not args.mapping:
         parser.error("--map-threshold applies with --mapping only")
+    if args.mapping and args.train_only and set(args.train_only) == {"obstacle_detector"} and args.cone_loss == 0:
+        parser.error("--cone-loss 0 with --train-only obstacle_detector: the detector would have nothing to learn from")
     if args.plan_window and args.plan_window % 2 == 0:
         parser.error(f"--plan-window must be odd (the robot in the centre), got {args.plan_window}")
     if args.gamma is not None and not 0.0 <= args.gamma < 1.0:

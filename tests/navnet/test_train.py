@@ -80,13 +80,26 @@ def test_validation_split_is_by_environment(grid_data):
     assert sorted(tr.tolist() + va.tolist()) == list(range(len(ds)))
 
 
-def test_resume_is_exact(grid_data, tmp_path):
-    """2 epochs straight == 1 epoch, stop, resume for the 2nd: weights, optimiser, RNG, log."""
-    common = ["--task", "grid", "--data", str(grid_data), *TINY, "--seed", "5"]
+@pytest.mark.parametrize("schedule", ["plateau", "cosine"])
+def test_resume_is_exact(grid_data, tmp_path, monkeypatch, schedule):
+    """2 epochs straight == interrupted after the 1st epoch's checkpoint, then the same command
+    with --resume: weights, optimiser, learning rate, RNG, log."""
+    common = ["--task", "grid", "--data", str(grid_data), *TINY, "--seed", "5", "--lr-schedule", schedule,
+              "--epochs", "2"]
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
-    train.main([*common, "--out", str(straight), "--epochs", "2"])
-    train.main([*common, "--out", str(resumed), "--epochs", "1"])
-    train.main([*common, "--out", str(resumed), "--epochs", "2", "--resume"])
+    train.main([*common, "--out", str(straight)])
+    write_log = train._write_log
+
+    def interrupted(out, history):
+        write_log(out, history)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(train, "_write_log", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train.main([*common, "--out", str(resumed), "--resume"])
+    assert load_checkpoint(resumed / "last.pt")["epoch"] == 1
+    monkeypatch.setattr(train, "_write_log", write_log)
+    train.main([*common, "--out", str(resumed), "--resume"])
     a, b = load_checkpoint(straight / "last.pt"), load_checkpoint(resumed / "last.pt")
     assert a["epoch"] == b["epoch"] == 2
     for key in a["model"]:
@@ -98,6 +111,19 @@ def test_resume_is_exact(grid_data, tmp_path):
     assert torch.equal(a["rng"]["numpy"]["keys"], b["rng"]["numpy"]["keys"])
     assert a["rng"]["python"] == b["rng"]["python"]
     assert [r["train_loss"] for r in a["history"]] == [r["train_loss"] for r in b["history"]]
+    assert [r["lr"] for r in a["history"]] == [r["lr"] for r in b["history"]]
+
+
+def test_cosine_schedule_anneals_to_zero_and_resume_keeps_the_schedule(grid_data, tmp_path):
+    common = ["--task", "grid", "--data", str(grid_data), *TINY, "--out", str(tmp_path / "r"), "--lr", "0.01"]
+    summary = train.main([*common, "--epochs", "2", "--lr-schedule", "cosine"])
+    lrs = [r["lr"] for r in load_checkpoint(tmp_path / "r" / "last.pt")["history"]]
+    assert lrs == pytest.approx([0.005, 0.0], abs=1e-12)  # the rate the next epoch uses: lr (1 + cos(pi e / E)) / 2
+    assert summary["final"]["lr"] == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(CheckpointError, match="--lr-schedule cosine"):
+        train.main([*common, "--epochs", "2", "--resume"])
+    with pytest.raises(CheckpointError, match="anneals its learning rate over --epochs 2"):
+        train.main([*common, "--epochs", "3", "--resume", "--lr-schedule", "cosine"])
 
 
 def test_resume_refuses_another_network(grid_data, tmp_path):
@@ -290,6 +316,8 @@ def test_mapping_detector_trains_alone_from_a_task_c_network(tmp_path):
     assert any(moved)
     history = summary["final"]
     assert np.isfinite(history["train_cone_bce"]) and np.isfinite(history["val_cone_bce"])
+    assert np.isnan(history["train_loss"]) and np.isnan(history["val_loss"])  # only the detector ran
+    assert summary["best_val_loss"] == pytest.approx(min(r["val_cone_bce"] for r in load_checkpoint(run / "last.pt")["history"]))
     with open(run / "log.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert float(rows[1]["train_cone_bce"]) < float(rows[0]["train_cone_bce"])
@@ -298,6 +326,31 @@ def test_mapping_detector_trains_alone_from_a_task_c_network(tmp_path):
     train.initialise_from(fresh, tmp_path / "C" / "last.pt")
     for key, value in source.actor.image_encoder.state_dict().items():
         assert torch.equal(fresh.obstacle_detector.encoder.state_dict()[key], value), key
+
+
+def test_detector_epoch_equals_the_whole_network_epoch(tmp_path):
+    """With everything but the detector frozen, the detector-only epoch takes the steps the full
+    forward pass takes (the action and belief losses do not reach the detector) and reports its BCE."""
+    root = make_dataset(tmp_path / "c", "C", envs=3, trajs=2)
+    config = config_for_task("C", planning_steps=3, match_channels=4, map_channels=4, image_channels=(4, 4, 4),
+                             image_features=4, reward_channels=4, actor_hidden=8, mapping=True)
+    torch.manual_seed(0)
+    whole = NavNet(config)
+    alone = NavNet(config)
+    alone.load_state_dict(whole.state_dict())
+    train.freeze_except(whole, ["obstacle_detector"])
+    loader = torch.utils.data.DataLoader(data.TrajectoryDataset(root), batch_size=2, collate_fn=data.collate_trajectories)
+    batches = list(loader)
+    common = dict(grad_clip=0.05, device=torch.device("cpu"), progress=False, desc="t", dist_=train._Dist("cpu"))
+    full = train._run_epoch(whole, batches, config, optimizer=torch.optim.Adam(whole.obstacle_detector.parameters(), 0.01),
+                            belief_loss=1.0, cone_loss=1.0, **common)
+    fast = train._run_detector_epoch(alone.obstacle_detector, batches, config,
+                                     optimizer=torch.optim.Adam(alone.obstacle_detector.parameters(), 0.01), **common)
+    assert fast["cone_bce"] == pytest.approx(full["cone_bce"], rel=1e-6)
+    assert fast["steps"] == full["steps"] and np.isnan(fast["loss"])
+    for key, value in whole.obstacle_detector.state_dict().items():
+        torch.testing.assert_close(alone.obstacle_detector.state_dict()[key], value, rtol=1e-5, atol=1e-6)
+    assert not torch.equal(alone.obstacle_detector.head.weight, NavNet(config).obstacle_detector.head.weight)
 
 
 def test_freeze_except_rejects_unknown_modules():
@@ -315,6 +368,8 @@ def test_freeze_except_rejects_unknown_modules():
 @pytest.mark.parametrize("argv, message", [
     (["--task", "grid", "--mapping"], "--mapping needs camera images"),
     (["--task", "grid", "--map-threshold", "2"], "--map-threshold applies with --mapping only"),
+    (["--task", "C", "--mapping", "--train-only", "obstacle_detector", "--cone-loss", "0"],
+     "the detector would have nothing to learn from"),
 ])
 def test_mapping_arguments(grid_data, tmp_path, capsys, argv, message):
     with pytest.raises(SystemExit) as info:
