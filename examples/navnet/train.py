@@ -500,25 +500,23 @@ def _write_log(out: Path, history: list[dict]) -> None:
     except ImportError:  # plotting is optional
         return
     epochs = [r["epoch"] for r in history]
-    logged = lambda values: any(v is not None and not math.isnan(v) for v in values)  # noqa: E731
-    detector = logged([r.get(f"{key}_cone_bce") for r in history for key in ("train", "val")])
-    fig, axes = plt.subplots(1, 4 if detector else 3, figsize=(17 if detector else 13, 3.5))
-    for key, style in (("train", "-o"), ("val", "--s")):
-        if logged([r.get(f"{key}_loss") for r in history]):
-            axes[0].plot(epochs, [r.get(f"{key}_loss") for r in history], style, label=key)
-            axes[1].plot(epochs, [r.get(f"{key}_accuracy") for r in history], style, label=key)
-            axes[2].plot(epochs, [r.get(f"{key}_belief_nll") for r in history], style, label=key)
-        if detector and logged([r.get(f"{key}_cone_bce") for r in history]):
-            axes[3].plot(epochs, [r.get(f"{key}_cone_bce") for r in history], style, label=key)
-    axes[0].set(xlabel="epoch", ylabel="cross-entropy", title="action loss")
-    axes[1].set(xlabel="epoch", ylabel="expert action accuracy", title="accuracy")
-    axes[2].set(xlabel="epoch", ylabel="-log b_t(true pose)", title="localisation")
-    if detector:
-        axes[3].set(xlabel="epoch", ylabel="binary cross-entropy", title="obstacle detector (cone readings)")
-    for ax in axes:
+    panels = [(name, ylabel, title) for name, ylabel, title in (
+        ("loss", "cross-entropy", "action loss"), ("accuracy", "expert action accuracy", "accuracy"),
+        ("belief_nll", "-log b_t(true pose)", "localisation"),
+        ("cone_bce", "binary cross-entropy", "obstacle detector (cone readings)"))
+        # a detector-only run logs no action loss; a run without mapping no cone loss
+        if any(v is not None and not math.isnan(v) for r in history for v in (r.get(f"train_{name}"), r.get(f"val_{name}")))]
+    if not panels:
+        return
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.3 * len(panels), 3.5), squeeze=False)
+    for ax, (name, ylabel, title) in zip(axes[0], panels):
+        for key, style in (("train", "-o"), ("val", "--s")):
+            values = [r.get(f"{key}_{name}") for r in history]
+            if any(v is not None and not math.isnan(v) for v in values):
+                ax.plot(epochs, values, style, label=key)
+        ax.set(xlabel="epoch", ylabel=ylabel, title=title)
         ax.grid(alpha=0.3)
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend()
+        ax.legend()
     fig.tight_layout()
     tmp_png = out / ".curve.png.tmp"
     fig.savefig(tmp_png, format="png", dpi=100)
