@@ -10,6 +10,9 @@ section and past image features, ``train.py --plan-window 5 --image-history``, a
   (the default) and in linear space, side by side;
 * peak memory: CUDA peak allocation on a GPU; on the CPU the growth of the process's peak
   resident set size (``ru_maxrss``) over the measurement;
+* detector-only training (with ``C-map``): ``train.py --train-only obstacle_detector`` as it
+  runs now (the detector alone on the images) against a pass through the whole network with
+  everything but the detector frozen, on the same batches, through train.py's own epoch functions;
 * evaluation: closed-loop episodes per second of an untrained network in the simulator on
   test environments (``--eval-envs``; 0 skips it), camera rendering included, and the time
   of one plan (f_R + K value-iteration steps for one environment), which a mapping network
@@ -36,6 +39,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from examples.navnet.model import NavNet, NavNetPolicy, config_for_task  # noqa: E402
+from examples.navnet import train as train_cli  # noqa: E402
 from examples.navnet.train import belief_nll, cone_bce, masked_loss  # noqa: E402
 
 
@@ -117,6 +121,41 @@ def bench_train(task: str, log_space: bool, args: argparse.Namespace, device: to
     return out
 
 
+def bench_detector(args: argparse.Namespace, device: torch.device) -> list[dict]:
+    """``--train-only obstacle_detector`` epochs: the detector alone vs the whole frozen network."""
+    torch.manual_seed(0)
+    config = _config("C-map", planning_steps=args.planning_steps, backward=args.backward)
+    model = NavNet(config).to(device)
+    train_cli.freeze_except(model, ["obstacle_detector"])
+    floor, goal, obs, actions, mask, poses = _batch("C", args.batch_size, args.steps, device)
+    cones = (torch.rand(*actions.shape, 9, generator=torch.Generator().manual_seed(1)) < 0.3).float()
+    batch = {"map": floor, "goal": goal, "images": obs, "actions": actions, "labels": actions, "mask": mask,
+             "poses": poses, "observations": cones}
+    common = dict(grad_clip=10.0, device=device, progress=False, desc="bench", dist_=train_cli._Dist(str(device)))
+    runs = {
+        "whole network forward": lambda batches: train_cli._run_epoch(
+            model, batches, config, optimizer=torch.optim.Adam(model.obstacle_detector.parameters(), 1e-3),
+            belief_loss=1.0, cone_loss=1.0, **common),
+        "detector alone": lambda batches: train_cli._run_detector_epoch(
+            model.obstacle_detector, batches, config, optimizer=torch.optim.Adam(model.obstacle_detector.parameters(), 1e-3),
+            **common),
+    }
+    rows = []
+    for name, run in runs.items():
+        run([batch] * args.warmup)
+        times = []
+        for _ in range(args.repeats):
+            tic = time.perf_counter()
+            run([batch])
+            times.append(time.perf_counter() - tic)
+        seconds = sorted(times)[len(times) // 2]
+        rows.append({"task": "C-map", "trains": "obstacle_detector", "runs": name, "batch_size": args.batch_size,
+                     "steps_per_trajectory": args.steps, "seconds_per_batch_median": seconds,
+                     "train_steps_per_second": int(mask.sum()) / seconds})
+    rows[1]["speedup"] = rows[0]["seconds_per_batch_median"] / rows[1]["seconds_per_batch_median"]
+    return rows
+
+
 def bench_eval(task: str, args: argparse.Namespace) -> dict:
     from examples.navnet.evaluate import evaluate, held_out_seeds
 
@@ -160,6 +199,7 @@ def main() -> dict:
         "torch": torch.__version__, "python": platform.python_version(), "machine": platform.machine(),
         "device": str(device), "threads": args.threads,
         "train": [bench_train(t, log, args, device) for t in args.tasks for log in (True, False)],
+        "detector_training": bench_detector(args, device) if "C-map" in args.tasks else [],
         "eval": [bench_eval(t, args) for t in args.tasks if t != "B"] if args.eval_envs > 0 else [],
     }
     text = json.dumps(report, indent=1)

@@ -25,7 +25,7 @@ detector to a trained Task C network and train only it, on the demonstrations' c
 
 Trained alone, the detector needs nothing but images and cone readings, so those epochs run
 the detector only (the rest of the network is frozen, its loss columns stay empty) at about
-three times the speed of a pass through the whole network.
+2.6 times the speed of a pass through the whole network (``benchmarks/train.py --tasks C-map``).
 
 Multi-process (DistributedDataParallel; gloo on CPU, nccl on GPU; only rank 0 writes)::
 
