@@ -533,6 +533,17 @@ def _progress(iterable, enabled: bool, **kwargs):
 
 
 # --------------------------------------------------------------------------- training
+def _clipped_step(optimizer, objective: torch.Tensor, parameters, grad_clip: float) -> bool:
+    """Backpropagate ``objective``, clip the gradient norm, step; False (no step) if the norm is not finite."""
+    objective.backward()
+    norm = torch.nn.utils.clip_grad_norm_(parameters, grad_clip if grad_clip > 0 else math.inf)
+    # DDP has already averaged the gradients, so every process takes the same branch.
+    if not torch.isfinite(norm):
+        return False
+    optimizer.step()
+    return True
+
+
 def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=None, belief_loss=0.0, cone_loss=0.0,
                device, progress, desc, dist_):
     training = optimizer is not None
@@ -559,13 +570,7 @@ def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=No
                 objective = loss + belief_loss * nll if belief_loss > 0 else loss
                 if bce is not None and cone_loss > 0:
                     objective = objective + cone_loss * bce
-                objective.backward()
-                norm = torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip if grad_clip > 0 else math.inf)
-                # DDP has already averaged the gradients, so every process takes the same branch.
-                if torch.isfinite(norm):
-                    optimizer.step()
-                else:
-                    skipped += 1
+                skipped += not _clipped_step(optimizer, objective, model.parameters(), grad_clip)
             n = float(steps)
             total_loss += float(loss.detach()) * n
             total_nll += float(nll.detach()) * n
@@ -607,12 +612,7 @@ def _run_detector_epoch(detector, loader, config, *, optimizer=None, grad_clip=0
             bce = F.binary_cross_entropy_with_logits(detector(images), cones)
             if training:
                 optimizer.zero_grad(set_to_none=True)
-                bce.backward()
-                norm = torch.nn.utils.clip_grad_norm_(detector.parameters(), grad_clip if grad_clip > 0 else math.inf)
-                if torch.isfinite(norm):
-                    optimizer.step()
-                else:
-                    skipped += 1
+                skipped += not _clipped_step(optimizer, bce, detector.parameters(), grad_clip)
             n = float(mask.sum())
             total_bce += float(bce.detach()) * n
             total_steps += n
