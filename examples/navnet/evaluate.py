@@ -11,6 +11,12 @@ Outputs in ``--out``: ``results.json`` (every metric and setting, each episode's
 success rates' 95 % Wilson intervals and, per task, NavNet against the expert on the same
 episodes with McNemar's exact test; ``stats.py``), ``table.md`` (also printed), and episode
 pictures ``episode_<task>_<k>.gif`` / ``.png`` (camera view, map with the path, belief heatmap).
+
+``--seeds`` runs chosen environments instead, for instance an earlier run's failures again,
+with pictures or an ablation (the start poses and action seeds are those of the full run)::
+
+    python -m examples.navnet.evaluate --split val --seeds 1000309 1000964 --checkpoint C=runs/C-map/calibrated.pt \
+        --true-cones --no-expert --pictures 2 --out failures/
 """
 
 from __future__ import annotations
@@ -397,12 +403,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a trained network (repeat for several tasks); TASK defaults to the checkpoint's task")
     p.add_argument("--tasks", nargs="+", choices=ALL_TASKS, default=None,
                    help="tasks to evaluate (default: those of the checkpoints; the expert alone needs this)")
-    p.add_argument("--envs", type=positive_int, default=200, help="number of test environments")
+    p.add_argument("--envs", type=positive_int, default=None, help="number of held-out environments (default 200)")
     p.add_argument("--split", choices=("test", "val"), default="test",
                    help="environments to run on: the held-out test split, or the validation split "
                         "(closed-loop model selection without touching the test seeds)")
-    p.add_argument("--seed-offset", type=non_negative_int, default=0,
-                   help="first environment inside the split's seed range")
+    p.add_argument("--seed-offset", type=non_negative_int, default=None,
+                   help="first environment inside the split's seed range (default 0)")
+    p.add_argument("--seeds", type=non_negative_int, nargs="+", default=None, metavar="SEED",
+                   help="run exactly these environments of the split instead of --envs from --seed-offset, e.g. "
+                        "the failures of an earlier run (results.json lists every episode's seed); results.json "
+                        "then lists them under 'seeds' instead of the range [first, end)")
     p.add_argument("--episodes-per-env", type=positive_int, default=1, help="start poses per environment")
     p.add_argument("--max-steps", type=positive_int, default=MAX_STEPS, help="episode step limit")
     p.add_argument("--no-expert", action="store_true", help="skip the clairvoyant QMDP expert")
@@ -435,6 +445,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu", help="torch device of the networks")
     p.add_argument("--no-progress", action="store_true", help="disable progress bars")
     return p
+
+
+def _seeds(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[int]:
+    """The environments to run: ``--seeds`` as given, or ``--envs`` from ``--seed-offset`` in the split."""
+    if args.seeds is None:
+        try:
+            return held_out_seeds(200 if args.envs is None else args.envs, args.seed_offset or 0, args.split)
+        except ValueError as err:
+            parser.error(f"--envs / --seed-offset: {err}")
+    if args.envs is not None or args.seed_offset is not None:
+        parser.error("--seeds names the environments itself: leave out --envs and --seed-offset")
+    first = SPLIT_OFFSETS[args.split]
+    outside = [s for s in args.seeds if not first <= s < first + SPLIT_SIZE]
+    if outside:
+        parser.error(f"--seeds {' '.join(map(str, outside))}: outside the {args.split} split's seeds "
+                     f"[{first}, {first + SPLIT_SIZE})")
+    if len(set(args.seeds)) != len(args.seeds):
+        parser.error("--seeds: each environment once (use --episodes-per-env for more episodes)")
+    return list(args.seeds)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> dict:
@@ -471,10 +500,11 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         parser.error(f"no checkpoint for tasks {missing} and --no-expert: nothing to evaluate there")
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-    seeds = held_out_seeds(args.envs, args.seed_offset, args.split)
+    seeds = _seeds(parser, args)
     progress = not args.no_progress
     out: dict = {
-        "split": args.split, "seeds": [seeds[0], seeds[-1] + 1], "envs": args.envs, "episodes_per_env": args.episodes_per_env,
+        "split": args.split, "seeds": list(seeds) if args.seeds else [seeds[0], seeds[-1] + 1], "envs": len(seeds),
+        "episodes_per_env": args.episodes_per_env,
         "max_steps": args.max_steps, "workers": args.workers,
         "true_cones": args.true_cones, "sensor_likelihood": args.sensor_likelihood,
         "detect_blocked": args.detect_blocked, "block_obstacles": args.block_obstacles,

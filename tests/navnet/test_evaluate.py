@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from examples.navnet import evaluate
-from examples.navnet.data import SPLIT_OFFSETS
+from examples.navnet.data import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet.expert import ClairvoyantExpert
 from examples.navnet.model import NavNet, NavNetPolicy, config_for_task, load_model, save_checkpoint
 
@@ -63,6 +63,33 @@ def test_validation_split(checkpoints, tmp_path):
                          "--max-steps", "5", "--no-progress", "--no-expert", "--out", str(tmp_path)])
     assert res["split"] == "val" and res["seeds"] == [SPLIT_OFFSETS["val"], SPLIT_OFFSETS["val"] + 1]
     assert json.loads((tmp_path / "results.json").read_text())["split"] == "val"
+
+
+def test_chosen_seeds_rerun_the_same_episodes(checkpoints, tmp_path):
+    """--seeds runs exactly the named environments, with the start poses and outcomes they had in the full run."""
+    common = ["--checkpoint", f"grid={checkpoints['grid']}", "--split", "val", "--max-steps", "8", "--no-progress",
+              "--sample", "--temperature", "0.5"]
+    full = evaluate.main([*common, "--envs", "4"])
+    first = SPLIT_OFFSETS["val"]
+    chosen = evaluate.main([*common, "--seeds", str(first + 3), str(first + 1)])
+    assert chosen["seeds"] == [first + 3, first + 1] and chosen["envs"] == 2
+    for who in ("navnet", "expert"):
+        by_seed = {o["seed"]: o for o in full["tasks"]["grid"][who]["outcomes"]}
+        assert chosen["tasks"]["grid"][who]["outcomes"] == [by_seed[first + 3], by_seed[first + 1]]
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--seeds", "5"], "outside the val split's seeds"),
+    (["--seeds", str(SPLIT_OFFSETS["val"]), "--envs", "2"], "leave out --envs and --seed-offset"),
+    (["--seeds", str(SPLIT_OFFSETS["val"]), "--seed-offset", "0"], "leave out --envs and --seed-offset"),
+    (["--seeds", str(SPLIT_OFFSETS["val"]), str(SPLIT_OFFSETS["val"])], "each environment once"),
+    (["--envs", "3", "--seed-offset", str(SPLIT_SIZE - 1)], "--envs / --seed-offset"),
+])
+def test_seed_arguments_are_checked(checkpoints, capsys, argv, message):
+    with pytest.raises(SystemExit) as info:
+        evaluate.main(["--checkpoint", f"grid={checkpoints['grid']}", "--split", "val", "--no-progress", *argv])
+    assert info.value.code == 2
+    assert message in capsys.readouterr().err
 
 
 def test_sampling_options(checkpoints, capsys):
