@@ -474,6 +474,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         parser.error("--temperature and --sample-seed apply to sampled actions: add --sample")
     args.temperature = 1.0 if args.temperature is None else args.temperature
     args.sample_seed = 0 if args.sample_seed is None else args.sample_seed
+    seeds = _seeds(parser, args)  # before loading any checkpoint: a bad range fails at once
     torch.set_num_threads(args.threads)
     wall = time.perf_counter()
     record = args.out is not None and args.pictures > 0
@@ -500,7 +501,6 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         parser.error(f"no checkpoint for tasks {missing} and --no-expert: nothing to evaluate there")
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-    seeds = _seeds(parser, args)
     progress = not args.no_progress
     out: dict = {
         "split": args.split, "seeds": list(seeds) if args.seeds else [seeds[0], seeds[-1] + 1], "envs": len(seeds),
