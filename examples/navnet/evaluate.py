@@ -139,6 +139,8 @@ class PolicySpec(NamedTuple):
     detect_blocked: bool = False
     #: Plan with the map's occupied cells as blocked states (``NavNetConfig.block_obstacles``).
     block_obstacles: bool = False
+    #: Read out with the true pose instead of the filter's belief (``NavNetPolicy.true_pose``).
+    true_pose: bool = False
 
     def load_model(self):
         """``(model, checkpoint dict)``, the planner with ``planning_steps`` and ``block_obstacles`` if set."""
@@ -151,7 +153,8 @@ class PolicySpec(NamedTuple):
         """The policy around ``model`` (loaded from the checkpoint if not given)."""
         return NavNetPolicy(self.load_model()[0] if model is None else model, self.device, sample=self.sample,
                             temperature=self.temperature, record=self.record, true_cones=self.true_cones,
-                            sensor_likelihood=self.sensor_likelihood, detect_blocked=self.detect_blocked)
+                            sensor_likelihood=self.sensor_likelihood, detect_blocked=self.detect_blocked,
+                            true_pose=self.true_pose)
 
 
 _POLICIES: dict = {}
@@ -431,6 +434,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sensor-likelihood", action="store_true",
                    help="ablation for image networks: the filter uses the cone sensor's likelihood on the floor map "
                         "(the expert's observation model) instead of f_Z on the camera image (privileged)")
+    p.add_argument("--true-pose", action="store_true",
+                   help="ablation: every network reads out its plan (and maps) with the true pose instead of its "
+                        "filter's belief (a perfect localiser; privileged)")
     p.add_argument("--block-obstacles", action="store_true",
                    help="every network's planner holds the value of the map's occupied cells at the lowest free "
                         "value, so no plan leads through an obstacle (NavNetConfig.block_obstacles)")
@@ -483,7 +489,8 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         if not path.is_file():
             parser.error(f"--checkpoint {path}: no such file")
         spec = PolicySpec(str(path), args.device, args.sample, args.temperature, record, args.true_cones,
-                          args.planning_steps, args.sensor_likelihood, args.detect_blocked, args.block_obstacles)
+                          args.planning_steps, args.sensor_likelihood, args.detect_blocked, args.block_obstacles,
+                          args.true_pose)
         model, ckpt = spec.load_model()
         task = task or ckpt["task"]
         if task in models:
@@ -506,7 +513,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         "split": args.split, "seeds": list(seeds) if args.seeds else [seeds[0], seeds[-1] + 1], "envs": len(seeds),
         "episodes_per_env": args.episodes_per_env,
         "max_steps": args.max_steps, "workers": args.workers,
-        "true_cones": args.true_cones, "sensor_likelihood": args.sensor_likelihood,
+        "true_cones": args.true_cones, "sensor_likelihood": args.sensor_likelihood, "true_pose": args.true_pose,
         "detect_blocked": args.detect_blocked, "block_obstacles": args.block_obstacles,
         "planning_steps": args.planning_steps,
         "actions": ({"sample": True, "temperature": args.temperature, "sample_seed": args.sample_seed}

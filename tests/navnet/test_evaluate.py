@@ -135,14 +135,17 @@ def test_true_cones_need_a_mapping_checkpoint(checkpoints, capsys):
 
 @pytest.mark.slow
 def test_detect_blocked_and_block_obstacles_options(checkpoints, capsys):
-    """--detect-blocked reaches the policy in the workers, is recorded, and needs an image network."""
+    """--detect-blocked and --true-pose reach the policy in the workers and are recorded; --detect-blocked needs an
+    image network."""
     common = ["--checkpoint", f"A={checkpoints['A']}", "--envs", "1", "--max-steps", "4", "--no-progress",
               "--no-expert", "--pictures", "0"]
     assert evaluate.main(common)["detect_blocked"] is False
     assert evaluate.main([*common, "--detect-blocked", "--workers", "2"])["detect_blocked"] is True
     assert evaluate.PolicySpec(str(checkpoints["A"]), detect_blocked=True).policy().detect_blocked
     res = evaluate.main([*common, "--block-obstacles"])
-    assert res["block_obstacles"] is True and res["detect_blocked"] is False
+    assert res["block_obstacles"] is True and res["detect_blocked"] is False and res["true_pose"] is False
+    assert evaluate.main([*common, "--true-pose", "--workers", "2"])["true_pose"] is True
+    assert evaluate.PolicySpec(str(checkpoints["A"]), true_pose=True).policy().true_pose
     model, ckpt = evaluate.PolicySpec(str(checkpoints["A"]), block_obstacles=True, planning_steps=5).load_model()
     assert model.config.block_obstacles and model.planner.num_iterations == 5
     assert not ckpt["config"].get("block_obstacles", False)  # the file is unchanged

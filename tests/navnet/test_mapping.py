@@ -251,3 +251,20 @@ def test_true_cones_need_a_mapping_network_and_the_reading():
     policy.reset(None, "C", *open_room())
     with pytest.raises(ValueError, match=r"must contain \['cone', 'image'\].*with true_cones"):
         policy.act({"image": np.zeros((60, 80, 3), np.uint8)})
+
+
+def test_true_pose_maps_the_cone_of_that_pose():
+    """With a perfect localiser and a perfect detector the map gains exactly the cone cells of the true pose."""
+    torch.manual_seed(3)
+    net = NavNet(config_for_task("C", **SMALL, mapping=True, map_threshold=0.25, map_confidence=0.0))
+    floor, goal = open_room()
+    pose = (5, 4, 0)
+    policy = NavNetPolicy(net, true_cones=True, true_pose=True)
+    policy.reset(None, "C", floor, goal)
+    policy.act({"image": np.zeros((60, 80, 3), np.uint8), "cone": np.ones(9, np.float32)}, {"pose": pose})
+    written = policy._state["log_odds"][0].numpy() > 0
+    expected = np.zeros_like(written)
+    for i, j in sensing.cone_cells(pose):
+        expected[i, j] = floor[i, j] < 0.5 and goal[i, j] < 0.5
+    assert expected.sum() >= 3
+    np.testing.assert_array_equal(written, expected)

@@ -185,6 +185,34 @@ def test_sensor_likelihood_replaces_the_observation_model(log_space):
         policy.act({"image": image}, {})
 
 
+def test_true_pose_replaces_the_filters_belief():
+    """The ablation reads out q at the true pose: the belief it records is one-hot there, and an A network's
+    action (a function of q alone) no longer depends on the image, while the filter's own belief does."""
+    net = _net("A")
+    floor, goal = _maps(1)
+    floor_np = floor[0].numpy()
+    pose = tuple(int(v) for v in np.argwhere(floor_np < 0.5)[11]) + (2,)
+    logits, filtered = [], []
+    for seed in (0, 1):  # two unrelated images
+        image = np.random.default_rng(seed).integers(0, 256, (60, 80, 3), dtype=np.uint8)
+        policy = NavNetPolicy(net, record=True, true_pose=True)
+        policy.reset(None, "A", floor_np, goal[0].numpy())
+        policy.act({"image": image}, {"pose": pose})
+        expected = np.zeros_like(policy.beliefs[0])
+        expected[pose[2], pose[0], pose[1]] = 1.0
+        np.testing.assert_array_equal(policy.beliefs[0], expected)
+        logits.append(policy.last_logits)
+        filtered.append(net.belief_probabilities(policy._state["belief"]))
+    torch.testing.assert_close(logits[0], logits[1])
+    assert not torch.allclose(filtered[0], filtered[1])
+    q = policy._state["q_values"][0, :, pose[2], pose[0], pose[1]]
+    torch.testing.assert_close(logits[0], net.act_logits(q[None, None], None, torch.zeros(1, 1, dtype=torch.long))[0, -1])
+    with pytest.raises(ValueError, match=r"true_pose .*info\['pose'\]"):
+        policy.act({"image": image}, {})
+    with pytest.raises(ValueError, match=r"info\['pose'\] must be .* inside the \(19, 19\) grid"):
+        policy.act({"image": image}, {"pose": (19, 3, 0)})
+
+
 def _sampled_actions(policy, seed, steps=12):
     floor, goal = _maps(1)
     policy.reset(None, "grid", floor[0].numpy(), goal[0].numpy())

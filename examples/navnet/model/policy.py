@@ -58,10 +58,14 @@ class NavNetPolicy:
             otherwise sees the same inputs and pushes on), and a ``mapping`` network writes the
             cell ahead of every pose the belief allows as occupied with full confidence
             (``LOG_ODDS_LIMIT``: the robot has run into it). Image networks only.
+        true_pose: an ablation: the readout, the actor's plan section and the occupancy map use a
+            belief with all its mass on the true pose (``info["pose"]``) instead of the filter's,
+            i.e. a perfect localiser. The filter still runs and keeps its own belief. Privileged:
+            it measures what localisation costs. :attr:`beliefs` records the belief used.
 
     The observation dict must hold ``"image"`` (uint8 ``(60, 80, 3)``) for image models and
-    ``"cone"`` (``(9,)``) for the grid-stage model (and with either ablation); ``info`` is not
-    read (no ground truth).
+    ``"cone"`` (``(9,)``) for the grid-stage model (and with the cone ablations); ``info`` is
+    read only by ``true_pose`` (otherwise no ground truth is used).
 
     Example:
         >>> from examples.navnet.model.config import config_for_task
@@ -76,7 +80,7 @@ class NavNetPolicy:
 
     def __init__(self, model: NavNet, device: Union[str, torch.device] = "cpu", *, sample: bool = False,
                  temperature: float = 1.0, seed: int = 0, record: bool = False, true_cones: bool = False,
-                 sensor_likelihood: bool = False, detect_blocked: bool = False) -> None:
+                 sensor_likelihood: bool = False, detect_blocked: bool = False, true_pose: bool = False) -> None:
         if not isinstance(model, NavNet):
             raise TypeError(f"model must be a NavNet, got {type(model).__name__}")
         if true_cones and not model.config.mapping:
@@ -95,6 +99,7 @@ class NavNetPolicy:
         self.true_cones = bool(true_cones)
         self.sensor_likelihood = bool(sensor_likelihood)
         self.detect_blocked = bool(detect_blocked)
+        self.true_pose = bool(true_pose)
         self.generator = torch.Generator().manual_seed(int(seed))
         self.beliefs: list[np.ndarray] = []
         self.planning_maps: list[np.ndarray] = []
@@ -168,6 +173,8 @@ class NavNetPolicy:
             belief = m.filter(s["belief"], action, z)
         s["belief"] = belief
         probabilities = m.belief_probabilities(belief)
+        if self.true_pose:
+            probabilities = self._pose_belief(info, probabilities)
         if m.config.mapping:
             self._map_and_replan(probabilities, self._cone_logits(obs, observation), blocked)
         if self.record:
@@ -201,6 +208,20 @@ class NavNetPolicy:
             action = int(torch.argmax(logits))
         s["action_history"].append(action)
         return action
+
+    @staticmethod
+    def _pose_belief(info: Optional[dict], like: torch.Tensor) -> torch.Tensor:
+        """A belief like ``like`` ``(1, L, M, N)`` with all its mass on ``info["pose"] = (i, j, l)``."""
+        if not isinstance(info, dict) or "pose" not in info:
+            raise ValueError("true_pose reads the true pose from info['pose']; info has no 'pose'")
+        _, orientations, rows, cols = like.shape
+        pose = tuple(int(v) for v in info["pose"])
+        if len(pose) != 3 or not (0 <= pose[0] < rows and 0 <= pose[1] < cols and 0 <= pose[2] < orientations):
+            raise ValueError(f"info['pose'] must be (i, j, l) inside the ({rows}, {cols}) grid with l in "
+                             f"[0, {orientations}), got {info['pose']!r}")
+        belief = torch.zeros_like(like)
+        belief[0, pose[2], pose[0], pose[1]] = 1.0
+        return belief
 
     def _log_likelihood(self, obs: torch.Tensor, observation: dict) -> torch.Tensor:
         """``(1, L, M, N)`` unnormalised ``log z(s)``: f_Z's, or the cone sensor's with ``sensor_likelihood``."""
