@@ -178,7 +178,6 @@ def log_predict_all_impl(log_belief: torch.Tensor, log_kernel: torch.Tensor, bou
     if log_kernel.ndim == 5:
         patches, w = _log_windows(log_belief, log_kernel, boundary)  # w: (A, L2, L*k*k)
         return logsumexp(w[None, ..., None] + patches[:, None, None], 3).reshape(bsz, -1, l, m, n)
-    a = log_kernel.shape[1]
     x = log_kernel + log_belief[:, None, :, :, :, None, None, None]
     x = x.permute(0, 1, 5, 2, 6, 7, 3, 4)  # (B, A, L2, L, k, k, M, N), indexed by the source cell
     dev = log_belief.device

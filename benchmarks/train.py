@@ -40,7 +40,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from examples.navnet.model import NavNet, NavNetPolicy, config_for_task  # noqa: E402
 from examples.navnet import train as train_cli  # noqa: E402
-from examples.navnet.train import belief_nll, cone_bce, masked_loss  # noqa: E402
+from examples.navnet.curriculum import freeze_except  # noqa: E402
+from examples.navnet.distributed import ProcessGroup  # noqa: E402
+from examples.navnet.losses import belief_nll, cone_bce, masked_loss  # noqa: E402
 
 
 #: Benchmark variants beyond the curriculum's tasks: (task, config overrides).
@@ -126,12 +128,12 @@ def bench_detector(args: argparse.Namespace, device: torch.device) -> list[dict]
     torch.manual_seed(0)
     config = _config("C-map", planning_steps=args.planning_steps, backward=args.backward)
     model = NavNet(config).to(device)
-    train_cli.freeze_except(model, ["obstacle_detector"])
+    freeze_except(model, ["obstacle_detector"])
     floor, goal, obs, actions, mask, poses = _batch("C", args.batch_size, args.steps, device)
     cones = (torch.rand(*actions.shape, 9, generator=torch.Generator().manual_seed(1)) < 0.3).float()
     batch = {"map": floor, "goal": goal, "images": obs, "actions": actions, "labels": actions, "mask": mask,
              "poses": poses, "observations": cones}
-    common = dict(grad_clip=10.0, device=device, progress=False, desc="bench", dist_=train_cli._Dist(str(device)))
+    common = dict(grad_clip=10.0, device=device, progress=False, desc="bench", dist_=ProcessGroup(str(device)))
     runs = {
         "whole network forward": lambda batches: train_cli._run_epoch(
             model, batches, config, optimizer=torch.optim.Adam(model.obstacle_detector.parameters(), 1e-3),

@@ -26,7 +26,6 @@ import json
 import math
 import multiprocessing as mp
 import os
-import sys
 import time
 from pathlib import Path
 from typing import Callable, NamedTuple, Optional, Sequence

@@ -27,7 +27,7 @@ from examples.navnet.world.draw import topdown_image
 from examples.navnet.world.grid import HEADINGS
 from examples.navnet.world.layout import FURNITURE, Layout, PlacedObject, TextureParams, generate_layout
 from examples.navnet.world.scene import Scene
-from examples.navnet.world.tasks import TASKS, collision_grid, sample_start
+from examples.navnet.world.tasks import TASKS, sample_start
 
 
 def _matplotlib():
@@ -54,7 +54,6 @@ def _save(fig, path: str) -> None:
 
 def interesting_poses(layout: Layout, task: str, count: int, rng: np.random.Generator) -> list[tuple[int, int, int]]:
     """Viewpoints that mostly face furniture 2-3 cells ahead (else random start poses)."""
-    occupied = collision_grid(layout, task)
     poses: list[tuple[int, int, int]] = []
     for _ in range(400):
         if len(poses) == count:

@@ -41,7 +41,6 @@ optimiser, scheduler, epoch, RNG states; the data order is a function of the see
 from __future__ import annotations
 
 import argparse
-import csv
 import functools
 import json
 import math
@@ -54,13 +53,15 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 import torch
-import torch.distributed as dist
 from torch.nn import functional as F
 from torch.utils.data import ConcatDataset, DataLoader, Dataset, Subset
 from torch.utils.data.distributed import DistributedSampler
 
 from examples.navnet.cli import fraction, non_negative_float, non_negative_int, positive_float, positive_int
+from examples.navnet.curriculum import freeze_except, initialise_from, param_groups
 from examples.navnet.data import TrajectoryDataset, collate_trajectories
+from examples.navnet.distributed import ProcessGroup, default_threads
+from examples.navnet.losses import belief_nll, cone_bce, masked_loss
 from examples.navnet.model import (
     CheckpointError,
     NavNet,
@@ -71,9 +72,9 @@ from examples.navnet.model import (
     save_checkpoint,
     set_rng_state,
 )
+from examples.navnet.training_log import write_log
 
-__all__ = ["build_parser", "main", "train", "split_by_seed", "trajectory_seeds", "initialise_from",
-           "masked_loss", "belief_nll", "cone_bce", "freeze_except", "batch_inputs", "param_groups",
+__all__ = ["build_parser", "main", "train", "split_by_seed", "trajectory_seeds", "batch_inputs", "model_config",
            "seed_everything", "CachedDataset", "TASKS"]
 
 TASKS = ("grid", "A", "B", "C")
@@ -228,172 +229,6 @@ def batch_inputs(batch: dict, config: NavNetConfig) -> tuple[torch.Tensor, ...]:
     return batch["map"], batch["goal"], obs, batch["actions"], batch["mask"]
 
 
-def masked_loss(logits: torch.Tensor, actions: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Mean cross-entropy over real steps, number of correct argmax actions, number of steps."""
-    picked = logits[mask]
-    target = actions[mask]
-    loss = F.cross_entropy(picked, target)
-    correct = (picked.argmax(-1) == target).sum()
-    return loss, correct, target.new_tensor(target.numel())
-
-
-def belief_nll(beliefs: torch.Tensor, poses: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Mean ``-log b_t(true pose)`` over real steps: the auxiliary localisation loss.
-
-    Imitation alone gives f_Z and f_T a learning signal only through the plan, and the plan
-    is informative only once the belief localises: learned jointly from scratch, both stay
-    diffuse and the actor settles for a reactive policy. The demonstrations' poses break
-    that deadlock. They are used in training only; the network never sees a pose.
-
-    Args:
-        beliefs: ``(B, T, L, M, N)`` probabilities (after the observation at step ``t``).
-        poses: int64 ``(B, T, 3)`` true poses ``(i, j, l)``.
-        mask: bool ``(B, T)``.
-
-    Example:
-        >>> b = torch.full((1, 2, 4, 3, 3), 1 / 36)
-        >>> round(float(belief_nll(b, torch.zeros(1, 2, 3, dtype=torch.long), torch.ones(1, 2, dtype=torch.bool))), 4)
-        3.5835
-    """
-    bsz, t = mask.shape
-    rows = torch.arange(bsz, device=poses.device)[:, None].expand(bsz, t)
-    steps = torch.arange(t, device=poses.device)[None, :].expand(bsz, t)
-    p_true = beliefs[rows, steps, poses[..., 2], poses[..., 0], poses[..., 1]]
-    return -(torch.log(p_true.clamp_min(1e-30)) * mask).sum() / mask.sum().clamp_min(1)
-
-
-def cone_bce(cone_logits: torch.Tensor, cones: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Mean binary cross-entropy of the obstacle detector against the cone readings, over real steps.
-
-    Args:
-        cone_logits: ``(B, T, 9)``; cones: ``(B, T, 9)`` in {0, 1}; mask: bool ``(B, T)``.
-    """
-    return F.binary_cross_entropy_with_logits(cone_logits[mask], cones[mask])
-
-
-def freeze_except(model: NavNet, modules: Sequence[str]) -> int:
-    """Stop gradients to every parameter outside the named submodules; returns how many stay trainable.
-
-    Raises:
-        ValueError: if a name is not a submodule of ``model``.
-    """
-    known = dict(model.named_modules())
-    for name in modules:
-        if name not in known or name == "":
-            top = sorted(n for n, _ in model.named_children())
-            raise ValueError(f"--train-only: {name!r} is not a submodule of this network (top level: {top})")
-    trainable = 0
-    for key, param in model.named_parameters():
-        param.requires_grad_(any(key.startswith(name + ".") for name in modules))
-        trainable += param.numel() if param.requires_grad else 0
-    return trainable
-
-
-def initialise_from(model: NavNet, path: Path, *, actor_visual: bool = False) -> dict[str, int]:
-    """Copy weights from a checkpoint into ``model`` (curriculum initialisation).
-
-    Without ``actor_visual``: every parameter/buffer whose name and shape match, except the
-    observation encoder and head when the source reads another observation type (cone vs
-    image), and except the actor when its architecture differs. A history actor that adds
-    the plan section or past image features to the source's (same ``history``) starts as the
-    source's function: the new inputs come after the old ones in its fc layers, so the old
-    weights fill the leading columns and the new columns start at zero ("widened"). With
-    ``actor_visual``: the source's f_Z image CNN (``observation_encoder.*``) into
-    ``actor.image_encoder.*`` (the paper's Task C footnote: the actor's visual block starts
-    from Task B). A mapping network initialised from one without a detector starts its
-    detector's image CNN from the source's actor image CNN (Task C), which already tells
-    furniture ahead apart.
-
-    Returns:
-        ``{"loaded": n, "skipped": m}`` (plus ``"widened": k`` when layers were widened).
-    """
-    data = load_checkpoint(path)
-    source = data["model"]
-    src_config = data["config"]
-    target = model.state_dict()
-    updates: dict[str, torch.Tensor] = {}
-    skipped = widened = 0
-    if actor_visual:
-        if model.config.actor != "history":
-            raise ValueError("--init-actor-visual needs a network with the history actor (task C)")
-        if src_config.get("observation") != "image":
-            raise ValueError(f"--init-actor-visual: {path} has no image CNN (observation={src_config.get('observation')!r})")
-        for key, value in source.items():
-            if key.startswith("observation_encoder."):
-                name = "actor.image_encoder." + key[len("observation_encoder."):]
-                if name in target and target[name].shape == value.shape:
-                    updates[name] = value
-                else:
-                    skipped += 1
-        if not updates:
-            raise ValueError(f"--init-actor-visual: no image-CNN weight of {path} fits the actor")
-    else:
-        same_obs = src_config.get("observation") == model.config.observation
-        same_actor = src_config.get("actor") == model.config.actor
-        for key, value in source.items():
-            if not same_obs and key.startswith(("observation_encoder.", "observation_head.")):
-                skipped += 1
-                continue
-            if not same_actor and key.startswith("actor."):
-                skipped += 1
-                continue
-            if key in target and target[key].shape == value.shape:
-                updates[key] = value
-            elif key in _WIDENED_INPUTS and key in target and _widens(src_config, model.config):
-                if target[key].shape[0] != value.shape[0] or target[key].shape[1] <= value.shape[1]:
-                    skipped += 1
-                    continue
-                wide = torch.zeros_like(target[key])
-                wide[:, : value.shape[1]] = value
-                updates[key] = wide
-                widened += 1
-            else:
-                skipped += 1
-        if model.config.mapping and not any(k.startswith("obstacle_detector.") for k in source):
-            for key, value in source.items():
-                name = "obstacle_detector.encoder." + key[len("actor.image_encoder."):]
-                if key.startswith("actor.image_encoder.") and name in target and target[name].shape == value.shape:
-                    updates[name] = value
-        if not updates:
-            raise ValueError(f"--init: no weight of {path} fits this network")
-    target.update(updates)
-    model.load_state_dict(target)
-    report = {"loaded": len(updates), "skipped": skipped}
-    return {**report, "widened": widened} if widened else report
-
-
-#: History-actor layers whose inputs the plan section and past image features extend (appended).
-_WIDENED_INPUTS = ("actor.plan_fc.0.weight", "actor.head.0.weight")
-
-
-def _widens(source: dict, config) -> bool:
-    """True if ``config``'s history actor only appends inputs to the ``source`` config's."""
-    return (config.actor == "history" and source.get("actor") == "history"
-            and source.get("history") == config.history
-            and source.get("plan_window", 0) in (0, config.plan_window)
-            and (not source.get("image_history", False) or config.image_history))
-
-
-def param_groups(model: NavNet, lr: float, transition_lr_scale: float = 1.0) -> list[dict]:
-    """Adam parameter groups: the transition logits at ``lr * transition_lr_scale``, the rest at ``lr``
-    (trainable parameters only, see :func:`freeze_except`)."""
-    transition = [p for p in model.transition.parameters() if p.requires_grad]
-    ids = {id(p) for p in transition}
-    rest = [p for p in model.parameters() if p.requires_grad and id(p) not in ids]
-    groups = [{"params": rest, "lr": lr, "name": "network"}] if rest else []
-    if transition:
-        groups.append({"params": transition, "lr": lr * transition_lr_scale, "name": "transition"})
-    return groups
-
-
-def default_threads(processes: int = 1) -> int:
-    """Torch threads per training process: the cores split between processes, but a single
-    thread on machines with at most 4 cores, where OpenMP spin-waiting under shared load costs
-    more than a second thread gains."""
-    cores = os.cpu_count() or 1
-    return 1 if cores <= 4 else max(1, cores // processes)
-
-
 def _scaled(config: NavNetConfig, width: float) -> NavNetConfig:
     if width == 1.0:
         return config
@@ -435,44 +270,6 @@ class CachedDataset(Dataset):
         return self._items[index]
 
 
-class _Dist:
-    """Process-group bookkeeping (a single process when not launched by torchrun)."""
-
-    def __init__(self, device_arg: str) -> None:
-        self.world = int(os.environ.get("WORLD_SIZE", "1"))
-        self.rank = int(os.environ.get("RANK", "0"))
-        self.local_rank = int(os.environ.get("LOCAL_RANK", "0"))
-        if device_arg == "auto":
-            device_arg = "cuda" if torch.cuda.is_available() else "cpu"
-        if device_arg.startswith("cuda"):
-            if not torch.cuda.is_available():
-                raise ValueError(f"--device {device_arg}: CUDA is not available")
-            self.device = torch.device("cuda", self.local_rank) if device_arg == "cuda" else torch.device(device_arg)
-            torch.cuda.set_device(self.device)
-        elif device_arg == "cpu":
-            self.device = torch.device("cpu")
-        else:
-            raise ValueError(f"--device must be 'auto', 'cpu', 'cuda' or 'cuda:N', got {device_arg!r}")
-        self.enabled = self.world > 1
-        if self.enabled and not dist.is_initialized():
-            dist.init_process_group(backend="nccl" if self.device.type == "cuda" else "gloo")
-        self.main = self.rank == 0
-
-    def sum(self, *values: float) -> list[float]:
-        t = torch.tensor(values, dtype=torch.float64, device=self.device)
-        if self.enabled:
-            dist.all_reduce(t)
-        return t.tolist()
-
-    def barrier(self) -> None:
-        if self.enabled:
-            dist.barrier()
-
-    def close(self) -> None:
-        if self.enabled and dist.is_initialized():
-            dist.destroy_process_group()
-
-
 def _plain(value):
     """Paths (and lists of paths) as strings: checkpoints hold plain data only."""
     if isinstance(value, (list, tuple)):
@@ -482,46 +279,6 @@ def _plain(value):
 
 def _to(batch: dict, device: torch.device) -> dict:
     return {k: (v.to(device, non_blocking=True) if isinstance(v, torch.Tensor) else v) for k, v in batch.items()}
-
-
-def _write_log(out: Path, history: list[dict]) -> None:
-    tmp = out / ".log.csv.tmp"
-    with open(tmp, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=LOG_FIELDS)
-        writer.writeheader()
-        for row in history:
-            writer.writerow({k: row.get(k) for k in LOG_FIELDS})
-    os.replace(tmp, out / "log.csv")
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:  # plotting is optional
-        return
-    epochs = [r["epoch"] for r in history]
-    panels = [(name, ylabel, title) for name, ylabel, title in (
-        ("loss", "cross-entropy", "action loss"), ("accuracy", "expert action accuracy", "accuracy"),
-        ("belief_nll", "-log b_t(true pose)", "localisation"),
-        ("cone_bce", "binary cross-entropy", "obstacle detector (cone readings)"))
-        # a detector-only run logs no action loss; a run without mapping no cone loss
-        if any(v is not None and not math.isnan(v) for r in history for v in (r.get(f"train_{name}"), r.get(f"val_{name}")))]
-    if not panels:
-        return
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.3 * len(panels), 3.5), squeeze=False)
-    for ax, (name, ylabel, title) in zip(axes[0], panels):
-        for key, style in (("train", "-o"), ("val", "--s")):
-            values = [r.get(f"{key}_{name}") for r in history]
-            if any(v is not None and not math.isnan(v) for v in values):
-                ax.plot(epochs, values, style, label=key)
-        ax.set(xlabel="epoch", ylabel=ylabel, title=title)
-        ax.grid(alpha=0.3)
-        ax.legend()
-    fig.tight_layout()
-    tmp_png = out / ".curve.png.tmp"
-    fig.savefig(tmp_png, format="png", dpi=100)
-    plt.close(fig)
-    os.replace(tmp_png, out / "curve.png")
 
 
 def _progress(iterable, enabled: bool, **kwargs):
@@ -628,14 +385,14 @@ def _run_detector_epoch(detector, loader, config, *, optimizer=None, grad_clip=0
 def train(args: argparse.Namespace) -> dict:
     """Run training as configured by parsed ``args``; returns the summary dict (also written to OUT/summary.json)."""
     wall = time.perf_counter()
-    dist_ = _Dist(args.device)
+    dist_ = ProcessGroup(args.device)
     try:
         return _train(args, dist_, wall)
     finally:
         dist_.close()
 
 
-def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
+def _train(args: argparse.Namespace, dist_: ProcessGroup, wall: float) -> dict:
     threads = args.threads or default_threads(dist_.world)
     torch.set_num_threads(threads)
     device = dist_.device
@@ -775,7 +532,7 @@ def _train(args: argparse.Namespace, dist_: _Dist, wall: float) -> dict:
             save_checkpoint(last, payload)
             if improved:
                 save_checkpoint(out / "best.pt", payload)
-            _write_log(out, history)
+            write_log(out, history, LOG_FIELDS)
             if progress:
                 epochs.set_postfix(train=f"{train_loss:.3f}", val=f"{val_loss:.3f}", acc=f"{val_acc:.3f}")
             scores = (f"detector only: train cone bce {tr['cone_bce']:.4f} | val cone bce {va['cone_bce']:.4f}"

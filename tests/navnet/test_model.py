@@ -346,7 +346,7 @@ def test_checkpoint_version_and_weight_mismatch(tmp_path):
 
 def test_belief_loss_trains_the_filter_blocks_only():
     """The localisation loss reaches f_Z and f_T and nothing the belief does not depend on."""
-    from examples.navnet.train import belief_nll
+    from examples.navnet.losses import belief_nll
 
     net = _net("grid")
     floor, goal = _maps(2)

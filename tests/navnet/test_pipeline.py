@@ -238,6 +238,8 @@ def test_full_pipeline_tiny(tmp_path, capsys):
         assert (out / "eval" / f"episode_{task}_0.gif").is_file()
         assert (out / "eval" / f"episode_{task}_0.png").is_file()
     assert (out / "eval" / "table.md").read_text().startswith("| | Task A | Task B | Task C |")
+    assert summary["results"]["table_markdown"] == results["table_markdown"]
+    assert set(summary["seconds"]) == {"generate", "train", "evaluate", "total"} and summary["seconds"]["total"] > 0
     seconds = json.loads((out / "pipeline.json").read_text())["seconds"]
     assert seconds["total"] > 0 and np.isfinite(seconds["total"])
     # Rerunning resumes: every stage is complete, so training does no further epochs.

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 import torch
 
-from examples.navnet import data, train
+from examples.navnet import curriculum, data, train
+from examples.navnet.distributed import ProcessGroup
 from examples.navnet.model import CheckpointError, NavNet, config_for_task, load_checkpoint, load_model, save_checkpoint
 
 REPO = Path(__file__).resolve().parents[2]
@@ -88,17 +89,17 @@ def test_resume_is_exact(grid_data, tmp_path, monkeypatch, schedule):
               "--epochs", "2"]
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
     train.main([*common, "--out", str(straight)])
-    write_log = train._write_log
+    write_log = train.write_log
 
-    def interrupted(out, history):
-        write_log(out, history)
+    def interrupted(out, history, fields):
+        write_log(out, history, fields)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(train, "_write_log", interrupted)
+    monkeypatch.setattr(train, "write_log", interrupted)
     with pytest.raises(KeyboardInterrupt):
         train.main([*common, "--out", str(resumed), "--resume"])
     assert load_checkpoint(resumed / "last.pt")["epoch"] == 1
-    monkeypatch.setattr(train, "_write_log", write_log)
+    monkeypatch.setattr(train, "write_log", write_log)
     train.main([*common, "--out", str(resumed), "--resume"])
     a, b = load_checkpoint(straight / "last.pt"), load_checkpoint(resumed / "last.pt")
     assert a["epoch"] == b["epoch"] == 2
@@ -150,22 +151,22 @@ def test_curriculum_initialisation(tmp_path):
         save_checkpoint(tmp_path / f"{task}.pt", {"task": task, "config": net.config.to_dict(), "model": net.state_dict()})
     # grid -> A: everything but the observation encoder/head (cone vs image).
     a = NavNet(config_for_task("A", **small))
-    train.initialise_from(a, tmp_path / "grid.pt")
+    curriculum.initialise_from(a, tmp_path / "grid.pt")
     assert torch.equal(a.transition.logits, nets["grid"].transition.logits)
     assert torch.equal(a.map_encoder.net[0].weight, nets["grid"].map_encoder.net[0].weight)
     assert torch.equal(a.actor.fc.weight, nets["grid"].actor.fc.weight)
     assert not torch.equal(a.observation_head.weight, nets["grid"].observation_head.weight)
     # Task C (paper footnote): filter + planner from A, the actor's visual block from B.
     c = NavNet(config_for_task("C", **small))
-    train.initialise_from(c, tmp_path / "A.pt")
-    train.initialise_from(c, tmp_path / "B.pt", actor_visual=True)
+    curriculum.initialise_from(c, tmp_path / "A.pt")
+    curriculum.initialise_from(c, tmp_path / "B.pt", actor_visual=True)
     for name, value in nets["A"].state_dict().items():
         if not name.startswith("actor."):
             assert torch.equal(c.state_dict()[name], value), name
     for name, value in nets["B"].observation_encoder.state_dict().items():
         assert torch.equal(c.actor.image_encoder.state_dict()[name], value), name
     with pytest.raises(ValueError, match="history actor"):
-        train.initialise_from(NavNet(config_for_task("A", **small)), tmp_path / "B.pt", actor_visual=True)
+        curriculum.initialise_from(NavNet(config_for_task("A", **small)), tmp_path / "B.pt", actor_visual=True)
 
 
 def test_extended_actor_starts_as_the_paper_actor(tmp_path):
@@ -178,7 +179,7 @@ def test_extended_actor_starts_as_the_paper_actor(tmp_path):
         torch.nn.init.normal_(param)
     save_checkpoint(tmp_path / "C.pt", {"task": "C", "config": paper.config.to_dict(), "model": paper.state_dict()})
     wide = NavNet(config_for_task("C", **small, plan_window=3, image_history=True))
-    report = train.initialise_from(wide, tmp_path / "C.pt")
+    report = curriculum.initialise_from(wide, tmp_path / "C.pt")
     assert report == {"loaded": len(paper.state_dict()), "skipped": 0, "widened": 2}
     g = torch.Generator().manual_seed(3)
     floor = torch.ones(1, 19, 19)
@@ -192,7 +193,7 @@ def test_extended_actor_starts_as_the_paper_actor(tmp_path):
     # Another history length moves pi_t's columns: plan_fc's first layer is left as built, not widened.
     longer = NavNet(config_for_task("C", **small, history=6, plan_window=3))
     before = longer.actor.plan_fc[0].weight.clone()
-    assert train.initialise_from(longer, tmp_path / "C.pt") == {"loaded": len(paper.state_dict()) - 1, "skipped": 1}
+    assert curriculum.initialise_from(longer, tmp_path / "C.pt") == {"loaded": len(paper.state_dict()) - 1, "skipped": 1}
     assert torch.equal(longer.actor.plan_fc[0].weight, before)
 
 
@@ -261,7 +262,7 @@ def test_torchrun_two_gloo_processes(grid_data, tmp_path):
 
 def test_transition_learning_rate_group():
     model = NavNet(config_for_task("grid", planning_steps=2))
-    groups = train.param_groups(model, 1e-3, 10.0)
+    groups = curriculum.param_groups(model, 1e-3, 10.0)
     assert [g["name"] for g in groups] == ["network", "transition"]
     assert groups[1]["lr"] == pytest.approx(1e-2)
     assert groups[1]["params"] == [model.transition.logits]
@@ -291,7 +292,7 @@ def test_non_finite_gradient_skips_the_step(grid_data):
                                          collate_fn=data.collate_trajectories)
     batches = list(loader)[:2]
     result = train._run_epoch(model, batches, config_for_task("grid"), optimizer=optimizer, grad_clip=10.0,
-                              device=torch.device("cpu"), progress=False, desc="t", dist_=train._Dist("cpu"))
+                              device=torch.device("cpu"), progress=False, desc="t", dist_=ProcessGroup("cpu"))
     assert result["skipped"] == 1
     assert torch.isfinite(model.weight).all() and model.weight.abs().sum() > 0  # first step taken, second not
 
@@ -323,7 +324,7 @@ def test_mapping_detector_trains_alone_from_a_task_c_network(tmp_path):
     assert float(rows[1]["train_cone_bce"]) < float(rows[0]["train_cone_bce"])
     # Initialisation alone copies the actor's image CNN into the detector.
     fresh = NavNet(mapped.config)
-    train.initialise_from(fresh, tmp_path / "C" / "last.pt")
+    curriculum.initialise_from(fresh, tmp_path / "C" / "last.pt")
     for key, value in source.actor.image_encoder.state_dict().items():
         assert torch.equal(fresh.obstacle_detector.encoder.state_dict()[key], value), key
 
@@ -338,10 +339,10 @@ def test_detector_epoch_equals_the_whole_network_epoch(tmp_path):
     whole = NavNet(config)
     alone = NavNet(config)
     alone.load_state_dict(whole.state_dict())
-    train.freeze_except(whole, ["obstacle_detector"])
+    curriculum.freeze_except(whole, ["obstacle_detector"])
     loader = torch.utils.data.DataLoader(data.TrajectoryDataset(root), batch_size=2, collate_fn=data.collate_trajectories)
     batches = list(loader)
-    common = dict(grad_clip=0.05, device=torch.device("cpu"), progress=False, desc="t", dist_=train._Dist("cpu"))
+    common = dict(grad_clip=0.05, device=torch.device("cpu"), progress=False, desc="t", dist_=ProcessGroup("cpu"))
     full = train._run_epoch(whole, batches, config, optimizer=torch.optim.Adam(whole.obstacle_detector.parameters(), 0.01),
                             belief_loss=1.0, cone_loss=1.0, **common)
     fast = train._run_detector_epoch(alone.obstacle_detector, batches, config,
@@ -357,12 +358,12 @@ def test_freeze_except_rejects_unknown_modules():
     net = NavNet(config_for_task("C", planning_steps=3, match_channels=4, map_channels=4, image_channels=(4, 4, 4),
                                  image_features=4, reward_channels=4, actor_hidden=8))
     with pytest.raises(ValueError, match="'obstacle_detector' is not a submodule"):
-        train.freeze_except(net, ["obstacle_detector"])
+        curriculum.freeze_except(net, ["obstacle_detector"])
     with pytest.raises(ValueError, match="is not a submodule"):
-        train.freeze_except(net, [""])
-    trainable = train.freeze_except(net, ["actor"])
+        curriculum.freeze_except(net, [""])
+    trainable = curriculum.freeze_except(net, ["actor"])
     assert trainable == sum(p.numel() for p in net.actor.parameters())
-    assert all(not g["params"] or all(p.requires_grad for p in g["params"]) for g in train.param_groups(net, 1e-3))
+    assert all(not g["params"] or all(p.requires_grad for p in g["params"]) for g in curriculum.param_groups(net, 1e-3))
 
 
 @pytest.mark.parametrize("argv, message", [
