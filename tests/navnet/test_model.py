@@ -211,6 +211,7 @@ def test_true_pose_replaces_the_filters_belief():
         policy.act({"image": image}, {})
     with pytest.raises(ValueError, match=r"info\['pose'\] must be .* inside the \(19, 19\) grid"):
         policy.act({"image": image}, {"pose": (19, 3, 0)})
+    assert len(policy.beliefs) == 1 and len(policy._state["action_history"]) == 1  # rejected before any change
 
 
 def _sampled_actions(policy, seed, steps=12):

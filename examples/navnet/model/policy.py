@@ -164,6 +164,8 @@ class NavNetPolicy:
         obs = torch.as_tensor(np.asarray(observation[key]), device=self.device)[None]
         if key == "cone":
             obs = obs.float()
+        # Checked before any state changes, like the observation.
+        true_belief = self._pose_belief(info, s["initial"]) if self.true_pose else None
         blocked = self.detect_blocked and self._was_blocked(observation["image"])
         z = m.likelihood_input(self._log_likelihood(obs, observation))
         if s["belief"] is None:
@@ -173,8 +175,8 @@ class NavNetPolicy:
             belief = m.filter(s["belief"], action, z)
         s["belief"] = belief
         probabilities = m.belief_probabilities(belief)
-        if self.true_pose:
-            probabilities = self._pose_belief(info, probabilities)
+        if true_belief is not None:
+            probabilities = true_belief
         if m.config.mapping:
             self._map_and_replan(probabilities, self._cone_logits(obs, observation), blocked)
         if self.record:
@@ -219,7 +221,7 @@ class NavNetPolicy:
         if len(pose) != 3 or not (0 <= pose[0] < rows and 0 <= pose[1] < cols and 0 <= pose[2] < orientations):
             raise ValueError(f"info['pose'] must be (i, j, l) inside the ({rows}, {cols}) grid with l in "
                              f"[0, {orientations}), got {info['pose']!r}")
-        belief = torch.zeros_like(like)
+        belief = torch.zeros(like.shape, dtype=like.dtype, device=like.device)
         belief[0, pose[2], pose[0], pose[1]] = 1.0
         return belief
 
