@@ -392,20 +392,9 @@ def train(args: argparse.Namespace) -> dict:
         dist_.close()
 
 
-def _train(args: argparse.Namespace, dist_: ProcessGroup, wall: float) -> dict:
-    threads = args.threads or default_threads(dist_.world)
-    torch.set_num_threads(threads)
-    device = dist_.device
-    out: Path = args.out
-    if dist_.main:
-        out.mkdir(parents=True, exist_ok=True)
-    progress = dist_.main and not args.no_progress
-    if args.gamma is not None and not 0.0 <= args.gamma < 1.0:
-        raise ValueError(f"--gamma must be in [0, 1), got {args.gamma}")
-    if not args.width > 0:
-        raise ValueError(f"--width must be positive, got {args.width}")
-
-    # Data: split by environment so validation environments are unseen.
+def _loaders(args: argparse.Namespace, dist_: ProcessGroup):
+    """``(train_set, val_set, train_sampler, train_loader, val_loader or None)``; validation environments are
+    unseen: ``--val-data``, or a split by environment seed."""
     dataset = open_datasets(args.data, args.task)
     if args.val_data is not None:
         val_set = open_datasets([args.val_data], args.task, "--val-data")
@@ -431,6 +420,48 @@ def _train(args: argparse.Namespace, dist_: ProcessGroup, wall: float) -> dict:
         # would pad with duplicates); validation runs on the bare model, so the processes
         # need not see the same number of batches.
         val_loader = DataLoader(Subset(val_set, range(dist_.rank, len(val_set), dist_.world)), **loader_kwargs)
+    return train_set, val_set, sampler, train_loader, val_loader
+
+
+def _resume_from(last: Path, args: argparse.Namespace, config: NavNetConfig, model, optimizer, scheduler,
+                 device) -> tuple[int, list[dict], float]:
+    """Load ``last`` into the model, optimiser, scheduler and the RNGs; ``(epoch, history, best validation loss)``.
+
+    Raises:
+        CheckpointError: the checkpoint is another task's or network's, or its learning-rate schedule differs.
+    """
+    ckpt = load_checkpoint(last, map_location=device)
+    if ckpt["task"] != args.task or NavNetConfig.from_dict(dict(ckpt["config"])) != config:
+        raise CheckpointError(f"{last} was written for another task or network (task {ckpt['task']!r}); "
+                              f"refusing to resume with --task {args.task!r} and these network options")
+    written_schedule = ckpt.get("train_args", {}).get("lr_schedule", "plateau")
+    if written_schedule != args.lr_schedule:
+        raise CheckpointError(f"{last} was trained with --lr-schedule {written_schedule}; refusing to resume "
+                              f"with --lr-schedule {args.lr_schedule}")
+    if args.lr_schedule == "cosine" and ckpt["train_args"]["epochs"] != args.epochs:
+        raise CheckpointError(f"{last} anneals its learning rate over --epochs {ckpt['train_args']['epochs']}; "
+                              f"resume with that, not --epochs {args.epochs} (a cosine schedule is fixed at the start)")
+    model.load_state_dict(ckpt["model"])
+    optimizer.load_state_dict(ckpt["optimizer"])
+    scheduler.load_state_dict(ckpt["scheduler"])
+    set_rng_state(ckpt["rng"])
+    return int(ckpt["epoch"]), [dict(r) for r in ckpt.get("history", [])], float(ckpt.get("best_val_loss", float("inf")))
+
+
+def _train(args: argparse.Namespace, dist_: ProcessGroup, wall: float) -> dict:
+    threads = args.threads or default_threads(dist_.world)
+    torch.set_num_threads(threads)
+    device = dist_.device
+    out: Path = args.out
+    if dist_.main:
+        out.mkdir(parents=True, exist_ok=True)
+    progress = dist_.main and not args.no_progress
+    if args.gamma is not None and not 0.0 <= args.gamma < 1.0:
+        raise ValueError(f"--gamma must be in [0, 1), got {args.gamma}")
+    if not args.width > 0:
+        raise ValueError(f"--width must be positive, got {args.width}")
+
+    train_set, val_set, sampler, train_loader, val_loader = _loaders(args, dist_)
 
     # Model, optimiser, scheduler.
     seed_everything(args.seed)
@@ -451,24 +482,7 @@ def _train(args: argparse.Namespace, dist_: ProcessGroup, wall: float) -> dict:
     last = out / "last.pt"
     resumed = False
     if args.resume and last.is_file():
-        ckpt = load_checkpoint(last, map_location=device)
-        if ckpt["task"] != args.task or NavNetConfig.from_dict(dict(ckpt["config"])) != config:
-            raise CheckpointError(f"{last} was written for another task or network (task {ckpt['task']!r}); "
-                                  f"refusing to resume with --task {args.task!r} and these network options")
-        written_schedule = ckpt.get("train_args", {}).get("lr_schedule", "plateau")
-        if written_schedule != args.lr_schedule:
-            raise CheckpointError(f"{last} was trained with --lr-schedule {written_schedule}; refusing to resume "
-                                  f"with --lr-schedule {args.lr_schedule}")
-        if args.lr_schedule == "cosine" and ckpt["train_args"]["epochs"] != args.epochs:
-            raise CheckpointError(f"{last} anneals its learning rate over --epochs {ckpt['train_args']['epochs']}; "
-                                  f"resume with that, not --epochs {args.epochs} (a cosine schedule is fixed at the start)")
-        model.load_state_dict(ckpt["model"])
-        optimizer.load_state_dict(ckpt["optimizer"])
-        scheduler.load_state_dict(ckpt["scheduler"])
-        start_epoch = int(ckpt["epoch"])
-        history = [dict(r) for r in ckpt.get("history", [])]
-        best_val = float(ckpt.get("best_val_loss", float("inf")))
-        set_rng_state(ckpt["rng"])
+        start_epoch, history, best_val = _resume_from(last, args, config, model, optimizer, scheduler, device)
         resumed = True
     else:
         if args.init is not None:
