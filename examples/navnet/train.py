@@ -72,6 +72,7 @@ from examples.navnet.model import (
     save_checkpoint,
     set_rng_state,
 )
+from examples.navnet.model.mapping import seen_obstacles
 from examples.navnet.training_log import write_log
 
 __all__ = ["build_parser", "main", "train", "split_by_seed", "trajectory_seeds", "batch_inputs", "model_config",
@@ -143,6 +144,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cone-loss", type=non_negative_float, default=1.0,
                    help="with --mapping: weight of the detector's loss, binary cross-entropy against the "
                         "demonstrations' cone readings")
+    p.add_argument("--plan-on-seen-map", action="store_true",
+                   help="with --mapping: plan on the walls plus the furniture the demonstration's true cone readings "
+                        "saw (what the closed-loop map holds by the end of an episode), so the actor learns from "
+                        "mapped plans; f_Z still reads the floor map")
     p.add_argument("--train-only", nargs="+", default=None, metavar="MODULE",
                    help="train only these submodules (e.g. obstacle_detector, actor); the rest stays frozen")
     p.add_argument("--width", type=float, default=1.0,
@@ -302,7 +307,7 @@ def _clipped_step(optimizer, objective: torch.Tensor, parameters, grad_clip: flo
 
 
 def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=None, belief_loss=0.0, cone_loss=0.0,
-               device, progress, desc, dist_):
+               plan_on_seen_map=False, device, progress, desc, dist_):
     training = optimizer is not None
     model.train(training)
     total_loss = total_correct = total_steps = total_nll = total_bce = 0.0
@@ -312,9 +317,12 @@ def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=No
     with torch.set_grad_enabled(training):
         for batch in bar:
             floor, goal, obs, actions, mask = (t.to(device) for t in batch_inputs(batch, config))
-            cones = {"return_cone_logits": True} if config.mapping else {}
+            extra = {"return_cone_logits": True} if config.mapping else {}
+            if plan_on_seen_map:
+                extra["plan_map"] = seen_obstacles(floor, goal, batch["poses"].to(device),
+                                                   batch["observations"].to(device), mask)
             outputs = model(floor, goal, obs, actions, mask, tbptt=tbptt if training else None,
-                            return_beliefs=True, **cones)
+                            return_beliefs=True, **extra)
             logits, beliefs = outputs[:2]
             # The target is the expert's action: the executed one in demonstrations, the
             # expert's label in DAgger rollouts (where the network drove).
@@ -503,7 +511,8 @@ def _train(args: argparse.Namespace, dist_: ProcessGroup, wall: float) -> dict:
         val_net = model.obstacle_detector
     else:
         run_epoch = functools.partial(_run_epoch, grad_clip=args.grad_clip, tbptt=args.tbptt,
-                                      belief_loss=args.belief_loss, cone_loss=args.cone_loss)
+                                      belief_loss=args.belief_loss, cone_loss=args.cone_loss,
+                                      plan_on_seen_map=args.plan_on_seen_map)
         val_net = model
 
     epochs = _progress(range(start_epoch, args.epochs), progress, desc=f"task {args.task}", unit="epoch",
@@ -596,6 +605,10 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         parser.error("--mapping needs camera images (--task A, B or C)")
     if args.map_threshold is not None and not args.mapping:
         parser.error("--map-threshold applies with --mapping only")
+    if args.plan_on_seen_map and not args.mapping:
+        parser.error("--plan-on-seen-map applies with --mapping only (only a mapping network re-plans on a map)")
+    if args.plan_on_seen_map and args.train_only and set(args.train_only) == {"obstacle_detector"}:
+        parser.error("--plan-on-seen-map with --train-only obstacle_detector: a detector-only run makes no plan")
     if args.mapping and args.train_only and set(args.train_only) == {"obstacle_detector"} and args.cone_loss == 0:
         parser.error("--cone-loss 0 with --train-only obstacle_detector: the detector would have nothing to learn from")
     if args.plan_window and args.plan_window % 2 == 0:

@@ -268,3 +268,38 @@ def test_true_pose_maps_the_cone_of_that_pose():
         expected[i, j] = floor[i, j] < 0.5 and goal[i, j] < 0.5
     assert expected.sum() >= 3
     np.testing.assert_array_equal(written, expected)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), batch=st.integers(1, 3), steps=st.integers(1, 6), m=st.integers(1, 7),
+       n=st.integers(1, 7))
+def test_seen_obstacles_match_the_sensor_reference(seed, batch, steps, m, n):
+    """Every cone cell read occupied at a real step, from the sensor's own cell list; never the goal."""
+    from examples.navnet.model.mapping import seen_obstacles
+
+    rng = np.random.default_rng(seed)
+    floor = (rng.random((batch, m, n)) < 0.2).astype(np.float32)
+    goal = np.zeros((batch, m, n), np.float32)
+    goal[np.arange(batch), rng.integers(m, size=batch), rng.integers(n, size=batch)] = 1.0
+    poses = np.stack([rng.integers(m, size=(batch, steps)), rng.integers(n, size=(batch, steps)),
+                      rng.integers(4, size=(batch, steps))], -1)
+    cones = (rng.random((batch, steps, 9)) < 0.4).astype(np.float32)
+    mask = rng.random((batch, steps)) < 0.7
+    expected = floor.copy()
+    for k, t in np.ndindex(batch, steps):
+        if mask[k, t]:
+            for e, (i, j) in enumerate(sensing.cone_cells(tuple(poses[k, t]))):
+                if 0 <= i < m and 0 <= j < n and cones[k, t, e] and not goal[k, i, j]:
+                    expected[k, i, j] = 1.0
+    got = seen_obstacles(torch.from_numpy(floor), torch.from_numpy(goal), torch.from_numpy(poses),
+                         torch.from_numpy(cones), torch.from_numpy(mask))
+    np.testing.assert_array_equal(got.numpy(), expected)
+
+
+def test_seen_obstacles_reject_mismatched_shapes():
+    from examples.navnet.model.mapping import seen_obstacles
+
+    floor = torch.zeros(2, 5, 5)
+    with pytest.raises(ValueError, match=r"poses \(B, T, 3\)"):
+        seen_obstacles(floor, floor, torch.zeros(2, 3, 2, dtype=torch.long), torch.zeros(2, 3, 9),
+                       torch.ones(2, 3, dtype=torch.bool))

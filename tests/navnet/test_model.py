@@ -214,6 +214,23 @@ def test_true_pose_replaces_the_filters_belief():
     assert len(policy.beliefs) == 1 and len(policy._state["action_history"]) == 1  # rejected before any change
 
 
+def test_plan_map_changes_the_plan_not_the_belief():
+    """``plan_map`` replaces the map the planner reads; f_Z and the initial belief keep the floor map."""
+    net = _net("C", mapping=True)
+    floor, goal = _maps(2)
+    obs, actions = _obs("C", 2, 4), torch.randint(0, 4, (2, 4))
+    logits, beliefs = net(floor, goal, obs, actions, return_beliefs=True)
+    same, same_b = net(floor, goal, obs, actions, return_beliefs=True, plan_map=floor.clone())
+    torch.testing.assert_close(same, logits)
+    other = floor.clone()
+    other[:, 8, 8] = other[:, 10, 10] = 1.0  # two obstacles next to the goal
+    moved, moved_b = net(floor, goal, obs, actions, return_beliefs=True, plan_map=other)
+    torch.testing.assert_close(moved_b, beliefs)
+    assert not torch.allclose(moved, logits)
+    with pytest.raises(ValueError, match="plan_map must have floor_map's shape"):
+        net(floor, goal, obs, actions, plan_map=floor[:1])
+
+
 def _sampled_actions(policy, seed, steps=12):
     floor, goal = _maps(1)
     policy.reset(None, "grid", floor[0].numpy(), goal[0].numpy())

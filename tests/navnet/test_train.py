@@ -371,9 +371,35 @@ def test_freeze_except_rejects_unknown_modules():
     (["--task", "grid", "--map-threshold", "2"], "--map-threshold applies with --mapping only"),
     (["--task", "C", "--mapping", "--train-only", "obstacle_detector", "--cone-loss", "0"],
      "the detector would have nothing to learn from"),
+    (["--task", "C", "--plan-on-seen-map"], "--plan-on-seen-map applies with --mapping only"),
+    (["--task", "C", "--mapping", "--plan-on-seen-map", "--train-only", "obstacle_detector"],
+     "a detector-only run makes no plan"),
 ])
 def test_mapping_arguments(grid_data, tmp_path, capsys, argv, message):
     with pytest.raises(SystemExit) as info:
         train.main(["--data", str(grid_data), "--out", str(tmp_path / "r"), *argv])
     assert info.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_plan_on_seen_map_trains_the_actor_on_mapped_plans(tmp_path):
+    """--plan-on-seen-map: the epoch's plans are made on the walls plus the furniture the demonstrations'
+    cones saw, so the actor's loss differs from the floor-map plan's; the whole run trains and resumes."""
+    root = make_dataset(tmp_path / "c", "C", envs=3, trajs=2)
+    config = config_for_task("C", planning_steps=3, match_channels=4, map_channels=4, image_channels=(4, 4, 4),
+                             image_features=4, reward_channels=4, actor_hidden=8, mapping=True)
+    torch.manual_seed(0)
+    net = NavNet(config)
+    batches = list(torch.utils.data.DataLoader(data.TrajectoryDataset(root), batch_size=3,
+                                               collate_fn=data.collate_trajectories))
+    assert any(float(b["observations"].sum()) > 0 for b in batches)  # some cone saw something
+    common = dict(device=torch.device("cpu"), progress=False, desc="t", dist_=ProcessGroup("cpu"))
+    floor_plans = train._run_epoch(net, batches, config, **common)
+    seen_plans = train._run_epoch(net, batches, config, plan_on_seen_map=True, **common)
+    assert seen_plans["loss"] != floor_plans["loss"]
+    assert seen_plans["belief_nll"] == pytest.approx(floor_plans["belief_nll"])  # f_Z reads the floor map either way
+    run = tmp_path / "C-seen"
+    summary = train.main(["--task", "C", "--mapping", "--plan-on-seen-map", "--data", str(root), "--out", str(run),
+                          "--epochs", "1", "--val-fraction", "0.3", "--train-only", "actor", *TINY])
+    assert np.isfinite(summary["final"]["train_loss"])
+    assert load_checkpoint(run / "last.pt")["train_args"]["plan_on_seen_map"] is True

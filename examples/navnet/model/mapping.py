@@ -26,7 +26,10 @@ NavNet also keeps a map of what it has seen and re-plans on it:
    certain first: the world's furniture never cuts it (``world.layout`` places an object only
    if the free cells stay connected), so a mark that would close a doorway is a false one.
 
-f_Z keeps matching images against the floor map (walls only), as in training.
+f_Z keeps matching images against the floor map (walls only), as in training. In training the
+plan can be made on :func:`seen_obstacles` (``train.py --plan-on-seen-map``): the walls plus the
+furniture the demonstration's true cone readings saw, what the closed-loop map holds by the end of
+an episode, so that the actor learns from plans like the mapped ones it is given at test time.
 
 Example:
     >>> belief = torch.zeros(1, 4, 7, 7); belief[0, 0, 3, 2] = 1.0  # at (3, 2) facing east
@@ -53,7 +56,7 @@ from ..world.grid import NUM_ORIENTATIONS, free_regions
 from .encoders import ImageEncoder
 
 __all__ = ["ObstacleDetector", "CONE_OFFSETS", "CELL_AHEAD", "EVIDENCE_LIMIT", "LOG_ODDS_LIMIT", "MIN_CONFIDENCE", "scatter_cone",
-           "update_log_odds", "planning_map", "detector_evidence_limits", "cone_cell_writable"]
+           "update_log_odds", "planning_map", "detector_evidence_limits", "cone_cell_writable", "seen_obstacles"]
 
 #: ``(L, 9, 2)`` grid offsets of the cone cells per heading, in the bit order of the sensor.
 CONE_OFFSETS = torch.stack([torch.from_numpy(cone_offsets(l)) for l in range(NUM_ORIENTATIONS)])
@@ -245,3 +248,40 @@ def planning_map(floor_map: torch.Tensor, log_odds: torch.Tensor, threshold: flo
                 kept[b, i, j] = True
         marked = torch.from_numpy(kept).to(log_odds.device)
     return torch.maximum(floor_map, marked.to(floor_map.dtype))
+
+
+def seen_obstacles(floor_map: torch.Tensor, goal: torch.Tensor, poses: torch.Tensor, cones: torch.Tensor,
+                   mask: torch.Tensor) -> torch.Tensor:
+    """The floor map plus every cell a trajectory's cone readings saw occupied (a teacher-forced map).
+
+    Args:
+        floor_map: ``(B, M, N)``, 1 = occupied.
+        goal: ``(B, M, N)`` one-hot goal (never marked).
+        poses: int64 ``(B, T, 3)`` true poses ``(i, j, l)``.
+        cones: ``(B, T, 9)`` cone readings in {0, 1}, in the sensor's bit order.
+        mask: bool ``(B, T)``, True on real steps (padding marks nothing).
+
+    Returns:
+        ``(B, M, N)`` float map: 1 on the floor map's occupied cells and on every cone cell read
+        occupied at a real step (off-grid cells, which read occupied, are skipped).
+
+    Example:
+        >>> floor, goal = torch.zeros(1, 5, 5), torch.zeros(1, 5, 5)
+        >>> cone = torch.zeros(1, 1, 9); cone[0, 0, 1] = 1.0  # the cell straight ahead
+        >>> pose = torch.tensor([[[2, 1, 0]]])  # (2, 1) facing east
+        >>> seen_obstacles(floor, goal, pose, cone, torch.ones(1, 1, dtype=torch.bool))[0].nonzero().tolist()
+        [[2, 2]]
+    """
+    b, t = mask.shape
+    m, n = floor_map.shape[1:]
+    if poses.shape != (b, t, 3) or cones.shape != (b, t, NUM_CONE_CELLS) or goal.shape != floor_map.shape \
+            or floor_map.shape[0] != b:
+        raise ValueError(f"expected floor_map and goal (B, M, N), poses (B, T, 3), cones (B, T, {NUM_CONE_CELLS}) "
+                         f"and mask (B, T); got {tuple(floor_map.shape)}, {tuple(goal.shape)}, {tuple(poses.shape)}, "
+                         f"{tuple(cones.shape)} and {tuple(mask.shape)}")
+    cells = poses[..., None, :2] + CONE_OFFSETS.to(poses.device)[poses[..., 2]]  # (B, T, 9, 2)
+    inside = (cells[..., 0] >= 0) & (cells[..., 0] < m) & (cells[..., 1] >= 0) & (cells[..., 1] < n)
+    hit = inside & (cones > 0.5) & mask[..., None]
+    flat = (cells[..., 0].clamp(0, m - 1) * n + cells[..., 1].clamp(0, n - 1)).reshape(b, -1)
+    seen = floor_map.new_zeros(b, m * n).scatter_reduce(1, flat, hit.reshape(b, -1).to(floor_map.dtype), reduce="amax")
+    return torch.maximum(floor_map, seen.view(b, m, n) * (goal < 0.5))

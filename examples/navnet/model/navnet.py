@@ -144,7 +144,8 @@ class NavNet(nn.Module):
     # ----------------------------------------------------------------- whole sequences
     def forward(self, floor_map: torch.Tensor, goal: torch.Tensor, observations: torch.Tensor,
                 actions: torch.Tensor, mask: Optional[torch.Tensor] = None, *,
-                tbptt: Optional[int] = None, return_beliefs: bool = False, return_cone_logits: bool = False):
+                tbptt: Optional[int] = None, return_beliefs: bool = False, return_cone_logits: bool = False,
+                plan_map: Optional[torch.Tensor] = None):
         """Action logits for demonstrated trajectories (teacher forcing on the actions).
 
         Args:
@@ -159,6 +160,9 @@ class NavNet(nn.Module):
             return_cone_logits: also return the obstacle detector's cone logits ``(B, T, 9)``
                 (zero on padding; needs ``mapping``). In training the plan stays the floor
                 map's: the map is built and re-planned on only in closed loop (:class:`NavNetPolicy`).
+            plan_map: ``(B, M, N)`` map the planner plans on instead of ``floor_map``, e.g. a
+                teacher-forced map (:func:`~examples.navnet.model.mapping.seen_obstacles`);
+                f_Z and the initial belief still read ``floor_map``.
 
         Returns:
             logits ``(B, T, A)``, then the beliefs and the cone logits if asked, in that order.
@@ -178,6 +182,8 @@ class NavNet(nn.Module):
             raise ValueError(f"mask must have shape (B, T) = ({b}, {t}), got {tuple(mask.shape)}")
         if return_cone_logits and not c.mapping:
             raise ValueError("return_cone_logits needs a network with mapping=True (it has no obstacle detector)")
+        if plan_map is not None and plan_map.shape != floor_map.shape:
+            raise ValueError(f"plan_map must have floor_map's shape {tuple(floor_map.shape)}, got {tuple(plan_map.shape)}")
         if tbptt is not None and (isinstance(tbptt, bool) or int(tbptt) < 1):
             raise ValueError(f"tbptt must be a positive int or None, got {tbptt!r}")
         actions = actions.clamp(0, c.num_actions - 1)  # padding may carry -1
@@ -187,7 +193,7 @@ class NavNet(nn.Module):
         valid_obs = flat_obs.index_select(0, index)
         features = self._scatter(self.encode_observations(valid_obs), index, b * t).view(b, t, -1)
 
-        q_values = self.plan(floor_map, goal)
+        q_values = self.plan(floor_map if plan_map is None else plan_map, goal)
         log_z = self.log_likelihood(self.map_encoder(floor_map), features)  # (B, T, L, M, N)
         z = self.likelihood_input(log_z).transpose(0, 1)  # time first for the filter
         beliefs = self._filter(self.initial_belief(floor_map), actions.t(), z, tbptt)  # (T, B, L, M, N)
