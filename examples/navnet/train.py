@@ -317,10 +317,11 @@ def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=No
     with torch.set_grad_enabled(training):
         for batch in bar:
             floor, goal, obs, actions, mask = (t.to(device) for t in batch_inputs(batch, config))
+            poses = batch["poses"].to(device)
+            cones = batch["observations"].to(device) if config.mapping else None  # the cone readings
             extra = {"return_cone_logits": True} if config.mapping else {}
             if plan_on_seen_map:
-                extra["plan_map"] = seen_obstacles(floor, goal, batch["poses"].to(device),
-                                                   batch["observations"].to(device), mask)
+                extra["plan_map"] = seen_obstacles(floor, goal, poses, cones, mask)
             outputs = model(floor, goal, obs, actions, mask, tbptt=tbptt if training else None,
                             return_beliefs=True, **extra)
             logits, beliefs = outputs[:2]
@@ -328,8 +329,8 @@ def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=No
             # expert's label in DAgger rollouts (where the network drove).
             labels = batch.get("labels", batch["actions"]).to(device)
             loss, correct, steps = masked_loss(logits, labels, mask)
-            nll = belief_nll(beliefs, batch["poses"].to(device), mask)
-            bce = cone_bce(outputs[2], batch["observations"].to(device), mask) if config.mapping else None
+            nll = belief_nll(beliefs, poses, mask)
+            bce = cone_bce(outputs[2], cones, mask) if config.mapping else None
             if training:
                 optimizer.zero_grad(set_to_none=True)
                 objective = loss + belief_loss * nll if belief_loss > 0 else loss
