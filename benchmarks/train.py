@@ -13,6 +13,10 @@ section and past image features, ``train.py --plan-window 5 --image-history``, a
 * detector-only training (with ``C-map``): ``train.py --train-only obstacle_detector`` as it
   runs now (the detector alone on the images) against a pass through the whole network with
   everything but the detector frozen, on the same batches, through train.py's own epoch functions;
+* actor-only training on seen-map plans (with ``C-map``): ``train.py --train-only actor`` planning
+  on the floor map, with ``--plan-on-seen-map final`` and with ``per-step`` (a plan per distinct
+  map seen so far), side by side; with ``--seen-map-data DIR`` also how many distinct maps the
+  trajectories of a Task C dataset see (how many plans ``per-step`` makes for them);
 * evaluation: closed-loop episodes per second of an untrained network in the simulator on
   test environments (``--eval-envs``; 0 skips it), camera rendering included, and the time
   of one plan (f_R + K value-iteration steps for one environment), which a mapping network
@@ -43,10 +47,13 @@ from examples.navnet import train as train_cli  # noqa: E402
 from examples.navnet.curriculum import freeze_except  # noqa: E402
 from examples.navnet.distributed import ProcessGroup  # noqa: E402
 from examples.navnet.losses import belief_nll, cone_bce, masked_loss  # noqa: E402
+from examples.navnet.model.mapping import seen_obstacles  # noqa: E402
 
 
 #: Benchmark variants beyond the curriculum's tasks: (task, config overrides).
 VARIANTS = {"C-ext": ("C", dict(plan_window=5, image_history=True)), "C-map": ("C", dict(mapping=True))}
+#: Steps at which the seen-map benchmark's cones read furniture (new cells join the seen map).
+SEEN_MAP_CHANGES = (0, 6, 13, 21, 30)
 
 
 def _config(variant: str, **overrides):
@@ -123,6 +130,17 @@ def bench_train(task: str, log_space: bool, args: argparse.Namespace, device: to
     return out
 
 
+def _median_seconds(run, batch, args: argparse.Namespace) -> float:
+    """Median wall time of ``run([batch])`` over ``--repeats``, after ``--warmup`` batches."""
+    run([batch] * args.warmup)
+    times = []
+    for _ in range(args.repeats):
+        tic = time.perf_counter()
+        run([batch])
+        times.append(time.perf_counter() - tic)
+    return sorted(times)[len(times) // 2]
+
+
 def bench_detector(args: argparse.Namespace, device: torch.device) -> list[dict]:
     """``--train-only obstacle_detector`` epochs: the detector alone vs the whole frozen network."""
     torch.manual_seed(0)
@@ -144,18 +162,65 @@ def bench_detector(args: argparse.Namespace, device: torch.device) -> list[dict]
     }
     rows = []
     for name, run in runs.items():
-        run([batch] * args.warmup)
-        times = []
-        for _ in range(args.repeats):
-            tic = time.perf_counter()
-            run([batch])
-            times.append(time.perf_counter() - tic)
-        seconds = sorted(times)[len(times) // 2]
+        seconds = _median_seconds(run, batch, args)
         rows.append({"task": "C-map", "trains": "obstacle_detector", "runs": name, "batch_size": args.batch_size,
                      "steps_per_trajectory": args.steps, "seconds_per_batch_median": seconds,
                      "train_steps_per_second": int(mask.sum()) / seconds})
     rows[1]["speedup"] = rows[0]["seconds_per_batch_median"] / rows[1]["seconds_per_batch_median"]
     return rows
+
+
+def bench_seen_map(args: argparse.Namespace, device: torch.device) -> list[dict]:
+    """``--train-only actor`` epochs planning on the floor map, on the seen map (``--plan-on-seen-map
+    final``) and on the map seen so far at each step (``per-step``), through train.py's epoch function.
+
+    The cones read occupied cells at ``SEEN_MAP_CHANGES`` steps per trajectory, so the seen map of a
+    trajectory takes up to 5 distinct values (Task C demonstrations of 100 training environments,
+    ``--seen-map-data``: 4.7 on average, median 4, at most 13).
+    """
+    torch.manual_seed(0)
+    config = _config("C-map", planning_steps=args.planning_steps, backward=args.backward)
+    model = NavNet(config).to(device)
+    freeze_except(model, ["actor"])
+    floor, goal, obs, actions, mask, poses = _batch("C", args.batch_size, args.steps, device)
+    cones = torch.zeros(*actions.shape, 9)
+    steps = [t for t in SEEN_MAP_CHANGES if t < args.steps]
+    cones[:, steps] = (torch.rand(args.batch_size, len(steps), 9, generator=torch.Generator().manual_seed(1)) < 0.3).float()
+    cones = cones.to(device)
+    batch = {"map": floor, "goal": goal, "images": obs, "actions": actions, "labels": actions, "mask": mask,
+             "poses": poses, "observations": cones}
+    per_step = seen_obstacles(floor, goal, poses, cones, mask, per_step=True)  # all goals alike: maps tell plans apart
+    plans = {None: args.batch_size, "final": args.batch_size, "per-step": len(torch.unique(per_step.flatten(0, 1), dim=0))}
+    common = dict(grad_clip=10.0, device=device, progress=False, desc="bench", dist_=ProcessGroup(str(device)))
+    rows = []
+    for when, plan_count in plans.items():
+        optimizer = torch.optim.Adam(model.actor.parameters(), 1e-3)
+        seconds = _median_seconds(lambda batches: train_cli._run_epoch(
+            model, batches, config, optimizer=optimizer, belief_loss=1.0, cone_loss=1.0, plan_on_seen_map=when,
+            **common), batch, args)
+        rows.append({"task": "C-map", "trains": "actor", "plan_on_seen_map": when or "off (floor map)",
+                     "plans_per_batch": plan_count, "batch_size": args.batch_size, "steps_per_trajectory": args.steps,
+                     "seconds_per_batch_median": seconds, "train_steps_per_second": int(mask.sum()) / seconds})
+    for row in rows[1:]:
+        row["time_vs_floor_map"] = row["seconds_per_batch_median"] / rows[0]["seconds_per_batch_median"]
+    return rows
+
+
+def seen_map_counts(root: Path) -> dict:
+    """Distinct per-step seen maps per trajectory of a Task C dataset: the plans ``per-step`` makes."""
+    from examples.navnet.data import TrajectoryDataset, collate_trajectories
+
+    counts, steps = [], []
+    for batch in torch.utils.data.DataLoader(TrajectoryDataset(root), batch_size=16, collate_fn=collate_trajectories):
+        mask = batch["mask"]
+        maps = seen_obstacles(batch["map"], batch["goal"], batch["poses"], batch["observations"], mask, per_step=True)
+        for k, n in enumerate(mask.sum(1).tolist()):
+            counts.append(len(torch.unique(maps[k, :n].flatten(1), dim=0)))
+            steps.append(n)
+    counts_t = torch.tensor(counts, dtype=torch.float64)
+    return {"data": str(root), "trajectories": len(counts), "mean_steps": sum(steps) / len(steps),
+            "distinct_maps_mean": float(counts_t.mean()), "distinct_maps_median": float(counts_t.median()),
+            "distinct_maps_max": int(counts_t.max())}
 
 
 def bench_eval(task: str, args: argparse.Namespace) -> dict:
@@ -193,6 +258,8 @@ def main() -> dict:
     p.add_argument("--eval-envs", type=int, default=3, help="test environments for the evaluation speed (0 = skip)")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--device", default="cpu")
+    p.add_argument("--seen-map-data", type=Path, default=None, metavar="DIR",
+                   help="a Task C dataset (generate --task C): count the distinct per-step seen maps of its trajectories")
     p.add_argument("--out", type=Path, default=None, help="write the JSON here as well")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
@@ -202,6 +269,8 @@ def main() -> dict:
         "device": str(device), "threads": args.threads,
         "train": [bench_train(t, log, args, device) for t in args.tasks for log in (True, False)],
         "detector_training": bench_detector(args, device) if "C-map" in args.tasks else [],
+        "seen_map_training": bench_seen_map(args, device) if "C-map" in args.tasks else [],
+        "seen_maps_per_trajectory": seen_map_counts(args.seen_map_data) if args.seen_map_data else None,
         "eval": [bench_eval(t, args) for t in args.tasks if t != "B"] if args.eval_envs > 0 else [],
     }
     text = json.dumps(report, indent=1)

@@ -17,9 +17,12 @@ Steps (each resumable: rerunning the same command skips finished work):
    ``OUT/train/<task>-dagger``, ``<task>-dagger2``, ...); the last round's network is the stage's
    result; with the preset's ``mapping_epochs`` (``--mapping-epochs``), Task C's result then
    gains the obstacle detector and occupancy mapping (``OUT/train/C-map``, trained on C's
-   demonstrations and rollouts with the rest of the network frozen), and
-   ``examples.navnet.calibrate`` bounds the detector's evidence per cone cell by what it
-   reads right on C's validation demonstrations (``OUT/train/C-map/calibrated.pt``);
+   demonstrations and rollouts with the rest of the network frozen); with the preset's
+   ``seen_map_epochs`` (``--seen-map-epochs``) its actor then learns from plans made on the
+   furniture the demonstrations' cones saw (``OUT/train/C-seen``, ``train.py --plan-on-seen-map
+   --train-only actor``); ``examples.navnet.calibrate`` bounds the detector's evidence per cone
+   cell by what it reads right on C's validation demonstrations (``calibrated.pt`` beside the
+   last of the two);
 3. ``examples.navnet.evaluate`` on held-out test environments for the A, B, C networks and the
    clairvoyant QMDP expert; prints the Table I layout and writes ``OUT/eval/results.json``.
 """
@@ -63,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override the DAgger rounds: N for every image stage, or STAGE=N for some (C=3); 0 = none")
     p.add_argument("--mapping-epochs", type=non_negative_int, default=None,
                    help="override the epochs of Task C's obstacle detector (0 = no mapping: the paper's network)")
+    p.add_argument("--seen-map-epochs", type=non_negative_int, default=None,
+                   help="override the epochs of Task C's actor on plans made on the seen furniture, after the "
+                        "detector (0 = none)")
     p.add_argument("--temperature", type=positive_float, default=None,
                    help="evaluate with actions sampled at this temperature (default: the argmax; choose it on --split val)")
     p.add_argument("--eval-planning-steps", type=positive_int, default=None, metavar="K",
@@ -110,9 +116,10 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
 
     Returns:
         ``{"generate": [...], "train": [...], "dagger": {task: [{"generate": [...], "train": [...]}, ...]},
-        "mapping": [...], "calibrate": [...], "evaluate": [...]}``: demonstrations, one training
-        run per stage, the DAgger rounds of the stages that have them (rollouts of the previous
-        network, then fine-tuning), Task C's detector and its calibration (both empty without
+        "mapping": [...], "seen_map": [...], "calibrate": [...], "evaluate": [...]}``: demonstrations,
+        one training run per stage, the DAgger rounds of the stages that have them (rollouts of the
+        previous network, then fine-tuning), Task C's detector, its actor on seen-map plans (empty
+        without ``seen_map_epochs``) and the calibration (all three empty without
         ``mapping_epochs``), evaluation.
 
     Example:
@@ -122,7 +129,7 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
         >>> cmds["train"][2][cmds["train"][2].index("--init") + 1]  # B starts from A after its DAgger round
         'runs/t/train/A-dagger/best.pt'
     """
-    gen, train, evaluate, dagger, mapping, calibrate = [], [], [], {}, [], []
+    gen, train, evaluate, dagger, mapping, seen_map, calibrate = [], [], [], {}, [], [], []
     workers = workers or preset.generate_workers
     quiet = [] if progress else ["--no-progress"]
 
@@ -180,8 +187,15 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
             data = [demos, *(out / "data" / round_name(task, r) for r in range(1, rounds[task] + 1))]
             mapping.append(train_args(task, data, "C-map", preset.mapping_epochs, preset.lr)
                            + ["--mapping", "--init", ckpt(task), "--train-only", "obstacle_detector"])
-            calibrate.append(["--checkpoint", str(out / "train" / "C-map" / "best.pt"), "--data",
-                              str(_data_dir(out, task, "val")), "--out", str(out / "train" / "C-map" / "calibrated.pt")]
+            mapped = out / "train" / "C-map"
+            if preset.seen_map_epochs:
+                seen_map.append(train_args(task, data, "C-seen", preset.seen_map_epochs,
+                                           preset.lr * preset.seen_map_lr_scale)
+                                + ["--mapping", "--plan-on-seen-map", "--init", str(mapped / "best.pt"),
+                                   "--train-only", "actor", "--lr-schedule", "cosine"])
+                mapped = out / "train" / "C-seen"
+            calibrate.append(["--checkpoint", str(mapped / "best.pt"), "--data", str(_data_dir(out, task, "val")),
+                              "--out", str(mapped / "calibrated.pt")]
                              + quiet + (["--threads", str(threads)] if threads else []))
     evaluated = [t for t in stages if t != "grid"]
     if evaluated:
@@ -197,11 +211,11 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
         if preset.eval_block_obstacles:
             ev += ["--block-obstacles"]
         for task in evaluated:
-            result = str(out / "train" / "C-map" / "calibrated.pt") if task == "C" and mapping else ckpt(task)
+            result = calibrate[0][calibrate[0].index("--out") + 1] if task == "C" and calibrate else ckpt(task)
             ev += ["--checkpoint", f"{task}={result}"]
         evaluate.append(ev)
-    return {"generate": gen, "train": train, "dagger": dagger, "mapping": mapping, "calibrate": calibrate,
-            "evaluate": evaluate}
+    return {"generate": gen, "train": train, "dagger": dagger, "mapping": mapping, "seen_map": seen_map,
+            "calibrate": calibrate, "evaluate": evaluate}
 
 
 def _dataset_complete(args: list[str]) -> bool:
@@ -283,6 +297,9 @@ def run_pipeline(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, n
             for args in cmds["mapping"]:
                 print(f"[pipeline] Task C mapping: train {' '.join(args)}", file=sys.stderr)
                 _run_train(args, nproc)
+            for args in cmds["seen_map"]:
+                print(f"[pipeline] Task C's actor on seen-map plans: train {' '.join(args)}", file=sys.stderr)
+                _run_train(args, nproc)
             for args in cmds["calibrate"]:
                 print(f"[pipeline] Task C mapping: calibrate {' '.join(args)}", file=sys.stderr)
                 calibrate_mod.main(args)
@@ -329,6 +346,11 @@ def preset_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Pres
         changes["dagger_rollouts"] = args.dagger_rollouts
     if args.mapping_epochs is not None:
         changes["mapping_epochs"] = args.mapping_epochs
+    if args.seen_map_epochs is not None:
+        changes["seen_map_epochs"] = args.seen_map_epochs
+        if args.seen_map_epochs and changes.get("mapping_epochs", preset.mapping_epochs) == 0:
+            parser.error("--seen-map-epochs needs Task C's mapping (--mapping-epochs > 0): only a mapping network "
+                         "plans on what it has seen")
     if args.dagger_rounds is not None:
         changes["dagger_rounds"] = {**preset.dagger_rounds, **_rounds_of(parser, args.dagger_rounds)}
     return preset.replace(**changes) if changes else preset

@@ -15,7 +15,9 @@ stage (A, B, C) ``dagger_rounds[stage]`` DAgger rounds run: the latest network d
 is fine-tuned on the demonstrations plus every round's rollouts (``dagger.py``); the next stage
 starts from the last fine-tuned one. With ``mapping_epochs`` the Task C network then gains
 the obstacle detector and occupancy mapping (``train.py --mapping --train-only
-obstacle_detector``, on C's demonstrations and rollouts), and that network is evaluated.
+obstacle_detector``, on C's demonstrations and rollouts); with ``seen_map_epochs`` its actor
+then learns from plans made on the furniture the demonstrations saw (``train.py
+--plan-on-seen-map --train-only actor``), and that network is evaluated.
 """
 
 from __future__ import annotations
@@ -72,6 +74,11 @@ class Preset:
         dagger_lr_scale: learning rate of the fine-tuning, relative to ``lr``.
         mapping_epochs: epochs of training Task C's obstacle detector after C's last round
             (0 = no mapping: the paper's network).
+        seen_map_epochs: epochs of Task C's actor, after the detector, on plans made on the walls
+            plus the furniture the demonstrations' cones saw (``train.py --plan-on-seen-map
+            --train-only actor``; needs ``mapping_epochs``; 0 = none).
+        seen_map_lr_scale: the learning rate of those epochs relative to ``lr``, annealed to 0
+            (``--lr-schedule cosine``).
     """
 
     name: str
@@ -101,6 +108,8 @@ class Preset:
     dagger_epochs: int = 2
     dagger_lr_scale: float = 0.5
     mapping_epochs: int = 0
+    seen_map_epochs: int = 0
+    seen_map_lr_scale: float = 0.25
 
     def envs_for(self, stage: str) -> int:
         """Training environments of ``stage``."""
@@ -117,16 +126,19 @@ def _epochs(grid: int, a: int, b: int, c: int) -> dict:
 PRESETS = {
     "tiny": Preset("tiny", envs=2, trajectories=1, val_envs=1, test_envs=1, epochs=_epochs(1, 1, 1, 1),
                    batch_size=4, planning_steps=8, width=0.25, pictures=1, eval_max_steps=15, dagger_rollouts=1,
-                   dagger_epochs=1, mapping_epochs=1),
+                   dagger_epochs=1, mapping_epochs=1, seen_map_epochs=1),
     "small": Preset("small", envs=12, trajectories=5, val_envs=3, test_envs=10, epochs=_epochs(10, 6, 4, 4),
-                    batch_size=16, planning_steps=40, width=0.5, pictures=2, generate_workers=2, mapping_epochs=2),
+                    batch_size=16, planning_steps=40, width=0.5, pictures=2, generate_workers=2, mapping_epochs=2,
+                    seen_map_epochs=1),
     # DAgger rounds per stage as selected on validation at 1,300 environments per task (README).
     "medium": Preset("medium", envs=1000, trajectories=5, val_envs=100, test_envs=200, epochs=_epochs(10, 8, 6, 6),
                      batch_size=16, planning_steps=60, width=1.0, generate_workers=2,
-                     dagger_rounds={"A": 1, "B": 0, "C": 2}, mapping_epochs=3),
+                     dagger_rounds={"A": 1, "B": 0, "C": 2}, mapping_epochs=3,
+                     seen_map_epochs=1),
     "paper": Preset("paper", envs=10000, trajectories=5, val_envs=500, test_envs=200, epochs=_epochs(15, 15, 10, 10),
                     batch_size=32, planning_steps=60, width=1.0, generate_workers=2,
-                    dagger_rounds={"A": 1, "B": 0, "C": 2}, mapping_epochs=3),
+                    dagger_rounds={"A": 1, "B": 0, "C": 2}, mapping_epochs=3,
+                     seen_map_epochs=1),
 }
 
 

@@ -79,6 +79,8 @@ __all__ = ["build_parser", "main", "train", "split_by_seed", "trajectory_seeds",
            "seed_everything", "CachedDataset", "TASKS"]
 
 TASKS = ("grid", "A", "B", "C")
+#: When ``--plan-on-seen-map`` plans on the seen furniture: once per trajectory, or at every step.
+SEEN_MAPS = ("final", "per-step")
 LOG_FIELDS = ("epoch", "train_loss", "train_accuracy", "val_loss", "val_accuracy", "train_belief_nll",
               "val_belief_nll", "train_cone_bce", "val_cone_bce", "lr", "epoch_seconds", "train_steps_per_second",
               "skipped_batches")
@@ -144,10 +146,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cone-loss", type=non_negative_float, default=1.0,
                    help="with --mapping: weight of the detector's loss, binary cross-entropy against the "
                         "demonstrations' cone readings")
-    p.add_argument("--plan-on-seen-map", action="store_true",
+    p.add_argument("--plan-on-seen-map", nargs="?", const="final", default=None, choices=SEEN_MAPS, metavar="WHEN",
                    help="with --mapping: plan on the walls plus the furniture the demonstration's true cone readings "
-                        "saw (what the closed-loop map holds by the end of an episode), so the actor learns from "
-                        "mapped plans; f_Z still reads the floor map")
+                        "saw, so the actor learns from mapped plans (f_Z still reads the floor map): 'final' (the "
+                        "default when WHEN is left out) plans once on what was seen over the whole trajectory (what "
+                        "the closed-loop map holds by the end of an episode), 'per-step' at each step on what was seen "
+                        "so far (the map the closed-loop policy plans on then)")
     p.add_argument("--train-only", nargs="+", default=None, metavar="MODULE",
                    help="train only these submodules (e.g. obstacle_detector, actor); the rest stays frozen")
     p.add_argument("--width", type=float, default=1.0,
@@ -307,7 +311,7 @@ def _clipped_step(optimizer, objective: torch.Tensor, parameters, grad_clip: flo
 
 
 def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=None, belief_loss=0.0, cone_loss=0.0,
-               plan_on_seen_map=False, device, progress, desc, dist_):
+               plan_on_seen_map=None, device, progress, desc, dist_):
     training = optimizer is not None
     model.train(training)
     total_loss = total_correct = total_steps = total_nll = total_bce = 0.0
@@ -321,7 +325,7 @@ def _run_epoch(model, loader, config, *, optimizer=None, grad_clip=0.0, tbptt=No
             cones = batch["observations"].to(device) if config.mapping else None  # the cone readings
             extra = {"return_cone_logits": True} if config.mapping else {}
             if plan_on_seen_map:
-                extra["plan_map"] = seen_obstacles(floor, goal, poses, cones, mask)
+                extra["plan_map"] = seen_obstacles(floor, goal, poses, cones, mask, per_step=plan_on_seen_map == "per-step")
             outputs = model(floor, goal, obs, actions, mask, tbptt=tbptt if training else None,
                             return_beliefs=True, **extra)
             logits, beliefs = outputs[:2]

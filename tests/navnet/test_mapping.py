@@ -296,6 +296,29 @@ def test_seen_obstacles_match_the_sensor_reference(seed, batch, steps, m, n):
     np.testing.assert_array_equal(got.numpy(), expected)
 
 
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), batch=st.integers(1, 3), steps=st.integers(1, 6), m=st.integers(1, 7),
+       n=st.integers(1, 7))
+def test_seen_obstacles_per_step_are_the_maps_of_each_prefix(seed, batch, steps, m, n):
+    """``per_step``: the map after step t is the whole-trajectory map of steps 0..t; the last is the final map."""
+    from examples.navnet.model.mapping import seen_obstacles
+
+    g = torch.Generator().manual_seed(seed)
+    floor = (torch.rand(batch, m, n, generator=g) < 0.2).float()
+    goal = torch.zeros(batch, m, n)
+    goal.view(batch, -1)[torch.arange(batch), torch.randint(m * n, (batch,), generator=g)] = 1.0
+    poses = torch.stack([torch.randint(m, (batch, steps), generator=g), torch.randint(n, (batch, steps), generator=g),
+                         torch.randint(4, (batch, steps), generator=g)], -1)
+    cones = (torch.rand(batch, steps, 9, generator=g) < 0.4).float()
+    mask = torch.rand(batch, steps, generator=g) < 0.7
+    per_step = seen_obstacles(floor, goal, poses, cones, mask, per_step=True)
+    assert per_step.shape == (batch, steps, m, n)
+    for t in range(steps):
+        prefix = mask & (torch.arange(steps) <= t)
+        torch.testing.assert_close(per_step[:, t], seen_obstacles(floor, goal, poses, cones, prefix))
+    torch.testing.assert_close(per_step[:, -1], seen_obstacles(floor, goal, poses, cones, mask))
+
+
 def test_seen_obstacles_reject_mismatched_shapes():
     from examples.navnet.model.mapping import seen_obstacles
 

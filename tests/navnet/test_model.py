@@ -231,6 +231,43 @@ def test_plan_map_changes_the_plan_not_the_belief():
         net(floor, goal, obs, actions, plan_map=floor[:1])
 
 
+def test_plan_each_step_plans_every_step_like_plan():
+    """The distinct maps are planned once; every step gets the plan of its own map and goal."""
+    net = _net("C", mapping=True)
+    floor, goal = _maps(2)
+    goal[1] = 0.0
+    goal[1, 4, 4] = 1.0  # two trajectories, two goals
+    maps = floor[:, None].repeat(1, 5, 1, 1)
+    maps[0, 2:, 6, 6] = 1.0  # trajectory 0 sees one obstacle at step 2, another at step 4
+    maps[0, 4:, 12, 3] = 1.0
+    maps[1, 1:, 8, 8] = 1.0
+    got = net.plan_each_step(maps, goal)
+    want = torch.stack([torch.stack([net.plan(maps[k, t][None], goal[k][None])[0] for t in range(5)])
+                        for k in range(2)])
+    torch.testing.assert_close(got, want)
+
+
+@pytest.mark.parametrize("plan_window", [0, 5])
+def test_a_plan_map_per_step_reaches_that_step_and_later_only(plan_window):
+    """Step t's readout, plan section and actor use step t's plan: a map that changes at step 2
+    leaves the logits of steps 0-1 as they were and changes the rest; the beliefs never change.
+    A map that stays the same at every step gives the one-map result."""
+    net = _net("C", mapping=True, plan_window=plan_window)
+    floor, goal = _maps(2)
+    obs, actions = _obs("C", 2, 4), torch.randint(0, 4, (2, 4))
+    logits, beliefs = net(floor, goal, obs, actions, return_beliefs=True)
+    steady = net(floor, goal, obs, actions, plan_map=floor[:, None].repeat(1, 4, 1, 1))
+    torch.testing.assert_close(steady, logits)
+    maps = floor[:, None].repeat(1, 4, 1, 1)
+    maps[:, 2:, 8, 8] = maps[:, 2:, 10, 10] = 1.0  # two obstacles next to the goal, seen at step 2
+    moved, moved_b = net(floor, goal, obs, actions, return_beliefs=True, plan_map=maps)
+    torch.testing.assert_close(moved_b, beliefs)
+    torch.testing.assert_close(moved[:, :2], logits[:, :2])
+    assert not torch.allclose(moved[:, 2], logits[:, 2])
+    with pytest.raises(ValueError, match=r"or \(B, T, M, N\) = \(2, 4, 19, 19\)"):
+        net(floor, goal, obs, actions, plan_map=maps[:, :3])
+
+
 def _sampled_actions(policy, seed, steps=12):
     floor, goal = _maps(1)
     policy.reset(None, "grid", floor[0].numpy(), goal[0].numpy())

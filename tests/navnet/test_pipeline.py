@@ -170,17 +170,31 @@ def test_mapping_stage_trains_the_detector_of_task_c(tmp_path, capsys):
     assert opt(args, "--train-only") == "obstacle_detector"
     data = args[args.index("--data") + 1: args.index("--val-data")]
     assert data == [str(tmp_path / "data" / n) for n in ("C-train", "C-dagger", "C-dagger2")]
-    evaluated = cmds["evaluate"][0]
-    checkpoints = [evaluated[k + 1] for k, a in enumerate(evaluated) if a == "--checkpoint"]
-    (calibration,) = cmds["calibrate"]  # the detector's evidence, measured on C's validation demonstrations
-    assert opt(calibration, "--checkpoint") == str(tmp_path / "train" / "C-map" / "best.pt")
-    assert opt(calibration, "--data") == str(tmp_path / "data" / "C-val")
-    assert checkpoints[-1] == f"C={opt(calibration, '--out')}" == f"C={tmp_path / 'train' / 'C-map' / 'calibrated.pt'}"
-    assert calibrate_module.build_parser().parse_args(calibration).data.name == "C-val"
+    (seen,) = cmds["seen_map"]  # then the actor, on plans made on what the demonstrations saw
+    assert opt(seen, "--init") == str(tmp_path / "train" / "C-map" / "best.pt")
+    assert opt(seen, "--train-only") == "actor" and opt(seen, "--epochs") == str(preset.seen_map_epochs)
+    assert float(opt(seen, "--lr")) == preset.lr * preset.seen_map_lr_scale
+    assert seen[seen.index("--data") + 1: seen.index("--val-data")] == data
+    seen_args = train_module.build_parser().parse_args(seen)
+    assert seen_args.mapping and seen_args.plan_on_seen_map == "final" and seen_args.lr_schedule == "cosine"
+    for stage, p in ((preset, "C-seen"), (preset.replace(seen_map_epochs=0), "C-map")):
+        cmds = pipeline.stage_commands(stage, tmp_path)
+        assert cmds["seen_map"] == [] if p == "C-map" else len(cmds["seen_map"]) == 1
+        evaluated = cmds["evaluate"][0]
+        checkpoints = [evaluated[k + 1] for k, a in enumerate(evaluated) if a == "--checkpoint"]
+        (calibration,) = cmds["calibrate"]  # the detector's evidence, measured on C's validation demonstrations
+        assert opt(calibration, "--checkpoint") == str(tmp_path / "train" / p / "best.pt")
+        assert opt(calibration, "--data") == str(tmp_path / "data" / "C-val")
+        assert checkpoints[-1] == f"C={opt(calibration, '--out')}" == f"C={tmp_path / 'train' / p / 'calibrated.pt'}"
+        assert calibrate_module.build_parser().parse_args(calibration).data.name == "C-val"
     assert train_module.build_parser().parse_args(args).mapping  # train understands them
     parser = pipeline.build_parser()
     off = pipeline.stage_commands(pipeline.preset_of(parser, parser.parse_args(["--mapping-epochs", "0"])), tmp_path)
-    assert off["mapping"] == [] and off["calibrate"] == []
+    assert off["mapping"] == [] and off["seen_map"] == [] and off["calibrate"] == []
+    with pytest.raises(SystemExit):
+        pipeline.preset_of(parser, parser.parse_args(["--mapping-epochs", "0", "--seen-map-epochs", "1"]))
+    assert "--seen-map-epochs needs Task C's mapping" in capsys.readouterr().err
+    assert pipeline.preset_of(parser, parser.parse_args(["--seen-map-epochs", "2"])).seen_map_epochs == 2
     checkpoints = [off["evaluate"][0][k + 1] for k, a in enumerate(off["evaluate"][0]) if a == "--checkpoint"]
     assert checkpoints[-1].endswith("train/C-dagger/best.pt")
     assert pipeline.stage_commands(preset, tmp_path, stages=("grid", "A", "B"))["mapping"] == []
@@ -221,11 +235,14 @@ def test_full_pipeline_tiny(tmp_path, capsys):
     assert init["init"]["loaded"] > 0 and init["init_actor_visual"]["loaded"] > 0
     mapped = load_checkpoint(out / "train" / "C-map" / "last.pt")  # the tiny preset maps in Task C
     assert mapped["config"]["mapping"] and mapped["epoch"] == 1
-    calibrated = load_checkpoint(out / "train" / "C-map" / "calibrated.pt")
+    seen = load_checkpoint(out / "train" / "C-seen" / "last.pt")  # then trains the actor on seen-map plans
+    assert seen["epoch"] == 1 and seen["train_args"]["plan_on_seen_map"] == "final"
+    assert seen["train_args"]["train_only"] == ["actor"]
+    calibrated = load_checkpoint(out / "train" / "C-seen" / "calibrated.pt")
     free, occupied = calibrated["config"]["map_evidence"]
     assert len(free) == len(occupied) == 9 and all(v > 0 for v in free + occupied)
     results = json.loads((out / "eval" / "results.json").read_text())
-    assert results["checkpoints"]["C"].endswith("train/C-map/calibrated.pt")
+    assert results["checkpoints"]["C"].endswith("train/C-seen/calibrated.pt")
     assert set(results["tasks"]) == {"A", "B", "C"}
     for task, entry in results["tasks"].items():
         for who in ("navnet", "expert"):

@@ -384,7 +384,8 @@ def test_mapping_arguments(grid_data, tmp_path, capsys, argv, message):
 
 def test_plan_on_seen_map_trains_the_actor_on_mapped_plans(tmp_path):
     """--plan-on-seen-map: the epoch's plans are made on the walls plus the furniture the demonstrations'
-    cones saw, so the actor's loss differs from the floor-map plan's; the whole run trains and resumes."""
+    cones saw (over the whole trajectory, or up to each step), so the actor's loss differs from the
+    floor-map plan's and between the two; the whole run trains and records the choice."""
     root = make_dataset(tmp_path / "c", "C", envs=3, trajs=2)
     config = config_for_task("C", planning_steps=3, match_channels=4, map_channels=4, image_channels=(4, 4, 4),
                              image_features=4, reward_channels=4, actor_hidden=8, mapping=True)
@@ -395,11 +396,19 @@ def test_plan_on_seen_map_trains_the_actor_on_mapped_plans(tmp_path):
     assert any(float(b["observations"].sum()) > 0 for b in batches)  # some cone saw something
     common = dict(device=torch.device("cpu"), progress=False, desc="t", dist_=ProcessGroup("cpu"))
     floor_plans = train._run_epoch(net, batches, config, **common)
-    seen_plans = train._run_epoch(net, batches, config, plan_on_seen_map=True, **common)
+    seen_plans = train._run_epoch(net, batches, config, plan_on_seen_map="final", **common)
+    step_plans = train._run_epoch(net, batches, config, plan_on_seen_map="per-step", **common)
     assert seen_plans["loss"] != floor_plans["loss"]
-    assert seen_plans["belief_nll"] == pytest.approx(floor_plans["belief_nll"])  # f_Z reads the floor map either way
+    assert step_plans["loss"] not in (floor_plans["loss"], seen_plans["loss"])
+    for run in (seen_plans, step_plans):  # f_Z reads the floor map either way
+        assert run["belief_nll"] == pytest.approx(floor_plans["belief_nll"])
     run = tmp_path / "C-seen"
     summary = train.main(["--task", "C", "--mapping", "--plan-on-seen-map", "--data", str(root), "--out", str(run),
                           "--epochs", "1", "--val-fraction", "0.3", "--train-only", "actor", *TINY])
     assert np.isfinite(summary["final"]["train_loss"])
-    assert load_checkpoint(run / "last.pt")["train_args"]["plan_on_seen_map"] is True
+    assert load_checkpoint(run / "last.pt")["train_args"]["plan_on_seen_map"] == "final"
+    summary = train.main(["--task", "C", "--mapping", "--plan-on-seen-map", "per-step", "--data", str(root), "--out",
+                          str(tmp_path / "C-step"), "--epochs", "1", "--val-fraction", "0.3", "--train-only", "actor",
+                          *TINY])
+    assert np.isfinite(summary["final"]["train_loss"])
+    assert load_checkpoint(tmp_path / "C-step" / "last.pt")["train_args"]["plan_on_seen_map"] == "per-step"

@@ -28,8 +28,10 @@ NavNet also keeps a map of what it has seen and re-plans on it:
 
 f_Z keeps matching images against the floor map (walls only), as in training. In training the
 plan can be made on :func:`seen_obstacles` (``train.py --plan-on-seen-map``): the walls plus the
-furniture the demonstration's true cone readings saw, what the closed-loop map holds by the end of
-an episode, so that the actor learns from plans like the mapped ones it is given at test time.
+furniture the demonstration's true cone readings saw, so that the actor learns from plans like the
+mapped ones it is given at test time: what the closed-loop map holds by the end of an episode
+(``final``), or at each step what it holds after that step's reading (``per_step``, the map the
+closed-loop policy plans on at that step).
 
 Example:
     >>> belief = torch.zeros(1, 4, 7, 7); belief[0, 0, 3, 2] = 1.0  # at (3, 2) facing east
@@ -251,7 +253,7 @@ def planning_map(floor_map: torch.Tensor, log_odds: torch.Tensor, threshold: flo
 
 
 def seen_obstacles(floor_map: torch.Tensor, goal: torch.Tensor, poses: torch.Tensor, cones: torch.Tensor,
-                   mask: torch.Tensor) -> torch.Tensor:
+                   mask: torch.Tensor, *, per_step: bool = False) -> torch.Tensor:
     """The floor map plus every cell a trajectory's cone readings saw occupied (a teacher-forced map).
 
     Args:
@@ -260,17 +262,23 @@ def seen_obstacles(floor_map: torch.Tensor, goal: torch.Tensor, poses: torch.Ten
         poses: int64 ``(B, T, 3)`` true poses ``(i, j, l)``.
         cones: ``(B, T, 9)`` cone readings in {0, 1}, in the sensor's bit order.
         mask: bool ``(B, T)``, True on real steps (padding marks nothing).
+        per_step: return the map after each step (what was seen up to and including it) instead
+            of the map after the whole trajectory.
 
     Returns:
-        ``(B, M, N)`` float map: 1 on the floor map's occupied cells and on every cone cell read
-        occupied at a real step (off-grid cells, which read occupied, are skipped).
+        ``(B, M, N)`` float map, or ``(B, T, M, N)`` with ``per_step``: 1 on the floor map's
+        occupied cells and on every cone cell read occupied at a real step (so far); off-grid
+        cells, which read occupied, are skipped.
 
     Example:
         >>> floor, goal = torch.zeros(1, 5, 5), torch.zeros(1, 5, 5)
-        >>> cone = torch.zeros(1, 1, 9); cone[0, 0, 1] = 1.0  # the cell straight ahead
-        >>> pose = torch.tensor([[[2, 1, 0]]])  # (2, 1) facing east
-        >>> seen_obstacles(floor, goal, pose, cone, torch.ones(1, 1, dtype=torch.bool))[0].nonzero().tolist()
+        >>> cone = torch.zeros(1, 2, 9); cone[0, 1, 1] = 1.0  # at the second step, the cell straight ahead
+        >>> pose = torch.tensor([[[2, 1, 0], [2, 1, 0]]])  # (2, 1) facing east
+        >>> mask = torch.ones(1, 2, dtype=torch.bool)
+        >>> seen_obstacles(floor, goal, pose, cone, mask)[0].nonzero().tolist()
         [[2, 2]]
+        >>> seen_obstacles(floor, goal, pose, cone, mask, per_step=True)[0].sum((1, 2)).tolist()  # seen at step 1
+        [0.0, 1.0]
     """
     b, t = mask.shape
     m, n = floor_map.shape[1:]
@@ -282,6 +290,8 @@ def seen_obstacles(floor_map: torch.Tensor, goal: torch.Tensor, poses: torch.Ten
     cells = poses[..., None, :2] + CONE_OFFSETS.to(poses.device)[poses[..., 2]]  # (B, T, 9, 2)
     inside = (cells[..., 0] >= 0) & (cells[..., 0] < m) & (cells[..., 1] >= 0) & (cells[..., 1] < n)
     hit = inside & (cones > 0.5) & mask[..., None]
-    flat = (cells[..., 0].clamp(0, m - 1) * n + cells[..., 1].clamp(0, n - 1)).reshape(b, -1)
-    seen = floor_map.new_zeros(b, m * n).scatter_reduce(1, flat, hit.reshape(b, -1).to(floor_map.dtype), reduce="amax")
-    return torch.maximum(floor_map, seen.view(b, m, n) * (goal < 0.5))
+    flat = cells[..., 0].clamp(0, m - 1) * n + cells[..., 1].clamp(0, n - 1)  # (B, T, 9)
+    new = floor_map.new_zeros(b, t, m * n).scatter_reduce(2, flat, hit.to(floor_map.dtype), reduce="amax")
+    if per_step:  # everything seen up to and including each step
+        return torch.maximum(floor_map[:, None], new.cummax(dim=1).values.view(b, t, m, n) * (goal[:, None] < 0.5))
+    return torch.maximum(floor_map, new.amax(dim=1).view(b, m, n) * (goal < 0.5))

@@ -103,6 +103,18 @@ class NavNet(nn.Module):
             blocked = (floor_map > 0.5).unsqueeze(1).expand(-1, self.config.num_orientations, -1, -1)
         return self.planner.plan(self.reward_model(floor_map, goal), blocked=blocked)
 
+    def plan_each_step(self, plan_maps: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """Q ``(B, T, A, L, M, N)`` for a map per step ``(B, T, M, N)``, each distinct map planned once.
+
+        A map seen step by step changes a few times per trajectory, so planning the distinct
+        (map, goal) pairs alone costs a few plans per trajectory instead of ``T``.
+        """
+        b, t, m, n = plan_maps.shape
+        keys = torch.cat([plan_maps.reshape(b * t, m * n), goal[:, None].expand(b, t, m, n).reshape(b * t, m * n)], 1)
+        distinct, which = torch.unique(keys, dim=0, return_inverse=True)
+        q = self.plan(distinct[:, : m * n].view(-1, m, n), distinct[:, m * n :].view(-1, m, n))
+        return q[which].view(b, t, *q.shape[1:])
+
     # ----------------------------------------------------------------- per step
     def encode_observations(self, observations: torch.Tensor) -> torch.Tensor:
         """F_o on a flat batch: images uint8 ``(n, H, W, 3)`` or cones ``(n, bits)`` -> ``(n, F)``."""
@@ -136,10 +148,18 @@ class NavNet(nn.Module):
         return self.actor(q_values, image_features=image_features, actions=actions, plan_section=plan_section)
 
     def plan_section(self, probabilities: torch.Tensor, q_values: torch.Tensor) -> Optional[torch.Tensor]:
-        """The egocentric plan section ``(B, T, w * w)`` for beliefs ``(B, T, L, M, N)`` (None if off)."""
+        """The egocentric plan section ``(B, T, w * w)`` for beliefs ``(B, T, L, M, N)`` (None if off).
+
+        ``q_values`` is one plan per trajectory ``(B, A, L, M, N)`` or one per step ``(B, T, A, L, M, N)``.
+        """
         if not self.config.plan_window:
             return None
-        return egocentric_plan_section(probabilities, cell_values(q_values), self.config.plan_window)
+        if q_values.dim() == 5:
+            return egocentric_plan_section(probabilities, cell_values(q_values), self.config.plan_window)
+        b, t = q_values.shape[:2]
+        section = egocentric_plan_section(probabilities.flatten(0, 1), cell_values(q_values.flatten(0, 1)),
+                                          self.config.plan_window)
+        return section.view(b, t, -1)
 
     # ----------------------------------------------------------------- whole sequences
     def forward(self, floor_map: torch.Tensor, goal: torch.Tensor, observations: torch.Tensor,
@@ -161,8 +181,10 @@ class NavNet(nn.Module):
                 (zero on padding; needs ``mapping``). In training the plan stays the floor
                 map's: the map is built and re-planned on only in closed loop (:class:`NavNetPolicy`).
             plan_map: ``(B, M, N)`` map the planner plans on instead of ``floor_map``, e.g. a
-                teacher-forced map (:func:`~examples.navnet.model.mapping.seen_obstacles`);
-                f_Z and the initial belief still read ``floor_map``.
+                teacher-forced map (:func:`~examples.navnet.model.mapping.seen_obstacles`), or
+                ``(B, T, M, N)``, a map per step (step ``t``'s readout and actor use the plan
+                made on ``plan_map[:, t]``, as a re-planning policy's do); f_Z and the initial
+                belief still read ``floor_map``.
 
         Returns:
             logits ``(B, T, A)``, then the beliefs and the cone logits if asked, in that order.
@@ -182,8 +204,9 @@ class NavNet(nn.Module):
             raise ValueError(f"mask must have shape (B, T) = ({b}, {t}), got {tuple(mask.shape)}")
         if return_cone_logits and not c.mapping:
             raise ValueError("return_cone_logits needs a network with mapping=True (it has no obstacle detector)")
-        if plan_map is not None and plan_map.shape != floor_map.shape:
-            raise ValueError(f"plan_map must have floor_map's shape {tuple(floor_map.shape)}, got {tuple(plan_map.shape)}")
+        if plan_map is not None and plan_map.shape not in (floor_map.shape, (b, t, *floor_map.shape[1:])):
+            raise ValueError(f"plan_map must have floor_map's shape {tuple(floor_map.shape)} or (B, T, M, N) = "
+                             f"{(b, t, *floor_map.shape[1:])}, got {tuple(plan_map.shape)}")
         if tbptt is not None and (isinstance(tbptt, bool) or int(tbptt) < 1):
             raise ValueError(f"tbptt must be a positive int or None, got {tbptt!r}")
         actions = actions.clamp(0, c.num_actions - 1)  # padding may carry -1
@@ -193,13 +216,16 @@ class NavNet(nn.Module):
         valid_obs = flat_obs.index_select(0, index)
         features = self._scatter(self.encode_observations(valid_obs), index, b * t).view(b, t, -1)
 
-        q_values = self.plan(floor_map if plan_map is None else plan_map, goal)
+        per_step = plan_map is not None and plan_map.dim() == 4
+        q_values = self.plan_each_step(plan_map, goal) if per_step else self.plan(
+            floor_map if plan_map is None else plan_map, goal)
         log_z = self.log_likelihood(self.map_encoder(floor_map), features)  # (B, T, L, M, N)
         z = self.likelihood_input(log_z).transpose(0, 1)  # time first for the filter
         beliefs = self._filter(self.initial_belief(floor_map), actions.t(), z, tbptt)  # (T, B, L, M, N)
 
         probabilities = self.belief_probabilities(beliefs)
-        q = torch.stack([self.planner.readout(probabilities[k], q_values) for k in range(t)], dim=1)
+        q = torch.stack([self.planner.readout(probabilities[k], q_values[:, k] if per_step else q_values)
+                         for k in range(t)], dim=1)
 
         image_features = None
         if c.actor == "history":
