@@ -35,22 +35,16 @@ import torch
 
 from examples.navnet.cli import non_negative_int, positive_float, positive_int
 from examples.navnet.data import SPLIT_OFFSETS, SPLIT_SIZE
-from examples.navnet.episodes import ALL_TASKS, GRID_TASK, make_layout, sample_start, sampling_seed, task_maps
+from examples.navnet.episodes import ALL_TASKS, GRID_TASK, make_layout, sample_start, sampling_seed
 from examples.navnet.model import NavNetPolicy, load_model
 from examples.navnet.rollout import EpisodeResult, run_episode, summarize
+from examples.navnet.episode_pictures import episode_frames, policy_frames, save_pictures
 from examples.navnet.stats import paired_comparison, success_interval
+from examples.navnet.table import PAPER_TABLE, format_paired, format_table
 from examples.navnet.world.tasks import MAX_STEPS
 
 __all__ = ["build_parser", "main", "evaluate", "evaluate_in_workers", "start_pose", "held_out_seeds", "format_table", "format_paired",
            "episode_frames", "PAPER_TABLE", "PolicySpec"]
-
-#: The paper's Table I (percentages and steps), for side-by-side reports.
-PAPER_TABLE = {
-    "A": {"navnet": (97.5, 97.0, 1.5, 37.7), "expert": (81.1, None, 0.0, 32.8)},
-    "B": {"navnet": (96.5, 95.5, 1.5, 34.4), "expert": (84.1, None, 0.0, 31.1)},
-    "C": {"navnet": (91.5, 83.0, 14.5, 36.5), "expert": (62.6, None, 0.0, 32.1)},
-}
-
 
 def held_out_seeds(envs: int, offset: int = 0, split: str = "test") -> list[int]:
     """Seeds of held-out environments: the test split, or the validation split for model selection."""
@@ -228,126 +222,7 @@ def evaluate_in_workers(policy: Optional[PolicySpec], task: str, seeds: Sequence
     return [r for first in sorted(chunks) for r in chunks[first]], frames
 
 
-# --------------------------------------------------------------------------- pictures
-def _upscale(image: np.ndarray, factor: int) -> np.ndarray:
-    return np.repeat(np.repeat(image, factor, axis=0), factor, axis=1)
-
-
-def episode_frames(floor_map: np.ndarray, goal: tuple[int, int], result: EpisodeResult,
-                   beliefs: Sequence[np.ndarray], cell: int = 10,
-                   planning_maps: Sequence[np.ndarray] = ()) -> list[np.ndarray]:
-    """RGB frames of an episode: camera view | map with path and pose | belief heatmap.
-
-    Args:
-        floor_map: ``(M, N)`` robot map.
-        goal: goal cell.
-        result: the episode (with images when rendered).
-        beliefs: one ``(L, M, N)`` belief per step (may be empty).
-        cell: pixels per grid cell.
-        planning_maps: one ``(M, N)`` planner map per step of a mapping network (may be
-            empty); the cells it added to the floor map are drawn orange.
-
-    Returns:
-        uint8 frames ``(H, W, 3)``, one per step.
-    """
-    from matplotlib import colormaps
-
-    cmap = colormaps["viridis"]
-    m, n = floor_map.shape
-    frames = []
-    base = np.where(floor_map[..., None] > 0.5, 40, 235).astype(np.uint8).repeat(3, axis=2)
-    for t in range(result.steps):
-        panel_map = base.copy()
-        if t < len(planning_maps):
-            panel_map[(planning_maps[t] > 0.5) & (floor_map < 0.5)] = (255, 150, 40)
-        for (i, j, _) in result.poses[: t + 1]:
-            panel_map[i, j] = (120, 170, 255)
-        panel_map[goal[0], goal[1]] = (0, 200, 0)
-        i, j, _ = result.poses[t]
-        panel_map[i, j] = (230, 30, 30)
-        panel_map = _upscale(panel_map, cell)
-        if t < len(beliefs):
-            heat = beliefs[t].sum(0)
-            heat = heat / max(float(heat.max()), 1e-12)
-            panel_belief = (cmap(heat)[..., :3] * 255).astype(np.uint8)
-            panel_belief[i, j] = (230, 30, 30)
-            panel_belief = _upscale(panel_belief, cell)
-        else:
-            panel_belief = np.zeros_like(panel_map)
-        height = panel_map.shape[0]
-        if result.images is not None:
-            cam = result.images[t]
-            factor = max(1, height // cam.shape[0])
-            cam = _upscale(cam, factor)
-        else:
-            cam = np.zeros((height, height * 4 // 3, 3), np.uint8)
-        canvas_h = max(height, cam.shape[0])
-        pad = lambda x: np.pad(x, ((0, canvas_h - x.shape[0]), (0, 4), (0, 0)), constant_values=255)  # noqa: E731
-        frames.append(np.concatenate([pad(cam), pad(panel_map), pad(panel_belief)], axis=1))
-    return frames
-
-
-def policy_frames(layout, task: str, result: EpisodeResult, policy) -> list[np.ndarray]:
-    """:func:`episode_frames` of an episode with what the policy recorded (beliefs, planner maps)."""
-    floor, _ = task_maps(layout, task)
-    return episode_frames(floor, tuple(layout.goal), result, getattr(policy, "beliefs", []),
-                          planning_maps=getattr(policy, "planning_maps", []))
-
-
-def _save_pictures(out: Path, name: str, frames: list[np.ndarray]) -> list[str]:
-    import imageio.v2 as imageio
-
-    if not frames:
-        return []
-    gif, png = out / f"{name}.gif", out / f"{name}.png"
-    imageio.mimsave(gif, frames, duration=0.25, loop=0)
-    imageio.imwrite(png, frames[-1])
-    return [gif.name, png.name]
-
-
-# --------------------------------------------------------------------------- table
-def _pct(x: Optional[float]) -> str:
-    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}%"
-
-
-def _num(x: Optional[float]) -> str:
-    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.1f}"
-
-
-def format_table(results: dict, *, paper: bool = False) -> str:
-    """Markdown table in the layout of Table I from ``{task: {"navnet": summary, "expert": summary}}``.
-
-    Example:
-        >>> s = {"success_rate": 0.5, "success_rate_no_collision": 0.5, "collision_rate": 0.0, "mean_steps": 30.0}
-        >>> print(format_table({"A": {"navnet": s, "expert": s}}).splitlines()[2])
-        | NavNet success rate | 50.0% |
-    """
-    tasks = list(results)
-    header = "| | " + " | ".join(f"Task {t}" if t != GRID_TASK else "grid" for t in tasks) + " |"
-    lines = [header, "|---" * (len(tasks) + 1) + "|"]
-    rows = [
-        ("NavNet success rate", "navnet", "success_rate", _pct, 0),
-        ("(excluding collisions)", "navnet", "success_rate_no_collision", _pct, 1),
-        ("NavNet collision rate", "navnet", "collision_rate", _pct, 2),
-        ("NavNet steps to goal", "navnet", "mean_steps", _num, 3),
-        ("QMDP success rate", "expert", "success_rate", _pct, 0),
-        ("QMDP collision rate", "expert", "collision_rate", _pct, 2),
-        ("QMDP steps to goal", "expert", "mean_steps", _num, 3),
-    ]
-    for label, who, key, fmt, col in rows:
-        if not any(who in results[t] for t in tasks):
-            continue
-        cells = []
-        for t in tasks:
-            cell = fmt(results[t][who][key]) if who in results[t] else "-"
-            if paper and t in PAPER_TABLE and PAPER_TABLE[t][who][col] is not None:
-                ref = PAPER_TABLE[t][who][col]
-                cell += f" (paper {ref:.1f}{'%' if fmt is _pct else ''})"
-            cells.append(cell)
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
+# --------------------------------------------------------------------------- results
 def _metrics(results: Sequence[EpisodeResult], seeds: Sequence[int], episodes_per_env: int) -> dict:
     """Table I metrics, the success rate's 95 % interval and every episode's outcome."""
     metrics = summarize(results)
@@ -358,18 +233,6 @@ def _metrics(results: Sequence[EpisodeResult], seeds: Sequence[int], episodes_pe
         for k, r in enumerate(results)
     ]
     return metrics
-
-
-def format_paired(task: str, paired: dict) -> str:
-    """One line: NavNet against the expert on the same episodes.
-
-    Example:
-        >>> print(format_paired("B", {"both": 190, "first_only": 6, "second_only": 3, "neither": 1, "p_value": 0.51}))
-        Task B, same starts: both succeed 190, NavNet only 6, expert only 3, neither 1 (McNemar exact p = 0.51)
-    """
-    return (f"Task {task}, same starts: both succeed {paired['both']}, NavNet only {paired['first_only']}, "
-            f"expert only {paired['second_only']}, neither {paired['neither']} "
-            f"(McNemar exact p = {paired['p_value']:.2g})")
 
 
 def _json_safe(value):
@@ -529,7 +392,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
             def on_episode(k, layout, result, policy, task=task, pictures=pictures):
                 if args.out is None or k >= args.pictures:
                     return
-                pictures.extend(_save_pictures(args.out, f"episode_{task}_{k}", policy_frames(layout, task, result, policy)))
+                pictures.extend(save_pictures(args.out, f"episode_{task}_{k}", policy_frames(layout, task, result, policy)))
 
             render = model.config.observation == "image"
             start = time.perf_counter()
@@ -540,7 +403,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
                     pictures=args.pictures if args.out is not None else 0, progress=progress, desc=f"NavNet {task}",
                     sample_seed=args.sample_seed)
                 for k in sorted(frames):
-                    pictures.extend(_save_pictures(args.out, f"episode_{task}_{k}", frames[k]))
+                    pictures.extend(save_pictures(args.out, f"episode_{task}_{k}", frames[k]))
             else:
                 make = lambda model=model, spec=spec: spec.policy(model)  # noqa: E731
                 results = evaluate(make, task, seeds, episodes_per_env=args.episodes_per_env, render=render,
