@@ -130,6 +130,7 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
         'runs/t/train/A-dagger/best.pt'
     """
     gen, train, evaluate, dagger, mapping, seen_map, calibrate = [], [], [], {}, [], [], []
+    calibrated = None  # Task C's evaluated checkpoint when it maps
     workers = workers or preset.generate_workers
     quiet = [] if progress else ["--no-progress"]
 
@@ -187,16 +188,16 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
             data = [demos, *(out / "data" / round_name(task, r) for r in range(1, rounds[task] + 1))]
             mapping.append(train_args(task, data, "C-map", preset.mapping_epochs, preset.lr)
                            + ["--mapping", "--init", ckpt(task), "--train-only", "obstacle_detector"])
-            mapped = out / "train" / "C-map"
+            last = out / "train" / "C-map"
             if preset.seen_map_epochs:
                 seen_map.append(train_args(task, data, "C-seen", preset.seen_map_epochs,
                                            preset.lr * preset.seen_map_lr_scale)
-                                + ["--mapping", "--plan-on-seen-map", "--init", str(mapped / "best.pt"),
+                                + ["--mapping", "--plan-on-seen-map", "--init", str(last / "best.pt"),
                                    "--train-only", "actor", "--lr-schedule", "cosine"])
-                mapped = out / "train" / "C-seen"
-            calibrate.append(["--checkpoint", str(mapped / "best.pt"), "--data", str(_data_dir(out, task, "val")),
-                              "--out", str(mapped / "calibrated.pt")]
-                             + quiet + (["--threads", str(threads)] if threads else []))
+                last = out / "train" / "C-seen"
+            calibrated = str(last / "calibrated.pt")
+            calibrate.append(["--checkpoint", str(last / "best.pt"), "--data", str(_data_dir(out, task, "val")),
+                              "--out", calibrated] + quiet + (["--threads", str(threads)] if threads else []))
     evaluated = [t for t in stages if t != "grid"]
     if evaluated:
         ev = ["--envs", str(preset.test_envs), "--episodes-per-env", str(preset.episodes_per_env),
@@ -211,7 +212,7 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
         if preset.eval_block_obstacles:
             ev += ["--block-obstacles"]
         for task in evaluated:
-            result = calibrate[0][calibrate[0].index("--out") + 1] if task == "C" and calibrate else ckpt(task)
+            result = calibrated if task == "C" and calibrated else ckpt(task)
             ev += ["--checkpoint", f"{task}={result}"]
         evaluate.append(ev)
     return {"generate": gen, "train": train, "dagger": dagger, "mapping": mapping, "seen_map": seen_map,
