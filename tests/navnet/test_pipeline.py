@@ -179,7 +179,7 @@ def test_mapping_stage_trains_the_detector_of_task_c(tmp_path, capsys):
     assert seen_args.mapping and seen_args.plan_on_seen_map == "final" and seen_args.lr_schedule == "cosine"
     for stage, p in ((preset, "C-seen"), (preset.replace(seen_map_epochs=0), "C-map")):
         cmds = pipeline.stage_commands(stage, tmp_path)
-        assert cmds["seen_map"] == [] if p == "C-map" else len(cmds["seen_map"]) == 1
+        assert len(cmds["seen_map"]) == (0 if p == "C-map" else 1)
         evaluated = cmds["evaluate"][0]
         checkpoints = [evaluated[k + 1] for k, a in enumerate(evaluated) if a == "--checkpoint"]
         (calibration,) = cmds["calibrate"]  # the detector's evidence, measured on C's validation demonstrations
