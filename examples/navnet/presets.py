@@ -6,6 +6,8 @@ preset     train envs x traj  val envs     epochs  test envs   meant for
 tiny       2 x 1              1            1       1           tests (seconds)
 small      12 x 5             3            4-10    10          the README command (minutes, 2 CPU cores)
 medium     1000 x 5           100          6-10    200         several hours on 2 CPU cores
+reference  1300 x 5 (grid     100          4-6     200         the recipe of the shipped weights
+           2000 x 5)                                           (``examples/navnet/pretrained``)
 paper      10000 x 5          500          10-15   200         the paper's data scale (days on a CPU)
 =========  =================  ===========  ======  ==========  ==============================
 
@@ -135,6 +137,12 @@ PRESETS = {
                      batch_size=16, planning_steps=60, width=1.0, generate_workers=2,
                      dagger_rounds={"A": 1, "B": 0, "C": 2}, mapping_epochs=3,
                      seen_map_epochs=1),
+    # The recipe of the shipped weights: the README-era scale (1,300 environments per image task,
+    # 2,000 synthetic grids), with A's one DAgger round; B and C start from A's round.
+    "reference": Preset("reference", envs=1300, task_envs={"grid": 2000}, trajectories=5, val_envs=100,
+                        test_envs=200, epochs=_epochs(6, 5, 5, 4), batch_size=16, planning_steps=60, width=1.0,
+                        generate_workers=2, dagger_rounds={"A": 1, "B": 0, "C": 0}, mapping_epochs=3,
+                        seen_map_epochs=1),
     "paper": Preset("paper", envs=10000, trajectories=5, val_envs=500, test_envs=200, epochs=_epochs(15, 15, 10, 10),
                     batch_size=32, planning_steps=60, width=1.0, generate_workers=2,
                     dagger_rounds={"A": 1, "B": 0, "C": 2}, mapping_epochs=3,
