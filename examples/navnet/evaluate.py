@@ -36,6 +36,7 @@ import torch
 from examples.navnet.cli import non_negative_int, positive_float, positive_int
 from examples.navnet.data import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet.episodes import ALL_TASKS, GRID_TASK, make_layout, sample_start, sampling_seed
+from examples.navnet import pretrained
 from examples.navnet.model import NavNetPolicy, load_model
 from examples.navnet.rollout import EpisodeResult, run_episode, summarize
 from examples.navnet.episode_pictures import episode_frames, policy_frames, save_pictures
@@ -266,6 +267,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--checkpoint", action="append", type=_checkpoint_spec, default=[], metavar="[TASK=]PATH",
                    help="a trained network (repeat for several tasks); TASK defaults to the checkpoint's task")
+    p.add_argument("--pretrained", nargs="*", default=None, metavar="NAME",
+                   help="the shipped policies (examples/navnet/pretrained; all of them when no NAME is given), "
+                        "each with its model card's test-time settings; Table I on the 200 test environments "
+                        "with the expert and the paper beside them, pictures in --out (default runs/pretrained)")
     p.add_argument("--tasks", nargs="+", choices=ALL_TASKS, default=None,
                    help="tasks to evaluate (default: those of the checkpoints; the expert alone needs this)")
     p.add_argument("--envs", type=positive_int, default=None, help="number of held-out environments (default 200)")
@@ -334,10 +339,41 @@ def _seeds(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[in
     return list(args.seeds)
 
 
+#: Flags whose setting a model card fixes: with --pretrained each policy runs as its card says.
+_CARD_SETTINGS = ("--checkpoint", "--sample", "--temperature", "--sample-seed", "--planning-steps", "--block-obstacles",
+                  "--detect-blocked", "--true-cones", "--sensor-likelihood", "--true-pose")
+
+
+def _pretrained_cards(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list:
+    """The model cards of ``--pretrained`` (verified files), with its defaults applied to ``args``."""
+    if args.pretrained is None:
+        return []
+    given = [flag for flag in _CARD_SETTINGS
+             if getattr(args, flag[2:].replace("-", "_")) not in (None, False, [])]
+    if given:
+        parser.error(f"--pretrained runs each policy with its model card's settings: leave out {', '.join(given)}")
+    names = args.pretrained or pretrained.list()
+    if not names:
+        parser.error("--pretrained: no policy ships in examples/navnet/pretrained")
+    try:
+        cards = [pretrained.verify(name) for name in dict.fromkeys(names)]
+    except pretrained.PretrainedError as err:
+        parser.error(f"--pretrained: {err}")
+    tasks = [c.task for c in cards]
+    if len(set(tasks)) != len(tasks):
+        parser.error(f"--pretrained: two policies for one task ({', '.join(f'{c.name}: {c.task}' for c in cards)}); "
+                     "name one per task")
+    args.paper = True
+    if args.out is None:
+        args.out = Path("runs/pretrained")
+    return cards
+
+
 def main(argv: Optional[Sequence[str]] = None) -> dict:
     """Entry point; returns the results dict (also written to OUT/results.json)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    cards = _pretrained_cards(parser, args)
     if not args.sample and (args.temperature is not None or args.sample_seed is not None):
         parser.error("--temperature and --sample-seed apply to sampled actions: add --sample")
     args.temperature = 1.0 if args.temperature is None else args.temperature
@@ -346,14 +382,18 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     torch.set_num_threads(args.threads)
     wall = time.perf_counter()
     record = args.out is not None and args.pictures > 0
-    models = {}
+    models, specs = {}, []
     for task, path in args.checkpoint:
         if not path.is_file():
             parser.error(f"--checkpoint {path}: no such file")
         spec = PolicySpec(str(path), args.device, args.sample, args.temperature, record, args.true_cones,
                           args.planning_steps, args.sensor_likelihood, args.detect_blocked, args.block_obstacles,
                           args.true_pose)
+        specs.append((task, spec))
+    specs += [(card.task, pretrained.policy_spec(card.name, device=args.device, record=record)) for card in cards]
+    for task, spec in specs:
         model, ckpt = spec.load_model()
+        path = Path(spec.checkpoint)
         task = task or ckpt["task"]
         if task in models:
             parser.error(f"two checkpoints for task {task}")
@@ -381,6 +421,8 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         "actions": ({"sample": True, "temperature": args.temperature, "sample_seed": args.sample_seed}
                     if args.sample else {"sample": False}),
         "tasks": {}, "checkpoints": {t: str(m[1]) for t, m in models.items()},
+        "pretrained": {c.task: {"name": c.name, "sha256": c.sha256, "evaluation": c.evaluation.to_dict()}
+                       for c in cards},
         "pictures": {},
     }
     for task in tasks:
@@ -395,20 +437,22 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
                 pictures.extend(save_pictures(args.out, f"episode_{task}_{k}", policy_frames(layout, task, result, policy)))
 
             render = model.config.observation == "image"
+            card = next((c for c in cards if c.task == task), None)
+            sample_seed = card.evaluation.sample_seed if card is not None else args.sample_seed
             start = time.perf_counter()
             if args.workers > 1:
                 results, frames = evaluate_in_workers(
                     spec, task, seeds, workers=args.workers,
                     episodes_per_env=args.episodes_per_env, render=render, max_steps=args.max_steps,
                     pictures=args.pictures if args.out is not None else 0, progress=progress, desc=f"NavNet {task}",
-                    sample_seed=args.sample_seed)
+                    sample_seed=sample_seed)
                 for k in sorted(frames):
                     pictures.extend(save_pictures(args.out, f"episode_{task}_{k}", frames[k]))
             else:
                 make = lambda model=model, spec=spec: spec.policy(model)  # noqa: E731
                 results = evaluate(make, task, seeds, episodes_per_env=args.episodes_per_env, render=render,
                                    max_steps=args.max_steps, progress=progress, desc=f"NavNet {task}",
-                                   on_episode=on_episode, sample_seed=args.sample_seed)
+                                   on_episode=on_episode, sample_seed=sample_seed)
             seconds = time.perf_counter() - start
             entry["navnet"] = dict(_metrics(results, seeds, args.episodes_per_env), seconds=seconds,
                                    episodes_per_second=len(results) / seconds, checkpoint=str(path),

@@ -30,6 +30,7 @@ Steps (each resumable: rerunning the same command skips finished work):
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import subprocess
@@ -245,6 +246,49 @@ def _dataset_complete(args: list[str]) -> bool:
     return "learner" not in manifest or manifest["learner"] is None
 
 
+def _opt(args: list[str], flag: str) -> str:
+    """The value after ``flag`` in an argument list."""
+    return args[args.index(flag) + 1]
+
+
+class StepLog:
+    """The wall clock of every pipeline step, kept in ``steps.json`` as the steps run.
+
+    Each entry: ``{"kind", "command", "output", "seconds", "runs"}``. A step rerun later (a resumed
+    or reused one) adds its time to the entry's, so ``seconds`` is what the step cost in all;
+    the file is rewritten atomically after every step, so an interrupted pipeline keeps the
+    times of the steps it finished. Model cards read it (``pretrained.release --recipe``).
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self.steps: list[dict] = []
+        if self.path.is_file():
+            try:
+                self.steps = list(json.loads(self.path.read_text())["steps"])
+            except (json.JSONDecodeError, KeyError, TypeError):
+                self.steps = []
+
+    @contextlib.contextmanager
+    def step(self, kind: str, command: list[str], output: str):
+        start = time.perf_counter()
+        try:
+            yield
+        finally:  # an interrupted step keeps the time it took too
+            self._add(kind, command, output, time.perf_counter() - start)
+
+    def _add(self, kind: str, command: list[str], output: str, seconds: float) -> None:
+        entry = next((s for s in self.steps if s["kind"] == kind and s["output"] == output), None)
+        if entry is None:
+            entry = {"kind": kind, "command": list(command), "output": output, "seconds": 0.0, "runs": 0}
+            self.steps.append(entry)
+        entry.update(command=list(command), seconds=entry["seconds"] + seconds, runs=entry["runs"] + 1)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_name(f".{self.path.name}.tmp")
+        tmp.write_text(json.dumps({"steps": self.steps}, indent=1) + "\n")
+        os.replace(tmp, self.path)
+
+
 def _run_train(args: list[str], nproc: int) -> None:
     if nproc == 1:
         from examples.navnet import train
@@ -268,42 +312,50 @@ def run_pipeline(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, n
 
     cmds = stage_commands(preset, out, stages=stages, nproc=nproc, threads=threads, seed=seed, device=device,
                           workers=workers, progress=progress)
+    steps = StepLog(out / "steps.json")
     seconds: dict[str, float] = {}
     start = time.perf_counter()
     for args in cmds["generate"]:
-        if _dataset_complete(args):
-            print(f"[pipeline] reuse the finished dataset {args[args.index('--out') + 1]}", file=sys.stderr)
-            continue
-        print(f"[pipeline] generate {' '.join(args)}", file=sys.stderr)
-        rc = generate.main(args)
-        if rc not in (0, None):
-            raise RuntimeError(f"generate failed with exit status {rc}: {' '.join(args)}")
+        with steps.step("generate", args, _opt(args, "--out")):
+            if _dataset_complete(args):
+                print(f"[pipeline] reuse the finished dataset {_opt(args, '--out')}", file=sys.stderr)
+                continue
+            print(f"[pipeline] generate {' '.join(args)}", file=sys.stderr)
+            rc = generate.main(args)
+            if rc not in (0, None):
+                raise RuntimeError(f"generate failed with exit status {rc}: {' '.join(args)}")
     seconds["generate"] = time.perf_counter() - start
     start = time.perf_counter()
     for task, args in zip(stages, cmds["train"]):
         print(f"[pipeline] train {' '.join(args)}", file=sys.stderr)
-        _run_train(args, nproc)
+        with steps.step("train", args, _opt(args, "--out")):
+            _run_train(args, nproc)
         for rollouts in cmds["dagger"].get(task, []):
-            if _dataset_complete(rollouts["generate"]):
-                print(f"[pipeline] reuse the finished rollouts {rollouts['generate'][rollouts['generate'].index('--out') + 1]}",
-                      file=sys.stderr)
-            else:
-                print(f"[pipeline] DAgger rollouts: generate {' '.join(rollouts['generate'])}", file=sys.stderr)
-                rc = generate.main(rollouts["generate"])
-                if rc not in (0, None):
-                    raise RuntimeError(f"generate failed with exit status {rc}: {' '.join(rollouts['generate'])}")
+            gen_args = rollouts["generate"]
+            with steps.step("dagger-generate", gen_args, _opt(gen_args, "--out")):
+                if _dataset_complete(gen_args):
+                    print(f"[pipeline] reuse the finished rollouts {_opt(gen_args, '--out')}", file=sys.stderr)
+                else:
+                    print(f"[pipeline] DAgger rollouts: generate {' '.join(gen_args)}", file=sys.stderr)
+                    rc = generate.main(gen_args)
+                    if rc not in (0, None):
+                        raise RuntimeError(f"generate failed with exit status {rc}: {' '.join(gen_args)}")
             print(f"[pipeline] DAgger fine-tuning: train {' '.join(rollouts['train'])}", file=sys.stderr)
-            _run_train(rollouts["train"], nproc)
+            with steps.step("dagger-train", rollouts["train"], _opt(rollouts["train"], "--out")):
+                _run_train(rollouts["train"], nproc)
         if task == "C":
             for args in cmds["mapping"]:
                 print(f"[pipeline] Task C mapping: train {' '.join(args)}", file=sys.stderr)
-                _run_train(args, nproc)
+                with steps.step("mapping", args, _opt(args, "--out")):
+                    _run_train(args, nproc)
             for args in cmds["seen_map"]:
                 print(f"[pipeline] Task C's actor on seen-map plans: train {' '.join(args)}", file=sys.stderr)
-                _run_train(args, nproc)
+                with steps.step("seen-map", args, _opt(args, "--out")):
+                    _run_train(args, nproc)
             for args in cmds["calibrate"]:
                 print(f"[pipeline] Task C mapping: calibrate {' '.join(args)}", file=sys.stderr)
-                calibrate_mod.main(args)
+                with steps.step("calibrate", args, _opt(args, "--out")):
+                    calibrate_mod.main(args)
     seconds["train"] = time.perf_counter() - start
     results = None
     if evaluate and cmds["evaluate"]:

@@ -259,10 +259,18 @@ def test_full_pipeline_tiny(tmp_path, capsys):
     assert set(summary["seconds"]) == {"generate", "train", "evaluate", "total"} and summary["seconds"]["total"] > 0
     seconds = json.loads((out / "pipeline.json").read_text())["seconds"]
     assert seconds["total"] > 0 and np.isfinite(seconds["total"])
+    steps = json.loads((out / "steps.json").read_text())["steps"]  # every step's wall clock, as it ran
+    kinds = [s["kind"] for s in steps]
+    assert kinds.count("generate") == 8 and kinds.count("train") == 4 and kinds.count("dagger-train") == 3
+    assert kinds[-3:] == ["mapping", "seen-map", "calibrate"] and all(s["seconds"] > 0 and s["runs"] == 1 for s in steps)
+    assert steps[-1]["output"].endswith("train/C-seen/calibrated.pt")
     # Rerunning resumes: every stage is complete, so training does no further epochs.
     pipeline.main(["--preset", "tiny", "--out", str(out), "--no-progress", "--threads", "1", "--device", "cpu",
                    "--skip-eval"])
     assert load_checkpoint(out / "train" / "A" / "last.pt")["epoch"] == 1
+    again = json.loads((out / "steps.json").read_text())["steps"]
+    assert [s["output"] for s in again] == [s["output"] for s in steps]  # the same steps, their times added up
+    assert all(a["runs"] == 2 and a["seconds"] >= s["seconds"] for a, s in zip(again, steps))
 
 
 @pytest.mark.slow

@@ -1,0 +1,248 @@
+"""Trained NavNet policies that ship with the project, loaded like torchvision's weights.
+
+Each shipped policy is two files in this folder: ``<name>.pt``, a NavNet checkpoint holding
+the network's config and weights only (no optimiser state, loadable with
+``weights_only=True``), and ``<name>.json``, its model card (:class:`ModelCard`): the config,
+the training data and recipe stages that made it, the wall clock of each stage, the
+parameter count, the file's sha256, and the validation and test results measured with the
+card's evaluation settings (K, action rule, test-time rules). :func:`load` checks the sha256
+and builds the policy with those settings::
+
+    python -m examples.navnet.evaluate --pretrained          # Table I from every shipped policy
+    python -m examples.navnet.evaluate --pretrained A        # one of them
+
+Example:
+    >>> from examples.navnet import pretrained
+    >>> names = pretrained.list()                  # what ships, e.g. ['grid', 'A']
+    >>> all(pretrained.card(n).name == n for n in names)
+    True
+    >>> policy = pretrained.load(names[0]) if names else None   # a ready NavNetPolicy
+"""
+
+from __future__ import annotations
+
+import builtins
+import hashlib
+import json
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Optional, Union
+
+import torch
+
+from ..model.checkpoint import CheckpointError, load_model as _load_checkpoint_model
+from ..model.config import NavNetConfig
+from ..model.navnet import NavNet
+from ..model.policy import NavNetPolicy
+
+__all__ = ["ModelCard", "EvaluationSettings", "PretrainedError", "FOLDER", "list", "card", "weights_path",
+           "verify", "load_model", "load", "policy_spec", "sha256_of"]
+
+#: Where the shipped files live.
+FOLDER = Path(__file__).resolve().parent
+CARD_FORMAT = "navnet-model-card"
+CARD_VERSION = 1
+
+
+class PretrainedError(ValueError):
+    """A shipped policy that is missing, corrupted, or not what its card describes."""
+
+
+@dataclass(frozen=True)
+class EvaluationSettings:
+    """How a shipped policy acts at test time (the settings its card's results were measured with).
+
+    Attributes:
+        planning_steps: K value-iteration steps of the planner (None: the K it trained with).
+        sample: sample actions from ``softmax(logits / temperature)`` instead of the argmax.
+        temperature: the sampling temperature (used with ``sample``).
+        sample_seed: stream of the per-episode action seeds (``evaluate --sample-seed``).
+        block_obstacles: no plan through an occupied map cell (``NavNetConfig.block_obstacles``).
+        detect_blocked: a forward move that left the camera image unchanged is noticed.
+    """
+
+    planning_steps: Optional[int] = None
+    sample: bool = False
+    temperature: float = 1.0
+    sample_seed: int = 0
+    block_obstacles: bool = False
+    detect_blocked: bool = False
+
+    def __post_init__(self) -> None:
+        if self.planning_steps is not None and not (isinstance(self.planning_steps, int) and self.planning_steps >= 1):
+            raise ValueError(f"planning_steps must be None or an integer >= 1, got {self.planning_steps!r}")
+        if not (isinstance(self.temperature, (int, float)) and self.temperature > 0):
+            raise ValueError(f"temperature must be a number > 0, got {self.temperature!r}")
+        if not (isinstance(self.sample_seed, int) and self.sample_seed >= 0):
+            raise ValueError(f"sample_seed must be an integer >= 0, got {self.sample_seed!r}")
+        for name in ("sample", "block_obstacles", "detect_blocked"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class ModelCard:
+    """What a shipped policy is, how it was made and what it measured (``<name>.json``).
+
+    Attributes:
+        name: the policy's name (``load(name)``).
+        file: the weights' file name, beside the card.
+        sha256: hex digest of that file.
+        task: the task it drives in (``"grid"``, ``"A"``, ``"B"``, ``"C"``).
+        parameters: number of trained parameters.
+        config: the network's :class:`NavNetConfig` as a dict (the file holds the same).
+        evaluation: the test-time settings (:class:`EvaluationSettings`).
+        training: the data (task, split, seed range, counts of every dataset it read) and the
+            recipe: ``stages``, each with its command, wall clock and what it produced.
+        results: measured closed-loop results by split (``"val"``, ``"test"``, ...), each with
+            the environments it ran on and the Table I metrics.
+        regression: per-episode outcomes on a few fixed validation environments, which the test
+            suite checks the file reproduces.
+        description: one line on what this policy is.
+    """
+
+    name: str
+    file: str
+    sha256: str
+    task: str
+    parameters: int
+    config: dict
+    evaluation: EvaluationSettings
+    training: dict = field(default_factory=dict)
+    results: dict = field(default_factory=dict)
+    regression: dict = field(default_factory=dict)
+    description: str = ""
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], *, source: str = "card") -> "ModelCard":
+        if not isinstance(data, dict) or data.get("format") != CARD_FORMAT:
+            raise PretrainedError(f"{source} is not a NavNet model card (format tag "
+                                  f"{data.get('format') if isinstance(data, dict) else type(data).__name__!r}, "
+                                  f"expected {CARD_FORMAT!r})")
+        if data.get("version") != CARD_VERSION:
+            raise PretrainedError(f"{source} has card version {data.get('version')!r}; this code reads {CARD_VERSION}")
+        known = {f.name for f in fields(cls)}
+        missing = [k for k in ("name", "file", "sha256", "task", "parameters", "config", "evaluation") if k not in data]
+        if missing:
+            raise PretrainedError(f"{source} lacks {', '.join(map(repr, missing))}")
+        try:
+            evaluation = EvaluationSettings(**data["evaluation"])
+        except (TypeError, ValueError) as err:
+            raise PretrainedError(f"{source}: invalid evaluation settings: {err}") from err
+        return cls(**{k: v for k, v in data.items() if k in known and k != "evaluation"}, evaluation=evaluation)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {"format": CARD_FORMAT, "version": CARD_VERSION}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            out[f.name] = value.to_dict() if isinstance(value, EvaluationSettings) else value
+        return out
+
+
+def _folder(folder: Union[str, Path, None]) -> Path:
+    return FOLDER if folder is None else Path(folder)
+
+
+def list(folder: Union[str, Path, None] = None) -> builtins.list[str]:  # noqa: A001 (torchvision's name)
+    """Names of the shipped policies, in curriculum order (grid, A, B, C, then the rest by name)."""
+    order = {"grid": 0, "A": 1, "B": 2, "C": 3}
+    names = [p.stem for p in _folder(folder).glob("*.json")]
+    return sorted(names, key=lambda n: (order.get(n, 9), n))
+
+
+def card(name: str, folder: Union[str, Path, None] = None) -> ModelCard:
+    """The model card of ``name`` (PretrainedError naming the choices if there is none)."""
+    path = _folder(folder) / f"{name}.json"
+    if not isinstance(name, str) or not name or "/" in name or not path.is_file():
+        raise PretrainedError(f"no shipped policy named {name!r}; shipped: {', '.join(list(folder)) or 'none'}")
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise PretrainedError(f"model card {str(path)!r} is not readable JSON: {err}") from err
+    result = ModelCard.from_dict(data, source=f"model card {str(path)!r}")
+    if result.name != name:
+        raise PretrainedError(f"model card {str(path)!r} names the policy {result.name!r}, not {name!r}")
+    return result
+
+
+def weights_path(name: str, folder: Union[str, Path, None] = None) -> Path:
+    """The weights file of ``name``."""
+    return _folder(folder) / card(name, folder).file
+
+
+def sha256_of(path: Union[str, Path]) -> str:
+    """Hex sha256 of a file, read in 1 MiB blocks."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def verify(name: str, folder: Union[str, Path, None] = None) -> ModelCard:
+    """Check that ``name``'s file exists and has its card's sha256; returns the card."""
+    c = card(name, folder)
+    path = _folder(folder) / c.file
+    if not path.is_file():
+        raise PretrainedError(f"the weights of {name!r} ({str(path)!r}) are missing")
+    found = sha256_of(path)
+    if found != c.sha256:
+        raise PretrainedError(f"the weights of {name!r} ({str(path)!r}) are corrupted or not the shipped file: "
+                              f"sha256 {found[:16]}..., its card records {c.sha256[:16]}...")
+    return c
+
+
+def load_model(name: str, device: Union[str, torch.device] = "cpu", *,
+               folder: Union[str, Path, None] = None) -> tuple[NavNet, ModelCard]:
+    """The verified network of ``name``, its planner set up as the card's evaluation says: ``(model, card)``."""
+    c = verify(name, folder)
+    changes = {}
+    if c.evaluation.planning_steps is not None:
+        changes["planning_steps"] = c.evaluation.planning_steps
+    if c.evaluation.block_obstacles:
+        changes["block_obstacles"] = True
+    path = _folder(folder) / c.file
+    try:
+        model, data = _load_checkpoint_model(path, device, config_changes=changes or None)
+    except CheckpointError as err:
+        raise PretrainedError(f"the weights of {name!r} do not load: {err}") from err
+    if NavNetConfig.from_dict(dict(data["config"])) != NavNetConfig.from_dict(dict(c.config)):
+        raise PretrainedError(f"the weights of {name!r} hold another network config than its card")
+    if data["task"] != c.task:
+        raise PretrainedError(f"the weights of {name!r} are for task {data['task']!r}, its card says {c.task!r}")
+    return model, c
+
+
+def policy_spec(name: str, *, device: str = "cpu", record: bool = False, folder: Union[str, Path, None] = None):
+    """A picklable :class:`~examples.navnet.evaluate.PolicySpec` of ``name`` with the card's settings
+    (for :func:`~examples.navnet.evaluate.evaluate_in_workers`); verifies the file first."""
+    from ..evaluate import PolicySpec
+
+    c = verify(name, folder)
+    e = c.evaluation
+    return PolicySpec(str(_folder(folder) / c.file), device, sample=e.sample, temperature=e.temperature,
+                      record=record, planning_steps=e.planning_steps, detect_blocked=e.detect_blocked,
+                      block_obstacles=e.block_obstacles)
+
+
+def load(name: str, device: Union[str, torch.device] = "cpu", *, record: bool = False,
+         folder: Union[str, Path, None] = None) -> NavNetPolicy:
+    """A ready closed-loop policy: the verified network of ``name`` with its card's evaluation settings.
+
+    Args:
+        name: one of :func:`list`.
+        device: where to run the network.
+        record: keep every belief for pictures (:attr:`NavNetPolicy.beliefs`).
+        folder: where the files are (default: this package's folder).
+
+    Raises:
+        PretrainedError: no such policy, a missing or corrupted file, or a file that is not what
+            its card describes.
+    """
+    model, c = load_model(name, device, folder=folder)
+    e = c.evaluation
+    return NavNetPolicy(model, device, sample=e.sample, temperature=e.temperature, seed=e.sample_seed,
+                        record=record, detect_blocked=e.detect_blocked)

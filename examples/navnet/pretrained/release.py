@@ -1,0 +1,202 @@
+"""Turn a trained checkpoint into a shipped policy: weights file + model card, measured.
+
+::
+
+    python -m examples.navnet.pretrained.release --name A --checkpoint runs/ref/train/A-dagger/best.pt \\
+        --recipe runs/ref/steps.json --val-envs 100 --test-envs 200 --workers 2
+
+Steps:
+
+1. write ``<name>.pt`` into the package folder: the checkpoint's task, config, weights and
+   training history, without optimiser or RNG state (atomically; ``weights_only``-loadable);
+2. read the datasets the run trained and validated on (their manifests: task, split, seed range,
+   counts) and the recipe steps that led to the checkpoint (``--recipe``, the pipeline's
+   ``steps.json``: each step's command and measured wall clock);
+3. evaluate the shipped file with the given test-time settings on ``--val-envs`` validation
+   environments and ``--test-envs`` test environments, the clairvoyant expert beside it on the
+   same episodes; the first ``--regression-envs`` validation episodes become the card's
+   regression outcomes;
+4. write ``<name>.json``, the :class:`~examples.navnet.pretrained.ModelCard`.
+
+Choose the checkpoint and the settings on validation results only: this tool records the test
+results, it does not select anything.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Optional, Sequence
+
+from examples.navnet.cli import non_negative_int, positive_float, positive_int
+from examples.navnet.model.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from examples.navnet.pretrained import FOLDER, EvaluationSettings, ModelCard, sha256_of
+
+__all__ = ["build_parser", "main", "ship_weights", "dataset_summary", "recipe_steps", "write_card"]
+
+#: Checkpoint entries a shipped file keeps (the rest is training state).
+KEPT = ("task", "epoch", "config", "model", "history", "best_val_loss")
+
+
+def ship_weights(checkpoint: Path, out: Path) -> dict:
+    """Write the weights-only copy of ``checkpoint`` to ``out``; returns the checkpoint dict read."""
+    data = load_checkpoint(checkpoint)
+    save_checkpoint(out, {k: data[k] for k in KEPT if k in data})
+    return data
+
+
+def dataset_summary(root: Path) -> dict:
+    """What a dataset directory holds, from its manifest (task, split, seeds, counts, learner)."""
+    manifest = json.loads((Path(root) / "manifest.json").read_text())
+    learner = manifest.get("learner") or None
+    return {"path": Path(root).name, "task": manifest["task"], "split": manifest["split"],
+            "seeds": [manifest["seeds"]["first"], manifest["seeds"]["end"]], "envs": manifest["envs"],
+            "trajectories": manifest["trajectories"], "kept": manifest["counts"]["kept"],
+            "steps": manifest["counts"]["steps"], "complete": bool(manifest.get("complete")),
+            "learner_sha256": None if learner is None else learner.get("sha256")}
+
+
+def recipe_steps(recipe: Path, checkpoint: Path) -> list[dict]:
+    """The recipe's steps up to the one that wrote ``checkpoint``'s run (in the order they ran)."""
+    steps = json.loads(Path(recipe).read_text())["steps"]
+    target = Path(checkpoint).resolve()
+    wrote = [k for k, step in enumerate(steps)  # a run directory, or the file itself (calibrate)
+             if step.get("output") and Path(step["output"]).resolve() in (target, target.parent)]
+    if not wrote:
+        raise ValueError(f"no step of {recipe} wrote {target}")
+    return steps[: wrote[-1] + 1]
+
+
+def _evaluate(weights: Path, task: str, settings: EvaluationSettings, split: str, envs: int, workers: int,
+              out: Optional[Path], pictures: int) -> dict:
+    from examples.navnet import evaluate
+
+    argv = ["--checkpoint", f"{task}={weights}", "--split", split, "--envs", str(envs), "--workers", str(workers),
+            "--no-progress", "--pictures", str(pictures)]
+    if out is not None:
+        argv += ["--out", str(out)]
+    if settings.planning_steps is not None:
+        argv += ["--planning-steps", str(settings.planning_steps)]
+    if settings.sample:
+        argv += ["--sample", "--temperature", str(settings.temperature), "--sample-seed", str(settings.sample_seed)]
+    if settings.block_obstacles:
+        argv += ["--block-obstacles"]
+    if settings.detect_blocked:
+        argv += ["--detect-blocked"]
+    return evaluate.main(argv)
+
+
+def _result(entry: dict, split: str, seeds: list) -> dict:
+    keep = ("episodes", "success_rate", "success_ci95", "collision_rate", "mean_steps", "outcomes")
+    out = {"split": split, "seeds": seeds}
+    for who in ("navnet", "expert"):
+        if who in entry:
+            out[who] = {k: entry[who][k] for k in keep}
+    if "paired" in entry:
+        out["paired"] = entry["paired"]
+    return out
+
+
+def write_card(path: Path, card: ModelCard) -> None:
+    """Write ``card`` to ``path`` atomically."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as handle:
+            json.dump(card.to_dict(), handle, indent=1)
+            handle.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m examples.navnet.pretrained.release",
+                                description="Ship a trained NavNet checkpoint: weights file and measured model card.",
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--name", required=True, help="the shipped policy's name (pretrained.load(NAME))")
+    p.add_argument("--checkpoint", type=Path, required=True, help="the selected checkpoint (a train.py best.pt/last.pt)")
+    p.add_argument("--recipe", type=Path, required=True,
+                   help="the pipeline's steps.json (each step's command and wall clock)")
+    p.add_argument("--description", default="", help="one line on what this policy is")
+    p.add_argument("--planning-steps", type=positive_int, default=None, metavar="K",
+                   help="test-time value-iteration steps (default: the K it trained with)")
+    p.add_argument("--sample", action="store_true", help="test-time actions sampled instead of the argmax")
+    p.add_argument("--temperature", type=positive_float, default=1.0, help="with --sample: the temperature")
+    p.add_argument("--block-obstacles", action="store_true", help="test-time rule: no plan through occupied cells")
+    p.add_argument("--detect-blocked", action="store_true", help="test-time rule: notice failed forward moves")
+    p.add_argument("--val-envs", type=positive_int, default=100, help="validation environments to measure on")
+    p.add_argument("--test-envs", type=non_negative_int, default=200,
+                   help="test environments to measure on (Table I: 200; 0 = none)")
+    p.add_argument("--regression-envs", type=positive_int, default=5,
+                   help="first validation environments whose outcomes the card records for the regression test")
+    p.add_argument("--workers", type=positive_int, default=2, help="episode processes")
+    p.add_argument("--folder", type=Path, default=FOLDER, help="where to write the weights and the card")
+    p.add_argument("--pictures-out", type=Path, default=None, help="also write the test run's episode pictures here")
+    return p
+
+
+def main(argv: Optional[Sequence[str]] = None) -> ModelCard:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not args.name.replace("-", "").replace("_", "").isalnum():
+        parser.error(f"--name must be letters, digits, '-' or '_', got {args.name!r}")
+    if args.regression_envs > args.val_envs:
+        parser.error(f"--regression-envs ({args.regression_envs}) must be at most --val-envs ({args.val_envs})")
+    if not args.checkpoint.is_file():
+        parser.error(f"--checkpoint {args.checkpoint}: no such file")
+    settings = EvaluationSettings(args.planning_steps, args.sample, args.temperature if args.sample else 1.0, 0,
+                                  args.block_obstacles, args.detect_blocked)
+    try:
+        steps = recipe_steps(args.recipe, args.checkpoint)
+    except (OSError, ValueError, KeyError) as err:
+        parser.error(f"--recipe: {err}")
+    args.folder.mkdir(parents=True, exist_ok=True)
+    weights = args.folder / f"{args.name}.pt"
+    try:
+        data = ship_weights(args.checkpoint, weights)
+    except (CheckpointError, FileNotFoundError) as err:
+        parser.error(f"--checkpoint: {err}")
+    task = data["task"]
+    train_args = data.get("train_args", {})
+    datasets = [dataset_summary(Path(d)) for d in train_args.get("data", [])]
+    val_data = [dataset_summary(Path(train_args["val_data"]))] if train_args.get("val_data") else []
+    from examples.navnet.model.checkpoint import load_model
+
+    model, _ = load_model(weights)
+    results = {}
+    val = _evaluate(weights, task, settings, "val", args.val_envs, args.workers, None, 0)
+    results["val"] = _result(val["tasks"][task], "val", val["seeds"])
+    if args.test_envs:
+        test = _evaluate(weights, task, settings, "test", args.test_envs, args.workers, args.pictures_out,
+                         2 if args.pictures_out else 0)
+        results["test"] = _result(test["tasks"][task], "test", test["seeds"])
+    regression = {"split": "val", "envs": args.regression_envs, "episodes_per_env": 1,
+                  "outcomes": results["val"]["navnet"]["outcomes"][: args.regression_envs]}
+    card = ModelCard(
+        name=args.name, file=weights.name, sha256=sha256_of(weights), task=task,
+        parameters=sum(p.numel() for p in model.parameters()), config=dict(data["config"]), evaluation=settings,
+        training={"epochs": int(data.get("epoch", 0)), "best_val_loss": data.get("best_val_loss"),
+                  "train_args": {k: train_args.get(k) for k in ("epochs", "batch_size", "lr", "planning_steps",
+                                                                "belief_loss", "seed", "train_only", "mapping",
+                                                                "plan_on_seen_map", "lr_schedule")
+                                 if k in train_args},
+                  "data": datasets, "val_data": val_data, "stages": steps,
+                  "seconds": sum(float(s.get("seconds") or 0.0) for s in steps)},
+        results=results, regression=regression, description=args.description)
+    write_card(args.folder / f"{args.name}.json", card)
+    for split, r in results.items():
+        nav, exp = r["navnet"], r.get("expert", {})
+        print(f"[release] {args.name} {split}: NavNet {100 * nav['success_rate']:.1f} % "
+              f"(expert {100 * exp.get('success_rate', float('nan')):.1f} %) on {nav['episodes']} episodes",
+              file=sys.stderr)
+    return card
+
+
+if __name__ == "__main__":
+    main()
