@@ -39,7 +39,9 @@ extensions = [
     "sphinx.ext.mathjax",
     "sphinx.ext.viewcode",
     "api_coverage",
+    "myst_parser",  # the NavNet pages are Markdown
 ]
+myst_heading_anchors = 3
 
 templates_path = ["_templates"]
 exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", "**/__pycache__"]
