@@ -268,7 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", action="append", type=_checkpoint_spec, default=[], metavar="[TASK=]PATH",
                    help="a trained network (repeat for several tasks); TASK defaults to the checkpoint's task")
     p.add_argument("--pretrained", nargs="*", default=None, metavar="NAME",
-                   help="the shipped policies (examples/navnet/pretrained; all of them when no NAME is given), "
+                   help="the shipped policies (examples/navnet/pretrained; with no NAME, the one named after each task), "
                         "each with its model card's test-time settings; Table I on the 200 test environments "
                         "with the expert and the paper beside them, pictures in --out (default runs/pretrained)")
     p.add_argument("--tasks", nargs="+", choices=ALL_TASKS, default=None,
@@ -352,7 +352,7 @@ def _pretrained_cards(parser: argparse.ArgumentParser, args: argparse.Namespace)
              if getattr(args, flag[2:].replace("-", "_")) not in (None, False, [])]
     if given:
         parser.error(f"--pretrained runs each policy with its model card's settings: leave out {', '.join(given)}")
-    names = args.pretrained or pretrained.list()
+    names = args.pretrained or pretrained.table_names()
     if not names:
         parser.error("--pretrained: no policy ships in examples/navnet/pretrained")
     try:

@@ -88,6 +88,13 @@ def test_card_config_must_match_the_file(tmp_path):
         pretrained.load("A", folder=tmp_path)
 
 
+def test_table_names_are_the_task_policies(tmp_path):
+    for name, task in (("grid", "grid"), ("A", "A"), ("C-paper", "C")):
+        _tiny_release(tmp_path, name, task)
+    assert pretrained.list(tmp_path) == ["grid", "A", "C-paper"]
+    assert pretrained.table_names(tmp_path) == ["A"]
+
+
 def test_evaluation_settings_are_checked():
     with pytest.raises(ValueError, match=r"planning_steps must be None or an integer >= 1"):
         EvaluationSettings(planning_steps=0)
@@ -173,9 +180,11 @@ def test_shipped_policy_reproduces_its_regression_episodes(name):
 
 @pytest.mark.skipif(not SHIPPED, reason="no policy ships yet")
 def test_evaluate_pretrained_end_to_end(tmp_path):
-    out = evaluate.main(["--pretrained", "--envs", "2", "--workers", "2", "--no-progress", "--pictures", "1",
+    names = pretrained.table_names()  # what a bare --pretrained runs
+    argv = ["--pretrained"] if names else ["--pretrained", SHIPPED[0]]
+    out = evaluate.main([*argv, "--envs", "2", "--workers", "2", "--no-progress", "--pictures", "1",
                          "--out", str(tmp_path)])
-    shipped_tasks = {pretrained.card(n).task for n in SHIPPED}
+    shipped_tasks = {pretrained.card(n).task for n in names or SHIPPED[:1]}
     assert set(out["tasks"]) == shipped_tasks
     for task, entry in out["tasks"].items():
         assert entry["navnet"]["episodes"] == 2 and entry["expert"]["episodes"] == 2

@@ -35,7 +35,7 @@ from ..model.config import NavNetConfig
 from ..model.navnet import NavNet
 from ..model.policy import NavNetPolicy
 
-__all__ = ["ModelCard", "EvaluationSettings", "PretrainedError", "FOLDER", "list", "card", "weights_path",
+__all__ = ["ModelCard", "EvaluationSettings", "PretrainedError", "FOLDER", "list", "table_names", "card", "weights_path",
            "verify", "load_model", "load", "policy_spec", "sha256_of"]
 
 #: Where the shipped files live.
@@ -151,6 +151,11 @@ def list(folder: Union[str, Path, None] = None) -> builtins.list[str]:  # noqa: 
     order = {"grid": 0, "A": 1, "B": 2, "C": 3}
     names = [p.stem for p in _folder(folder).glob("*.json")]
     return sorted(names, key=lambda n: (order.get(n, 9), n))
+
+
+def table_names(folder: Union[str, Path, None] = None) -> builtins.list[str]:
+    """The shipped policies of Table I: the one named after each of the tasks A, B and C."""
+    return [n for n in list(folder) if n in ("A", "B", "C")]
 
 
 def card(name: str, folder: Union[str, Path, None] = None) -> ModelCard:
