@@ -195,3 +195,38 @@ def test_building_scenes_does_not_leak_memory():
             sc.render(free_pose(layout))
     gc.collect()
     assert rss_mib() - before < 8
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/statm"), reason="needs /proc to read the resident memory")
+def test_scene_memory_is_flat_over_1000_layouts():
+    # Every cycle builds a new layout (random furniture colours, wall texture and yaw): caching
+    # their colours or the ceiling per wall height grew memory by about 10 kB per layout.
+    import gc
+    import sys
+
+    def rss_kib():
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1024
+
+    rng = np.random.default_rng(0)
+    walls = np.zeros((6, 6), bool)
+    walls[0] = walls[-1] = walls[:, 0] = walls[:, -1] = True
+
+    def layout(seed):
+        color = lambda: tuple(float(c) for c in rng.random(3))  # noqa: E731
+        objects = (PlacedObject("chair", (2, 2), float(rng.random() * 6), color()),
+                   PlacedObject("plant", (3, 4), float(rng.random() * 6), color()))
+        return Layout(seed=seed, walls=walls, objects=objects, goal=(4, 1), wall_height=(1.5, 1.8)[seed % 2],
+                      wall_texture=TextureParams("plain", color(), color(), 2, seed))
+
+    for seed in range(40):  # fills the mesh cache: both heights, every variant of both kinds
+        Scene(layout(seed)).close()
+    gc.collect()
+    blocks, rss = sys.getallocatedblocks(), rss_kib()
+    for seed in range(40, 1040):
+        Scene(layout(seed)).close()
+    gc.collect()
+    block_growth, rss_growth = sys.getallocatedblocks() - blocks, rss_kib() - rss
+    # Before: about 25 blocks (interned colour tuples and their floats) per layout.
+    assert block_growth < 2000, f"{block_growth} more Python memory blocks after 1,000 scenes"
+    assert rss_growth < 2048, f"resident memory grew by {rss_growth:.0f} kB over 1,000 scenes"

@@ -7,9 +7,15 @@ Geometry is instanced from a per-process cache of meshes in local frames: one wa
 per wall height, the floor and ceiling per grid size, and for each furniture kind (in
 ``NUM_VARIANTS`` variants) one mesh per material. Each scene creates bodies that place
 these meshes and colour them. The cache matters: pybullet 3.2 keeps a reference to every
-vertex, normal and texture coordinate list passed to ``createVisualShape``, so meshes built
-afresh per scene would leak about 3 MB per environment; passing the same cached lists
-again leaks nothing.
+vertex, normal and texture coordinate list passed to ``createVisualShape`` (and about 1 kB
+per distinct mesh file it loads), so meshes built afresh per scene would leak about 3 MB per
+environment; passing the same cached lists again leaks nothing. So the cache should not grow
+with the layouts either: the ceiling mesh is built once per grid size and placed at the wall
+height. Wall faces stay one mesh per wall height (their texture repeats along the height, and
+a taller face cut off by the ceiling rasterises its seams a pixel differently), which costs
+about 1 kB per distinct height: generated layouts have at most 6,001 (``layout.py`` rounds
+them to 4 digits). Positions, orientations and colours are not kept by pybullet and are passed
+as they are (caching them grew memory by about 10 kB per layout, one entry per random colour).
 
 World frame: one grid cell = 1 m; cell ``(i, j)`` is centred at ``x = j, y = -i``;
 ``+z`` up; orientation ``l`` looks along yaw ``l * pi / 2`` (0 = east = ``+x``).
@@ -238,14 +244,12 @@ def egl_available() -> bool:
 NUM_VARIANTS = 4
 
 _MESH_CACHE: dict[tuple, tuple[list, list, list, list, int]] = {}
-_INTERN: dict[tuple, tuple] = {}
 _OBJ_DIR: Optional[str] = None
 
 
-def _interned(values) -> tuple:
-    """One shared tuple per value: pybullet keeps references to the sequences it is passed."""
-    key = tuple(round(float(v), 5) for v in values)
-    return _INTERN.setdefault(key, key)
+def _floats(values) -> tuple:
+    """A position, quaternion or colour as a tuple of floats rounded to 5 digits."""
+    return tuple(round(float(v), 5) for v in values)
 
 
 def _cached_mesh(key: tuple, build) -> tuple[list, list, list, list, int]:
@@ -405,8 +409,8 @@ class Scene:
 
     def _place(self, key: tuple, build, positions: list, yaw: float, rgb, texture: Optional[int]) -> None:
         shape = self._shape(key, build)
-        orientation = _interned(pybullet.getQuaternionFromEuler((0.0, 0.0, yaw)))
-        positions = [_interned(p) for p in positions]
+        orientation = _floats(pybullet.getQuaternionFromEuler((0.0, 0.0, yaw)))
+        positions = [_floats(p) for p in positions]
         if len(positions) == 1:
             bodies = [pybullet.createMultiBody(baseVisualShapeIndex=shape, basePosition=positions[0],
                                                baseOrientation=orientation, physicsClientId=self._client)]
@@ -414,7 +418,7 @@ class Scene:
             bodies = list(pybullet.createMultiBody(baseVisualShapeIndex=shape, basePosition=positions[0],
                                                    baseOrientation=orientation, batchPositions=positions,
                                                    physicsClientId=self._client))
-        color = _interned((*rgb, 1.0))
+        color = _floats((*rgb, 1.0))
         for body in bodies:
             if texture is None:
                 pybullet.changeVisualShape(body, -1, rgbaColor=color, physicsClientId=self._client)
@@ -462,7 +466,7 @@ class Scene:
             self._place(("wall", h), _wall_face(h), positions, yaw, white, textures["wall"])
         self._place(("floor", m, n), _floor(m, n, 0.0, True), [(0.0, 0.0, 0.0)], 0.0, white, textures["floor"])
         ceil_rgb = tuple(round(0.85 + 0.1 * c, 3) for c in layout.wall_texture.color_a)
-        self._place(("ceiling", m, n, h), _floor(m, n, h, False), [(0.0, 0.0, 0.0)], 0.0, ceil_rgb, None)
+        self._place(("ceiling", m, n), _floor(m, n, 0.0, False), [(0.0, 0.0, h)], 0.0, ceil_rgb, None)
 
         for k, obj in enumerate(layout.objects):
             main = tuple(float(c) * MAIN_COLOR_SCALE.get(obj.kind, 1.0) for c in obj.color)
