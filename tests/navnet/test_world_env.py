@@ -9,7 +9,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import examples.navnet.world as world
-from examples.navnet.world.env import NavNetEnv
+from examples.navnet.world.env import NavNetEnv, ResetNeeded
 from examples.navnet.world.grid import FORWARD, STAY, TURN_LEFT
 from examples.navnet.world.layout import generate_layout
 from examples.navnet.world.tasks import collision_grid, floor_map
@@ -98,6 +98,13 @@ def test_goal_reward_and_termination():
     obs, reward, terminated, truncated, info = env.step(FORWARD)
     assert terminated and not truncated and info["pose"][:2] == lay.goal
     assert reward == pytest.approx(1.0 - 0.01)
+    # The goal reward once per episode: a further step raises until the next reset.
+    with pytest.raises(ResetNeeded, match="after the episode was terminated"):
+        env.step(STAY)
+    with pytest.raises(gymnasium.error.ResetNeeded):
+        env.step(FORWARD)
+    env.reset(seed=0, options={"layout_seed": 4, "start": (i, j, l)})
+    assert env.step(FORWARD)[2]
     env.close()
 
 
@@ -113,6 +120,10 @@ def test_truncation_and_step_info():
         assert set(info) >= {"pose", "collided", "collisions", "layout_seed", "goal"}
     np.testing.assert_array_equal(images[0], images[4])  # four left turns: back where it started
     assert not np.array_equal(images[0], images[1])
+    with pytest.raises(ResetNeeded, match="after the episode was truncated"):
+        env.step(TURN_LEFT)
+    obs, info = env.reset(seed=3)
+    assert not any(env.step(TURN_LEFT)[2:4]) and info["steps"] == 0
     env.close()
 
 

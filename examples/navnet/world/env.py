@@ -15,6 +15,11 @@ Reward (defaults): ``+1`` on entering the goal cell (the episode terminates),
 ``-0.01`` per step, ``-0.1`` extra for a collision (moving forward into a wall, or into
 furniture in Tasks B and C: the robot stays where it is). Episodes are truncated after
 ``max_steps`` (``MAX_STEPS = 100``) steps.
+
+An episode ends at its first ``terminated`` or ``truncated``; ``step`` after that (or before
+the first ``reset``) raises :class:`ResetNeeded`, as gymnasium's ``OrderEnforcing`` wrapper
+does before a reset, so the goal reward cannot be collected twice. ``reset`` starts a new
+episode.
 """
 
 from __future__ import annotations
@@ -31,10 +36,14 @@ from .layout import Layout, generate_layout
 from .scene import Scene
 from .tasks import MAX_STEPS, collision_grid, floor_map, goal_map, sample_start, validate_task
 
-__all__ = ["NavNetEnv", "LAYOUT_SEED_RANGE"]
+__all__ = ["NavNetEnv", "LAYOUT_SEED_RANGE", "ResetNeeded"]
 
 #: Layout seeds an env draws from when ``reset`` is not told one (``[low, high)``).
 LAYOUT_SEED_RANGE = (0, 2**31 - 1)
+
+
+class ResetNeeded(gymnasium.error.ResetNeeded, RuntimeError):
+    """``step`` before the first ``reset``, or after the episode terminated or was truncated."""
 
 
 class NavNetEnv(gymnasium.Env):
@@ -103,6 +112,8 @@ class NavNetEnv(gymnasium.Env):
         self.scene: Optional[Scene] = None
         self.pose = None
         self._image = None
+        #: "terminated" or "truncated" once the episode has ended (``step`` then raises).
+        self._ended: Optional[str] = None
 
     # ------------------------------------------------------------ gymnasium API
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
@@ -127,6 +138,7 @@ class NavNetEnv(gymnasium.Env):
         else:
             start = sample_start(self.layout, self.task, self.np_random)
         self.pose = start
+        self._ended = None
         self.steps = 0
         self.collisions = 0
         self._image = self.scene.render(self.pose)
@@ -134,7 +146,10 @@ class NavNetEnv(gymnasium.Env):
 
     def step(self, action):
         if self.pose is None:
-            raise RuntimeError("call reset() before step()")
+            raise ResetNeeded("call reset() before step()")
+        if self._ended is not None:
+            raise ResetNeeded(f"step() after the episode was {self._ended} (step {self.steps}): call reset() "
+                              "to start a new episode")
         if not self.action_space.contains(action):
             raise ValueError(f"action must be an int in 0..{NUM_ACTIONS - 1}, got {action!r}")
         self.pose, collided = step_pose(self.pose, int(action), self._collision)
@@ -144,6 +159,8 @@ class NavNetEnv(gymnasium.Env):
         truncated = (not terminated) and self.steps >= self.max_steps
         reward = -self.step_cost - (self.collision_penalty if collided else 0.0) + (self.goal_reward if terminated else 0.0)
         self._image = self.scene.render(self.pose)
+        if terminated or truncated:
+            self._ended = "terminated" if terminated else "truncated"
         return self._observation(), float(reward), bool(terminated), bool(truncated), self._info(collided=collided)
 
     def render(self):
@@ -162,6 +179,7 @@ class NavNetEnv(gymnasium.Env):
             self.scene = None
         self.layout = None
         self.pose = None
+        self._ended = None
 
     # ------------------------------------------------------------ helpers
     def _set_layout(self, layout: Layout) -> None:
