@@ -28,6 +28,7 @@ from .tabular import (
     tabular_predict_all,
 )
 from .transitions import GridTransition, TabularTransition, Transition
+from ._validation import set_validation, validation, validation_enabled
 
 __version__ = "0.1.0"
 
@@ -60,5 +61,8 @@ __all__ = [
     "tabular_log_predict_all",
     "tabular_predict",
     "tabular_predict_all",
+    "set_validation",
+    "validation",
+    "validation_enabled",
     "value_iteration",
 ]

@@ -58,9 +58,58 @@ def logsumexp(x: torch.Tensor, dim: int | tuple[int, ...]) -> torch.Tensor:
     return out.squeeze(dims)
 
 
+class _LogMix(torch.autograd.Function):
+    """``log(sum_dim w * exp(x))`` for probabilities ``w`` (or ``logsumexp(x + w)`` for log weights).
+
+    ``x`` and ``w`` broadcast against each other. Autograd through ``logsumexp(x + log(w))``
+    gives ``0 * inf = NaN`` for every ``w = 0`` that requires grad (a blocked move in a
+    kernel, an action weight of 0); the derivative itself is finite,
+    ``d out / d w_j = exp(x_j - out)``, and that is what this backward returns. It saves
+    ``x``, ``w`` and the output rather than the broadcast sum, and recomputes the rest.
+    Where every term is ``-inf`` (no mass) the output is ``-inf`` and the gradient 0.
+    """
+
+    @staticmethod
+    def forward(ctx, x, w, dim, log_weights):  # type: ignore[no-untyped-def,override]
+        lw = w if log_weights else torch.log(w)
+        out = torch.logsumexp(x + lw, dim, keepdim=True)
+        ctx.save_for_backward(x, w, out)
+        ctx.dim, ctx.log_weights = dim, log_weights
+        dims = (dim,) if isinstance(dim, int) else dim
+        return out.squeeze(dims)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad):  # type: ignore[no-untyped-def,override]
+        x, w, out = ctx.saved_tensors
+        grad = grad.reshape(out.shape)
+        dead = out == -torch.inf
+        out0 = out.masked_fill(dead, 0.0)
+        g0 = grad.masked_fill(dead, 0.0)
+        lw = w if ctx.log_weights else torch.log(w)
+        gx = gw = None
+        soft = None
+        if ctx.needs_input_grad[0] or (ctx.needs_input_grad[1] and ctx.log_weights):
+            soft = torch.exp(x + lw - out0) * g0  # softmax weights times the incoming gradient
+        if ctx.needs_input_grad[0]:
+            gx = soft.sum_to_size(x.shape)
+        if ctx.needs_input_grad[1]:
+            if ctx.log_weights:
+                gw = soft.sum_to_size(w.shape)
+            else:
+                gw = (torch.exp(x - out0) * g0).sum_to_size(w.shape)
+        return gx, gw, None, None
+
+
+def log_mix(x: torch.Tensor, w: torch.Tensor, dim: int | tuple[int, ...], *, log_weights: bool) -> torch.Tensor:
+    """``logsumexp_dim(x + log w)`` (``log_weights=False``: ``w`` are probabilities, zeros allowed)
+    or ``logsumexp_dim(x + w)`` (``log_weights=True``), with finite gradients everywhere."""
+    return _LogMix.apply(x, w, dim, log_weights)
+
+
 def log_soft_index(log_values: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
     """Select actions in log space: hard index, or log of the weighted mixture."""
     if action.dtype == torch.int64:
         return soft_index(log_values, action, 1)
-    logw = torch.log(action).reshape(action.shape + (1,) * (log_values.ndim - 2))
-    return logsumexp(log_values + logw, 1)
+    w = action.reshape(action.shape + (1,) * (log_values.ndim - 2))
+    return log_mix(log_values, w, 1, log_weights=False)

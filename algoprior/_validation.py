@@ -2,14 +2,20 @@
 
 Every check raises a ``ValueError`` (or :class:`InputTypeError`, which is both a
 ``TypeError`` and a ``ValueError``) whose message names the argument and the
-expected shape. Checks on tensor *values* (finiteness, signs, normalisation) need a
-host synchronisation and would break a ``torch.compile`` graph, so they are skipped
-while compiling; shape and dtype checks always run.
+expected shape. Checks on tensor *values* (finiteness, signs, normalisation, index
+ranges, overflow) need a host synchronisation and would break a ``torch.compile``
+graph, so they run only while validation is on (:func:`set_validation`,
+:class:`validation`; on by default, the way ``torch.distributions`` validates its
+arguments) and never while compiling. Shape and dtype checks read only metadata and
+always run.
 """
 
 from __future__ import annotations
 
 import math
+import numbers
+import operator
+import threading
 from collections.abc import Sequence
 
 import torch
@@ -30,6 +36,9 @@ __all__ = [
     "check_shape",
     "check_tensor",
     "check_values_of_kind",
+    "set_validation",
+    "validation",
+    "validation_enabled",
     "values_checked",
 ]
 
@@ -38,9 +47,83 @@ class InputTypeError(TypeError, ValueError):
     """Wrong type or dtype of an argument (catchable as TypeError or ValueError)."""
 
 
+_STATE = threading.local()
+_DEFAULT = [True]  # process-wide default, set by set_validation
+
+
+def validation_enabled() -> bool:
+    """Whether value checks (host synchronisations) run, in this thread, right now.
+
+    Example:
+        >>> import algoprior as ap
+        >>> ap.validation_enabled()
+        True
+        >>> with ap.validation(False):
+        ...     ap.validation_enabled()
+        False
+    """
+    return getattr(_STATE, "enabled", _DEFAULT[0])
+
+
+def set_validation(enabled: bool) -> None:
+    """Turn value checks on or off for the whole process (on by default).
+
+    Like ``torch.distributions.Distribution.set_default_validate_args``. Off, no function
+    of the library reads a tensor value on the host: no NaN / sign / normalisation /
+    index-range / overflow checks, and ``zero_mass="error"`` no longer raises (an element
+    with zero total mass comes out as NaN). Shape and dtype checks still run.
+
+    Example:
+        >>> import algoprior as ap
+        >>> ap.set_validation(False); ap.validation_enabled()
+        False
+        >>> ap.set_validation(True); ap.validation_enabled()
+        True
+    """
+    if not isinstance(enabled, bool):
+        raise InputTypeError(f"enabled must be a bool, got {type(enabled).__name__}")
+    _DEFAULT[0] = enabled
+    if hasattr(_STATE, "enabled"):
+        del _STATE.enabled
+
+
+class validation:  # noqa: N801 (a context manager named like torch.no_grad)
+    """Context manager that turns value checks on or off in this thread, then restores them.
+
+    Args:
+        enabled: ``False`` for a hot loop whose inputs are known to be valid.
+
+    Example:
+        >>> import torch, algoprior as ap
+        >>> with ap.validation(False):
+        ...     ap.soft_index(torch.ones(1, 2), torch.tensor([5]), 1)  # no range check: garbage in
+        Traceback (most recent call last):
+        ...
+        RuntimeError: index 5 is out of bounds for dimension 1 with size 2
+    """
+
+    def __init__(self, enabled: bool = True) -> None:
+        if not isinstance(enabled, bool):
+            raise InputTypeError(f"enabled must be a bool, got {type(enabled).__name__}")
+        self.enabled = enabled
+        self._saved: list[object] = []
+
+    def __enter__(self) -> validation:
+        self._saved.append(getattr(_STATE, "enabled", None))
+        _STATE.enabled = self.enabled
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        prev = self._saved.pop()
+        if prev is None:
+            del _STATE.enabled
+        else:
+            _STATE.enabled = prev
+
+
 def values_checked() -> bool:
-    """Whether value checks run (they are skipped inside ``torch.compile``)."""
-    return not torch.compiler.is_compiling()
+    """Whether value checks run: validation on and not inside ``torch.compile``."""
+    return getattr(_STATE, "enabled", _DEFAULT[0]) and not torch.compiler.is_compiling()
 
 
 def _fmt(shape: Sequence[object]) -> str:
@@ -103,13 +186,14 @@ def _range(x: torch.Tensor) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
-def check_finite(x: torch.Tensor, name: str) -> None:
-    """Raise if ``x`` holds NaN or infinite entries."""
+def check_finite(x: torch.Tensor, name: str) -> float | None:
+    """Raise if ``x`` holds NaN or infinite entries; return ``max |x|`` (None when not checked)."""
     if not values_checked() or x.numel() == 0:
-        return
+        return None
     lo, hi = _range(x)
     if not (math.isfinite(lo) and math.isfinite(hi)):
         raise ValueError(f"{name} must be finite, got NaN or infinite entries")
+    return max(abs(lo), abs(hi))
 
 
 def check_nonnegative(x: torch.Tensor, name: str) -> None:
@@ -155,7 +239,7 @@ def check_gamma(gamma: object) -> float:
         if gamma.numel() != 1:
             raise ValueError(f"gamma must be a scalar in [0, 1), got a tensor of shape {tuple(gamma.shape)}")
         gamma = gamma.item()
-    if isinstance(gamma, bool) or not isinstance(gamma, (int, float)):
+    if isinstance(gamma, bool) or not isinstance(gamma, numbers.Real):  # numpy scalars are Real
         raise InputTypeError(f"gamma must be a float in [0, 1), got {type(gamma).__name__}")
     if not 0.0 <= float(gamma) < 1.0:
         raise ValueError(f"gamma must lie in [0, 1), got {gamma}")
@@ -164,10 +248,11 @@ def check_gamma(gamma: object) -> float:
 
 def check_num_iterations(num_iterations: object) -> int:
     """Raise unless ``num_iterations`` is an int >= 1."""
-    if isinstance(num_iterations, bool) or not isinstance(num_iterations, int):
+    if isinstance(num_iterations, bool) or not isinstance(num_iterations, numbers.Integral):
         raise InputTypeError(
             f"num_iterations must be an int >= 1, got {type(num_iterations).__name__}"
         )
+    num_iterations = operator.index(num_iterations)  # numpy integers -> int
     if num_iterations < 1:
         raise ValueError(f"num_iterations must be >= 1, got {num_iterations}")
     return num_iterations
@@ -176,9 +261,10 @@ def check_num_iterations(num_iterations: object) -> int:
 def check_action(
     action: object, name: str, batch: int, num_actions: int, dtype: torch.dtype
 ) -> torch.Tensor:
-    """Raise unless ``action`` is int64 ``(B,)`` in ``[0, A)`` or float ``(B, A)``.
+    """Raise unless ``action`` is int64 ``(B,)`` in ``[0, A)`` or float ``(B, A)`` weights >= 0.
 
-    Float weights must have the dtype of the belief.
+    Float weights must have the dtype of the belief; they mix transition probabilities, so
+    a negative weight (which would make negative "probabilities") is an error.
     """
     action = check_tensor(action, name)
     if action.dtype == torch.int64:
@@ -187,7 +273,7 @@ def check_action(
     elif action.is_floating_point():
         check_shape(action, name, ("B", "A"), (batch, num_actions))
         check_same_dtype(action, name, torch.empty((), dtype=dtype), "the belief")
-        check_finite(action, name)
+        check_nonnegative(action, name)
     else:
         raise InputTypeError(
             f"{name} must be int64 indices of shape (B,) or float weights of shape (B, A), "

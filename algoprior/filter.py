@@ -68,13 +68,25 @@ def _raise_zero_mass(zero: torch.Tensor, fn: str) -> None:
     )
 
 
+def _rescaled_product(belief: torch.Tensor, likelihood: torch.Tensor) -> torch.Tensor:
+    """``belief * likelihood`` per batch element up to a positive factor, without overflow."""
+    def unit(x: torch.Tensor) -> torch.Tensor:
+        top = x.flatten(1).amax(1).clamp_min(torch.finfo(x.dtype).tiny)
+        return x / top.view((-1,) + (1,) * (x.ndim - 1))
+    return (unit(belief) * unit(likelihood)).flatten(1)
+
+
 def _update_impl(belief: torch.Tensor, likelihood: torch.Tensor, zero_mass: str) -> torch.Tensor:
-    bsz = belief.shape[0]
-    post = (belief * likelihood).reshape(bsz, -1)
+    post = (belief * likelihood).flatten(1)
     mass = post.sum(1, keepdim=True)
+    if V.values_checked() and not bool(torch.isfinite(mass).all()):
+        # The products or their sum overflowed (e.g. likelihoods near the dtype's max): the
+        # update is scale-free, so normalise both factors first. Skipped with validation off.
+        post = _rescaled_product(belief, likelihood)
+        mass = post.sum(1, keepdim=True)
     zero = mass <= 0
     if zero_mass == "error":
-        if bool(zero.any()):
+        if V.values_checked() and bool(zero.any()):
             _raise_zero_mass(zero.flatten(), "histogram_update")
         return (post / mass).reshape(belief.shape)
     post = post / torch.where(zero, torch.ones_like(mass), mass)
@@ -82,7 +94,7 @@ def _update_impl(belief: torch.Tensor, likelihood: torch.Tensor, zero_mass: str)
     if zero_mass == "uniform":
         fallback = uniform
     else:
-        prior = belief.reshape(bsz, -1)
+        prior = belief.flatten(1)
         pmass = prior.sum(1, keepdim=True)
         pzero = pmass <= 0
         fallback = torch.where(pzero, uniform, prior / torch.where(pzero, torch.ones_like(pmass), pmass))
@@ -91,10 +103,10 @@ def _update_impl(belief: torch.Tensor, likelihood: torch.Tensor, zero_mass: str)
 
 def _log_update_impl(log_belief: torch.Tensor, log_likelihood: torch.Tensor, zero_mass: str) -> torch.Tensor:
     bsz = log_belief.shape[0]
-    post = (log_belief + log_likelihood).reshape(bsz, -1)
+    post = (log_belief + log_likelihood).flatten(1)
     lse = logsumexp(post, 1).unsqueeze(1)
     zero = lse == -torch.inf
-    if zero_mass == "error" and bool(zero.any()):
+    if zero_mass == "error" and V.values_checked() and bool(zero.any()):
         _raise_zero_mass(zero.flatten(), "log_histogram_update")
     post = post - torch.where(zero, torch.zeros_like(lse), lse)
     if zero_mass == "error":
@@ -103,7 +115,7 @@ def _log_update_impl(log_belief: torch.Tensor, log_likelihood: torch.Tensor, zer
     if zero_mass == "uniform":
         fallback = uniform
     else:
-        prior = log_belief.reshape(bsz, -1)
+        prior = log_belief.flatten(1)
         plse = logsumexp(prior, 1).unsqueeze(1)
         pzero = plse == -torch.inf
         fallback = torch.where(pzero, uniform, prior - torch.where(pzero, torch.zeros_like(plse), plse))
@@ -265,7 +277,7 @@ def _check_sequence(
             V.check_shape(actions, "actions", ("T", "B", "A"), (steps, bsz, num_actions))
     if actions.is_floating_point():
         V.check_same_dtype(actions, "actions", initial, iname)
-        V.check_nonnegative(actions, "actions") if log else V.check_finite(actions, "actions")
+        V.check_nonnegative(actions, "actions")
     if log:
         V.check_log_probabilities(likelihoods, lname)
     else:

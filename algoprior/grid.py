@@ -29,7 +29,7 @@ import torch
 import torch.nn.functional as F
 
 from . import _validation as V
-from ._ops import BOUNDARIES, log_soft_index, logsumexp, pad_grid, pad_grid_adjoint
+from ._ops import BOUNDARIES, log_mix, log_soft_index, pad_grid, pad_grid_adjoint
 from .indexing import soft_index
 
 __all__ = [
@@ -153,62 +153,73 @@ def predict_impl(belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tenso
     return soft_index(predict_all_impl(belief, kernel, boundary), action, 1)
 
 
-def _log_windows(log_belief: torch.Tensor, log_kernel: torch.Tensor, boundary: str) -> tuple[torch.Tensor, torch.Tensor]:
+def _log_windows(log_belief: torch.Tensor, kernel: torch.Tensor, boundary: str) -> tuple[torch.Tensor, torch.Tensor]:
     """Source windows of a shared-kernel log push-forward and the kernel laid out to match.
 
     Target ``m'`` gathers source ``m' - i + c``; padding ``(k-1-c, c)`` and a flipped kernel
     turn that into an ordinary unfold window.
 
     Returns:
-        patches ``(B, L*k*k, M*N)``, index ``(l, i', j')`` with ``i' = k-1-i``, and the log
-        kernel ``(..., L, L2, k, k)`` as ``(..., L2, L*k*k)`` in the same index order.
+        patches ``(B, L*k*k, M*N)``, index ``(l, i', j')`` with ``i' = k-1-i``, and the
+        (log or probability) kernel ``(..., L, L2, k, k)`` as ``(..., L2, L*k*k)`` in the
+        same index order.
     """
-    k = log_kernel.shape[-1]
+    k = kernel.shape[-1]
     c = k // 2
     patches = F.unfold(pad_grid(log_belief, k - 1 - c, c, boundary, fill=-torch.inf), k)
-    w = log_kernel.flip(-1, -2).transpose(-4, -3)
-    return patches, w.reshape(*w.shape[:-3], -1)
+    w = kernel.flip(-1, -2).transpose(-4, -3)
+    return patches, w.flatten(-3)
 
 
-def log_predict_all_impl(log_belief: torch.Tensor, log_kernel: torch.Tensor, boundary: str) -> torch.Tensor:
-    """Log-space push-forward without checks, a true logsumexp over the sources."""
+def log_predict_all_impl(log_belief: torch.Tensor, kernel: torch.Tensor, boundary: str, *,
+                         log_kernel: bool = False) -> torch.Tensor:
+    """Log-space push-forward without checks, a true logsumexp over the sources.
+
+    ``kernel`` holds probabilities (``log_kernel=False``; zeros allowed, with finite
+    gradients) or log probabilities (``log_kernel=True``).
+    """
     bsz, l, m, n = log_belief.shape
-    k = log_kernel.shape[-1]
+    k = kernel.shape[-1]
     c = k // 2
-    if log_kernel.ndim == 5:
-        patches, w = _log_windows(log_belief, log_kernel, boundary)  # w: (A, L2, L*k*k)
-        return logsumexp(w[None, ..., None] + patches[:, None, None], 3).reshape(bsz, -1, l, m, n)
-    x = log_kernel + log_belief[:, None, :, :, :, None, None, None]
-    x = x.permute(0, 1, 5, 2, 6, 7, 3, 4)  # (B, A, L2, L, k, k, M, N), indexed by the source cell
+    if kernel.ndim == 5:
+        patches, w = _log_windows(log_belief, kernel, boundary)  # w: (A, L2, L*k*k)
+        out = log_mix(patches[:, None, None], w[None, ..., None], 3, log_weights=log_kernel)
+        return out.reshape(bsz, w.shape[0], l, m, n)
+    xk = kernel.permute(0, 1, 5, 2, 6, 7, 3, 4)  # (B, A, L2, L, k, k, M, N), indexed by the source cell
     dev = log_belief.device
     ii = torch.arange(k, device=dev).view(k, 1, 1, 1)
     jj = torch.arange(k, device=dev).view(1, k, 1, 1)
     rows = torch.arange(m, device=dev).view(1, 1, m, 1)
     cols = torch.arange(n, device=dev).view(1, 1, 1, n)
+    lb = log_belief
     if boundary == "zero":
-        x = F.pad(x, (k - 1 - c, c, k - 1 - c, c), value=-torch.inf)
+        pads = (k - 1 - c, c, k - 1 - c, c)
+        xk = F.pad(xk, pads, value=-torch.inf if log_kernel else 0.0)
+        lb = F.pad(lb, pads, value=-torch.inf)
         qm, qn = rows + (k - 1) - ii, cols + (k - 1) - jj
     else:
         qm, qn = (rows - ii + c) % m, (cols - jj + c) % n
-    y = x[..., ii, jj, qm, qn]  # (B, A, L2, L, k, k, M, N), indexed by the target cell
-    return logsumexp(y, (3, 4, 5))
+    wk = xk[..., ii, jj, qm, qn]  # (B, A, L2, L, k, k, M, N), indexed by the target cell
+    xb = lb[:, :, qm, qn]  # (B, L, k, k, M, N)
+    return log_mix(xb[:, None, None], wk, (3, 4, 5), log_weights=log_kernel)
 
 
-def log_predict_impl(log_belief: torch.Tensor, log_kernel: torch.Tensor, action: torch.Tensor,
-                     boundary: str) -> torch.Tensor:
+def log_predict_impl(log_belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tensor,
+                     boundary: str, *, log_kernel: bool = False) -> torch.Tensor:
     """Log-space push-forward under one action per batch element without checks: ``(B, L, M, N)``.
 
     With int64 actions only the executed action's kernel enters the logsumexp (a quarter of
     the work for four actions); float weights take the log of the weighted mixture of every
-    action's prediction. Both are exact logsumexps.
+    action's prediction. Both are exact logsumexps. ``kernel`` as in :func:`log_predict_all_impl`.
     """
     if action.is_floating_point():
-        return log_soft_index(log_predict_all_impl(log_belief, log_kernel, boundary), action)
+        return log_soft_index(log_predict_all_impl(log_belief, kernel, boundary, log_kernel=log_kernel), action)
     rows = torch.arange(log_belief.shape[0], device=log_belief.device)
-    if log_kernel.ndim == 8:
-        return log_predict_all_impl(log_belief, log_kernel[rows, action].unsqueeze(1), boundary)[:, 0]
-    patches, w = _log_windows(log_belief, log_kernel[action], boundary)  # w: (B, L2, L*k*k)
-    return logsumexp(w[..., None] + patches[:, None], 2).reshape(log_belief.shape)
+    if kernel.ndim == 8:
+        chosen = kernel[rows, action].unsqueeze(1)
+        return log_predict_all_impl(log_belief, chosen, boundary, log_kernel=log_kernel)[:, 0]
+    patches, w = _log_windows(log_belief, kernel[action], boundary)  # w: (B, L2, L*k*k)
+    return log_mix(patches[:, None], w[..., None], 2, log_weights=log_kernel).reshape(log_belief.shape)
 
 
 def _num_actions(kernel: torch.Tensor) -> int:
@@ -360,7 +371,7 @@ def grid_log_predict_all(log_belief: torch.Tensor, kernel: torch.Tensor, *, boun
     boundary = check_boundary(boundary)
     check_grid_kernel(kernel)
     check_grid_state(log_belief, "log_belief", kernel, kind="log")
-    return log_predict_all_impl(log_belief, torch.log(kernel), boundary)
+    return log_predict_all_impl(log_belief, kernel, boundary)
 
 
 def grid_log_predict(
@@ -399,6 +410,4 @@ def grid_log_predict(
     check_grid_kernel(kernel)
     check_grid_state(log_belief, "log_belief", kernel, kind="log")
     action = V.check_action(action, "action", log_belief.shape[0], _num_actions(kernel), log_belief.dtype)
-    if action.is_floating_point():
-        V.check_nonnegative(action, "action")
-    return log_predict_impl(log_belief, torch.log(kernel), action, boundary)
+    return log_predict_impl(log_belief, kernel, action, boundary)

@@ -19,7 +19,15 @@ import math
 
 import torch
 
-from ._validation import InputTypeError, check_floating, check_same_dtype, check_shape, check_tensor
+from ._validation import (
+    InputTypeError,
+    check_finite,
+    check_floating,
+    check_nonnegative,
+    check_same_dtype,
+    check_shape,
+    check_tensor,
+)
 
 __all__ = ["belief_scatter", "log_odds_update"]
 
@@ -57,12 +65,23 @@ def belief_scatter(belief: torch.Tensor, values: torch.Tensor, offsets: torch.Te
     b, num_orientations, m, n = belief.shape
     offsets = _check_offsets(offsets, num_orientations)
     check_shape(values, "values", ("B", "E"), (b, offsets.shape[1]))
-    r = max(int(offsets.abs().max()) if offsets.numel() else 0, 0)
-    out = belief.new_zeros(b, m + 2 * r, n + 2 * r)
+    check_nonnegative(belief, "belief")
+    check_finite(values, "values")
+    return _scatter(belief, values, offsets)
+
+
+def _scatter(belief: torch.Tensor, values: torch.Tensor, offsets: torch.Tensor) -> torch.Tensor:
+    b, num_orientations, m, n = belief.shape
+    out = belief.new_zeros(b, m, n)
     for l in range(num_orientations):
         for e, (di, dj) in enumerate(offsets[l].tolist()):
-            out[:, r + di: r + di + m, r + dj: r + dj + n] += belief[:, l] * values[:, e, None, None]
-    return out[:, r: r + m, r: r + n]
+            # source rows i with 0 <= i + di < m (and columns likewise); off-grid cells are dropped
+            i0, i1 = max(0, -di), min(m, m - di)
+            j0, j1 = max(0, -dj), min(n, n - dj)
+            if i0 >= i1 or j0 >= j1:
+                continue
+            out[:, i0 + di: i1 + di, j0 + dj: j1 + dj] += belief[:, l, i0:i1, j0:j1] * values[:, e, None, None]
+    return out
 
 
 def log_odds_update(log_odds: torch.Tensor, belief: torch.Tensor, logits: torch.Tensor, offsets: torch.Tensor, *,
@@ -110,6 +129,10 @@ def log_odds_update(log_odds: torch.Tensor, belief: torch.Tensor, logits: torch.
         raise ValueError(f"min_confidence must be in [0, 1], got {min_confidence!r}")
     if not (float(evidence_limit) > 0 and float(log_odds_limit) > 0):
         raise ValueError(f"evidence_limit and log_odds_limit must be positive, got {evidence_limit!r}, {log_odds_limit!r}")
+    check_floating(logits, "logits")
+    if not math.isfinite(float(evidence_limit)):
+        # An infinite reading times a zero belief is NaN: only a finite limit may clamp +-inf.
+        check_finite(logits, "logits (pass a finite evidence_limit to clamp infinite log-odds)")
     evidence = belief_scatter(belief, logits.clamp(-evidence_limit, evidence_limit), offsets)
     updated = (log_odds + evidence).clamp(-log_odds_limit, log_odds_limit)
     change = (belief.flatten(1).amax(1) >= min_confidence).view(-1, 1, 1)

@@ -25,13 +25,17 @@ Backward modes (:class:`BackwardMode`):
   the adjoint fixed point ``u = g + J^T u`` (``J`` the Bellman Jacobian for the greedy
   policy at ``V_{K-2}``), solved by at most ``K - 2`` vector-Jacobian products. Memory
   is independent of ``K``; the gradient equals the unrolled one once VI has converged
-  (greedy policy stable, ``gamma^K`` negligible). ``initial_values`` gets no gradient,
-  and double backward is not supported. For ``K <= 2`` it is the unrolled backward.
+  (greedy policy stable, ``gamma^K`` negligible). For ``K >= 3`` ``initial_values`` gets
+  no gradient; for ``K <= 2`` the implicit backward is the unrolled one, so it does. Double
+  backward is not supported. With validation on, a Bellman update that does not contract
+  (a transition whose rows sum to more than 1) raises a ``RuntimeWarning``: its implicit
+  gradient would not be the unrolled one.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from enum import Enum
 
@@ -63,20 +67,35 @@ _MODES = tuple(m.value for m in BackwardMode)
 Op = Callable[[torch.Tensor], torch.Tensor]
 
 
-def _check_inputs(reward: torch.Tensor, transition: Transition, initial_values: torch.Tensor | None) -> None:
+def _check_inputs(
+    reward: torch.Tensor, transition: Transition, initial_values: torch.Tensor | None, gamma: float, steps: int
+) -> None:
     V.check_floating(reward, "reward")
     state = tuple(transition.state_shape)
     symbols = ("B", "A") + (("L", "M", "N") if len(state) == 3 else tuple(f"s{i}" for i in range(len(state))))
     if len(state) == 1:
         symbols = ("B", "A", "S")
     V.check_shape(reward, "reward", symbols, (None, transition.num_actions) + state)
-    V.check_finite(reward, "reward")
+    r_max = V.check_finite(reward, "reward")
+    v_max = 0.0
     if initial_values is not None:
         V.check_floating(initial_values, "initial_values")
         V.check_same_dtype(initial_values, "initial_values", reward, "reward")
         expected = (reward.shape[0],) + tuple(reward.shape[2:])
         V.check_shape(initial_values, "initial_values", symbols[:1] + symbols[2:], expected)
-        V.check_finite(initial_values, "initial_values")
+        v_max = V.check_finite(initial_values, "initial_values") or 0.0
+    if r_max is not None:
+        # |V_k| <= max|V_0| + max|R| * sum_{j<k} gamma^j for a stochastic transition: raise
+        # before the iteration overflows to inf (and inf * 0 = NaN in the pull-back).
+        horizon = (1 - gamma**steps) / (1 - gamma)  # sum_{j<K} gamma^j
+        bound = v_max + r_max * max(1.0, horizon)
+        limit = torch.finfo(reward.dtype).max / 4
+        if bound > limit:
+            raise ValueError(
+                f"reward is too large for {reward.dtype}: value iteration could reach {bound:.3g} "
+                f"(max |reward| {r_max:.3g} over a horizon of {horizon:.3g} steps), beyond {limit:.3g}; "
+                f"scale the reward down (value iteration is linear in it)"
+            )
 
 
 def _requires_grad(transition: object) -> bool:
@@ -145,11 +164,39 @@ def _checkpointed(reward: torch.Tensor, op: Op, values: torch.Tensor, steps: int
     return q, values
 
 
-def _implicit(reward: torch.Tensor, op: Op, values: torch.Tensor, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
+def _check_contraction(v_prev: torch.Tensor, v_far: torch.Tensor, v_last: torch.Tensor, gamma: float) -> None:
+    """Warn when the last Bellman update did not contract (sup norm), e.g. an unnormalised kernel.
+
+    For a (sub)stochastic transition ``||V_{k+1} - V_k|| <= gamma ||V_k - V_{k-1}||`` for every
+    ``k``; an update that grows the residual cannot have the fixed point the implicit gradient
+    assumes, so that gradient would differ from the unrolled one.
+    """
+    before = float((v_far.detach() - v_prev.detach()).abs().max())
+    after = float((v_last.detach() - v_far).abs().max())
+    scale = float(v_last.detach().abs().max())
+    noise = 64 * torch.finfo(v_last.dtype).eps * max(scale, 1.0)
+    if after > noise and after > before * (1 + 1e-3):
+        warnings.warn(
+            f'value_iteration(backward="implicit"): the Bellman update does not contract (the '
+            f"fixed-point residual grew from {before:.3g} to {after:.3g}, gamma={gamma}); its "
+            f"implicit gradient is not the unrolled one. Check that the transition's rows sum to "
+            f'at most 1, or use backward="unrolled"',
+            RuntimeWarning,
+            stacklevel=4,
+        )
+
+
+def _implicit(reward: torch.Tensor, op: Op, values: torch.Tensor, steps: int,
+              gamma: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
     with torch.no_grad():
-        _, v_far = _unrolled(reward, op, values, steps - 2)
+        v_prev = values
+        if steps > 3:
+            _, v_prev = _unrolled(reward, op, values, steps - 3)
+        _, v_far = _unrolled(reward, op, v_prev, 1) if steps > 2 else (None, values)
     v_in = v_far.detach().requires_grad_(True)
     _, v_last = _bellman(reward, op, v_in)  # V_{K-1}, differentiable in the parameters and v_in
+    if steps > 2 and V.values_checked():
+        _check_contraction(v_prev, v_far, v_last, gamma)
     eps = torch.finfo(reward.dtype).eps
 
     def adjoint(grad: torch.Tensor) -> torch.Tensor:
@@ -177,18 +224,39 @@ def _implicit(reward: torch.Tensor, op: Op, values: torch.Tensor, steps: int) ->
     return _bellman(reward, op, v_hooked)
 
 
+def _check_blocked(blocked: object, values_shape: tuple[int, ...], values_name: str) -> torch.Tensor:
+    blocked = V.check_tensor(blocked, "blocked")
+    if blocked.dtype != torch.bool:
+        raise V.InputTypeError(f"blocked must be a bool tensor, got dtype {blocked.dtype}")
+    syms = ("B",) + tuple(f"s{i}" for i in range(len(values_shape) - 1))
+    if len(values_shape) < 2:
+        raise ValueError(f"{values_name} must have shape (B, *state), got {values_shape}")
+    V.check_shape(blocked, "blocked", syms, values_shape)  # one flag per state: no broadcasting
+    return blocked
+
+
 def hold_blocked(values: torch.Tensor, blocked: torch.Tensor) -> torch.Tensor:
     """``values`` with every blocked state set to the lowest value of its batch element's free states.
 
     Args:
-        values: ``(B, *state)``.
-        blocked: bool ``(B, *state)``; a batch element without a free state is left as it is.
+        values: ``(B, *state)`` finite.
+        blocked: bool ``(B, *state)``, exactly the shape of ``values`` (no broadcasting);
+            a batch element without a free state is left as it is.
+
+    Raises:
+        ValueError: ``blocked`` not bool, or not of the shape of ``values``.
 
     Example:
         >>> import torch
         >>> hold_blocked(torch.tensor([[3.0, 9.0, 1.0, 5.0]]), torch.tensor([[False, True, False, False]]))
         tensor([[3., 1., 1., 5.]])
     """
+    V.check_floating(values, "values")
+    blocked = _check_blocked(blocked, tuple(values.shape), "values")
+    return _hold_blocked(values, blocked)
+
+
+def _hold_blocked(values: torch.Tensor, blocked: torch.Tensor) -> torch.Tensor:
     flat_blocked = blocked.flatten(1)
     lowest = values.flatten(1).masked_fill(flat_blocked, math.inf).amin(1)
     has_free = ~flat_blocked.all(1)
@@ -242,16 +310,12 @@ def value_iteration(
     num_iterations = V.check_num_iterations(num_iterations)
     mode = V.check_choice(backward, "backward", _MODES)
     V.check_tensor(reward, "reward")
-    _check_inputs(reward, transition, initial_values)
+    _check_inputs(reward, transition, initial_values, gamma, num_iterations)
     if initial_values is None:
         initial_values = reward.new_zeros((reward.shape[0],) + tuple(reward.shape[2:]))
     if blocked is not None:
-        blocked = V.check_tensor(blocked, "blocked")
-        if blocked.dtype != torch.bool:
-            raise V.InputTypeError(f"blocked must be a bool tensor, got dtype {blocked.dtype}")
-        V.check_shape(blocked, "blocked", ("B",) + tuple(f"s{i}" for i in range(reward.ndim - 2)),
-                      (reward.shape[0],) + tuple(reward.shape[2:]))
-    hold = (lambda v: v) if blocked is None else (lambda v: hold_blocked(v, blocked))
+        blocked = _check_blocked(blocked, (reward.shape[0],) + tuple(reward.shape[2:]), "the values (B, *state)")
+    hold = (lambda v: v) if blocked is None else (lambda v: _hold_blocked(v, blocked))
     # The first pull-back goes through the public, checked method (state shape, dtype,
     # batch of spatial models); later ones use the unchecked operator when there is one.
     first = gamma * transition.expectation(hold(initial_values))
@@ -273,7 +337,7 @@ def value_iteration(
     elif mode == "checkpoint":
         q, values = _checkpointed(reward, op, values, steps)
     else:
-        q, values = _implicit(reward, op, values, steps)
+        q, values = _implicit(reward, op, values, steps, gamma)
     # Some pull-backs (spatial kernels) return strided views; hand back dense tensors.
     return q.contiguous(), values
 

@@ -37,8 +37,7 @@ def belief_readout(belief: torch.Tensor, q_values: torch.Tensor) -> torch.Tensor
     V.check_shape(q_values, "q_values", ("B", "A") + syms, (belief.shape[0], None) + state)
     V.check_nonnegative(belief, "belief")
     V.check_finite(q_values, "q_values")
-    bsz, a = q_values.shape[:2]
-    return torch.bmm(q_values.reshape(bsz, a, -1), belief.reshape(bsz, -1, 1)).squeeze(-1)
+    return torch.bmm(q_values.flatten(2), belief.flatten(1).unsqueeze(-1)).squeeze(-1)
 
 
 class QMDPLayer(ValueIteration):

@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 
 from . import _validation as V
-from ._ops import log_soft_index, logsumexp
+from ._ops import log_mix, log_soft_index
 from .indexing import soft_index
 
 __all__ = [
@@ -70,10 +70,14 @@ def expectation_impl(values: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor
     return torch.einsum("bast,bt->bas", matrix, values)
 
 
-def log_predict_all_impl(log_belief: torch.Tensor, log_matrix: torch.Tensor) -> torch.Tensor:
-    """``(B, S) -> (B, A, S)`` log-space push-forward without checks."""
-    lm = log_matrix if log_matrix.ndim == 4 else log_matrix.unsqueeze(0)
-    return logsumexp(lm + log_belief[:, None, :, None], 2)
+def log_predict_all_impl(log_belief: torch.Tensor, matrix: torch.Tensor, *, log_matrix: bool = False) -> torch.Tensor:
+    """``(B, S) -> (B, A, S)`` log-space push-forward without checks.
+
+    ``matrix`` holds probabilities (zeros allowed, with finite gradients) or, with
+    ``log_matrix=True``, log probabilities.
+    """
+    lm = matrix if matrix.ndim == 4 else matrix.unsqueeze(0)
+    return log_mix(log_belief[:, None, :, None], lm, 2, log_weights=log_matrix)
 
 
 def tabular_predict_all(belief: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
@@ -179,7 +183,7 @@ def tabular_log_predict_all(log_belief: torch.Tensor, matrix: torch.Tensor) -> t
     """
     check_matrix(matrix)
     check_tabular_state(log_belief, "log_belief", matrix, kind="log")
-    return log_predict_all_impl(log_belief, torch.log(matrix))
+    return log_predict_all_impl(log_belief, matrix)
 
 
 def tabular_log_predict(log_belief: torch.Tensor, matrix: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -207,6 +211,4 @@ def tabular_log_predict(log_belief: torch.Tensor, matrix: torch.Tensor, action: 
     check_matrix(matrix)
     check_tabular_state(log_belief, "log_belief", matrix, kind="log")
     action = V.check_action(action, "action", log_belief.shape[0], _num_actions(matrix), log_belief.dtype)
-    if action.is_floating_point():
-        V.check_nonnegative(action, "action")
-    return log_soft_index(log_predict_all_impl(log_belief, torch.log(matrix)), action)
+    return log_soft_index(log_predict_all_impl(log_belief, matrix), action)

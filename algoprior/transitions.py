@@ -150,8 +150,6 @@ class _TransitionModule(nn.Module, abc.ABC):
         """Log-space :meth:`predict`; float weights give the log of the weighted mixture."""
         self._check(log_belief, "log_belief", "log")
         action = V.check_action(action, "action", log_belief.shape[0], self.num_actions, log_belief.dtype)
-        if action.is_floating_point():
-            V.check_nonnegative(action, "action")
         return self._log_predict(log_belief, action)
 
     def forward(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -297,11 +295,20 @@ class GridTransition(_TransitionModule):
     def _expectation(self, values: torch.Tensor) -> torch.Tensor:
         return _grid.expectation_impl(values, self.kernel, self.boundary)
 
+    def _log_kernel_arg(self) -> tuple[torch.Tensor, bool]:
+        # A fixed kernel enters as probabilities (its zeros get finite gradients), a learned
+        # one as log_softmax of its logits (exact in the tails).
+        if self.logits is None:
+            return self.fixed_kernel, False
+        return self.log_kernel(), True
+
     def _log_predict_all(self, log_belief: torch.Tensor) -> torch.Tensor:
-        return _grid.log_predict_all_impl(log_belief, self.log_kernel(), self.boundary)
+        kernel, is_log = self._log_kernel_arg()
+        return _grid.log_predict_all_impl(log_belief, kernel, self.boundary, log_kernel=is_log)
 
     def _log_predict(self, log_belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return _grid.log_predict_impl(log_belief, self.log_kernel(), action, self.boundary)
+        kernel, is_log = self._log_kernel_arg()
+        return _grid.log_predict_impl(log_belief, kernel, action, self.boundary, log_kernel=is_log)
 
     def _expectation_op(self, scale: float) -> Callable[[torch.Tensor], torch.Tensor]:
         kernel, boundary = self.kernel * scale, self.boundary
@@ -406,7 +413,9 @@ class TabularTransition(_TransitionModule):
         return _tab.expectation_impl(values, self.matrix)
 
     def _log_predict_all(self, log_belief: torch.Tensor) -> torch.Tensor:
-        return _tab.log_predict_all_impl(log_belief, self.log_matrix())
+        if self.logits is None:
+            return _tab.log_predict_all_impl(log_belief, self.fixed_matrix)
+        return _tab.log_predict_all_impl(log_belief, self.log_matrix(), log_matrix=True)
 
     def _expectation_op(self, scale: float) -> Callable[[torch.Tensor], torch.Tensor]:
         matrix = self.matrix * scale
