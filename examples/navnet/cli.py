@@ -1,16 +1,26 @@
-"""argparse value types shared by the NavNet command-line tools.
+"""argparse value types and the error handling shared by the NavNet command-line tools.
 
-Each one turns a command-line string into a checked value, or raises
+Each type turns a command-line string into a checked value, or raises
 :class:`argparse.ArgumentTypeError`, which argparse reports as ``argument --name: ...``.
+:func:`run_cli` runs a tool's ``main`` and turns its expected failures (bad data, a bad
+checkpoint, a full disk, Ctrl-C) into a one-line error and a non-zero exit status.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
-from typing import Callable
+import sys
+from pathlib import Path
+from typing import Callable, Optional, Sequence
 
-__all__ = ["positive_int", "non_negative_int", "positive_float", "non_negative_float", "fraction", "probability"]
+__all__ = ["positive_int", "non_negative_int", "positive_float", "non_negative_float", "finite_float", "fraction",
+           "probability", "device", "check_output_dir", "run_cli", "EXIT_FAILURE", "EXIT_INTERRUPTED"]
+
+#: Exit status of an expected failure (bad data or checkpoint, an OS error such as a full disk).
+EXIT_FAILURE = 1
+#: Exit status after Ctrl-C (128 + SIGINT, as shells report it).
+EXIT_INTERRUPTED = 130
 
 
 def _number(kind: Callable[[str], float], what: str, ok: Callable[[float], bool]) -> Callable[[str], float]:
@@ -39,3 +49,69 @@ non_negative_float = _number(float, "a non-negative finite number", lambda v: v 
 fraction = _number(float, "a number in [0, 1)", lambda v: 0.0 <= v < 1.0)
 #: A number in [0, 1].
 probability = _number(float, "a probability in [0, 1]", lambda v: 0.0 <= v <= 1.0)
+#: Any finite number.
+finite_float = _number(float, "a finite number", math.isfinite)
+
+
+def device(text: str) -> str:
+    """A torch device that exists here: ``auto`` (CUDA if available, else CPU), ``cpu``, ``cuda`` or ``cuda:N``.
+
+    Returned as given (``auto`` stays ``auto``); an unavailable device is an argument error
+    that says so, before any checkpoint is read.
+    """
+    import torch
+
+    if text in ("auto", "cpu"):
+        return text
+    if text == "cuda" or (text.startswith("cuda:") and text[5:].isdigit()):
+        if not torch.cuda.is_available():
+            raise argparse.ArgumentTypeError(f"device {text!r} is unavailable: this machine has no usable CUDA "
+                                             "device (torch.cuda.is_available() is False); use cpu or auto")
+        count = torch.cuda.device_count()
+        if text != "cuda" and int(text[5:]) >= count:
+            raise argparse.ArgumentTypeError(f"device {text!r} is unavailable: this machine has {count} CUDA "
+                                             f"device{'s' if count != 1 else ''} (cuda:0 to cuda:{count - 1})")
+        return text
+    raise argparse.ArgumentTypeError(f"expected 'auto', 'cpu', 'cuda' or 'cuda:N', got {text!r}")
+
+
+def check_output_dir(parser: argparse.ArgumentParser, flag: str, path: Path) -> None:
+    """A usage error unless ``path`` is a directory or can be created as one (nothing is created)."""
+    path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            parser.error(f"{flag} {path} exists and is not a directory")
+        return
+    for parent in path.absolute().parents:
+        if parent.exists():
+            if not parent.is_dir():
+                parser.error(f"{flag} {path}: {parent} is a file, not a directory")
+            return
+
+
+def run_cli(main: Callable, prog: str, argv: Optional[Sequence[str]] = None) -> int:
+    """Run a tool's ``main(argv)``; its exit status, with expected failures reported in one line.
+
+    Bad data (:class:`~examples.navnet.integrity.DataError`), a bad checkpoint
+    (``CheckpointError``) and OS errors (a missing file, a full disk) print
+    ``PROG: error: MESSAGE`` and give :data:`EXIT_FAILURE`; Ctrl-C gives
+    :data:`EXIT_INTERRUPTED`. Anything else is a bug and keeps its traceback. A ``main`` that
+    returns an int returns its status; one that returns anything else succeeded.
+    """
+    from examples.navnet.integrity import DataError
+
+    expected: tuple = (DataError, OSError)
+    try:
+        status = main(argv)
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as err:  # noqa: BLE001 - re-raised unless expected
+        checkpoint = sys.modules.get("examples.navnet.model.checkpoint")  # imported if a checkpoint was read
+        if checkpoint is not None:
+            expected += (checkpoint.CheckpointError,)
+        if not isinstance(err, expected):
+            raise
+        print(f"{prog}: error: {err}", file=sys.stderr)
+        return EXIT_FAILURE
+    return status if isinstance(status, int) else 0

@@ -19,7 +19,15 @@ into one dataset. A shard is a ``.npz`` zip (deflate, level ``ZIP_LEVEL``) with 
   actions the robot executed (the filter's input); without it the labels are the actions;
 * ``images_<t> (T, 60, 80, 3) uint8``, one member per trajectory (only when images are stored):
   zip members decompress independently, so reading one trajectory never inflates the shard;
-* ``meta``: JSON with the shard's counts (attempted, kept, dropped) and its seed block.
+* ``meta``: JSON with the shard's counts (attempted, kept, dropped), its seed block and the
+  generation settings it was made with (``"settings"``; see ``generate.py``).
+
+The manifest lists every shard with its size, its SHA-256 and its settings. Before reading a
+dataset, the tools call :func:`verify_dataset`: it refuses a dataset whose manifest is not
+``"complete"`` (unless allowed), shards whose settings disagree with the manifest, and any
+shard that is missing, truncated or corrupted, naming the file (:mod:`examples.navnet.integrity`).
+Manifests written before checksums were recorded are still read: their shards are checked by
+their zip members' CRC-32s instead (every member inflated once, slower than hashing).
 
 Images are stored rather than re-rendered from seeds and poses. Measured with
 ``benchmarks/world.py --envs 20`` (Task A, CPU time of one core): reading a stored trajectory
@@ -54,11 +62,13 @@ import os
 import re
 import zipfile
 from pathlib import Path
-from typing import Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 import torch
 from torch.utils.data import Dataset
+
+from examples.navnet.integrity import DataError, atomic_write, completeness_warning, sha256_file, verify_files
 
 __all__ = [
     "SPLIT_OFFSETS",
@@ -69,9 +79,13 @@ __all__ = [
     "shard_path",
     "write_shard",
     "read_shard_meta",
+    "shard_files",
     "complete_shards",
     "write_manifest",
     "read_manifest",
+    "verify_dataset",
+    "shard_settings_mismatch",
+    "DataError",
     "TrajectoryDataset",
     "collate_trajectories",
 ]
@@ -93,8 +107,9 @@ def shard_path(root, index: int) -> Path:
     return Path(root) / SHARD_DIR / f"shard-{int(index):06d}.npz"
 
 
-def write_shard(root, index: int, envs: Sequence[dict], *, block: tuple[int, int], images: bool = False) -> dict:
-    """Write one shard atomically (temporary file, then ``os.replace``).
+def write_shard(root, index: int, envs: Sequence[dict], *, block: tuple[int, int], images: bool = False,
+                settings: Optional[dict] = None) -> dict:
+    """Write one shard atomically (temporary file, then ``os.replace``; the temporary file is removed on failure).
 
     Args:
         root: dataset directory.
@@ -104,9 +119,11 @@ def write_shard(root, index: int, envs: Sequence[dict], *, block: tuple[int, int
             "actions" (T,), "poses" (T, 3), "attempt" and, if ``images``, "images" (T, H, W, 3).
         block: ``(first_seed, end_seed)`` of the block (for the shard's metadata).
         images: store the trajectories' images.
+        settings: the generation settings the shard was made with (JSON-ready), stored in its
+            metadata so that a shard can be checked against a later run's settings.
 
     Returns:
-        The shard's metadata dict.
+        The shard's metadata dict, with its size ``"bytes"`` and ``"sha256"``.
     """
     path = shard_path(root, index)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -148,14 +165,13 @@ def write_shard(root, index: int, envs: Sequence[dict], *, block: tuple[int, int
     successes = [t["success"] for _, t in trajs if "success" in t]
     if successes:  # learner rollouts keep failed episodes too; count how the driver did
         meta["successes"] = int(sum(bool(v) for v in successes))
+    if settings is not None:
+        meta["settings"] = settings
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as fh:
+    with atomic_write(path) as fh:  # a shard either exists complete or not at all
         _savez(fh, arrays)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)  # atomic: a shard either exists complete or not at all
     meta["bytes"] = path.stat().st_size
+    meta["sha256"] = sha256_file(path)
     return meta
 
 
@@ -167,27 +183,37 @@ def _savez(fh, arrays: dict) -> None:
                 np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
 
 
-def read_shard_meta(path) -> dict:
-    """The metadata of a shard file (raises ValueError if it is not a readable shard)."""
+def read_shard_meta(path, *, checksum: bool = True) -> dict:
+    """The metadata of a shard file, with its size ``"bytes"`` and (if ``checksum``) its ``"sha256"``.
+
+    Only the small ``meta`` member is read (and the file hashed): use
+    :func:`~examples.navnet.integrity.check_zip` to check every member.
+
+    Raises:
+        DataError (a ValueError): the file is not a readable shard.
+    """
     try:
         with np.load(path) as z:
             meta = json.loads(bytes(z["meta"]).decode())
     except (OSError, KeyError, ValueError, zipfile.BadZipFile, EOFError) as err:
-        raise ValueError(f"{path} is not a readable shard: {err}") from None
+        raise DataError(f"{path} is not a readable shard ({type(err).__name__}: {err})") from None
     meta["bytes"] = Path(path).stat().st_size
+    if checksum:
+        meta["sha256"] = sha256_file(path)
     return meta
 
 
-def complete_shards(root) -> dict[int, dict]:
-    """Metadata of every complete shard under ``root`` keyed by index (temporary files ignored)."""
-    out = {}
+def shard_files(root) -> dict[int, Path]:
+    """Path of every shard file under ``root`` keyed by index (temporary files ignored)."""
     folder = Path(root) / SHARD_DIR
-    if folder.is_dir():
-        for p in sorted(folder.iterdir()):
-            match = _SHARD_RE.match(p.name)
-            if match:
-                out[int(match.group(1))] = read_shard_meta(p)
-    return out
+    if not folder.is_dir():
+        return {}
+    return {int(m.group(1)): p for p in sorted(folder.iterdir()) if (m := _SHARD_RE.match(p.name))}
+
+
+def complete_shards(root) -> dict[int, dict]:
+    """Metadata of every shard file under ``root`` keyed by index (temporary files ignored; each file hashed)."""
+    return {k: read_shard_meta(p) for k, p in shard_files(root).items()}
 
 
 def write_manifest(root, config: dict, shards: dict[int, dict] | None = None, *, name: str = MANIFEST) -> dict:
@@ -195,8 +221,11 @@ def write_manifest(root, config: dict, shards: dict[int, dict] | None = None, *,
 
     Args:
         root: dataset directory.
-        config: generation settings (task, seeds, code version, ...), stored verbatim.
-        shards: shard metadata by index (default: scan ``root``).
+        config: generation settings (task, seeds, code version, ...), stored verbatim; its
+            ``"complete"`` says whether every shard of the dataset is present (default True:
+            the manifest lists the shards of a dataset written by hand).
+        shards: shard metadata by index (default: scan ``root``); each shard's ``"sha256"`` and
+            ``"settings"`` (when its metadata has them) are listed with it.
         name: file name (parts of a split generation write their own part manifests).
 
     Returns:
@@ -206,20 +235,21 @@ def write_manifest(root, config: dict, shards: dict[int, dict] | None = None, *,
     metas = [shards[k] for k in sorted(shards)]
     manifest = {
         "format_version": FORMAT_VERSION,
+        "complete": True,
         **config,
         "counts": {
             key: int(sum(m[key] for m in metas)) for key in ("envs", "attempted", "kept", "dropped", "steps", "bytes")
         },
         **({"successes": int(sum(m.get("successes", 0) for m in metas))} if any("successes" in m for m in metas) else {}),
         "shards": [
-            {"file": shard_path("", m["index"]).as_posix(), **{k: m[k] for k in ("index", "block", "envs", "kept", "dropped", "steps", "bytes")}}
+            {"file": shard_path("", m["index"]).as_posix(),
+             **{k: m[k] for k in ("index", "block", "envs", "kept", "dropped", "steps", "bytes")},
+             **{k: m[k] for k in ("sha256", "settings") if k in m}}
             for m in metas
         ],
     }
-    path = Path(root) / name
-    tmp = path.with_name(f".{name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(manifest, indent=1) + "\n")
-    os.replace(tmp, path)
+    with atomic_write(Path(root) / name, "w") as fh:
+        fh.write(json.dumps(manifest, indent=1) + "\n")
     return manifest
 
 
@@ -235,11 +265,62 @@ def read_manifest(root) -> dict:
         raise FileNotFoundError(f"no {MANIFEST} in {root}: not a dataset directory (run examples.navnet.generate)")
     try:
         manifest = json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise ValueError(f"{path} is not valid JSON: {err}") from None
-    if manifest.get("format_version") != FORMAT_VERSION:
-        raise ValueError(f"{path}: format_version {manifest.get('format_version')!r}, expected {FORMAT_VERSION}")
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise DataError(f"{path} is not valid JSON: {err}") from None
+    if not isinstance(manifest, dict) or manifest.get("format_version") != FORMAT_VERSION:
+        version = manifest.get("format_version") if isinstance(manifest, dict) else None
+        raise DataError(f"{path}: format_version {version!r}, expected {FORMAT_VERSION}")
     return manifest
+
+
+def _claimed(manifest: dict, key: str):
+    """The manifest's value of a shard setting (the code version is compared by its source hash)."""
+    value = manifest.get(key)
+    return (value or {}).get("source_sha256") if key == "code_version" and isinstance(value, dict) else value
+
+
+def shard_settings_mismatch(settings: Optional[dict], expected: dict) -> list[str]:
+    """The keys of ``expected`` on which a shard's recorded ``settings`` differ (all of them if it has none)."""
+    if settings is None:
+        return sorted(expected)
+    return sorted(k for k in expected if settings.get(k) != expected[k])
+
+
+def verify_dataset(root, *, allow_incomplete: bool = False) -> tuple[dict, list[str]]:
+    """Check a dataset before reading it: complete, consistent, every shard intact.
+
+    Args:
+        root: dataset directory.
+        allow_incomplete: accept a manifest that is not ``"complete"`` (with a warning).
+
+    Returns:
+        ``(manifest, warnings)``; print the warnings.
+
+    Raises:
+        DataError: naming the bad file: the manifest is incomplete (unless allowed) or unreadable,
+            a shard records other settings than the manifest, or a shard is missing, truncated
+            or corrupted (its SHA-256, or for manifests without checksums its zip CRC-32s).
+        FileNotFoundError: no manifest.
+    """
+    root = Path(root)
+    manifest = read_manifest(root)
+    warnings = []
+    warning = completeness_warning(manifest, root, allow_incomplete=allow_incomplete)
+    if warning:
+        warnings.append(warning)
+    entries = manifest.get("shards", [])
+    for entry in entries:
+        settings = entry.get("settings")
+        if settings is not None:
+            differ = [k for k in sorted(settings) if k in manifest and settings[k] != _claimed(manifest, k)]
+            if differ:
+                raise DataError(f"{root / entry['file']} was generated with other settings than {root / MANIFEST} "
+                                f"describes (differ in {differ}): regenerate the dataset into a new directory")
+    if any(e.get("sha256") is None for e in entries):
+        warnings.append(f"{root / MANIFEST} records no shard checksums (an older dataset): checked its shards' "
+                        "zip CRC-32s instead")
+    verify_files(root, entries)
+    return manifest, warnings
 
 
 class TrajectoryDataset(Dataset):
@@ -279,13 +360,16 @@ class TrajectoryDataset(Dataset):
         if self._pid != os.getpid():  # forked into a DataLoader worker: do not share handles
             self._handles, self._arrays, self._pid = {}, {}, os.getpid()
         if s not in self._handles:
-            z = np.load(self._files[s])
-            self._handles[s] = z
-            self._arrays[s] = {
-                k: z[k]
-                for k in ("env_seeds", "env_maps", "env_goals", "traj_env", "traj_attempt", "offsets", "observations", "actions", "poses")
-            }
-            self._arrays[s]["labels"] = z["labels"] if "labels" in z.files else self._arrays[s]["actions"]
+            try:
+                z = np.load(self._files[s])
+                arrays = {
+                    k: z[k]
+                    for k in ("env_seeds", "env_maps", "env_goals", "traj_env", "traj_attempt", "offsets", "observations", "actions", "poses")
+                }
+                arrays["labels"] = z["labels"] if "labels" in z.files else arrays["actions"]
+            except (OSError, KeyError, ValueError, zipfile.BadZipFile, EOFError) as err:
+                raise DataError(f"{self._files[s]} is not a readable shard ({type(err).__name__}: {err})") from None
+            self._handles[s], self._arrays[s] = z, arrays
             if len(self._arrays[s]["traj_env"]) != self.manifest["shards"][s]["kept"]:
                 raise ValueError(f"{self._files[s]} does not match the manifest (rebuild it with generate --merge)")
         return self._handles[s], self._arrays[s]
@@ -315,7 +399,10 @@ class TrajectoryDataset(Dataset):
             "task": self.task,
         }
         if self.has_images:
-            item["images"] = z[f"images_{k}"]
+            try:
+                item["images"] = z[f"images_{k}"]
+            except (OSError, KeyError, ValueError, zipfile.BadZipFile, EOFError) as err:
+                raise DataError(f"{self._files[s]}: images of trajectory {k} unreadable ({type(err).__name__}: {err})") from None
         return item
 
     def __getstate__(self):  # picklable for spawn-based DataLoader workers

@@ -17,6 +17,12 @@ are processed in fixed seed blocks of ``--envs-per-shard``, one shard file each,
 atomically: rerunning the same command after an interruption skips the complete shards and
 regenerates only the missing ones, bit for bit as they would have been.
 
+Every shard records the settings it was made with, and the manifest lists each shard's
+SHA-256. A rerun first checks what the directory holds: a shard that is corrupted or
+truncated (its checksum, or its zip CRC-32s where no manifest lists it) is regenerated; a
+shard or manifest made with other settings is refused, however the directory got into that
+state; temporary files of interrupted runs are removed.
+
 With ``--learner`` the episodes are driven by a trained network instead (``dagger.py``): every
 episode is kept, and the shards store the expert's action at each visited state as the label.
 """
@@ -24,6 +30,7 @@ episode is kept, and the shards store the expert's action at each visited state 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import hashlib
 import json
 import math
@@ -34,11 +41,13 @@ import subprocess
 import sys
 from dataclasses import asdict
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
-from examples.navnet.cli import non_negative_int, positive_float, positive_int, probability
+from examples.navnet.cli import non_negative_int, positive_float, positive_int, probability, run_cli
 from examples.navnet import data
+from examples.navnet.integrity import DataError, check_zip, remove_temp_files, verify_file
 from examples.navnet.episodes import ALL_TASKS, GRID_TASK, make_layout, sample_start, sampling_seed, task_maps
 from examples.navnet.world.tasks import MAX_STEPS
 
@@ -131,8 +140,9 @@ def generate_block(job: dict) -> dict:
 
     Args:
         job: dict with "root", "index", "seeds" (list of int), "task", "trajectories",
-            "max_steps", "images" (bool), "expert" (ExpertConfig fields) and "learner"
-            (None, or a dict with "checkpoint" and "expert_probability": DAgger rollouts).
+            "max_steps", "images" (bool), "expert" (ExpertConfig fields), "learner"
+            (None, or a dict with "checkpoint" and "expert_probability": DAgger rollouts) and
+            optionally "settings" (the generation settings, recorded in the shard).
 
     Returns:
         The shard's metadata.
@@ -168,7 +178,8 @@ def generate_block(job: dict) -> dict:
                     close()
         envs.append({"seed": seed, "floor_map": floor, "goal": layout.goal, "trajectories": kept, "attempted": job["trajectories"]})
     block = (job["seeds"][0], job["seeds"][-1] + 1)
-    return data.write_shard(job["root"], job["index"], envs, block=block, images=job["images"])
+    return data.write_shard(job["root"], job["index"], envs, block=block, images=job["images"],
+                            settings=job.get("settings"))
 
 
 def _write_learner_block(job: dict, expert) -> dict:
@@ -210,7 +221,8 @@ def _write_learner_block(job: dict, expert) -> dict:
         envs.append({"seed": seed, "floor_map": floor, "goal": layout.goal, "trajectories": trajectories,
                      "attempted": job["trajectories"]})
     block = (job["seeds"][0], job["seeds"][-1] + 1)
-    return data.write_shard(job["root"], job["index"], envs, block=block, images=job["images"])
+    return data.write_shard(job["root"], job["index"], envs, block=block, images=job["images"],
+                            settings=job.get("settings"))
 
 
 # ------------------------------------------------------------------ CLI
@@ -310,8 +322,8 @@ def _manifest_name(part: tuple[int, int]) -> str:
     return data.MANIFEST if part[1] == 1 else f"manifest-part-{part[0]}-of-{part[1]}.json"
 
 
-def _write_part_manifest(root: Path, config: dict, part: tuple[int, int], blocks: list[int]) -> dict:
-    shards = {k: m for k, m in data.complete_shards(root).items() if k in set(blocks)}
+def _write_part_manifest(root: Path, config: dict, part: tuple[int, int], blocks: list[int], metas: dict) -> dict:
+    shards = {k: m for k, m in metas.items() if k in set(blocks)}
     # Parts sharing a directory must not overwrite each other's manifest: each writes its own.
     return data.write_manifest(
         root,
@@ -319,6 +331,85 @@ def _write_part_manifest(root: Path, config: dict, part: tuple[int, int], blocks
         shards,
         name=_manifest_name(part),
     )
+
+
+def _checked_shard(path: Path, sha256: Optional[str]) -> dict:
+    """The metadata of an intact shard: checked against ``sha256`` if known, else by its zip CRC-32s.
+
+    Raises:
+        DataError: the shard is corrupted or truncated.
+    """
+    if sha256 is None:
+        check_zip(path)
+        return data.read_shard_meta(path)
+    digest = verify_file(path, sha256=sha256)
+    return {**data.read_shard_meta(path, checksum=False), "sha256": digest}
+
+
+def _recorded_checksums(out: Path) -> dict[int, str]:
+    """SHA-256 of each shard as the manifests in ``out`` list it (shards of one generation are identical)."""
+    sums = {}
+    for mf in sorted(out.glob("manifest*.json")):
+        try:
+            entries = json.loads(mf.read_text()).get("shards", [])
+        except (json.JSONDecodeError, UnicodeDecodeError, AttributeError):
+            continue
+        for entry in entries:
+            if entry.get("sha256"):
+                sums[int(entry["index"])] = entry["sha256"]
+    return sums
+
+
+def _check_existing(parser, out: Path, config: dict, part: tuple[int, int], blocks: list[int]) -> dict[int, dict]:
+    """Check what ``out`` holds before any work; the metadata of this part's intact shards.
+
+    Every manifest and every shard in ``out`` must record this generation's settings (else a
+    usage error); this part's corrupted or truncated shards are removed (and regenerated), as
+    are its temporary files.
+    """
+    settings = _config_of(config)
+    for mf in sorted(out.glob("manifest*.json")):
+        try:
+            recorded = json.loads(mf.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            continue  # rewritten below
+        if not isinstance(recorded, dict):
+            continue
+        old = _config_of(recorded)
+        diff = sorted(k for k in _CONFIG_KEYS if old[k] != settings[k])
+        if diff == ["code_version"] and recorded.get("complete") and mf.name == _manifest_name(part):
+            parser.error(f"--out {out} already holds this generation, complete, made by other sources "
+                         f"(source hash {old['code_version']}, now {settings['code_version']}): "
+                         "use it as it is, or generate into a new directory")
+        if diff:
+            parser.error(f"--out {out} already holds a generation with other settings ({mf.name} differs in {diff}); "
+                         "use a new directory")
+    mine = set(blocks)
+    for k in mine:
+        remove_temp_files(out / data.SHARD_DIR, data.shard_path(out, k).name)
+    sums = _recorded_checksums(out)
+    metas = {}
+    for index, path in data.shard_files(out).items():
+        if index in mine:
+            try:
+                meta = _checked_shard(path, sums.get(index))
+            except DataError as err:
+                print(f"[generate] {err}: regenerating it", file=sys.stderr)
+                path.unlink()
+                continue
+        else:
+            try:
+                meta = data.read_shard_meta(path, checksum=False)
+            except DataError:
+                continue  # another part's shard: that part checks and regenerates it
+        differ = data.shard_settings_mismatch(meta.get("settings"), settings)
+        if differ:
+            why = ("records no generation settings (written by an older version)" if meta.get("settings") is None
+                   else f"was generated with other settings (differ in {differ})")
+            parser.error(f"--out {out}: {path} {why}; use a new directory")
+        if index in mine:
+            metas[index] = meta
+    return metas
 
 
 def merge(out: Path, parts: list[Path]) -> dict:
@@ -345,20 +436,33 @@ def merge(out: Path, parts: list[Path]) -> dict:
         diff = sorted(k for k in _CONFIG_KEYS if _config_of(other)[k] != _config_of(first)[k])
         if diff:
             raise ValueError(f"{mf} and {first_path} describe different generations (differ in {diff})")
-    for root in parts:
-        if Path(root).resolve() == out.resolve():
-            continue
-        for index, _ in data.complete_shards(root).items():
-            src, dst = data.shard_path(root, index), data.shard_path(out, index)
+    settings = _config_of(first)
+    recorded = {}  # (root, index) -> SHA-256 the root's manifests list for the shard
+    for mf, other in configs:
+        for entry in other.get("shards", []):
+            if entry.get("sha256"):
+                recorded[(mf.parent.resolve(), int(entry["index"]))] = entry["sha256"]
+    remove_temp_files(out / data.SHARD_DIR, "shard-*")  # left by killed runs; complete shards never have this name
+    for root in dict.fromkeys([out, *parts]):
+        for index, src in data.shard_files(root).items():
+            meta = _checked_shard(src, recorded.get((Path(root).resolve(), index)))
+            if meta.get("settings") is not None:
+                differ = data.shard_settings_mismatch(meta["settings"], settings)
+                if differ:
+                    raise DataError(f"{src} was generated with other settings than {first_path} (differ in {differ})")
+            if Path(root).resolve() == out.resolve():
+                continue
+            dst = data.shard_path(out, index)
             if dst.exists():
-                if dst.read_bytes() != src.read_bytes():
+                if data.read_shard_meta(dst)["sha256"] != meta["sha256"]:
                     raise ValueError(f"shard {index} differs between {src} and {dst}")
                 continue
             tmp = dst.with_name(f".{dst.name}.tmp-{os.getpid()}")
-            shutil.copyfile(src, tmp)
-            os.replace(tmp, dst)
-    for stale in (out / data.SHARD_DIR).glob(".shard-*.tmp-*"):
-        stale.unlink()  # left by killed runs; complete shards never have this name
+            try:
+                shutil.copyfile(src, tmp)
+                os.replace(tmp, dst)
+            finally:
+                tmp.unlink(missing_ok=True)
     n_blocks = math.ceil(config["envs"] / config["envs_per_shard"])
     shards = {k: m for k, m in data.complete_shards(out).items() if k < n_blocks}
     missing = sorted(set(range(n_blocks)) - set(shards))
@@ -431,23 +535,13 @@ def main(argv: list[str] | None = None) -> int:
         "learner": learner,
         "code_version": code_version(),
     }
-    previous = out / _manifest_name(args.shard)
-    if previous.is_file():
-        recorded = json.loads(previous.read_text())
-        old = _config_of(recorded)
-        diff = sorted(k for k in _CONFIG_KEYS if old[k] != _config_of(config)[k])
-        if diff == ["code_version"] and recorded.get("complete"):
-            parser.error(f"--out {out} already holds this generation, complete, made by other sources "
-                         f"(source hash {old['code_version']}, now {_config_of(config)['code_version']}): "
-                         "use it as it is, or generate into a new directory")
-        if diff:
-            parser.error(f"--out {out} already holds a generation with other settings (differ in {diff}); use a new directory")
     n_blocks = math.ceil(args.envs / args.envs_per_shard)
     i, n = args.shard
     blocks = [k for k in range(n_blocks) if k % n == i]
-    done = data.complete_shards(out)
-    todo = [k for k in blocks if k not in done]
-    _write_part_manifest(out, config, args.shard, blocks)  # records the settings before any work
+    metas = _check_existing(parser, out, config, args.shard, blocks)
+    todo = [k for k in blocks if k not in metas]
+    _write_part_manifest(out, config, args.shard, blocks, metas)  # records the settings before any work
+    settings = _config_of(config)
     jobs = [
         {
             "root": str(out),
@@ -459,6 +553,7 @@ def main(argv: list[str] | None = None) -> int:
             "images": images,
             "expert": config["expert"],
             "learner": learner,
+            "settings": settings,
         }
         for k in todo
     ]
@@ -475,6 +570,7 @@ def main(argv: list[str] | None = None) -> int:
             pool = mp.get_context("spawn").Pool(min(args.workers, len(jobs)), initializer=_worker_init)
             results = pool.imap_unordered(generate_block, jobs)
         for meta in results:
+            metas[meta["index"]] = meta
             kept += meta["kept"]
             dropped += meta["dropped"]
             bar.update(1)
@@ -482,14 +578,21 @@ def main(argv: list[str] | None = None) -> int:
         if pool is not None:
             pool.close()
             pool.join()
-    finally:
+    except BaseException:
         if pool is not None:
             pool.terminate()  # on an error or Ctrl-C: complete shards stay, the rest is redone on resume
+            pool.join()
+        for k in todo:  # a killed worker leaves its temporary file behind
+            remove_temp_files(out / data.SHARD_DIR, data.shard_path(out, k).name)
+        with contextlib.suppress(OSError):  # the disk may be full
+            _write_part_manifest(out, config, args.shard, blocks, metas)  # the shards finished so far
+        raise
+    finally:
         bar.close()
-    manifest = _write_part_manifest(out, config, args.shard, blocks)
+    manifest = _write_part_manifest(out, config, args.shard, blocks, metas)
     print(json.dumps({"out": str(out), "part": f"{i}/{n}", "complete": manifest["complete"], **manifest["counts"]}))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_cli(main, "python -m examples.navnet.generate"))

@@ -57,9 +57,10 @@ from torch.nn import functional as F
 from torch.utils.data import ConcatDataset, DataLoader, Dataset, Subset
 from torch.utils.data.distributed import DistributedSampler
 
-from examples.navnet.cli import fraction, non_negative_float, non_negative_int, positive_float, positive_int
+from examples.navnet.cli import (check_output_dir, device, fraction, non_negative_float, non_negative_int, positive_float,
+                                 positive_int, run_cli)
 from examples.navnet.curriculum import freeze_except, initialise_from, param_groups
-from examples.navnet.data import TrajectoryDataset, collate_trajectories
+from examples.navnet.data import DataError, TrajectoryDataset, collate_trajectories, verify_dataset
 from examples.navnet.distributed import ProcessGroup, default_threads
 from examples.navnet.losses import belief_nll, cone_bce, masked_loss
 from examples.navnet.model import (
@@ -111,8 +112,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--transition-lr-scale", type=positive_float, default=10.0,
                    help="learning-rate multiplier of the transition logits f_T (Adam moves every logit by about "
                         "lr per step, and a sharp motion model needs logit gaps of several units)")
-    p.add_argument("--weight-decay", type=float, default=0.0, help="Adam weight decay")
-    p.add_argument("--grad-clip", type=float, default=10.0, help="max gradient norm (0 = off)")
+    p.add_argument("--weight-decay", type=non_negative_float, default=0.0, help="Adam weight decay")
+    p.add_argument("--grad-clip", type=non_negative_float, default=10.0, help="max gradient norm (0 = off)")
     p.add_argument("--lr-schedule", choices=("plateau", "cosine"), default="plateau",
                    help="plateau: halve the learning rate when validation stalls (--lr-patience); "
                         "cosine: anneal it from --lr to 0 over --epochs")
@@ -154,20 +155,26 @@ def build_parser() -> argparse.ArgumentParser:
                         "so far (the map the closed-loop policy plans on then)")
     p.add_argument("--train-only", nargs="+", default=None, metavar="MODULE",
                    help="train only these submodules (e.g. obstacle_detector, actor); the rest stays frozen")
-    p.add_argument("--width", type=float, default=1.0,
+    p.add_argument("--width", type=positive_float, default=1.0,
                    help="scale the channel counts of every CNN (0.5 = half as wide, faster)")
     p.add_argument("--init", type=Path, default=None,
                    help="initialise every matching weight from this checkpoint (previous curriculum stage)")
     p.add_argument("--init-actor-visual", type=Path, default=None,
                    help="Task C: initialise the actor's image CNN from this checkpoint's f_Z image CNN (Task B)")
-    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt if it exists")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from OUT/last.pt if it exists, exactly; the training options must be the "
+                        "checkpoint's (a changed one is refused and named), except --epochs (train longer)")
+    p.add_argument("--allow-incomplete", action="store_true",
+                   help="train on a dataset whose generation did not finish (its manifest is not complete), "
+                        "with a warning; without it such a dataset is refused")
     p.add_argument("--seed", type=non_negative_int, default=0, help="seed of weights, data order and splits")
     p.add_argument("--threads", type=positive_int, default=None,
                    help="torch intra-op threads per process (default: cores / processes; 1 on machines with <= 4 cores)")
     p.add_argument("--workers", type=non_negative_int, default=0, help="DataLoader worker processes")
     p.add_argument("--cache", action="store_true",
                    help="keep decoded trajectories in memory after their first read (about 14 kB per image step)")
-    p.add_argument("--device", default="auto", help="'auto', 'cpu', 'cuda' or 'cuda:N'")
+    p.add_argument("--device", type=device, default="auto",
+                   help="'auto' (CUDA if available), 'cpu', 'cuda' (under torchrun: the local rank's GPU) or 'cuda:N'")
     p.add_argument("--no-progress", action="store_true", help="disable progress bars")
     return p
 
@@ -201,9 +208,9 @@ def open_datasets(roots: Sequence[Path], task: str, option: str = "--data"):
     for root in roots:
         ds = TrajectoryDataset(root)
         if ds.task != task:
-            raise ValueError(f"{option} {root} holds task {ds.task!r} demonstrations, but --task is {task!r}")
+            raise DataError(f"{option} {root} holds task {ds.task!r} demonstrations, but --task is {task!r}")
         if parts and ds.has_images != parts[0].has_images:
-            raise ValueError(f"{option} {root} {'stores' if ds.has_images else 'lacks'} camera images, unlike {roots[0]}")
+            raise DataError(f"{option} {root} {'stores' if ds.has_images else 'lacks'} camera images, unlike {roots[0]}")
         parts.append(ds)
     return parts[0] if len(parts) == 1 else ConcatDataset(parts)
 
@@ -420,8 +427,12 @@ def _loaders(args: argparse.Namespace, dist_: ProcessGroup):
     train_set = Subset(dataset, train_idx.tolist())
     if args.cache:
         train_set, val_set = CachedDataset(train_set), CachedDataset(val_set)
+    if len(dataset) == 0:
+        raise DataError(f"no trajectories in {' '.join(map(str, args.data))}: its shards kept none")
     if len(train_set) == 0:
-        raise ValueError(f"no training trajectories in {' '.join(map(str, args.data))} (after the validation split)")
+        raise DataError(f"no training trajectories in {' '.join(map(str, args.data))} after the validation split "
+                        f"({len(dataset)} trajectories of {len(np.unique(trajectory_seeds(dataset)))} environments, "
+                        f"--val-fraction {args.val_fraction})")
 
     sampler = DistributedSampler(train_set, num_replicas=dist_.world, rank=dist_.rank, shuffle=True, seed=args.seed)
     loader_kwargs = dict(batch_size=args.batch_size, collate_fn=collate_trajectories, num_workers=args.workers,
@@ -471,8 +482,6 @@ def _train(args: argparse.Namespace, dist_: ProcessGroup, wall: float) -> dict:
     progress = dist_.main and not args.no_progress
     if args.gamma is not None and not 0.0 <= args.gamma < 1.0:
         raise ValueError(f"--gamma must be in [0, 1), got {args.gamma}")
-    if not args.width > 0:
-        raise ValueError(f"--width must be positive, got {args.width}")
 
     train_set, val_set, sampler, train_loader, val_loader = _loaders(args, dist_)
 
@@ -587,15 +596,68 @@ def _train(args: argparse.Namespace, dist_: ProcessGroup, wall: float) -> dict:
     return summary
 
 
-def main(argv: Optional[Sequence[str]] = None) -> dict:
-    """Entry point: parse ``argv`` and train."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+#: Options a resumed run must share with its checkpoint (the network's own are compared through its config).
+RESUME_OPTIONS = ("lr", "transition_lr_scale", "weight_decay", "grad_clip", "lr_patience", "tbptt", "batch_size",
+                  "max_train_trajectories", "belief_loss", "cone_loss", "plan_on_seen_map", "train_only", "seed",
+                  "val_fraction")
+
+
+def _check_resume(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Refuse ``--resume`` with training options other than the checkpoint's (naming each).
+
+    A resumed run restores the optimiser (its learning rate and weight decay), the scheduler
+    and the RNGs, so it can only continue the same training; changed options would be
+    silently kept or silently mixed.
+    """
+    last = args.out / "last.pt"
+    if not (args.resume and last.is_file()):
+        return
+    written = load_checkpoint(last, map_location="cpu").get("train_args", {})
+    given = {k: _plain(v) for k, v in vars(args).items()}
+    changed = [k for k in RESUME_OPTIONS if k in written and _plain(written[k]) != given[k]]
+    if changed:
+        flag = lambda k: "--" + k.replace("_", "-")  # noqa: E731
+        parser.error(f"--resume: {last} was trained with "
+                     + ", ".join(f"{flag(k)} {written[k]}" for k in changed)
+                     + "; this command gives " + ", ".join(f"{flag(k)} {given[k]}" for k in changed)
+                     + ". A resumed run continues the same training: repeat its options, or start a new run "
+                       "in another --out (--init can start it from these weights)")
+
+
+def _check_data(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Verify every dataset before any work: complete (or allowed), consistent, every shard's checksum."""
+    main_rank = os.environ.get("RANK", "0") == "0"
+    kept = 0
     for name in ("data", "val_data"):
         paths = getattr(args, name)
         for path in (paths if isinstance(paths, list) else [paths]):
-            if path is not None and not (path / "manifest.json").is_file():
-                parser.error(f"--{name.replace('_', '-')} {path}: no manifest.json (generate it with examples.navnet.generate)")
+            if path is None:
+                continue
+            flag = f"--{name.replace('_', '-')}"
+            if not (path / "manifest.json").is_file():
+                parser.error(f"{flag} {path}: no manifest.json (generate it with examples.navnet.generate)")
+            manifest, warnings = verify_dataset(path, allow_incomplete=args.allow_incomplete)
+            if main_rank:
+                for warning in warnings:
+                    print(f"[train] warning: {warning}", file=sys.stderr)
+            if name == "data":
+                kept += int(manifest.get("counts", {}).get("kept", 0))
+    if kept == 0:
+        raise DataError(f"no trajectories in --data {' '.join(map(str, args.data))}: "
+                        "its manifests list no shards or no kept trajectories")
+
+
+def main(argv: Optional[Sequence[str]] = None) -> dict:
+    """Entry point: parse ``argv``, check the arguments and the data, and train.
+
+    Raises:
+        DataError: a dataset is incomplete (without ``--allow-incomplete``), inconsistent or
+            has a missing, truncated or corrupted shard (named).
+        CheckpointError: ``--resume`` finds an unreadable or unrelated ``last.pt``.
+    """
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    check_output_dir(parser, "--out", args.out)
     for name in ("init", "init_actor_visual"):
         path = getattr(args, name)
         if path is not None and not path.is_file():
@@ -620,8 +682,10 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         parser.error(f"--plan-window must be odd (the robot in the centre), got {args.plan_window}")
     if args.gamma is not None and not 0.0 <= args.gamma < 1.0:
         parser.error(f"--gamma must be in [0, 1), got {args.gamma}")
+    _check_resume(parser, args)
+    _check_data(parser, args)
     return train(args)
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_cli(main, "python -m examples.navnet.train"))
