@@ -135,6 +135,7 @@ def test_release_ships_weights_only_and_measures(tmp_path, monkeypatch):
         calls.append((split, envs))
         outcomes = [{"seed": k, "episode": 0, "success": k % 2 == 0, "collisions": 0, "steps": 10} for k in range(envs)]
         metrics = {"episodes": envs, "success_rate": 0.5, "success_ci95": [0.1, 0.9], "collision_rate": 0.0,
+                   "success_rate_no_collision": 0.5,
                    "mean_steps": 10.0, "outcomes": outcomes}
         return {"seeds": [0, envs], "tasks": {task: {"navnet": metrics, "expert": metrics}}}
 
@@ -191,3 +192,20 @@ def test_evaluate_pretrained_end_to_end(tmp_path):
         assert out["pretrained"][task]["sha256"] == pretrained.card(out["pretrained"][task]["name"]).sha256
     assert (tmp_path / "table.md").read_text().strip() == out["table_markdown"].strip()
     assert (tmp_path / "results.json").is_file()
+
+
+def test_cli_lists_policies_and_tabulates_their_cards(tmp_path, monkeypatch, capsys):
+    from examples.navnet.pretrained import __main__ as cli
+
+    card = _tiny_release(tmp_path, "A", "A")
+    metrics = {"episodes": 4, "success_rate": 0.75, "success_rate_no_collision": 0.5, "collision_rate": 0.25,
+               "mean_steps": 31.0}
+    results = {"test": {"navnet": metrics, "expert": dict(metrics, success_rate=1.0),
+                        "paired": {"both": 3, "first_only": 0, "second_only": 1, "neither": 0, "p_value": 1.0}}}
+    release.write_card(tmp_path / "A.json", ModelCard(**{**card.__dict__, "results": results}))
+    monkeypatch.setattr(pretrained, "FOLDER", tmp_path)
+    text = cli.main([])
+    assert text.splitlines()[0].startswith(f"A: task A, {card.parameters:,} parameters, sha256 {card.sha256[:12]}")
+    assert "| NavNet success rate | 75.0% (paper 97.5%) |" in text and "| QMDP success rate | 100.0% (paper 81.1%) |" in text
+    assert "NavNet only 0, expert only 1" in text
+    assert cli.main(["--split", "val"]).endswith("(no card records val results)")

@@ -91,7 +91,8 @@ def _evaluate(weights: Path, task: str, settings: EvaluationSettings, split: str
 
 
 def _result(entry: dict, split: str, seeds: list) -> dict:
-    keep = ("episodes", "success_rate", "success_ci95", "collision_rate", "mean_steps", "outcomes")
+    keep = ("episodes", "success_rate", "success_ci95", "success_rate_no_collision", "collision_rate", "mean_steps",
+            "outcomes")
     out = {"split": split, "seeds": seeds}
     for who in ("navnet", "expert"):
         if who in entry:
