@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from .indexing import soft_index
+from .indexing import _soft_index
 
 BOUNDARIES = ("zero", "wrap")
 
@@ -110,6 +110,6 @@ def log_mix(x: torch.Tensor, w: torch.Tensor, dim: int | tuple[int, ...], *, log
 def log_soft_index(log_values: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
     """Select actions in log space: hard index, or log of the weighted mixture."""
     if action.dtype == torch.int64:
-        return soft_index(log_values, action, 1)
+        return _soft_index(log_values, action, 1)
     w = action.reshape(action.shape + (1,) * (log_values.ndim - 2))
     return log_mix(log_values, w, 1, log_weights=False)

@@ -99,7 +99,7 @@ class validation:  # noqa: N801 (a context manager named like torch.no_grad)
         ...     ap.soft_index(torch.ones(1, 2), torch.tensor([5]), 1)  # no range check: garbage in
         Traceback (most recent call last):
         ...
-        RuntimeError: index 5 is out of bounds for dimension 1 with size 2
+        IndexError: index 5 is out of bounds for dimension 1 with size 2
     """
 
     def __init__(self, enabled: bool = True) -> None:

@@ -30,7 +30,7 @@ import torch.nn.functional as F
 
 from . import _validation as V
 from ._ops import BOUNDARIES, log_mix, log_soft_index, pad_grid, pad_grid_adjoint
-from .indexing import soft_index
+from .indexing import _soft_index
 
 __all__ = [
     "grid_expectation",
@@ -119,20 +119,37 @@ def spatial_expectation(values: torch.Tensor, layout: torch.Tensor, a: int, k: i
     return out.view(bsz, m, n, a, l).permute(0, 3, 4, 1, 2)
 
 
+def _pushforward_weight(kernel: torch.Tensor) -> torch.Tensor:
+    """Shared kernel ``(..., L, L2, k, k)`` as the ``conv2d`` weight of the push-forward, ``(..., L2, L, k, k)``.
+
+    Target ``m'`` gathers source ``m' - i + c``: on a belief padded by ``(k-1-c, c)`` that
+    is a cross-correlation with the flipped kernel (the layout of :func:`_log_windows`).
+    """
+    return kernel.flip(-1, -2).transpose(-4, -3)
+
+
+def _pushforward_conv(belief: torch.Tensor, weight: torch.Tensor, boundary: str, groups: int = 1) -> torch.Tensor:
+    k = weight.shape[-1]
+    c = k // 2
+    if boundary == "zero" and k % 2 == 1:
+        return F.conv2d(belief, weight, padding=c, groups=groups)
+    return F.conv2d(pad_grid(belief, k - 1 - c, c, boundary), weight, groups=groups)
+
+
 def predict_all_impl(belief: torch.Tensor, kernel: torch.Tensor, boundary: str) -> torch.Tensor:
-    """Push-forward under every action without checks: ``(B, L, M, N) -> (B, A, L, M, N)``."""
+    """Push-forward under every action without checks: ``(B, L, M, N) -> (B, A, L, M, N)``.
+
+    Shared kernels: one ``conv2d`` with the flipped kernel on the padded belief (the exact
+    adjoint of :func:`expectation_impl`'s cross-correlation; ``conv_transpose2d`` computes
+    the same numbers several times slower on CPU, and its wrap boundary needs a fold).
+    """
     bsz, l, m, n = belief.shape
     k = kernel.shape[-1]
     c = k // 2
     if kernel.ndim == 5:
         a = kernel.shape[0]
-        # conv_transpose2d weight (in=L source, out=A*L target): the transpose of expectation's conv.
-        w = kernel.transpose(0, 1).reshape(l, a * l, k, k)
-        if boundary == "zero" and k % 2 == 1:
-            out = F.conv_transpose2d(belief, w, padding=c)
-        else:
-            out = pad_grid_adjoint(F.conv_transpose2d(belief, w), c, k - 1 - c, boundary)
-        return out.reshape(bsz, a, l, m, n)
+        w = _pushforward_weight(kernel).reshape(a * l, l, k, k)
+        return _pushforward_conv(belief, w, boundary).view(bsz, a, l, m, n)
     a = kernel.shape[1]
     ker = kernel.reshape(bsz, a, l, m * n, l * k * k)
     contrib = torch.einsum("balqx,blq->baxq", ker, belief.reshape(bsz, l, m * n))
@@ -143,14 +160,22 @@ def predict_all_impl(belief: torch.Tensor, kernel: torch.Tensor, boundary: str) 
 def predict_impl(belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tensor, boundary: str) -> torch.Tensor:
     """Push-forward under one action per batch element without checks: ``(B, L, M, N)``.
 
-    With int64 actions and a spatial kernel only the executed action's slice is pushed
-    (a quarter of the work for four actions); otherwise the soft index of every action's
-    prediction. Both give the same numbers.
+    With int64 actions only the executed action's kernel is applied: a grouped ``conv2d``
+    (one group per batch element) for a shared kernel, the chosen slice for a spatial one,
+    a quarter of the work for four actions. Float weights take the soft index of every
+    action's prediction. Both give the same numbers.
     """
-    if kernel.ndim == 8 and not action.is_floating_point():
+    if action.is_floating_point():
+        return _soft_index(predict_all_impl(belief, kernel, boundary), action, 1)
+    if kernel.ndim == 8:
         chosen = kernel[torch.arange(kernel.shape[0], device=kernel.device), action]
         return predict_all_impl(belief, chosen.unsqueeze(1), boundary)[:, 0]
-    return soft_index(predict_all_impl(belief, kernel, boundary), action, 1)
+    bsz, l, m, n = belief.shape
+    if bsz == 0:  # conv2d has no zero groups
+        return belief * 0
+    k = kernel.shape[-1]
+    w = _pushforward_weight(kernel[action]).reshape(bsz * l, l, k, k)
+    return _pushforward_conv(belief.reshape(1, bsz * l, m, n), w, boundary, groups=bsz).view(bsz, l, m, n)
 
 
 def _log_windows(log_belief: torch.Tensor, kernel: torch.Tensor, boundary: str) -> tuple[torch.Tensor, torch.Tensor]:

@@ -60,17 +60,27 @@ def soft_index(values: torch.Tensor, weights: torch.Tensor, dim: int) -> torch.T
     dim = dim % values.ndim
     lead = tuple(values.shape[:dim])
     size = values.shape[dim]
-    rest = tuple(values.shape[dim + 1 :])
-    p, r = math.prod(lead), math.prod(rest)
     symbols = tuple(f"d{i}" for i in range(dim + 1))
     if weights.dtype == torch.int64:
         check_shape(weights, "weights (int64 indices)", symbols[:dim], lead)
         check_index_range(weights, "weights (int64 indices)", size)
-        idx = weights.reshape(p, 1, 1).expand(p, 1, r)
-        return values.reshape(p, size, r).gather(1, idx).reshape(lead + rest)
-    check_floating(weights, "weights")
-    check_floating(values, "values")
-    check_same_dtype(weights, "weights", values, "values")
-    check_shape(weights, "weights", symbols, lead + (size,))
+    else:
+        check_floating(weights, "weights")
+        check_floating(values, "values")
+        check_same_dtype(weights, "weights", values, "values")
+        check_shape(weights, "weights", symbols, lead + (size,))
+    return _soft_index(values, weights, dim)
+
+
+def _soft_index(values: torch.Tensor, weights: torch.Tensor, dim: int) -> torch.Tensor:
+    """:func:`soft_index` without checks (``dim`` non-negative)."""
+    lead = tuple(values.shape[:dim])
+    size = values.shape[dim]
+    rest = tuple(values.shape[dim + 1 :])
+    p, r = math.prod(lead), math.prod(rest)
+    if weights.dtype == torch.int64:
+        # advanced indexing: several times faster than gather on an expanded index
+        rows = torch.arange(p, device=values.device)
+        return values.reshape(p, size, r)[rows, weights.reshape(p)].reshape(lead + rest)
     out = torch.bmm(weights.reshape(p, 1, size), values.reshape(p, size, r))
     return out.reshape(lead + rest)

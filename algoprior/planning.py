@@ -40,10 +40,12 @@ from collections.abc import Callable
 from enum import Enum
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 from torch.utils.checkpoint import checkpoint
 
 from . import _validation as V
+from ._ops import pad_grid, pad_grid_adjoint
 from .transitions import Transition
 
 __all__ = ["BackwardMode", "ValueIteration", "hold_blocked", "value_iteration"]
@@ -106,6 +108,32 @@ def _requires_grad(transition: object) -> bool:
     return any(t.requires_grad for t in tensors)
 
 
+def _first_argmax(q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    """Index of the first maximising action over dim 1 (``v = q.amax(1)``), uint8 when ``A <= 255``.
+
+    ``q.argmax(1)`` and ``q.max(1)`` are an order of magnitude slower than ``amax`` on CPU
+    for a non-innermost dim. Here each action's hit ``q[:, a] == v`` is weighted by
+    ``A - a`` and the largest weight marks the first hit: three passes over ``q``.
+    """
+    num_actions = q.shape[1]
+    if num_actions > 255:
+        idx = torch.full(v.shape, num_actions - 1, dtype=torch.int64, device=q.device)
+        for a in range(num_actions - 2, -1, -1):
+            idx = torch.where(q[:, a] == v, a, idx)
+        return idx
+    rank = torch.arange(num_actions, 0, -1, dtype=torch.uint8, device=q.device)
+    rank = rank.view((1, num_actions) + (1,) * (q.ndim - 2))
+    code = (q == v.unsqueeze(1)) * rank
+    # NaN rows hit nothing: clamp them to the last action instead of an out-of-range index
+    return (num_actions - code.amax(1)).clamp_max_(num_actions - 1)
+
+
+def _one_hot_grad(idx: torch.Tensor, grad: torch.Tensor, num_actions: int) -> torch.Tensor:
+    """``grad`` scattered to action ``idx`` along a new dim 1: ``(B, A, *state)``."""
+    out = grad.new_zeros((grad.shape[0], num_actions) + tuple(grad.shape[1:]))
+    return out.scatter_(1, idx.unsqueeze(1).long(), grad.unsqueeze(1))
+
+
 class _MaxOverActions(torch.autograd.Function):
     """``q.amax(1)`` whose gradient goes to the first maximising action (the greedy policy).
 
@@ -117,34 +145,30 @@ class _MaxOverActions(torch.autograd.Function):
     def forward(ctx, q: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
         v = q.amax(1)
         if ctx.needs_input_grad[0]:
-            num_actions = q.shape[1]
-            dtype = torch.uint8 if num_actions <= 256 else torch.int64
-            idx = torch.full(v.shape, num_actions - 1, dtype=dtype, device=q.device)
-            for a in range(num_actions - 2, -1, -1):
-                idx = torch.where(q[:, a] == v, a, idx)
-            ctx.save_for_backward(idx)
-            ctx.num_actions = num_actions
+            ctx.save_for_backward(_first_argmax(q, v))
+            ctx.num_actions = q.shape[1]
         return v
 
     @staticmethod
     def backward(ctx, grad: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
         (idx,) = ctx.saved_tensors
-        actions = torch.arange(ctx.num_actions, device=grad.device, dtype=idx.dtype)
-        onehot = idx.unsqueeze(1) == actions.view((1, -1) + (1,) * (idx.ndim - 1))
-        return onehot.to(grad.dtype) * grad.unsqueeze(1)
+        return _one_hot_grad(idx, grad, ctx.num_actions)
 
 
-def max_over_actions(q: torch.Tensor) -> torch.Tensor:
+def _max_over_actions(q: torch.Tensor) -> torch.Tensor:
     """``V(s) = max_a Q(s, a)`` over dim 1, differentiated through the first argmax."""
     return _MaxOverActions.apply(q)
 
 
 def _bellman(reward: torch.Tensor, op: Op, values: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    # op returns a fresh tensor that its backward does not need (conv/einsum output times
-    # gamma), so adding the reward in place is autograd-safe and saves an allocation per
-    # step, which on CPU is a third of the step time.
-    q = op(values).add_(reward)
-    return q, max_over_actions(q)
+    q = op(values)
+    if torch.is_grad_enabled():
+        # out of place: an in-place add on the pull-back's (possibly strided view) output
+        # makes autograd add copy / as_strided work to the backward
+        q = q + reward
+    else:
+        q = q.add_(reward)  # op returns a fresh tensor: saves an allocation per step
+    return q, _max_over_actions(q)
 
 
 def _unrolled(reward: torch.Tensor, op: Op, values: torch.Tensor, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -152,6 +176,92 @@ def _unrolled(reward: torch.Tensor, op: Op, values: torch.Tensor, steps: int) ->
     for _ in range(steps):
         q, values = _bellman(reward, op, values)
     return q, values
+
+
+_conv_backward = torch.ops.aten.convolution_backward
+
+
+class _ConvValueIteration(torch.autograd.Function):
+    """``K`` unrolled Bellman steps with a shared grid kernel and a hand-written backward.
+
+    Forward: ``Q_k = R + conv(pad(V_{k-1}), W)``, ``V_k = max_a Q_k`` (``W`` is ``gamma`` times
+    the kernel as a ``conv2d`` weight ``(A*L, L, k, k)``). It saves ``V_{k-1}`` (only when
+    ``W`` needs a gradient) and the first argmax (one byte per state) of every step.
+
+    Backward (the adjoint of each step, last to first): ``dQ_k`` is ``dV_k`` scattered to
+    the argmax action; ``dR += dQ_k``; ``dW += corr(pad(V_{k-1}), dQ_k)``;
+    ``dV_{k-1} = pad^T(conv(pad(dQ_k), flip(W)^T))``. This is the gradient autograd computes
+    through the same steps (exactly the same operations up to summation order) at about a
+    third of its cost: no per-step autograd nodes, and the transposed convolution as a plain
+    ``conv2d`` with the flipped kernel.
+    """
+
+    @staticmethod
+    def forward(ctx, reward, values, weight, steps, boundary):  # type: ignore[no-untyped-def,override]
+        bsz, al, m, n = reward.shape
+        l = values.shape[1]
+        a = al // l
+        k = weight.shape[-1]
+        c = k // 2
+        plain = boundary == "zero" and k % 2 == 1
+        keep_values = ctx.needs_input_grad[2]
+        saved_v, saved_idx = [], []
+        q = reward
+        for _ in range(steps):
+            if plain:
+                x, q = values, F.conv2d(values, weight, padding=c)
+            else:
+                x = pad_grid(values, c, k - 1 - c, boundary)
+                q = F.conv2d(x, weight)
+            q = q.add_(reward)
+            q5 = q.view(bsz, a, l, m, n)
+            values = q5.amax(1)
+            saved_idx.append(_first_argmax(q5, values))
+            if keep_values:
+                saved_v.append(x)
+        ctx.save_for_backward(weight, *saved_v, *saved_idx)
+        ctx.meta = (steps, boundary, plain, keep_values, (bsz, a, l, m, n))
+        return q.view(bsz, a, l, m, n), values
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad_q, grad_v):  # type: ignore[no-untyped-def,override]
+        steps, boundary, plain, keep_values, (bsz, a, l, m, n) = ctx.meta
+        weight, *rest = ctx.saved_tensors
+        saved_v = rest[:steps] if keep_values else []
+        saved_idx = rest[steps:] if keep_values else rest
+        k = weight.shape[-1]
+        c = k // 2
+        flipped = weight.flip(-1, -2).transpose(0, 1)  # (L, A*L, k, k)
+        dq = grad_q.contiguous() if grad_q is not None else weight.new_zeros((bsz, a, l, m, n))
+        if grad_v is not None:
+            dq = dq.clone() if grad_q is not None else dq
+            dq.scatter_add_(1, saved_idx[-1].unsqueeze(1).long(), grad_v.unsqueeze(1))
+        d_reward = dq.clone() if ctx.needs_input_grad[0] else None
+        d_weight = torch.zeros_like(weight) if keep_values else None
+        d_values = None
+        for t in range(steps - 1, -1, -1):
+            dq4 = dq.view(bsz, a * l, m, n)
+            if keep_values:
+                x = saved_v[t]
+                pad = [c, c] if plain else [0, 0]
+                d_weight += _conv_backward(dq4, x, weight, None, [1, 1], pad, [1, 1], False, [0, 0], 1,
+                                           [False, True, False])[1]
+            if t == 0 and not ctx.needs_input_grad[1]:
+                break
+            if plain:
+                dv = F.conv2d(dq4, flipped, padding=c)
+            else:
+                dv = pad_grid_adjoint(F.conv2d(F.pad(dq4, (k - 1,) * 4), flipped), c, k - 1 - c, boundary)
+            if t == 0:
+                d_values = dv
+                break
+            dq = _one_hot_grad(saved_idx[t - 1], dv, a)
+            if d_reward is not None:
+                d_reward += dq
+        if d_reward is not None:
+            d_reward = d_reward.view(bsz, a * l, m, n)
+        return d_reward, d_values, d_weight, None, None
 
 
 def _checkpointed(reward: torch.Tensor, op: Op, values: torch.Tensor, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -316,22 +426,33 @@ def value_iteration(
     if blocked is not None:
         blocked = _check_blocked(blocked, (reward.shape[0],) + tuple(reward.shape[2:]), "the values (B, *state)")
     hold = (lambda v: v) if blocked is None else (lambda v: _hold_blocked(v, blocked))
+    grad_needed = torch.is_grad_enabled() and (
+        reward.requires_grad or initial_values.requires_grad or _requires_grad(transition)
+    )
+    conv_weight = getattr(transition, "_conv_weight", None)
+    if mode == "unrolled" and grad_needed and blocked is None and conv_weight is not None:
+        fast = conv_weight(gamma)  # (weight, boundary) for a shared grid kernel, else None
+        if fast is not None and reward.ndim == 5 and initial_values.shape[1] == reward.shape[2]:
+            weight, boundary = fast
+            V.check_same_dtype(reward, "reward", weight, "the transition kernel")
+            V.check_finite(initial_values, "initial_values")
+            b, a, l, m, n = reward.shape
+            return _ConvValueIteration.apply(
+                reward.reshape(b, a * l, m, n), initial_values, weight, num_iterations, boundary
+            )
     # The first pull-back goes through the public, checked method (state shape, dtype,
     # batch of spatial models); later ones use the unchecked operator when there is one.
     first = gamma * transition.expectation(hold(initial_values))
     syms = ("B", "A") + tuple(f"s{i}" for i in range(reward.ndim - 2))
     V.check_shape(first, "transition.expectation(values)", syms, tuple(reward.shape))
     q = reward + first
-    values = max_over_actions(q)
+    values = _max_over_actions(q)
     factory = getattr(transition, "_expectation_op", None)
     pull_back: Op = factory(gamma) if factory is not None else (lambda v: gamma * transition.expectation(v))
     op: Op = pull_back if blocked is None else (lambda v: pull_back(hold(v)))
     steps = num_iterations - 1
     if steps == 0:
         return q, values
-    grad_needed = torch.is_grad_enabled() and (
-        reward.requires_grad or initial_values.requires_grad or _requires_grad(transition)
-    )
     if mode == "unrolled" or not grad_needed or (mode == "implicit" and steps == 1):
         q, values = _unrolled(reward, op, values, steps)
     elif mode == "checkpoint":

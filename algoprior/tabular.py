@@ -14,7 +14,7 @@ import torch
 
 from . import _validation as V
 from ._ops import log_mix, log_soft_index
-from .indexing import soft_index
+from .indexing import _soft_index
 
 __all__ = [
     "tabular_expectation",
@@ -131,7 +131,7 @@ def tabular_predict(belief: torch.Tensor, matrix: torch.Tensor, action: torch.Te
     check_matrix(matrix)
     check_tabular_state(belief, "belief", matrix, kind="probabilities")
     action = V.check_action(action, "action", belief.shape[0], _num_actions(matrix), belief.dtype)
-    return soft_index(predict_all_impl(belief, matrix), action, 1)
+    return _soft_index(predict_all_impl(belief, matrix), action, 1)
 
 
 def tabular_expectation(values: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:

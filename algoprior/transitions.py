@@ -25,7 +25,7 @@ from . import grid as _grid
 from . import tabular as _tab
 from ._ops import BOUNDARIES, log_soft_index
 from .grid import grid_expectation, grid_log_predict, grid_log_predict_all, grid_predict, grid_predict_all
-from .indexing import soft_index
+from .indexing import _soft_index
 from .tabular import (
     tabular_expectation,
     tabular_log_predict,
@@ -112,7 +112,7 @@ class _TransitionModule(nn.Module, abc.ABC):
     def _log_predict_all(self, log_belief: torch.Tensor) -> torch.Tensor: ...
 
     def _predict(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return soft_index(self._predict_all(belief), action, 1)
+        return _soft_index(self._predict_all(belief), action, 1)
 
     def _log_predict(self, log_belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return log_soft_index(self._log_predict_all(log_belief), action)
@@ -309,6 +309,16 @@ class GridTransition(_TransitionModule):
     def _log_predict(self, log_belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         kernel, is_log = self._log_kernel_arg()
         return _grid.log_predict_impl(log_belief, kernel, action, self.boundary, log_kernel=is_log)
+
+    def _conv_weight(self, scale: float) -> tuple[torch.Tensor, str] | None:
+        """``scale`` times a shared kernel as the pull-back's ``conv2d`` weight ``(A*L, L, k, k)``.
+
+        Value iteration's fused unrolled solver uses it; None for a spatial kernel.
+        """
+        if self.is_spatial:
+            return None
+        a, l, k = self.num_actions, self.num_orientations, self.kernel_size
+        return (self.kernel * scale).reshape(a * l, l, k, k), self.boundary
 
     def _expectation_op(self, scale: float) -> Callable[[torch.Tensor], torch.Tensor]:
         kernel, boundary = self.kernel * scale, self.boundary

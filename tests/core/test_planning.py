@@ -309,6 +309,37 @@ def test_checkpoint_gradients_equal_unrolled(spatial, assert_close):
         assert_close(a, b, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("boundary", ["zero", "wrap"])
+@pytest.mark.parametrize("k", [1, 2, 3, 4])
+def test_fused_unrolled_solver_equals_autograd(boundary, k, assert_close):
+    """Shared kernels take the hand-written backward under "unrolled"; "checkpoint" is plain autograd."""
+    p = _grid_problem(7, boundary=boundary, B=2, A=3, L=2, grid=(4, 5), k=k)
+    for K in (1, 2, 7):
+        unrolled = _grads("unrolled", p, 0.9, K)
+        checkpoint = _grads("checkpoint", p, 0.9, K)
+        for a, b in zip(unrolled, checkpoint):
+            assert_close(a, b, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("boundary", ["zero", "wrap"])
+@pytest.mark.parametrize("k", [2, 3])
+def test_gradcheck_fused_unrolled_solver(boundary, k):
+    p = _grid_problem(8, boundary=boundary, B=1, A=2, L=2, grid=(3, 4), k=k)
+    gen = torch.Generator().manual_seed(8)
+    logits = torch.randn(p.kernel.shape, dtype=torch.float64, generator=gen, requires_grad=True)
+    reward = p.t("reward").requires_grad_()
+    v0 = torch.randn((1,) + p.state_shape, dtype=torch.float64, generator=gen, requires_grad=True)
+
+    def f(r, lg, v):
+        return ap.value_iteration(r, _grid_transition(p, kernel=_kernel(lg)), gamma=0.9, num_iterations=4,
+                                  initial_values=v)
+
+    assert torch.autograd.gradcheck(f, (reward, logits, v0))
+    # only some inputs require grad
+    assert torch.autograd.gradcheck(lambda r: f(r, logits.detach(), v0.detach()), (reward,))
+    assert torch.autograd.gradcheck(lambda v: f(reward.detach(), logits.detach(), v), (v0,))
+
+
 @pytest.mark.parametrize("gamma", [0.5, 0.9])
 @pytest.mark.parametrize("boundary", ["zero", "wrap"])
 def test_implicit_gradient_equals_unrolled_at_convergence(gamma, boundary, assert_close):
