@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -28,7 +29,7 @@ import numpy as np
 import torch
 
 from examples.navnet import data
-from examples.navnet.cli import positive_int
+from examples.navnet.cli import positive_int, run_cli
 from examples.navnet.model.mapping import cone_cell_writable, detector_evidence_limits
 
 __all__ = ["build_parser", "detector_readings", "calibrate", "main"]
@@ -77,6 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None,
                    help="the calibrated checkpoint (default: calibrated.pt beside --checkpoint)")
     p.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
+    p.add_argument("--allow-incomplete", action="store_true",
+                   help="calibrate on a dataset whose generation did not finish, with a warning (refused without it)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
@@ -98,9 +101,12 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
         parser.error(f"--checkpoint {args.checkpoint}: not a mapping network (train.py --mapping); "
                      "it has no obstacle detector to calibrate")
     try:
+        _, warnings = data.verify_dataset(args.data, allow_incomplete=args.allow_incomplete)  # every shard's checksum
         dataset = data.TrajectoryDataset(args.data)
     except (FileNotFoundError, ValueError) as err:
         parser.error(f"--data: {err}")
+    for warning in warnings:
+        print(f"[calibrate] warning: {warning}", file=sys.stderr)
     if not dataset.has_images:
         parser.error(f"--data {args.data}: the dataset stores no camera images (generate it for task A, B or C)")
     if dataset.manifest.get("split") == "test":
@@ -121,4 +127,4 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_cli(main, "python -m examples.navnet.calibrate"))

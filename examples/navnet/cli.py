@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 __all__ = ["positive_int", "non_negative_int", "positive_float", "non_negative_float", "finite_float", "fraction",
-           "probability", "device", "check_output_dir", "run_cli", "EXIT_FAILURE", "EXIT_INTERRUPTED"]
+           "probability", "device", "resolve_device", "check_output_dir", "run_cli", "EXIT_FAILURE", "EXIT_INTERRUPTED"]
 
 #: Exit status of an expected failure (bad data or checkpoint, an OS error such as a full disk).
 EXIT_FAILURE = 1
@@ -73,6 +73,13 @@ def device(text: str) -> str:
                                              f"device{'s' if count != 1 else ''} (cuda:0 to cuda:{count - 1})")
         return text
     raise argparse.ArgumentTypeError(f"expected 'auto', 'cpu', 'cuda' or 'cuda:N', got {text!r}")
+
+
+def resolve_device(text: str) -> str:
+    """The device :func:`device` accepted, with ``auto`` resolved to ``cuda`` or ``cpu``."""
+    import torch
+
+    return ("cuda" if torch.cuda.is_available() else "cpu") if text == "auto" else text
 
 
 def check_output_dir(parser: argparse.ArgumentParser, flag: str, path: Path) -> None:

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -26,7 +27,7 @@ import numpy as np
 import torch
 
 from examples.navnet import data
-from examples.navnet.cli import positive_int
+from examples.navnet.cli import positive_int, run_cli
 from examples.navnet.train import batch_inputs
 
 __all__ = ["build_parser", "diagnose", "main"]
@@ -80,6 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", type=Path, required=True, help="a rollout dataset of generate --learner")
     p.add_argument("--episodes", type=positive_int, default=25, help="episodes per outcome (default 25)")
     p.add_argument("--tail", type=positive_int, default=20, help="last steps averaged for the belief (default 20)")
+    p.add_argument("--allow-incomplete", action="store_true",
+                   help="read a dataset whose generation did not finish, with a warning (refused without it)")
     return p
 
 
@@ -94,9 +97,11 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     except (CheckpointError, FileNotFoundError) as err:
         parser.error(f"--checkpoint: {err}")
     try:
-        manifest = data.read_manifest(args.data)
+        manifest, warnings = data.verify_dataset(args.data, allow_incomplete=args.allow_incomplete)
     except (FileNotFoundError, ValueError) as err:
         parser.error(f"--data: {err}")
+    for warning in warnings:
+        print(f"[diagnose] warning: {warning}", file=sys.stderr)
     if not manifest.get("learner"):
         parser.error(f"--data {args.data}: expert demonstrations carry no labels to compare with; "
                      "give a rollout dataset of generate --learner")
@@ -107,4 +112,4 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_cli(main, "python -m examples.navnet.diagnose"))

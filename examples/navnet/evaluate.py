@@ -33,7 +33,7 @@ from typing import Callable, NamedTuple, Optional, Sequence
 import numpy as np
 import torch
 
-from examples.navnet.cli import non_negative_int, positive_float, positive_int
+from examples.navnet.cli import device, non_negative_int, positive_float, positive_int, resolve_device, run_cli
 from examples.navnet.data import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet.episodes import ALL_TASKS, GRID_TASK, make_layout, sample_start, sampling_seed
 from examples.navnet import pretrained
@@ -315,7 +315,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=positive_int, default=1, help="torch threads")
     p.add_argument("--workers", type=positive_int, default=1,
                    help="episode processes (one environment per job; each loads the checkpoint once)")
-    p.add_argument("--device", default="cpu", help="torch device of the networks")
+    p.add_argument("--device", type=device, default="cpu",
+                   help="torch device of the networks: 'cpu', 'cuda', 'cuda:N' or 'auto' (CUDA if available)")
     p.add_argument("--no-progress", action="store_true", help="disable progress bars")
     return p
 
@@ -379,6 +380,7 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     args.temperature = 1.0 if args.temperature is None else args.temperature
     args.sample_seed = 0 if args.sample_seed is None else args.sample_seed
     seeds = _seeds(parser, args)  # before loading any checkpoint: a bad range fails at once
+    args.device = resolve_device(args.device)  # 'auto' -> cuda or cpu (an unavailable device failed in parsing)
     torch.set_num_threads(args.threads)
     wall = time.perf_counter()
     record = args.out is not None and args.pictures > 0
@@ -493,4 +495,4 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(run_cli(main, "python -m examples.navnet.evaluate"))

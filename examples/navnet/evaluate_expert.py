@@ -20,10 +20,11 @@ from dataclasses import asdict, fields
 
 import numpy as np
 
-from examples.navnet.data import SPLIT_OFFSETS
+from examples.navnet.cli import fraction, non_negative_float, non_negative_int, positive_int, run_cli
+from examples.navnet.data import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet.episodes import ALL_TASKS, make_layout, sample_start
 
-__all__ = ["PAPER_QMDP", "evaluate", "main"]
+__all__ = ["PAPER_QMDP", "evaluate", "build_parser", "main"]
 
 #: The paper's clairvoyant QMDP results (Table I): success rate, collision rate, steps to goal.
 PAPER_QMDP = {
@@ -31,6 +32,27 @@ PAPER_QMDP = {
     "B": {"success_rate": 0.841, "collision_rate": 0.0, "mean_steps": 31.1},
     "C": {"success_rate": 0.626, "collision_rate": 0.0, "mean_steps": 32.1},
 }
+
+
+def boolean(text: str) -> bool:
+    """``true``/``false`` (also 1/0, yes/no) as a bool; anything else is an argument error."""
+    value = text.strip().lower()
+    if value in ("1", "true", "yes"):
+        return True
+    if value in ("0", "false", "no"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
+
+
+def open_unit_half(text: str) -> float:
+    """A number in (0, 0.5)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 0.5), got {text!r}") from None
+    if not 0.0 < value < 0.5:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 0.5), got {value}")
+    return value
 
 
 def _episode(job: tuple) -> tuple:
@@ -62,29 +84,59 @@ def evaluate(task: str, seeds, config: dict, *, attempt: int = 0, workers: int =
     return summarize(results)
 
 
+#: Help text and value type of each ``ExpertConfig`` flag (the dataclass validates the ranges again).
+_EXPERT_FLAGS = {
+    "noise": (open_unit_half, "bit flip probability of the cone sensor model the filter uses, in (0, 0.5)"),
+    "goal_reward": (non_negative_float, "reward of the expert's planner for entering the goal cell"),
+    "step_cost": (non_negative_float, "cost of every action in the expert's planner"),
+    "collision_penalty": (non_negative_float, "cost of a blocked forward move in the expert's planner"),
+    "gamma": (fraction, "discount of the expert's planner, in [0, 1)"),
+    "num_iterations": (positive_int, "value-iteration steps K of the expert's planner"),
+    "allow_stay": (boolean, "let the expert choose 'stay' (true/false)"),
+    "sensing_map": (None, "map of the filter's observation model: the true occupancy (collision) or the floor map"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command-line interface (every flag is range-checked while parsing)."""
+    from examples.navnet.expert import ExpertConfig
+
+    p = argparse.ArgumentParser(prog="python -m examples.navnet.evaluate_expert", description=__doc__.split("\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--task", choices=ALL_TASKS, required=True, help="task: 'grid' or A, B, C")
+    p.add_argument("--split", choices=tuple(SPLIT_OFFSETS), default="train",
+                   help="seed range of the environments (tune on train; test is for the final numbers)")
+    p.add_argument("--envs", type=positive_int, default=200, help="number of environments (one episode each)")
+    p.add_argument("--seed-offset", type=non_negative_int, default=0,
+                   help="first environment inside the split's seed range (--seed-offset + --envs <= "
+                        f"{SPLIT_SIZE})")
+    p.add_argument("--attempt", type=non_negative_int, default=0,
+                   help="which dataset attempt's start pose to use (0: the first attempt of generate)")
+    p.add_argument("--workers", type=positive_int, default=1, help="worker processes")
+    for f in fields(ExpertConfig):
+        kind, text = _EXPERT_FLAGS[f.name]
+        flag = "--" + f.name.replace("_", "-")
+        if f.name == "sensing_map":
+            p.add_argument(flag, choices=("collision", "floor"), default=f.default, help=text)
+        else:
+            p.add_argument(flag, type=kind, default=f.default, help=text,
+                           metavar="BOOL" if kind is boolean else None)
+    return p
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI."""
     from examples.navnet.expert import ExpertConfig
 
-    p = argparse.ArgumentParser(prog="python -m examples.navnet.evaluate_expert", description=__doc__.split("\n")[0])
-    p.add_argument("--task", choices=ALL_TASKS, required=True)
-    p.add_argument("--split", choices=tuple(SPLIT_OFFSETS), default="train")
-    p.add_argument("--envs", type=int, default=200)
-    p.add_argument("--seed-offset", type=int, default=0)
-    p.add_argument("--attempt", type=int, default=0)
-    p.add_argument("--workers", type=int, default=1)
-    for f in fields(ExpertConfig):
-        flag = "--" + f.name.replace("_", "-")
-        if f.type in ("bool", bool):
-            p.add_argument(flag, type=lambda s: s.lower() in ("1", "true", "yes"), default=f.default, metavar="BOOL")
-        elif f.name == "sensing_map":
-            p.add_argument(flag, choices=("collision", "floor"), default=f.default)
-        else:
-            p.add_argument(flag, type=type(f.default), default=f.default)
+    p = build_parser()
     args = p.parse_args(argv)
-    if args.envs < 1:
-        p.error(f"--envs must be >= 1, got {args.envs}")
-    config = asdict(ExpertConfig(**{f.name: getattr(args, f.name) for f in fields(ExpertConfig)}))
+    if args.seed_offset + args.envs > SPLIT_SIZE:
+        p.error(f"--seed-offset {args.seed_offset} + --envs {args.envs} must stay within the {args.split} split's "
+                f"{SPLIT_SIZE} seeds")
+    try:
+        config = asdict(ExpertConfig(**{f.name: getattr(args, f.name) for f in fields(ExpertConfig)}))
+    except ValueError as err:
+        p.error(f"expert settings: {err}")
     first = SPLIT_OFFSETS[args.split] + args.seed_offset
     t0 = time.time()
     stats = evaluate(args.task, range(first, first + args.envs), config, attempt=args.attempt, workers=args.workers)
@@ -102,4 +154,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_cli(main, "python -m examples.navnet.evaluate_expert"))
