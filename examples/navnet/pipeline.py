@@ -39,7 +39,7 @@ import time
 from pathlib import Path
 from typing import Optional, Sequence
 
-from examples.navnet.cli import non_negative_float, non_negative_int, positive_float, positive_int
+from examples.navnet.cli import non_negative_float, non_negative_int, positive_float, positive_int, run_cli
 from examples.navnet.presets import PRESETS, STAGES, Preset, get_preset
 
 __all__ = ["build_parser", "main", "preset_of", "run_pipeline", "stage_commands"]
@@ -238,6 +238,13 @@ def _dataset_complete(args: list[str]) -> bool:
             "trajectories": int(opt("--trajectories")), "max_steps": int(opt("--max-steps"))}
     if not (manifest.get("complete") and all(manifest.get(k) == v for k, v in want.items())):
         return False
+    from examples.navnet.data import verify_dataset
+
+    try:  # a corrupted or truncated shard: generate regenerates it
+        verify_dataset(path.parent)
+    except ValueError as err:
+        print(f"[pipeline] {err}: generating again", file=sys.stderr)
+        return False
     if "--learner" in args:  # rollouts are reused only if the same network drove them
         from examples.navnet.generate import checkpoint_digest
 
@@ -426,4 +433,4 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_cli(main, "python -m examples.navnet.pipeline"))

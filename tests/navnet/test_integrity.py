@@ -316,3 +316,14 @@ def test_run_cli_turns_expected_failures_into_exit_statuses(capsys):
     with pytest.raises(ZeroDivisionError):
         cli.run_cli(bug, "tool")
     assert cli.run_cli(lambda argv: {"summary": 1}, "tool") == 0
+
+
+def test_pipeline_generates_again_over_a_corrupt_shard(dataset, capsys):
+    from examples.navnet import pipeline
+
+    args = [*ARGS, "--split", "train", "--max-steps", "100", "--out", str(dataset)]
+    assert pipeline._dataset_complete(args)
+    flip_bytes(data.shard_path(dataset, 0))
+    assert not pipeline._dataset_complete(args)
+    assert "shard-000000.npz is corrupted" in capsys.readouterr().err
+    assert generate.main(args) == 0 and pipeline._dataset_complete(args)
