@@ -408,6 +408,11 @@ def _check_existing(parser, out: Path, config: dict, part: tuple[int, int], bloc
                    else f"was generated with other settings (differ in {differ})")
             parser.error(f"--out {out}: {path} {why}; use a new directory")
         if index in mine:
+            per = config["envs_per_shard"]
+            block = [config["seeds"]["first"] + index * per, config["seeds"]["first"] + min(config["envs"], (index + 1) * per)]
+            if meta.get("block") != block:
+                parser.error(f"--out {out}: {path} holds the seeds {meta.get('block')}, not its block {block}; "
+                             "use a new directory")
             metas[index] = meta
     return metas
 

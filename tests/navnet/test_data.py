@@ -121,6 +121,7 @@ def test_resume_after_partial_shards(tmp_path, reference):
     before = data.shard_path(tmp_path, 0).stat().st_mtime_ns
     assert generate.main([*ARGS, "--out", str(tmp_path)]) == 0
     assert data.shard_path(tmp_path, 0).stat().st_mtime_ns == before  # complete shards are skipped
+    assert not tmp.exists()  # the interrupted run's temporary file is removed
     assert_same_contents(shard_contents(tmp_path), shard_contents(reference))
     assert data.read_manifest(tmp_path)["counts"] == data.read_manifest(reference)["counts"]
 

@@ -327,3 +327,11 @@ def test_pipeline_generates_again_over_a_corrupt_shard(dataset, capsys):
     assert not pipeline._dataset_complete(args)
     assert "shard-000000.npz is corrupted" in capsys.readouterr().err
     assert generate.main(args) == 0 and pipeline._dataset_complete(args)
+
+
+def test_a_shard_of_another_block_is_refused(dataset, capsys):
+    shutil.copyfile(data.shard_path(dataset, 0), data.shard_path(dataset, 1))  # same settings, other seeds
+    (dataset / data.MANIFEST).unlink()
+    with pytest.raises(SystemExit):
+        generate.main([*ARGS, "--out", str(dataset)])
+    assert "shard-000001.npz holds the seeds [0, 1], not its block [1, 2]" in capsys.readouterr().err
