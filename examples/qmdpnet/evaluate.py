@@ -1,0 +1,183 @@
+"""Evaluate QMDP-net and the QMDP expert on the same held-out episodes, as in QMDP-net's Table 1.
+
+Both policies drive every test episode from the same initial belief, start and goal, and meet the
+same move failures and observation bit flips (the episode's noise is drawn from its seed), so the
+comparison is paired: McNemar's exact test on the episodes only one of them solves
+(:func:`examples.navnet.stats.paired_comparison`), and Wilson intervals for each success rate.
+
+The test episodes are pure functions of their seeds (the test split's first ``--envs`` seeds),
+so no dataset is needed; ``--data DIR`` evaluates on the episodes of a generated dataset instead
+(and checks that the expert reproduces the outcomes stored there).
+
+Example::
+
+    python -m examples.qmdpnet.evaluate --pretrained                 # every shipped policy
+    python -m examples.qmdpnet.evaluate --weights runs/qmdpnet/grid10/best.pt --size 10
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import algoprior as ap
+from examples.navnet.stats import paired_comparison, success_interval
+from examples.qmdpnet.data import GridDataset, episodes_of, split_seeds
+from examples.qmdpnet.expert import QMDPExpert
+from examples.qmdpnet.model import NetPolicy, QMDPNet
+from examples.qmdpnet.pomdp import GridConfig, sample_environment
+from examples.qmdpnet.rollout import rollout, stack_episodes, summarise
+
+__all__ = ["PAPER_TABLE", "test_episodes", "compare", "format_report", "main"]
+
+#: QMDP-net's Table 1 (success %) for the grid tasks, as quoted in the project's issue 24 (not
+#: re-checked against the paper here); None where the issue gives no figure.
+PAPER_TABLE = {
+    10: {"qmdpnet": 99.8, "expert": 99.5},
+    18: {"qmdpnet": 99.0, "expert": 97.9},
+}
+
+
+def test_episodes(config: GridConfig, envs: int, split: str = "test", trajectories: int = 1) -> dict:
+    """The episodes of the first ``envs`` seeds of ``split`` (as ``generate`` draws them), stacked."""
+    return stack_episodes([sample_environment(s, config, trajectories) for s in split_seeds(split, envs)])
+
+
+def compare(net: QMDPNet, episodes: dict, config: GridConfig, *, expert_iterations: int | None = None) -> dict:
+    """Run the network and the expert on ``episodes``; summaries, intervals and the paired test.
+
+    Returns:
+        dict: "qmdpnet" and "expert" summaries (:func:`~examples.qmdpnet.rollout.summarise`, each with a
+        95 % Wilson "success_interval"), "paired" (McNemar: first = QMDP-net, second = the expert),
+        "steps_both" (mean steps of each on the episodes both solve), "outcomes" (per-episode success
+        of each, in episode order, and the episode seeds).
+    """
+    with ap.validation(False):
+        t0 = time.time()
+        ours = rollout(NetPolicy(net.eval()), episodes, config)
+        t1 = time.time()
+        theirs = rollout(QMDPExpert(config, expert_iterations), episodes, config)
+        t2 = time.time()
+    out = {}
+    for name, r, secs in (("qmdpnet", ours, t1 - t0), ("expert", theirs, t2 - t1)):
+        s = summarise(r)
+        s["success_interval"] = success_interval(s["successes"], s["episodes"])
+        s["seconds"] = round(secs, 1)
+        out[name] = s
+    out["paired"] = paired_comparison(ours["success"].tolist(), theirs["success"].tolist())
+    both = ours["success"] & theirs["success"]
+    out["steps_both"] = {
+        "episodes": int(both.sum()),
+        "qmdpnet": float(ours["steps"][both].double().mean()) if bool(both.any()) else float("nan"),
+        "expert": float(theirs["steps"][both].double().mean()) if bool(both.any()) else float("nan"),
+    }
+    out["outcomes"] = {"seed": episodes["seed"].tolist(), "trajectory": episodes["trajectory"].tolist(),
+                       "qmdpnet": ours["success"].tolist(), "expert": theirs["success"].tolist()}
+    return out
+
+
+def _pct(x: float) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f} %"
+
+
+def format_report(result: dict, size: int, title: str = "") -> str:
+    """Markdown: Table 1 rows for QMDP-net and the expert (with the paper's success beside them), then the paired test.
+
+    Example:
+        >>> s = {"episodes": 10, "successes": 9, "success_rate": 0.9, "mean_steps": 12.0, "collision_rate": 0.1,
+        ...      "success_interval": (0.6, 0.98)}
+        >>> r = {"qmdpnet": s, "expert": s, "paired": {"both": 9, "first_only": 0, "second_only": 0, "neither": 1,
+        ...      "p_value": 1.0}, "steps_both": {"episodes": 9, "qmdpnet": 12.0, "expert": 12.0}}
+        >>> print(format_report(r, 10).splitlines()[2])
+        | QMDP-net | 90.0 % (60.0-98.0) | 99.8 % | 12.0 | 10.0 % |
+    """
+    paper = PAPER_TABLE.get(size, {})
+    lines = [f"{title}| grid {size}x{size} | success (95 % CI) | paper success | avg. steps | collision rate |",
+             "|---|---|---|---|---|"]
+    for name, key in (("QMDP-net", "qmdpnet"), ("QMDP expert", "expert")):
+        s = result[key]
+        lo, hi = s["success_interval"]
+        ref = paper.get(key)
+        lines.append(f"| {name} | {_pct(s['success_rate'])} ({100 * lo:.1f}-{100 * hi:.1f}) | "
+                     f"{'-' if ref is None else f'{ref:.1f} %'} | {s['mean_steps']:.1f} | {_pct(s['collision_rate'])} |")
+    p, b = result["paired"], result["steps_both"]
+    lines.append("")
+    lines.append(f"Same episodes: both succeed {p['both']}, QMDP-net only {p['first_only']}, expert only "
+                 f"{p['second_only']}, neither {p['neither']} (McNemar exact p = {p['p_value']:.3g}); on the "
+                 f"{b['episodes']} both solve, steps {b['qmdpnet']:.2f} (QMDP-net) vs {b['expert']:.2f} (expert).")
+    return "\n".join(lines)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float) and math.isnan(x):
+        return None
+    return x
+
+
+def main(argv=None) -> int:
+    from examples.qmdpnet import pretrained
+    from examples.qmdpnet.train import load_weights
+
+    parser = argparse.ArgumentParser(prog="python -m examples.qmdpnet.evaluate", description=__doc__.split("\n")[0])
+    src = parser.add_mutually_exclusive_group(required=True)
+    src.add_argument("--pretrained", nargs="*", metavar="NAME", help="shipped policies (none named: all)")
+    src.add_argument("--weights", help="a checkpoint (train.py's best.pt)")
+    parser.add_argument("--size", type=int, default=None, help="grid size for --weights (default 10)")
+    parser.add_argument("--p-move", type=float, default=GridConfig.p_move)
+    parser.add_argument("--p-obs", type=float, default=GridConfig.p_obs)
+    parser.add_argument("--split", choices=["val", "test"], default="test")
+    parser.add_argument("--envs", type=int, default=500, help="environments of the split (one episode each)")
+    parser.add_argument("--data", help="evaluate on the episodes of this dataset directory instead")
+    parser.add_argument("--K", type=int, default=None, help="planner steps at test time (default: the trained K)")
+    parser.add_argument("--json", help="write the results here")
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    runs = []
+    if args.weights:
+        config = GridConfig(size=args.size or 10, p_move=args.p_move, p_obs=args.p_obs)
+        runs.append((Path(args.weights).name, load_weights(args.weights), config))
+    else:
+        names = args.pretrained or pretrained.list()
+        if not names:
+            raise SystemExit("error: no shipped policies")
+        for name in names:
+            card = pretrained.card(name)
+            runs.append((name, pretrained.load(name), GridConfig(**card.pomdp)))
+    results = {}
+    for name, net, config in runs:
+        if args.K is not None:
+            net.planner.num_iterations = args.K
+        if args.data:
+            data = GridDataset(args.data)
+            if data.config != config:
+                raise SystemExit(f"error: {args.data} is of {data.config}, the policy {name} of {config}")
+            episodes = episodes_of(data)
+            where = f"{args.data} ({len(data)} episodes)"
+        else:
+            episodes = test_episodes(config, args.envs, args.split)
+            where = f"{args.split} seeds {split_seeds(args.split, args.envs).start}..+{args.envs}"
+        result = compare(net, episodes, config)
+        if args.data:
+            stored = data.arrays["success"][data.episodes].astype(bool)
+            result["expert_reproduces_dataset"] = bool(np.array_equal(stored, np.array(result["outcomes"]["expert"])))
+        print(format_report(result, config.size, title=f"{name}, {where}\n\n"))
+        print()
+        results[name] = result
+    if args.json:
+        Path(args.json).write_text(json.dumps(_jsonable(results), indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

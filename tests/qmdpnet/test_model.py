@@ -1,0 +1,98 @@
+"""QMDP-net from algoprior layers: shapes, gradients, the tied/untied f_T, and learning on a tiny set."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+import algoprior as ap
+from examples.qmdpnet.model import NetPolicy, QMDPNet, QMDPNetConfig, observation_bits
+from examples.qmdpnet.pomdp import GridConfig, observation_index
+
+
+def _batch(b=2, n=6, t=3, dtype=torch.float32, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    grid = (torch.rand(b, n, n, generator=g) < 0.2).to(dtype)
+    grid[:, 0] = grid[:, -1] = grid[:, :, 0] = grid[:, :, -1] = 1
+    goal = torch.zeros(b, n, n, dtype=dtype)
+    goal[:, 2, 3] = 1
+    b0 = (1 - grid) / (1 - grid).sum((1, 2), keepdim=True)
+    actions = torch.randint(0, 5, (b, t), generator=g)
+    observations = torch.randint(0, 16, (b, t), generator=g)
+    return grid, goal, b0, actions, observations
+
+
+def test_forward_matches_stepwise_policy():
+    torch.manual_seed(0)
+    net = QMDPNet(QMDPNetConfig(num_iterations=4, hidden=8)).eval()
+    grid, goal, b0, actions, observations = _batch()
+    logits = net(grid, goal, b0, actions, observations)
+    policy = NetPolicy(net)
+    goal_cell = torch.nonzero(goal)[:, 1:]
+    policy.reset(grid > 0.5, goal_cell, b0)
+    bits = observation_bits(observations) > 0.5
+    for t in range(actions.shape[1]):
+        chosen = policy.act(actions[:, t], bits[:, t])
+        assert torch.equal(chosen, logits[:, t].argmax(1))
+    assert torch.equal(observation_index(bits), observations)
+
+
+@pytest.mark.parametrize("tied", [True, False])
+def test_every_model_gets_a_gradient(tied):
+    torch.manual_seed(1)
+    net = QMDPNet(QMDPNetConfig(num_iterations=3, hidden=8, tie_transition=tied))
+    assert (net.f_t_filter is net.f_t_planner) == tied
+    grid, goal, b0, actions, observations = _batch()
+    net(grid, goal, b0, actions, observations).logsumexp(-1).sum().backward()
+    for name, p in net.named_parameters():
+        assert p.grad is not None and bool(p.grad.abs().sum() > 0), name
+    count = sum(p.numel() for p in net.parameters())
+    assert count == sum(p.numel() for p in QMDPNet(QMDPNetConfig(num_iterations=3, hidden=8)).parameters()) + (0 if tied else 45)
+
+
+def test_gradcheck_float64():
+    """Finite differences through filter, planner and readout, in f_T (tied), f_R, f_Z, f_O and f_pi parameters."""
+    torch.manual_seed(2)
+    net = QMDPNet(QMDPNetConfig(num_iterations=3, hidden=4)).double()
+    grid, goal, b0, actions, observations = _batch(b=1, n=5, t=2, dtype=torch.float64)
+    names = ("f_t_planner.logits", "f_r.2.bias", "f_z.1.bias", "f_o.2.bias", "f_pi.weight")
+    params = dict(net.named_parameters())
+
+    def through(*values):
+        return torch.func.functional_call(net, dict(zip(names, values)), (grid, goal, b0, actions, observations))
+
+    inputs = tuple(params[n].detach().clone().requires_grad_(True) for n in names)
+    assert torch.autograd.gradcheck(through, inputs, eps=1e-6, atol=1e-6)
+
+
+def test_learns_the_expert_on_a_tiny_set(tmp_path):
+    from examples.qmdpnet.data import GridDataset, collate
+    from examples.qmdpnet.generate import generate
+    from examples.qmdpnet.train import train_epoch
+
+    generate(tmp_path, GridConfig(size=6), split="train", envs=8, trajectories=2, envs_per_shard=8, progress=False)
+    ds = GridDataset(tmp_path, successful_only=True)
+    torch.manual_seed(0)
+    net = QMDPNet(QMDPNetConfig(num_iterations=5, hidden=16))
+    optimizer = torch.optim.Adam(net.parameters(), lr=3e-2)
+    with ap.validation(False):
+        first = train_epoch(net, optimizer, ds, batch_size=16, limit=None, rng=np.random.default_rng(0), progress=False)
+        for epoch in range(40):
+            last = train_epoch(net, optimizer, ds, batch_size=16, limit=None, rng=np.random.default_rng(epoch), progress=False)
+    assert last["loss"] < 0.7 * first["loss"], (first, last)
+    batch = collate([ds[i] for i in range(len(ds))], limit=None)
+    assert batch["mask"].sum() == last["steps"]
+
+
+def test_bad_inputs_name_the_argument():
+    with pytest.raises(ValueError, match="num_iterations"):
+        QMDPNetConfig(num_iterations=0)
+    with pytest.raises(ValueError, match="gamma"):
+        QMDPNetConfig(gamma=1.0)
+    net = QMDPNet(QMDPNetConfig(num_iterations=2, hidden=4))
+    grid, goal, b0, actions, observations = _batch()
+    with pytest.raises(ValueError, match="b0"):
+        net(grid, goal, b0[:, :3], actions, observations)
+    with pytest.raises(ValueError, match="observations"):
+        net(grid, goal, b0, actions, observations[:, :2])
