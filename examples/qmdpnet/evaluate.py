@@ -34,7 +34,7 @@ from examples.qmdpnet.model import NetPolicy, QMDPNet
 from examples.qmdpnet.pomdp import GridConfig, sample_environment
 from examples.qmdpnet.rollout import rollout, stack_episodes, summarise
 
-__all__ = ["PAPER_TABLE", "test_episodes", "compare", "format_report", "main"]
+__all__ = ["PAPER_TABLE", "held_out_episodes", "compare", "format_report", "main"]
 
 #: QMDP-net's Table 1 (success %) for the grid tasks, as quoted in the project's issue 24 (not
 #: re-checked against the paper here); None where the issue gives no figure.
@@ -44,7 +44,7 @@ PAPER_TABLE = {
 }
 
 
-def test_episodes(config: GridConfig, envs: int, split: str = "test", trajectories: int = 1) -> dict:
+def held_out_episodes(config: GridConfig, envs: int, split: str = "test", trajectories: int = 1) -> dict:
     """The episodes of the first ``envs`` seeds of ``split`` (as ``generate`` draws them), stacked."""
     return stack_episodes([sample_environment(s, config, trajectories) for s in split_seeds(split, envs)])
 
@@ -165,7 +165,7 @@ def main(argv=None) -> int:
             episodes = episodes_of(data)
             where = f"{args.data} ({len(data)} episodes)"
         else:
-            episodes = test_episodes(config, args.envs, args.split)
+            episodes = held_out_episodes(config, args.envs, args.split)
             where = f"{args.split} seeds {split_seeds(args.split, args.envs).start}..+{args.envs}"
         result = compare(net, episodes, config)
         if args.data:
