@@ -25,6 +25,8 @@ Convention (used by every function here):
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 
@@ -191,9 +193,42 @@ def _log_windows(log_belief: torch.Tensor, kernel: torch.Tensor, boundary: str) 
     """
     k = kernel.shape[-1]
     c = k // 2
-    patches = F.unfold(pad_grid(log_belief, k - 1 - c, c, boundary, fill=-torch.inf), k)
+    bsz, l, m, n = log_belief.shape
+    padded = pad_grid(log_belief, k - 1 - c, c, boundary, fill=-torch.inf)
+    # k*k shifted slices: the same layout as F.unfold, several times faster on CPU
+    windows = [padded[:, :, i : i + m, j : j + n] for i in range(k) for j in range(k)]
+    patches = torch.stack(windows, 2).view(bsz, l * k * k, m * n)
     w = kernel.flip(-1, -2).transpose(-4, -3)
     return patches, w.flatten(-3)
+
+
+def _log_window_mix(patches: torch.Tensor, w: torch.Tensor, log_kernel: bool) -> torch.Tensor:
+    """``out[b, o, t] = logsumexp_p (patches[b, p, t] + log K[b, o, p])`` as one batched matmul.
+
+    ``patches``: log beliefs ``(B, P, T)`` of each target's ``P`` sources; ``w``: the kernel
+    ``(B or 1, C, P)``, probabilities ``K`` or (``log_kernel``) their logs. Each target is
+    shifted by ``m_t = max_p (patches_p + max_o log K_op)``, the largest term any output
+    channel of that cell can hold, so ``exp(patches - m_t) * K`` never overflows and the
+    terms that underflow are below ``e^-87`` (float32; ``e^-708`` float64) of that largest
+    term; then ``out = m_t + log(K @ exp(patches - m_t))``. A zero in ``K`` stays an exact
+    zero with a finite gradient, and a target that no mass reaches is ``-inf`` with gradient 0.
+    """
+    tiny = torch.finfo(patches.dtype).tiny
+    if log_kernel:
+        kw = torch.exp(w)
+        wmax = w.detach().amax(1)
+    else:
+        kw = w
+        wmax = torch.log(w.detach().amax(1))
+    # a source whose largest weight is below ~tiny gets at most ~1/tiny: no overflow in exp
+    wmax = wmax.clamp_min(math.log(tiny) + 8)
+    with torch.no_grad():
+        m = (patches + wmax.unsqueeze(-1)).amax(1, keepdim=True)
+        m = torch.where(torch.isfinite(m), m, patches.amax(1, keepdim=True))
+        m = torch.where(torch.isfinite(m), m, torch.zeros_like(m))
+    s = torch.matmul(kw, torch.exp(patches - m))  # (B, C, T)
+    pos = s > 0
+    return torch.where(pos, torch.log(torch.where(pos, s, torch.ones_like(s))), -torch.inf) + m
 
 
 def log_predict_all_impl(log_belief: torch.Tensor, kernel: torch.Tensor, boundary: str, *,
@@ -208,7 +243,7 @@ def log_predict_all_impl(log_belief: torch.Tensor, kernel: torch.Tensor, boundar
     c = k // 2
     if kernel.ndim == 5:
         patches, w = _log_windows(log_belief, kernel, boundary)  # w: (A, L2, L*k*k)
-        out = log_mix(patches[:, None, None], w[None, ..., None], 3, log_weights=log_kernel)
+        out = _log_window_mix(patches, w.reshape(1, -1, w.shape[-1]), log_kernel)
         return out.reshape(bsz, w.shape[0], l, m, n)
     xk = kernel.permute(0, 1, 5, 2, 6, 7, 3, 4)  # (B, A, L2, L, k, k, M, N), indexed by the source cell
     dev = log_belief.device
@@ -244,7 +279,7 @@ def log_predict_impl(log_belief: torch.Tensor, kernel: torch.Tensor, action: tor
         chosen = kernel[rows, action].unsqueeze(1)
         return log_predict_all_impl(log_belief, chosen, boundary, log_kernel=log_kernel)[:, 0]
     patches, w = _log_windows(log_belief, kernel[action], boundary)  # w: (B, L2, L*k*k)
-    return log_mix(patches[:, None], w[..., None], 2, log_weights=log_kernel).reshape(log_belief.shape)
+    return _log_window_mix(patches, w, log_kernel).reshape(log_belief.shape)
 
 
 def _num_actions(kernel: torch.Tensor) -> int:

@@ -16,6 +16,24 @@ Each is measured side by side in one run with a straightforward reference: a Pyt
 the actions doing one ``conv2d`` / ``conv_transpose2d`` (or one product-sum) per action, the
 way one would write it without the library.
 
+Peers (``peers`` in the JSON; ``--peers-only`` runs just these), each timed interleaved with
+algoprior in the same process, ``ratio`` = peer time / algoprior time (above 1: algoprior faster):
+
+* ``vin``: value iteration as in VIN implementations (kentsommer/pytorch-value-iteration-networks):
+  ``q = conv2d(cat([r, v]), cat([w_r, w_v]))``, ``v = q.max(1)``, 10 action channels, 3 x 3,
+  against :class:`~algoprior.ValueIteration` (default ``backward="unrolled"``, learned kernel,
+  reward ``conv2d(r, w_r)`` computed once) at the VIN shapes B128 16x16 K20, B128 28x28 K36,
+  B16 64x64 K100, B16 128x128 K200 (``--quick``: the first two);
+* ``conv2d_filter``: a filter step written with one ``conv2d`` over all actions, the executed
+  action picked by indexing, then multiply and normalise, against
+  :class:`~algoprior.HistogramFilter` (NavNet sizes, learned kernel, int64 actions);
+* ``log_space``: the log-space :class:`~algoprior.HistogramFilter` step against the linear one;
+* ``filterpy``: ``filterpy.discrete_bayes.predict`` (wrap) + ``update`` on a 1-D belief of
+  n = 100, 10^4, 10^6 cells against the same step in algoprior (a ``(1, 1, 1, n)`` grid with a
+  ``1 x 5`` kernel, float64), with validation on (default) and off;
+* ``machine.bandwidth_gbs``: a large tensor copy (read + write bytes per second), the memory
+  bandwidth ceiling beside the matmul one.
+
 Method:
 
 * time: median wall-clock over ``--repeats`` runs (after one warm-up) of the forward alone
@@ -122,6 +140,13 @@ def _matmul_gflops(size: int, repeats: int) -> float:
     a, b = torch.randn(size, size), torch.randn(size, size)
     t = _median_time(lambda: a @ b, repeats)
     return round(2 * size**3 / t / 1e9, 2)
+
+
+def _copy_bandwidth_gbs(repeats: int, mb: int = 256) -> float:
+    src = torch.ones(mb * 2**20 // 4)
+    dst = torch.empty_like(src)
+    t = _median_time(lambda: dst.copy_(src), repeats)
+    return round(2 * src.numel() * 4 / t / 1e9, 2)
 
 
 class Impl:
@@ -264,6 +289,161 @@ def value_iteration_impls(k_iter: int) -> dict[str, Impl]:
     return impls
 
 
+
+# --------------------------------------------------------------------------- peers
+VIN_SHAPES = ((128, 16, 20), (128, 28, 36), (16, 64, 100), (16, 128, 200))
+VIN_ACTIONS = 10
+
+
+def _vin(r: torch.Tensor, w_r: torch.Tensor, w_v: torch.Tensor, k_iter: int):  # type: ignore[no-untyped-def]
+    """VIN's value iteration module (kentsommer/pytorch-value-iteration-networks, ``model.py``)."""
+    q = F.conv2d(r, w_r, padding=1)
+    v = q.max(1, keepdim=True)[0]
+    w = torch.cat([w_r, w_v], 1)
+    for _ in range(k_iter - 1):
+        q = F.conv2d(torch.cat([r, v], 1), w, padding=1)
+        v = q.max(1, keepdim=True)[0]
+    return q, v
+
+
+def vin_impls(bsz: int, size: int, k_iter: int) -> dict[str, Impl]:
+    g = torch.Generator().manual_seed(3)
+    r = torch.randn(bsz, 1, size, size, generator=g).requires_grad_()
+    w_r = (0.1 * torch.randn(VIN_ACTIONS, 1, 3, 3, generator=g)).requires_grad_()
+    w_v = (0.1 * torch.randn(VIN_ACTIONS, 1, 3, 3, generator=g)).requires_grad_()
+    transition = ap.GridTransition(VIN_ACTIONS, 1, 3)
+    vi = ap.ValueIteration(transition, gamma=GAMMA, num_iterations=k_iter)
+
+    def ours():  # type: ignore[no-untyped-def]
+        reward = F.conv2d(r, w_r, padding=1).view(bsz, VIN_ACTIONS, 1, size, size)
+        return vi(reward)
+
+    flops = 2 * k_iter * bsz * VIN_ACTIONS * 9 * size * size
+    return {
+        "algoprior": Impl(ours, [r, w_r, transition.logits], flops),
+        "vin": Impl(lambda: _vin(r, w_r, w_v, k_iter), [r, w_r, w_v], 2 * flops),
+    }
+
+
+def _conv2d_filter_step(belief, kernel, action, likelihood):  # type: ignore[no-untyped-def]
+    """A filter step without the library: one conv2d over all actions, pick, multiply, normalise."""
+    a, l, _, k, _ = kernel.shape
+    w = kernel.flip(-1, -2).transpose(1, 2).reshape(a * l, l, k, k)
+    pred = F.conv2d(belief, w, padding=k // 2).view(belief.shape[0], a, *belief.shape[1:])
+    post = pred[torch.arange(belief.shape[0]), action] * likelihood
+    return post / post.sum((1, 2, 3), keepdim=True)
+
+
+def conv2d_filter_impls() -> dict[str, Impl]:
+    g = torch.Generator().manual_seed(4)
+    transition = ap.GridTransition(A, L, KSIZE)
+    filt = ap.HistogramFilter(transition)
+    belief = torch.softmax(torch.randn(B, L * M * N, generator=g), -1).view(B, L, M, N).requires_grad_()
+    likelihood = torch.rand(B, L, M, N, generator=g)
+    action = torch.randint(0, A, (B,), generator=g)
+    params = [belief, transition.logits]
+    return {
+        "algoprior": Impl(lambda: filt(belief, action, likelihood), params, 0.0),
+        "conv2d": Impl(lambda: _conv2d_filter_step(belief, transition.kernel, action, likelihood), params, 0.0),
+    }
+
+
+def log_space_impls() -> dict[str, Impl]:
+    g = torch.Generator().manual_seed(5)
+    transition = ap.GridTransition(A, L, KSIZE)
+    belief = torch.softmax(torch.randn(B, L * M * N, generator=g), -1).view(B, L, M, N)
+    log_belief = belief.log().requires_grad_()
+    belief = belief.requires_grad_()
+    log_z = torch.randn(B, L, M, N, generator=g)
+    z = log_z.exp()
+    action = torch.randint(0, A, (B,), generator=g)
+    lin, log = ap.HistogramFilter(transition), ap.HistogramFilter(transition, log_space=True)
+    return {
+        "linear": Impl(lambda: lin(belief, action, z), [belief, transition.logits], 0.0),
+        "log": Impl(lambda: log(log_belief, action, log_z), [log_belief, transition.logits], 0.0),
+    }
+
+
+def _time_forward(fns: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
+    samples: dict[str, list[float]] = {name: [] for name in fns}
+    for fn in fns.values():
+        fn()
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            samples[name].append(time.perf_counter() - t0)
+    return {name: statistics.median(ts) for name, ts in samples.items()}
+
+
+def filterpy_rows(repeats: int, sizes: tuple[int, ...]) -> dict[str, dict] | None:
+    try:
+        from filterpy import discrete_bayes as db
+    except ImportError:
+        return None
+    import numpy as np
+
+    rows = {}
+    kernel1d = np.array([0.05, 0.2, 0.5, 0.2, 0.05])
+    for n in sizes:
+        rng = np.random.default_rng(n)
+        pdf = rng.random(n)
+        pdf /= pdf.sum()
+        lik = rng.random(n)
+        kernel = torch.zeros(1, 1, 1, 5, 5, dtype=torch.float64)
+        # filterpy convolves: prior[i] = sum_k kernel[k] pdf[i - (k - 2)]; a symmetric kernel moves
+        # mass from i to i + (k - 2) exactly like kernel[0, 0, 0, 2, k] in algoprior's convention
+        kernel[0, 0, 0, 2] = torch.from_numpy(kernel1d[::-1].copy())
+        filt = ap.HistogramFilter(ap.GridTransition.from_kernel(kernel, boundary="wrap"))
+        belief = torch.from_numpy(pdf).view(1, 1, 1, n)
+        z = torch.from_numpy(lik).view(1, 1, 1, n)
+        action = torch.zeros(1, dtype=torch.int64)
+
+        def fp():  # type: ignore[no-untyped-def]
+            return db.update(lik, db.predict(pdf, 0, kernel1d, mode="wrap"))
+
+        def ours():  # type: ignore[no-untyped-def]
+            with torch.no_grad():
+                return filt(belief, action, z)
+
+        def ours_unchecked():  # type: ignore[no-untyped-def]
+            with torch.no_grad(), ap.validation(False):
+                return filt(belief, action, z)
+
+        np.testing.assert_allclose(ours().numpy().ravel(), fp(), rtol=1e-10, atol=1e-14)
+        reps = repeats if n >= 10**6 else 20 * repeats
+        t = _time_forward({"filterpy": fp, "algoprior": ours, "algoprior_validation_off": ours_unchecked}, reps)
+        rows[f"n={n}"] = {
+            **{f"{name}_us": round(1e6 * v, 1) for name, v in t.items()},
+            "ratio": round(t["filterpy"] / t["algoprior"], 2),
+            "ratio_validation_off": round(t["filterpy"] / t["algoprior_validation_off"], 2),
+        }
+    return rows
+
+
+def peers(repeats: int, quick: bool) -> dict:
+    out: dict = {}
+    for bsz, size, k_iter in VIN_SHAPES[:2] if quick else VIN_SHAPES:
+        name = f"B{bsz} {size}x{size} K{k_iter}"
+        reps = max(3, repeats // 2) if size >= 64 else repeats
+        row = time_group(vin_impls(bsz, size, k_iter), reps)
+        row["ratio"] = {key: round(row["vin"][key] / row["algoprior"][key], 2)
+                        for key in ("forward_ms", "forward_backward_ms")}
+        out.setdefault("vin", {})[name] = row
+        print(f"timed vin {name}", file=sys.stderr, flush=True)
+    row = time_group(conv2d_filter_impls(), 3 * repeats)
+    row["ratio"] = {key: round(row["conv2d"][key] / row["algoprior"][key], 2)
+                    for key in ("forward_ms", "forward_backward_ms")}
+    out["conv2d_filter"] = row
+    row = time_group(log_space_impls(), 3 * repeats)
+    row["log_over_linear"] = {key: round(row["log"][key] / row["linear"][key], 2)
+                              for key in ("forward_ms", "forward_backward_ms")}
+    out["log_space"] = row
+    out["filterpy"] = filterpy_rows(repeats, (100, 10**4) if quick else (100, 10**4, 10**6))
+    print("timed peers", file=sys.stderr, flush=True)
+    return out
+
+
 def _memory_growth(vi: dict) -> dict:
     ks = sorted(vi, key=lambda s: int(s.split("=")[1]))
     lo, hi = vi[ks[0]], vi[ks[-1]]
@@ -305,6 +485,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
     p.add_argument("--repeats", type=int, default=None, help="timed repeats per measurement (default 7, quick 2)")
     p.add_argument("--out", type=Path, default=None, help="also write the JSON to this file")
+    p.add_argument("--peers-only", action="store_true", help="only the comparisons with peers (no memory phase)")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
@@ -320,8 +501,17 @@ def main(argv: list[str] | None = None) -> int:
         "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                     "cpu_count": os.cpu_count(), "load_average": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
                     "torch": torch.__version__,
-                    "ceiling_gflops": _matmul_gflops(256 if args.quick else 1024, repeats)},
+                    "ceiling_gflops": _matmul_gflops(256 if args.quick else 1024, repeats),
+                    "bandwidth_gbs": _copy_bandwidth_gbs(repeats, 64 if args.quick else 256)},
     }
+    result["peers"] = peers(repeats, args.quick)
+    if args.peers_only:
+        result["wall_s"] = round(time.perf_counter() - t0, 1)
+        text = json.dumps(result, indent=2)
+        print(text)
+        if args.out is not None:
+            args.out.write_text(text + "\n")
+        return 0
     groups = {"filter_step": filter_impls(), "readout": readout_impls()}
     for k_iter in ks:
         groups[f"value_iteration/K={k_iter}"] = value_iteration_impls(k_iter)

@@ -569,3 +569,25 @@ class TestBadInput:
             ap.GridTransition(num_actions=2, num_orientations=0)
         with pytest.raises(ValueError, match="kernel_size"):
             ap.GridTransition(num_actions=2, num_orientations=2, kernel_size=0)
+
+
+@pytest.mark.parametrize("boundary", ["zero", "wrap"])
+def test_log_predict_is_exact_over_a_wide_dynamic_range(boundary):
+    """Log beliefs spanning 600 nats (float64): the shared-kernel matmul path against a dense logsumexp."""
+    gen = torch.Generator().manual_seed(11)
+    A, L, M, N, k = 3, 2, 5, 6, 3
+    kernel = torch.rand(A, L, L, k, k, dtype=torch.float64, generator=gen)
+    kernel[torch.rand(kernel.shape, generator=gen) < 0.4] = 0.0
+    kernel[..., 0, k // 2, k // 2] = 1.0
+    kernel = kernel / kernel.sum((-3, -2, -1), keepdim=True)
+    log_b = -600 * torch.rand(2, L, M, N, dtype=torch.float64, generator=gen)
+    T = torch.as_tensor(batch_grid_matrix(kernel.numpy(), 2, (M, N), boundary))  # (B, A, S, S)
+    with np.errstate(divide="ignore"):
+        expected = torch.logsumexp(torch.log(T) + log_b.reshape(2, 1, -1, 1), 2)  # (B, A, S)
+    module = ap.GridTransition.from_kernel(kernel, boundary=boundary)
+    got = module.log_predict_all(log_b).reshape(2, A, -1)
+    finite = torch.isfinite(expected)
+    assert torch.equal(torch.isfinite(got), finite)
+    torch.testing.assert_close(got[finite], expected[finite], rtol=1e-10, atol=1e-9)
+    hard = module.log_predict(log_b, torch.tensor([2, 0])).reshape(2, -1)
+    torch.testing.assert_close(hard, got[torch.arange(2), torch.tensor([2, 0])])
