@@ -125,9 +125,12 @@ def test_release_ships_weights_only_and_measures(tmp_path, monkeypatch):
     save_checkpoint(run / "best.pt", {"task": "A", "epoch": 2, "config": config.to_dict(), "model": net.state_dict(),
                                       "optimizer": torch.optim.Adam(net.parameters()).state_dict(),
                                       "train_args": {"data": [], "epochs": 2}})
-    steps = {"steps": [{"kind": "generate", "command": ["--out", "d"], "output": str(tmp_path / "d"), "seconds": 3.0},
-                       {"kind": "train", "command": ["--out", str(run)], "output": str(run), "seconds": 5.0},
-                       {"kind": "train", "command": ["--out", "later"], "output": str(tmp_path / "x"), "seconds": 9.0}]}
+    d, other = str(tmp_path / "d"), str(tmp_path / "other")
+    steps = {"steps": [{"kind": "generate", "command": ["--out", d], "output": d, "seconds": 3.0},
+                       {"kind": "generate", "command": ["--out", other], "output": other, "seconds": 4.0},
+                       {"kind": "train", "command": ["--data", d, "--out", str(run)], "output": str(run), "seconds": 5.0},
+                       {"kind": "train", "command": ["--init", str(run / "best.pt"), "--out", str(tmp_path / "x")],
+                        "output": str(tmp_path / "x"), "seconds": 9.0}]}
     (tmp_path / "steps.json").write_text(json.dumps(steps))
     calls = []
 
@@ -146,7 +149,7 @@ def test_release_ships_weights_only_and_measures(tmp_path, monkeypatch):
     shipped = torch.load(tmp_path / "ship" / "A.pt", weights_only=True)
     assert "optimizer" not in shipped and "rng" not in shipped and shipped["task"] == "A"
     assert card.sha256 == pretrained.sha256_of(tmp_path / "ship" / "A.pt")
-    assert [s["output"] for s in card.training["stages"]] == [str(tmp_path / "d"), str(run)]
+    assert [s["output"] for s in card.training["stages"]] == [d, str(run)]  # what it read, not what came later
     assert card.training["seconds"] == 8.0
     assert calls == [("val", 6), ("test", 4)]
     assert card.regression["outcomes"] == card.results["val"]["navnet"]["outcomes"][:5]

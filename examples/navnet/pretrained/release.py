@@ -61,14 +61,36 @@ def dataset_summary(root: Path) -> dict:
 
 
 def recipe_steps(recipe: Path, checkpoint: Path) -> list[dict]:
-    """The recipe's steps up to the one that wrote ``checkpoint``'s run (in the order they ran)."""
+    """The recipe's steps that led to ``checkpoint``, in the order they ran.
+
+    That is the step that wrote it (its run directory, or the file itself for a calibration) and,
+    recursively, every step that wrote a path the step's command reads: datasets (``--data``,
+    ``--val-data``), the checkpoints it starts from (``--init``, ``--learner``, ...).
+    """
     steps = json.loads(Path(recipe).read_text())["steps"]
+    outputs = {Path(step["output"]).resolve(): k for k, step in enumerate(steps) if step.get("output")}
+
+    def writer(path: Path, before: int):
+        """The last step before ``before`` that wrote ``path`` or its directory."""
+        found = [k for p, k in outputs.items() if p in (path, path.parent) and k < before]
+        return max(found) if found else None
+
     target = Path(checkpoint).resolve()
-    wrote = [k for k, step in enumerate(steps)  # a run directory, or the file itself (calibrate)
-             if step.get("output") and Path(step["output"]).resolve() in (target, target.parent)]
-    if not wrote:
+    last = writer(target, len(steps))
+    if last is None:
         raise ValueError(f"no step of {recipe} wrote {target}")
-    return steps[: wrote[-1] + 1]
+    needed, todo = set(), [last]
+    while todo:
+        k = todo.pop()
+        if k in needed:
+            continue
+        needed.add(k)
+        for arg in steps[k]["command"]:
+            if "/" in arg:
+                source = writer(Path(arg).resolve(), k)
+                if source is not None:
+                    todo.append(source)
+    return [steps[k] for k in sorted(needed)]
 
 
 def _evaluate(weights: Path, task: str, settings: EvaluationSettings, split: str, envs: int, workers: int,
