@@ -31,6 +31,7 @@ import torch
 import torch.nn.functional as F
 
 from . import _validation as V
+from ._deprecation import deprecated_aliases
 from ._ops import BOUNDARIES, log_mix, log_soft_index, pad_grid, pad_grid_adjoint
 from .indexing import _soft_index
 
@@ -47,7 +48,7 @@ _SPATIAL = ("B", "A", "L", "M", "N", "L", "k", "k")
 
 
 # --------------------------------------------------------------------------- validation
-def check_grid_kernel(kernel: torch.Tensor, name: str = "kernel", *, probabilities: bool = True) -> None:
+def _check_grid_kernel(kernel: torch.Tensor, name: str = "kernel", *, probabilities: bool = True) -> None:
     """Check rank, shape and (if ``probabilities``) values of a grid kernel."""
     V.check_floating(kernel, name)
     if kernel.ndim == 5:
@@ -66,7 +67,7 @@ def check_grid_kernel(kernel: torch.Tensor, name: str = "kernel", *, probabiliti
         V.check_normalized(kernel, name, 3, "its last three dims (L, k, k)")
 
 
-def check_grid_state(x: torch.Tensor, name: str, kernel: torch.Tensor, *, kind: str) -> None:
+def _check_grid_state(x: torch.Tensor, name: str, kernel: torch.Tensor, *, kind: str) -> None:
     """Check a ``(B, L, M, N)`` tensor against a kernel.
 
     ``kind``: ``"probabilities"`` (>= 0), ``"values"`` (finite) or ``"log"`` (finite or -inf).
@@ -81,12 +82,12 @@ def check_grid_state(x: torch.Tensor, name: str, kernel: torch.Tensor, *, kind: 
     V.check_values_of_kind(x, name, kind)
 
 
-def check_boundary(boundary: object) -> str:
+def _check_boundary(boundary: object) -> str:
     return V.check_choice(boundary, "boundary", BOUNDARIES)
 
 
 # --------------------------------------------------------------------------- kernels
-def expectation_impl(values: torch.Tensor, kernel: torch.Tensor, boundary: str) -> torch.Tensor:
+def _expectation_impl(values: torch.Tensor, kernel: torch.Tensor, boundary: str) -> torch.Tensor:
     """Pull-back without checks: ``(B, L, M, N) -> (B, A, L, M, N)``."""
     bsz, l, m, n = values.shape
     k = kernel.shape[-1]
@@ -99,10 +100,10 @@ def expectation_impl(values: torch.Tensor, kernel: torch.Tensor, boundary: str) 
         else:
             out = F.conv2d(pad_grid(values, c, k - 1 - c, boundary), w)
         return out.view(bsz, a, l, m, n)
-    return spatial_expectation(values, spatial_pullback_layout(kernel), kernel.shape[1], k, boundary)
+    return _spatial_expectation(values, _spatial_pullback_layout(kernel), kernel.shape[1], k, boundary)
 
 
-def spatial_pullback_layout(kernel: torch.Tensor) -> torch.Tensor:
+def _spatial_pullback_layout(kernel: torch.Tensor) -> torch.Tensor:
     """Spatial kernel ``(B, A, L, M, N, L, k, k)`` as ``(B, M*N, A*L, L*k*k)`` (a copy).
 
     In this layout the pull-back is one batched matmul per cell; value iteration builds it
@@ -112,8 +113,8 @@ def spatial_pullback_layout(kernel: torch.Tensor) -> torch.Tensor:
     return kernel.reshape(bsz, a * l, m * n, l * k * k).transpose(1, 2).contiguous()
 
 
-def spatial_expectation(values: torch.Tensor, layout: torch.Tensor, a: int, k: int, boundary: str) -> torch.Tensor:
-    """Pull-back with a kernel in :func:`spatial_pullback_layout`: ``(B, L, M, N) -> (B, A, L, M, N)``."""
+def _spatial_expectation(values: torch.Tensor, layout: torch.Tensor, a: int, k: int, boundary: str) -> torch.Tensor:
+    """Pull-back with a kernel in :func:`_spatial_pullback_layout`: ``(B, L, M, N) -> (B, A, L, M, N)``."""
     bsz, l, m, n = values.shape
     c = k // 2
     patches = F.unfold(pad_grid(values, c, k - 1 - c, boundary), k)  # (B, L*k*k, M*N)
@@ -138,11 +139,11 @@ def _pushforward_conv(belief: torch.Tensor, weight: torch.Tensor, boundary: str,
     return F.conv2d(pad_grid(belief, k - 1 - c, c, boundary), weight, groups=groups)
 
 
-def predict_all_impl(belief: torch.Tensor, kernel: torch.Tensor, boundary: str) -> torch.Tensor:
+def _predict_all_impl(belief: torch.Tensor, kernel: torch.Tensor, boundary: str) -> torch.Tensor:
     """Push-forward under every action without checks: ``(B, L, M, N) -> (B, A, L, M, N)``.
 
     Shared kernels: one ``conv2d`` with the flipped kernel on the padded belief (the exact
-    adjoint of :func:`expectation_impl`'s cross-correlation; ``conv_transpose2d`` computes
+    adjoint of :func:`_expectation_impl`'s cross-correlation; ``conv_transpose2d`` computes
     the same numbers several times slower on CPU, and its wrap boundary needs a fold).
     """
     bsz, l, m, n = belief.shape
@@ -159,7 +160,7 @@ def predict_all_impl(belief: torch.Tensor, kernel: torch.Tensor, boundary: str) 
     return pad_grid_adjoint(full, c, k - 1 - c, boundary).reshape(bsz, a, l, m, n)
 
 
-def predict_impl(belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tensor, boundary: str) -> torch.Tensor:
+def _predict_impl(belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tensor, boundary: str) -> torch.Tensor:
     """Push-forward under one action per batch element without checks: ``(B, L, M, N)``.
 
     With int64 actions only the executed action's kernel is applied: a grouped ``conv2d``
@@ -168,10 +169,10 @@ def predict_impl(belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tenso
     action's prediction. Both give the same numbers.
     """
     if action.is_floating_point():
-        return _soft_index(predict_all_impl(belief, kernel, boundary), action, 1)
+        return _soft_index(_predict_all_impl(belief, kernel, boundary), action, 1)
     if kernel.ndim == 8:
         chosen = kernel[torch.arange(kernel.shape[0], device=kernel.device), action]
-        return predict_all_impl(belief, chosen.unsqueeze(1), boundary)[:, 0]
+        return _predict_all_impl(belief, chosen.unsqueeze(1), boundary)[:, 0]
     bsz, l, m, n = belief.shape
     if bsz == 0:  # conv2d has no zero groups
         return belief * 0
@@ -231,7 +232,7 @@ def _log_window_mix(patches: torch.Tensor, w: torch.Tensor, log_kernel: bool) ->
     return torch.where(pos, torch.log(torch.where(pos, s, torch.ones_like(s))), -torch.inf) + m
 
 
-def log_predict_all_impl(log_belief: torch.Tensor, kernel: torch.Tensor, boundary: str, *,
+def _log_predict_all_impl(log_belief: torch.Tensor, kernel: torch.Tensor, boundary: str, *,
                          log_kernel: bool = False) -> torch.Tensor:
     """Log-space push-forward without checks, a true logsumexp over the sources.
 
@@ -264,20 +265,20 @@ def log_predict_all_impl(log_belief: torch.Tensor, kernel: torch.Tensor, boundar
     return log_mix(xb[:, None, None], wk, (3, 4, 5), log_weights=log_kernel)
 
 
-def log_predict_impl(log_belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tensor,
+def _log_predict_impl(log_belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tensor,
                      boundary: str, *, log_kernel: bool = False) -> torch.Tensor:
     """Log-space push-forward under one action per batch element without checks: ``(B, L, M, N)``.
 
     With int64 actions only the executed action's kernel enters the logsumexp (a quarter of
     the work for four actions); float weights take the log of the weighted mixture of every
-    action's prediction. Both are exact logsumexps. ``kernel`` as in :func:`log_predict_all_impl`.
+    action's prediction. Both are exact logsumexps. ``kernel`` as in :func:`_log_predict_all_impl`.
     """
     if action.is_floating_point():
-        return log_soft_index(log_predict_all_impl(log_belief, kernel, boundary, log_kernel=log_kernel), action)
+        return log_soft_index(_log_predict_all_impl(log_belief, kernel, boundary, log_kernel=log_kernel), action)
     rows = torch.arange(log_belief.shape[0], device=log_belief.device)
     if kernel.ndim == 8:
         chosen = kernel[rows, action].unsqueeze(1)
-        return log_predict_all_impl(log_belief, chosen, boundary, log_kernel=log_kernel)[:, 0]
+        return _log_predict_all_impl(log_belief, chosen, boundary, log_kernel=log_kernel)[:, 0]
     patches, w = _log_windows(log_belief, kernel[action], boundary)  # w: (B, L2, L*k*k)
     return _log_window_mix(patches, w, log_kernel).reshape(log_belief.shape)
 
@@ -319,10 +320,10 @@ def grid_predict_all(belief: torch.Tensor, kernel: torch.Tensor, *, boundary: st
         >>> grid_predict_all(belief.roll(2, -1), kernel, boundary="wrap")[0, 0, 0, 0]
         tensor([1., 0., 0.])
     """
-    boundary = check_boundary(boundary)
-    check_grid_kernel(kernel)
-    check_grid_state(belief, "belief", kernel, kind="probabilities")
-    return predict_all_impl(belief, kernel, boundary)
+    boundary = _check_boundary(boundary)
+    _check_grid_kernel(kernel)
+    _check_grid_state(belief, "belief", kernel, kind="probabilities")
+    return _predict_all_impl(belief, kernel, boundary)
 
 
 def grid_predict(
@@ -356,11 +357,11 @@ def grid_predict(
         >>> grid_predict(belief, kernel, torch.tensor([1])).flatten()
         tensor([0.0000, 0.5000, 0.5000])
     """
-    boundary = check_boundary(boundary)
-    check_grid_kernel(kernel)
-    check_grid_state(belief, "belief", kernel, kind="probabilities")
+    boundary = _check_boundary(boundary)
+    _check_grid_kernel(kernel)
+    _check_grid_state(belief, "belief", kernel, kind="probabilities")
     action = V.check_action(action, "action", belief.shape[0], _num_actions(kernel), belief.dtype)
-    return predict_impl(belief, kernel, action, boundary)
+    return _predict_impl(belief, kernel, action, boundary)
 
 
 def grid_expectation(values: torch.Tensor, kernel: torch.Tensor, *, boundary: str = "zero") -> torch.Tensor:
@@ -392,10 +393,10 @@ def grid_expectation(values: torch.Tensor, kernel: torch.Tensor, *, boundary: st
         >>> grid_expectation(values, kernel)[0, 0, 0, 0]
         tensor([2., 3., 0.])
     """
-    boundary = check_boundary(boundary)
-    check_grid_kernel(kernel)
-    check_grid_state(values, "values", kernel, kind="values")
-    return expectation_impl(values, kernel, boundary)
+    boundary = _check_boundary(boundary)
+    _check_grid_kernel(kernel)
+    _check_grid_state(values, "values", kernel, kind="values")
+    return _expectation_impl(values, kernel, boundary)
 
 
 def grid_log_predict_all(log_belief: torch.Tensor, kernel: torch.Tensor, *, boundary: str = "zero") -> torch.Tensor:
@@ -428,10 +429,10 @@ def grid_log_predict_all(log_belief: torch.Tensor, kernel: torch.Tensor, *, boun
         ...                grid_predict_all(belief, kernel))
         True
     """
-    boundary = check_boundary(boundary)
-    check_grid_kernel(kernel)
-    check_grid_state(log_belief, "log_belief", kernel, kind="log")
-    return log_predict_all_impl(log_belief, kernel, boundary)
+    boundary = _check_boundary(boundary)
+    _check_grid_kernel(kernel)
+    _check_grid_state(log_belief, "log_belief", kernel, kind="log")
+    return _log_predict_all_impl(log_belief, kernel, boundary)
 
 
 def grid_log_predict(
@@ -466,8 +467,23 @@ def grid_log_predict(
         >>> grid_log_predict(log_belief, kernel, torch.tensor([0]), boundary="wrap").flatten()
         tensor([-inf, 0., -inf])
     """
-    boundary = check_boundary(boundary)
-    check_grid_kernel(kernel)
-    check_grid_state(log_belief, "log_belief", kernel, kind="log")
+    boundary = _check_boundary(boundary)
+    _check_grid_kernel(kernel)
+    _check_grid_state(log_belief, "log_belief", kernel, kind="log")
     action = V.check_action(action, "action", log_belief.shape[0], _num_actions(kernel), log_belief.dtype)
-    return log_predict_impl(log_belief, kernel, action, boundary)
+    return _log_predict_impl(log_belief, kernel, action, boundary)
+
+
+# Names public before 0.2; they warn for one release.
+__getattr__ = deprecated_aliases(__name__, {
+    "check_grid_kernel": "algoprior.grid:_check_grid_kernel",
+    "check_grid_state": "algoprior.grid:_check_grid_state",
+    "check_boundary": "algoprior.grid:_check_boundary",
+    "expectation_impl": "algoprior.grid:_expectation_impl",
+    "spatial_pullback_layout": "algoprior.grid:_spatial_pullback_layout",
+    "spatial_expectation": "algoprior.grid:_spatial_expectation",
+    "predict_all_impl": "algoprior.grid:_predict_all_impl",
+    "predict_impl": "algoprior.grid:_predict_impl",
+    "log_predict_all_impl": "algoprior.grid:_log_predict_all_impl",
+    "log_predict_impl": "algoprior.grid:_log_predict_impl",
+})

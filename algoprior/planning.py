@@ -45,6 +45,7 @@ from torch import nn
 from torch.utils.checkpoint import checkpoint
 
 from . import _validation as V
+from ._deprecation import deprecated_aliases
 from ._ops import pad_grid, pad_grid_adjoint
 from .transitions import Transition
 
@@ -519,3 +520,9 @@ class ValueIteration(nn.Module):
 
     def extra_repr(self) -> str:
         return f"gamma={self.gamma}, num_iterations={self.num_iterations}, backward={self.backward.value!r}"
+
+
+# Names public before 0.2; they warn for one release.
+__getattr__ = deprecated_aliases(__name__, {
+    "max_over_actions": "algoprior.planning:_max_over_actions",
+})

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import torch
+from torch import nn
 
 from . import _validation as V
-from .planning import ValueIteration
+from .planning import BackwardMode, value_iteration
+from .transitions import Transition
 
 __all__ = ["QMDPLayer", "belief_readout"]
 
@@ -40,8 +42,13 @@ def belief_readout(belief: torch.Tensor, q_values: torch.Tensor) -> torch.Tensor
     return torch.bmm(q_values.flatten(2), belief.flatten(1).unsqueeze(-1)).squeeze(-1)
 
 
-class QMDPLayer(ValueIteration):
+class QMDPLayer(nn.Module):
     """QMDP planner: :func:`~algoprior.value_iteration` once per environment, readout every step.
+
+    It composes the functional core (:func:`~algoprior.value_iteration` and
+    :func:`~algoprior.belief_readout`) rather than overriding :class:`~algoprior.ValueIteration`:
+    its ``forward`` takes a reward and a belief and returns action values ``(B, A)``; for
+    ``(Q_K, V_K)`` use :meth:`value_iteration` (or a :class:`~algoprior.ValueIteration`).
 
     Args:
         transition: transition model (shared with the filter if you like).
@@ -65,18 +72,37 @@ class QMDPLayer(ValueIteration):
         tensor([[1.5000, 0.5000]])
     """
 
+    def __init__(
+        self,
+        transition: Transition,
+        *,
+        gamma: float,
+        num_iterations: int,
+        backward: BackwardMode | str = "unrolled",
+    ) -> None:
+        super().__init__()
+        self.transition = transition
+        self.gamma = V.check_gamma(gamma)
+        self.num_iterations = V.check_num_iterations(num_iterations)
+        self.backward = BackwardMode(V.check_choice(backward, "backward", tuple(m.value for m in BackwardMode)))
+
+    def value_iteration(self, reward: torch.Tensor, initial_values: torch.Tensor | None = None,
+                        blocked: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(Q_K (B, A, *state), V_K (B, *state))`` with this layer's settings (:func:`~algoprior.value_iteration`)."""
+        return value_iteration(reward, self.transition, gamma=self.gamma, num_iterations=self.num_iterations,
+                               initial_values=initial_values, backward=self.backward, blocked=blocked)
+
     def plan(self, reward: torch.Tensor, initial_values: torch.Tensor | None = None,
              blocked: torch.Tensor | None = None) -> torch.Tensor:
         """``Q_K`` for ``reward (B, A, *state)``: ``(B, A, *state)``; ``blocked`` as in :func:`~algoprior.value_iteration`."""
-        q, _ = super().forward(reward, initial_values, blocked)
-        return q
+        return self.value_iteration(reward, initial_values, blocked)[0]
 
     def readout(self, belief: torch.Tensor, q_values: torch.Tensor) -> torch.Tensor:
-        """``q(a) = sum_s Q(s, a) b(s)``: ``(B, A)``."""
+        """``q(a) = sum_s Q(s, a) b(s)``: ``(B, *state)``, ``(B, A, *state)`` -> ``(B, A)``."""
         return belief_readout(belief, q_values)
 
     def forward(self, reward: torch.Tensor, belief: torch.Tensor) -> torch.Tensor:
-        """Plan and read out in one call: ``(B, A)``."""
+        """Plan and read out in one call: reward ``(B, A, *state)``, belief ``(B, *state)`` -> ``(B, A)``."""
         return self.readout(belief, self.plan(reward))
 
     def extra_repr(self) -> str:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import torch
 
 from . import _validation as V
+from ._deprecation import deprecated_aliases
 from ._ops import log_mix, log_soft_index
 from .indexing import _soft_index
 
@@ -25,7 +26,7 @@ __all__ = [
 ]
 
 
-def check_matrix(matrix: torch.Tensor, name: str = "matrix", *, probabilities: bool = True) -> None:
+def _check_matrix(matrix: torch.Tensor, name: str = "matrix", *, probabilities: bool = True) -> None:
     """Check rank, shape and (if ``probabilities``) row normalisation of a matrix."""
     V.check_floating(matrix, name)
     if matrix.ndim == 3:
@@ -43,7 +44,7 @@ def check_matrix(matrix: torch.Tensor, name: str = "matrix", *, probabilities: b
         V.check_normalized(matrix, name, 1, "its last dim (rows T[a, s, :])")
 
 
-def check_tabular_state(x: torch.Tensor, name: str, matrix: torch.Tensor, *, kind: str) -> None:
+def _check_tabular_state(x: torch.Tensor, name: str, matrix: torch.Tensor, *, kind: str) -> None:
     """Check a ``(B, S)`` belief, value or log-belief tensor against a matrix."""
     V.check_floating(x, name)
     V.check_same_dtype(x, name, matrix, "matrix")
@@ -56,21 +57,21 @@ def _num_actions(matrix: torch.Tensor) -> int:
     return matrix.shape[-3]
 
 
-def predict_all_impl(belief: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
+def _predict_all_impl(belief: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
     """``(B, S) -> (B, A, S)`` without checks."""
     if matrix.ndim == 3:
         return torch.einsum("bs,ast->bat", belief, matrix)
     return torch.einsum("bs,bast->bat", belief, matrix)
 
 
-def expectation_impl(values: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
+def _expectation_impl(values: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
     """``(B, S) -> (B, A, S)`` without checks."""
     if matrix.ndim == 3:
         return torch.einsum("ast,bt->bas", matrix, values)
     return torch.einsum("bast,bt->bas", matrix, values)
 
 
-def log_predict_all_impl(log_belief: torch.Tensor, matrix: torch.Tensor, *, log_matrix: bool = False) -> torch.Tensor:
+def _log_predict_all_impl(log_belief: torch.Tensor, matrix: torch.Tensor, *, log_matrix: bool = False) -> torch.Tensor:
     """``(B, S) -> (B, A, S)`` log-space push-forward without checks.
 
     ``matrix`` holds probabilities (zeros allowed, with finite gradients) or, with
@@ -101,9 +102,9 @@ def tabular_predict_all(belief: torch.Tensor, matrix: torch.Tensor) -> torch.Ten
         >>> tabular_predict_all(torch.tensor([[0.8, 0.2]]), matrix)
         tensor([[[0.2000, 0.8000]]])
     """
-    check_matrix(matrix)
-    check_tabular_state(belief, "belief", matrix, kind="probabilities")
-    return predict_all_impl(belief, matrix)
+    _check_matrix(matrix)
+    _check_tabular_state(belief, "belief", matrix, kind="probabilities")
+    return _predict_all_impl(belief, matrix)
 
 
 def tabular_predict(belief: torch.Tensor, matrix: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -128,10 +129,10 @@ def tabular_predict(belief: torch.Tensor, matrix: torch.Tensor, action: torch.Te
         >>> tabular_predict(torch.tensor([[0.8, 0.2]]), matrix, torch.tensor([1]))
         tensor([[0.2000, 0.8000]])
     """
-    check_matrix(matrix)
-    check_tabular_state(belief, "belief", matrix, kind="probabilities")
+    _check_matrix(matrix)
+    _check_tabular_state(belief, "belief", matrix, kind="probabilities")
     action = V.check_action(action, "action", belief.shape[0], _num_actions(matrix), belief.dtype)
-    return _soft_index(predict_all_impl(belief, matrix), action, 1)
+    return _soft_index(_predict_all_impl(belief, matrix), action, 1)
 
 
 def tabular_expectation(values: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
@@ -155,9 +156,9 @@ def tabular_expectation(values: torch.Tensor, matrix: torch.Tensor) -> torch.Ten
         >>> tabular_expectation(torch.tensor([[2.0, 4.0]]), matrix)
         tensor([[[3., 4.]]])
     """
-    check_matrix(matrix)
-    check_tabular_state(values, "values", matrix, kind="values")
-    return expectation_impl(values, matrix)
+    _check_matrix(matrix)
+    _check_tabular_state(values, "values", matrix, kind="values")
+    return _expectation_impl(values, matrix)
 
 
 def tabular_log_predict_all(log_belief: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
@@ -181,9 +182,9 @@ def tabular_log_predict_all(log_belief: torch.Tensor, matrix: torch.Tensor) -> t
         >>> tabular_log_predict_all(torch.tensor([[0.0, -torch.inf]]), matrix).exp()
         tensor([[[0.5000, 0.5000]]])
     """
-    check_matrix(matrix)
-    check_tabular_state(log_belief, "log_belief", matrix, kind="log")
-    return log_predict_all_impl(log_belief, matrix)
+    _check_matrix(matrix)
+    _check_tabular_state(log_belief, "log_belief", matrix, kind="log")
+    return _log_predict_all_impl(log_belief, matrix)
 
 
 def tabular_log_predict(log_belief: torch.Tensor, matrix: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
@@ -208,7 +209,17 @@ def tabular_log_predict(log_belief: torch.Tensor, matrix: torch.Tensor, action: 
         >>> tabular_log_predict(torch.tensor([[0.0, -torch.inf]]), matrix, torch.tensor([0]))
         tensor([[-inf, 0.]])
     """
-    check_matrix(matrix)
-    check_tabular_state(log_belief, "log_belief", matrix, kind="log")
+    _check_matrix(matrix)
+    _check_tabular_state(log_belief, "log_belief", matrix, kind="log")
     action = V.check_action(action, "action", log_belief.shape[0], _num_actions(matrix), log_belief.dtype)
-    return log_soft_index(log_predict_all_impl(log_belief, matrix), action)
+    return log_soft_index(_log_predict_all_impl(log_belief, matrix), action)
+
+
+# Names public before 0.2; they warn for one release.
+__getattr__ = deprecated_aliases(__name__, {
+    "check_matrix": "algoprior.tabular:_check_matrix",
+    "check_tabular_state": "algoprior.tabular:_check_tabular_state",
+    "predict_all_impl": "algoprior.tabular:_predict_all_impl",
+    "expectation_impl": "algoprior.tabular:_expectation_impl",
+    "log_predict_all_impl": "algoprior.tabular:_log_predict_all_impl",
+})

@@ -2,7 +2,7 @@
 
 Both classes are thin ``nn.Module`` s: they hold the transition parameters (learned
 logits or a fixed probability buffer) and call the functional forms in
-:mod:`algoprior.grid` and :mod:`algoprior.tabular` (re-exported here).
+:mod:`algoprior.grid` and :mod:`algoprior.tabular`.
 
 Convention:
     ``predict`` is the push-forward of a belief, ``b'(s) = sum_{s'} T(s', a, s) b(s')``
@@ -21,34 +21,13 @@ import torch
 from torch import nn
 
 from . import _validation as V
+from ._deprecation import deprecated_aliases
 from . import grid as _grid
 from . import tabular as _tab
 from ._ops import BOUNDARIES, log_soft_index
-from .grid import grid_expectation, grid_log_predict, grid_log_predict_all, grid_predict, grid_predict_all
 from .indexing import _soft_index
-from .tabular import (
-    tabular_expectation,
-    tabular_log_predict,
-    tabular_log_predict_all,
-    tabular_predict,
-    tabular_predict_all,
-)
 
-__all__ = [
-    "GridTransition",
-    "TabularTransition",
-    "Transition",
-    "grid_expectation",
-    "grid_log_predict",
-    "grid_log_predict_all",
-    "grid_predict",
-    "grid_predict_all",
-    "tabular_expectation",
-    "tabular_log_predict",
-    "tabular_log_predict_all",
-    "tabular_predict",
-    "tabular_predict_all",
-]
+__all__ = ["GridTransition", "TabularTransition", "Transition"]
 
 
 @runtime_checkable
@@ -236,7 +215,7 @@ class GridTransition(_TransitionModule):
         The kernel is checked once here and stored as a buffer (not detached: if it was
         computed by a network, gradients still reach that network).
         """
-        _grid.check_grid_kernel(kernel)
+        _grid._check_grid_kernel(kernel)
         boundary = V.check_choice(boundary, "boundary", BOUNDARIES)
         obj = cls.__new__(cls)
         nn.Module.__init__(obj)
@@ -287,13 +266,13 @@ class GridTransition(_TransitionModule):
         V.check_values_of_kind(x, name, kind)
 
     def _predict_all(self, belief: torch.Tensor) -> torch.Tensor:
-        return _grid.predict_all_impl(belief, self.kernel, self.boundary)
+        return _grid._predict_all_impl(belief, self.kernel, self.boundary)
 
     def _predict(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return _grid.predict_impl(belief, self.kernel, action, self.boundary)
+        return _grid._predict_impl(belief, self.kernel, action, self.boundary)
 
     def _expectation(self, values: torch.Tensor) -> torch.Tensor:
-        return _grid.expectation_impl(values, self.kernel, self.boundary)
+        return _grid._expectation_impl(values, self.kernel, self.boundary)
 
     def _log_kernel_arg(self) -> tuple[torch.Tensor, bool]:
         # A fixed kernel enters as probabilities (its zeros get finite gradients), a learned
@@ -304,11 +283,11 @@ class GridTransition(_TransitionModule):
 
     def _log_predict_all(self, log_belief: torch.Tensor) -> torch.Tensor:
         kernel, is_log = self._log_kernel_arg()
-        return _grid.log_predict_all_impl(log_belief, kernel, self.boundary, log_kernel=is_log)
+        return _grid._log_predict_all_impl(log_belief, kernel, self.boundary, log_kernel=is_log)
 
     def _log_predict(self, log_belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         kernel, is_log = self._log_kernel_arg()
-        return _grid.log_predict_impl(log_belief, kernel, action, self.boundary, log_kernel=is_log)
+        return _grid._log_predict_impl(log_belief, kernel, action, self.boundary, log_kernel=is_log)
 
     def _conv_weight(self, scale: float) -> tuple[torch.Tensor, str] | None:
         """``scale`` times a shared kernel as the pull-back's ``conv2d`` weight ``(A*L, L, k, k)``.
@@ -323,9 +302,9 @@ class GridTransition(_TransitionModule):
     def _expectation_op(self, scale: float) -> Callable[[torch.Tensor], torch.Tensor]:
         kernel, boundary = self.kernel * scale, self.boundary
         if self.is_spatial:
-            layout, a, k = _grid.spatial_pullback_layout(kernel), self.num_actions, self.kernel_size
-            return lambda values: _grid.spatial_expectation(values, layout, a, k, boundary)
-        return lambda values: _grid.expectation_impl(values, kernel, boundary)
+            layout, a, k = _grid._spatial_pullback_layout(kernel), self.num_actions, self.kernel_size
+            return lambda values: _grid._spatial_expectation(values, layout, a, k, boundary)
+        return lambda values: _grid._expectation_impl(values, kernel, boundary)
 
     def extra_repr(self) -> str:
         kind = "spatial" if self.is_spatial else ("fixed" if self.logits is None else "learned")
@@ -382,7 +361,7 @@ class TabularTransition(_TransitionModule):
     @classmethod
     def from_matrix(cls, matrix: torch.Tensor) -> TabularTransition:
         """Wrap a fixed probability matrix ``(A, S, S)`` or ``(B, A, S, S)`` (checked once, a buffer)."""
-        _tab.check_matrix(matrix)
+        _tab._check_matrix(matrix)
         obj = cls.__new__(cls)
         nn.Module.__init__(obj)
         obj.num_actions, obj.num_states = matrix.shape[-3], matrix.shape[-1]
@@ -417,20 +396,35 @@ class TabularTransition(_TransitionModule):
         V.check_values_of_kind(x, name, kind)
 
     def _predict_all(self, belief: torch.Tensor) -> torch.Tensor:
-        return _tab.predict_all_impl(belief, self.matrix)
+        return _tab._predict_all_impl(belief, self.matrix)
 
     def _expectation(self, values: torch.Tensor) -> torch.Tensor:
-        return _tab.expectation_impl(values, self.matrix)
+        return _tab._expectation_impl(values, self.matrix)
 
     def _log_predict_all(self, log_belief: torch.Tensor) -> torch.Tensor:
         if self.logits is None:
-            return _tab.log_predict_all_impl(log_belief, self.fixed_matrix)
-        return _tab.log_predict_all_impl(log_belief, self.log_matrix(), log_matrix=True)
+            return _tab._log_predict_all_impl(log_belief, self.fixed_matrix)
+        return _tab._log_predict_all_impl(log_belief, self.log_matrix(), log_matrix=True)
 
     def _expectation_op(self, scale: float) -> Callable[[torch.Tensor], torch.Tensor]:
         matrix = self.matrix * scale
-        return lambda values: _tab.expectation_impl(values, matrix)
+        return lambda values: _tab._expectation_impl(values, matrix)
 
     def extra_repr(self) -> str:
         kind = "fixed" if self.logits is None else "learned"
         return f"num_actions={self.num_actions}, num_states={self.num_states}, matrix={kind}"
+
+
+# Names public before 0.2; they warn for one release.
+__getattr__ = deprecated_aliases(__name__, {
+    "grid_expectation": "algoprior:grid_expectation",
+    "grid_log_predict": "algoprior:grid_log_predict",
+    "grid_log_predict_all": "algoprior:grid_log_predict_all",
+    "grid_predict": "algoprior:grid_predict",
+    "grid_predict_all": "algoprior:grid_predict_all",
+    "tabular_expectation": "algoprior:tabular_expectation",
+    "tabular_log_predict": "algoprior:tabular_log_predict",
+    "tabular_log_predict_all": "algoprior:tabular_log_predict_all",
+    "tabular_predict": "algoprior:tabular_predict",
+    "tabular_predict_all": "algoprior:tabular_predict_all",
+})

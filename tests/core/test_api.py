@@ -91,3 +91,47 @@ def test_shape_errors_name_the_argument_and_the_expected_shape():
     for name, pattern, call in _shape_error_cases():
         with pytest.raises(ValueError, match=pattern):
             call()
+
+
+def test_qmdp_layer_composes_value_iteration_instead_of_overriding_it():
+    import torch
+
+    stay = ap.TabularTransition.from_matrix(torch.eye(2).expand(2, 2, 2).clone())
+    qmdp = ap.QMDPLayer(stay, gamma=0.5, num_iterations=3)
+    vi = ap.ValueIteration(stay, gamma=0.5, num_iterations=3)
+    assert not isinstance(qmdp, ap.ValueIteration)
+    reward = torch.tensor([[[1.0, 0.0], [0.0, 2.0]]])
+    q, v = qmdp.value_iteration(reward)
+    q_ref, v_ref = vi(reward)
+    torch.testing.assert_close(q, q_ref)
+    torch.testing.assert_close(v, v_ref)
+    torch.testing.assert_close(qmdp.plan(reward), q_ref)
+    belief = torch.tensor([[0.25, 0.75]])
+    torch.testing.assert_close(qmdp(reward, belief), ap.belief_readout(belief, q_ref))
+    assert list(dict(qmdp.named_parameters())) == list(dict(vi.named_parameters()))  # same state-dict keys
+
+
+def test_deprecated_names_warn_and_forward():
+    import importlib
+
+    import pytest
+
+    cases = [
+        ("algoprior.transitions", "grid_predict", ap.grid_predict),
+        ("algoprior.transitions", "tabular_expectation", ap.tabular_expectation),
+        ("algoprior.grid", "predict_impl", None),
+        ("algoprior.grid", "spatial_expectation", None),
+        ("algoprior.grid", "check_grid_kernel", None),
+        ("algoprior.tabular", "check_matrix", None),
+        ("algoprior.planning", "max_over_actions", None),
+    ]
+    for module, name, expected in cases:
+        mod = importlib.import_module(module)
+        with pytest.warns(DeprecationWarning, match=f"{module}.{name} is deprecated"):
+            obj = getattr(mod, name)
+        assert callable(obj)
+        if expected is not None:
+            assert obj is expected
+        assert name not in getattr(mod, "__all__", [])
+    with pytest.raises(AttributeError):
+        importlib.import_module("algoprior.grid").no_such_name
