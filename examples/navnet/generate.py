@@ -385,8 +385,7 @@ def _check_existing(parser, out: Path, config: dict, part: tuple[int, int], bloc
             parser.error(f"--out {out} already holds a generation with other settings ({mf.name} differs in {diff}); "
                          "use a new directory")
     mine = set(blocks)
-    for k in mine:
-        remove_temp_files(out / data.SHARD_DIR, data.shard_path(out, k).name)
+    remove_temp_files(out / data.SHARD_DIR, [data.shard_path(out, k).name for k in mine])
     sums = _recorded_checksums(out)
     metas = {}
     for index, path in data.shard_files(out).items():
@@ -587,8 +586,8 @@ def main(argv: list[str] | None = None) -> int:
         if pool is not None:
             pool.terminate()  # on an error or Ctrl-C: complete shards stay, the rest is redone on resume
             pool.join()
-        for k in todo:  # a killed worker leaves its temporary file behind
-            remove_temp_files(out / data.SHARD_DIR, data.shard_path(out, k).name)
+        # a killed worker leaves its temporary file behind
+        remove_temp_files(out / data.SHARD_DIR, [data.shard_path(out, k).name for k in todo])
         with contextlib.suppress(OSError):  # the disk may be full
             _write_part_manifest(out, config, args.shard, blocks, metas)  # the shards finished so far
         raise

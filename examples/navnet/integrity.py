@@ -24,11 +24,13 @@ Example:
 from __future__ import annotations
 
 import contextlib
+import fnmatch
 import hashlib
+import json
 import os
 import zipfile
 from pathlib import Path
-from typing import IO, Iterable, Iterator, Optional
+from typing import IO, Iterable, Iterator, Optional, Union
 
 __all__ = ["DataError", "sha256_file", "check_zip", "verify_file", "verify_files", "atomic_write",
            "temp_name", "remove_temp_files", "completeness_warning"]
@@ -139,21 +141,32 @@ def atomic_write(path, mode: str = "wb") -> Iterator[IO]:
         raise
 
 
-def remove_temp_files(folder, name: str = "*") -> list[Path]:
-    """Remove the temporary files :func:`temp_name` left for files matching ``name`` in ``folder``.
+def remove_temp_files(folder, name: Union[str, Iterable[str]] = "*") -> list[Path]:
+    """Remove the temporary files :func:`temp_name` left in ``folder`` for the files ``name`` names.
+
+    Args:
+        folder: the directory.
+        name: a glob pattern of the files' names, or the names themselves (the folder is
+            listed once, however many there are).
 
     Call it only for files no other running process writes (a killed run leaves them behind).
 
     Returns:
         The removed paths.
     """
-    removed = []
     folder = Path(folder)
-    if folder.is_dir():
-        for stale in sorted(folder.glob(f".{name}.tmp-*")):
+    if not folder.is_dir():
+        return []
+    wanted = None if isinstance(name, str) else set(name)
+    removed = []
+    for path in sorted(folder.iterdir()):
+        target, sep, _ = path.name[1:].rpartition(".tmp-")
+        if not (path.name.startswith(".") and sep):
+            continue
+        if target in wanted if wanted is not None else fnmatch.fnmatchcase(target, name):
             with contextlib.suppress(FileNotFoundError):
-                stale.unlink()
-                removed.append(stale)
+                path.unlink()
+                removed.append(path)
     return removed
 
 
@@ -175,6 +188,6 @@ def completeness_warning(manifest: dict, where, *, allow_incomplete: bool = Fals
         detail += f", {len(missing)} missing"
     if not allow_incomplete:
         raise DataError(f"{where} is an incomplete dataset ({detail}; its manifest says \"complete\": "
-                        f"{manifest.get('complete')!r}): finish it by rerunning its generate command, "
+                        f"{json.dumps(manifest.get('complete'))}): finish it by rerunning its generate command, "
                         f"or pass {flag} to use the shards it has")
     return f"{where} is an incomplete dataset ({detail}); using it as it is ({flag})"

@@ -335,3 +335,32 @@ def test_a_shard_of_another_block_is_refused(dataset, capsys):
     with pytest.raises(SystemExit):
         generate.main([*ARGS, "--out", str(dataset)])
     assert "shard-000001.npz holds the seeds [0, 1], not its block [1, 2]" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_ctrl_c_in_generate_is_one_line_and_leaves_a_consistent_directory(tmp_path):
+    import signal
+    import time
+
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [os.environ.get("PYTHONPATH"), str(REPO)])),
+           "OMP_NUM_THREADS": "1"}
+    out = tmp_path / "D"
+    cmd = [sys.executable, "-m", "examples.navnet.generate", "--task", "grid", "--envs", "2000", "--trajectories", "1",
+           "--envs-per-shard", "1", "--no-progress", "--out", str(out)]
+    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 120
+        while not data.shard_path(out, 1).exists() and proc.poll() is None and time.time() < deadline:
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == cli.EXIT_INTERRUPTED
+    assert err.strip() == "python -m examples.navnet.generate: interrupted"
+    assert not list((out / data.SHARD_DIR).glob(".*tmp*"))
+    manifest = data.read_manifest(out)
+    assert manifest["complete"] is False and len(manifest["shards"]) == len(data.shard_files(out)) >= 2
+    with pytest.raises(DataError, match=r"is an incomplete dataset \(\d+ shards listed; its manifest says "
+                                         r"\"complete\": false\)"):
+        data.verify_dataset(out)
