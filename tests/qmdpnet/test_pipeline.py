@@ -59,8 +59,10 @@ def test_validation_selection_refuses_test_data(tmp_path):
         train.main([str(tmp_path / "t"), "--val", str(tmp_path / "t"), "--out", str(tmp_path / "r"), "--quiet"])
 
 
-@pytest.mark.parametrize("name", pretrained.list())
+@pytest.mark.parametrize("name", pretrained.list() or [None])
 def test_shipped_weights_reproduce_their_card(name):
+    if name is None:
+        pytest.skip("no QMDP-net ships yet (examples/qmdpnet/pretrained/ holds no card)")
     card = pretrained.verify(name)
     net = pretrained.load(name)
     config = GridConfig(**card.pomdp)
