@@ -243,6 +243,7 @@ def labelled_dataset(root, label: int):
     arrays["labels"] = np.full_like(arrays["actions"], label)
     with open(data.shard_path(root, 0), "wb") as fh:
         data._savez(fh, arrays)
+    data.write_manifest(root, {"task": "grid", "images": False, "envs_per_shard": 3})  # the new shard's checksum
     return root
 
 
