@@ -212,3 +212,18 @@ def test_cli_lists_policies_and_tabulates_their_cards(tmp_path, monkeypatch, cap
     assert "| NavNet success rate | 75.0% (paper 97.5%) |" in text and "| QMDP success rate | 100.0% (paper 81.1%) |" in text
     assert "NavNet only 0, expert only 1" in text
     assert cli.main(["--split", "val"]).endswith("(no card records val results)")
+
+
+def test_cli_prints_the_recipe_of_a_policy(tmp_path, monkeypatch, capsys):
+    from examples.navnet.pretrained import __main__ as cli
+
+    card = _tiny_release(tmp_path, "A", "A")
+    training = {"stages": [{"kind": "generate", "output": "/x/data/A-train", "seconds": 120.0},
+                           {"kind": "train", "output": "/x/train/A", "seconds": 600.0}], "seconds": 720.0}
+    release.write_card(tmp_path / "A.json", ModelCard(**{**card.__dict__, "training": training}))
+    monkeypatch.setattr(pretrained, "FOLDER", tmp_path)
+    assert cli.main(["--recipe", "A"]).splitlines()[2:] == ["| generate | A-train | 2.0 |", "| train | A | 10.0 |",
+                                                           "| total | | 12.0 |"]
+    with pytest.raises(SystemExit):
+        cli.main(["--recipe", "B"])
+    assert "no shipped policy named 'B'; shipped: A" in capsys.readouterr().err

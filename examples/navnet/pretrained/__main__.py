@@ -4,11 +4,13 @@
 
     python -m examples.navnet.pretrained                 # every shipped policy, its settings and results
     python -m examples.navnet.pretrained --split val     # the validation results instead of the test ones
+    python -m examples.navnet.pretrained --recipe A      # the recipe steps that made A, with their wall clock
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Optional, Sequence
 
 from examples.navnet import pretrained
@@ -23,12 +25,29 @@ def card_table(names: Sequence[str], split: str = "test") -> str:
     return format_table(results, paper=True)  # the paper's numbers beside the policies named A, B, C
 
 
+def recipe_table(name: str) -> str:
+    """The recipe steps that made ``name`` (Markdown): what each wrote and its wall clock."""
+    card = pretrained.card(name)
+    lines = ["| step | output | minutes |", "|---|---|---|"]
+    for step in card.training.get("stages", []):
+        lines.append(f"| {step['kind']} | {Path(step['output']).name} | {step['seconds'] / 60:.1f} |")
+    lines.append(f"| total | | {card.training.get('seconds', 0.0) / 60:.1f} |")
+    return "\n".join(lines)
+
+
 def main(argv: Optional[Sequence[str]] = None) -> str:
     p = argparse.ArgumentParser(prog="python -m examples.navnet.pretrained",
                                 description="List the shipped NavNet policies and the results their model cards record.")
     p.add_argument("--split", choices=("val", "test"), default="test", help="which recorded results to tabulate")
+    p.add_argument("--recipe", metavar="NAME", default=None, help="print the recipe steps that made NAME instead")
     args = p.parse_args(argv)
     names = pretrained.list()
+    if args.recipe is not None:
+        if args.recipe not in names:
+            p.error(f"--recipe: no shipped policy named {args.recipe!r}; shipped: {', '.join(names) or 'none'}")
+        text = recipe_table(args.recipe)
+        print(text)
+        return text
     lines = []
     for name in names:
         card = pretrained.card(name)
