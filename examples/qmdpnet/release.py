@@ -19,7 +19,7 @@ from pathlib import Path
 
 import torch
 
-from examples.navnet.integrity import sha256_file
+from examples.common.cards import sha256_file, write_card
 from examples.qmdpnet import pretrained
 from examples.qmdpnet.data import GridDataset, episodes_of
 from examples.qmdpnet.evaluate import PAPER_TABLE, _jsonable, compare, format_report, held_out_episodes
@@ -89,7 +89,7 @@ def main(argv=None) -> int:
         regression=regression_outcomes(net, config, args.regression_envs),
         description=args.description,
     )
-    (folder / f"{args.name}.json").write_text(json.dumps(card.to_dict(), indent=1) + "\n")
+    write_card(folder / f"{args.name}.json", card.to_dict())  # atomically
     print(f"wrote {weights} and {folder / (args.name + '.json')}")
     return 0
 

@@ -22,13 +22,13 @@ Example:
 from __future__ import annotations
 
 import builtins
-import hashlib
-import json
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Optional, Union
 
 import torch
+
+from examples.common.cards import card_names, read_card, sha256_file, verify_weights
 
 from ..model.checkpoint import CheckpointError, load_model as _load_checkpoint_model
 from ..model.config import NavNetConfig
@@ -148,9 +148,7 @@ def _folder(folder: Union[str, Path, None]) -> Path:
 
 def list(folder: Union[str, Path, None] = None) -> builtins.list[str]:  # noqa: A001 (torchvision's name)
     """Names of the shipped policies, in curriculum order (grid, A, B, C, then the rest by name)."""
-    order = {"grid": 0, "A": 1, "B": 2, "C": 3}
-    names = [p.stem for p in _folder(folder).glob("*.json")]
-    return sorted(names, key=lambda n: (order.get(n, 9), n))
+    return card_names(_folder(folder), order=("grid", "A", "B", "C"))
 
 
 def table_names(folder: Union[str, Path, None] = None) -> builtins.list[str]:
@@ -160,17 +158,8 @@ def table_names(folder: Union[str, Path, None] = None) -> builtins.list[str]:
 
 def card(name: str, folder: Union[str, Path, None] = None) -> ModelCard:
     """The model card of ``name`` (PretrainedError naming the choices if there is none)."""
-    path = _folder(folder) / f"{name}.json"
-    if not isinstance(name, str) or not name or "/" in name or not path.is_file():
-        raise PretrainedError(f"no shipped policy named {name!r}; shipped: {', '.join(list(folder)) or 'none'}")
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as err:
-        raise PretrainedError(f"model card {str(path)!r} is not readable JSON: {err}") from err
-    result = ModelCard.from_dict(data, source=f"model card {str(path)!r}")
-    if result.name != name:
-        raise PretrainedError(f"model card {str(path)!r} names the policy {result.name!r}, not {name!r}")
-    return result
+    return read_card(_folder(folder), name, lambda data, source: ModelCard.from_dict(data, source=source),
+                     PretrainedError, list(folder))
 
 
 def weights_path(name: str, folder: Union[str, Path, None] = None) -> Path:
@@ -178,25 +167,14 @@ def weights_path(name: str, folder: Union[str, Path, None] = None) -> Path:
     return _folder(folder) / card(name, folder).file
 
 
-def sha256_of(path: Union[str, Path]) -> str:
-    """Hex sha256 of a file, read in 1 MiB blocks."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
+#: Hex sha256 of a file, read in blocks.
+sha256_of = sha256_file
 
 
 def verify(name: str, folder: Union[str, Path, None] = None) -> ModelCard:
     """Check that ``name``'s file exists and has its card's sha256; returns the card."""
     c = card(name, folder)
-    path = _folder(folder) / c.file
-    if not path.is_file():
-        raise PretrainedError(f"the weights of {name!r} ({str(path)!r}) are missing")
-    found = sha256_of(path)
-    if found != c.sha256:
-        raise PretrainedError(f"the weights of {name!r} ({str(path)!r}) are corrupted or not the shipped file: "
-                              f"sha256 {found[:16]}..., its card records {c.sha256[:16]}...")
+    verify_weights(_folder(folder) / c.file, c.sha256, name, PretrainedError)
     return c
 
 

@@ -26,12 +26,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Optional, Sequence
 
+from examples.common.cards import write_card as write_json_card
 from examples.navnet.cli import non_negative_int, positive_float, positive_int
 from examples.navnet.model.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from examples.navnet.pretrained import FOLDER, EvaluationSettings, ModelCard, sha256_of
@@ -126,16 +125,7 @@ def _result(entry: dict, split: str, seeds: list) -> dict:
 
 def write_card(path: Path, card: ModelCard) -> None:
     """Write ``card`` to ``path`` atomically."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as handle:
-            json.dump(card.to_dict(), handle, indent=1)
-            handle.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_json_card(path, card.to_dict())
 
 
 def build_parser() -> argparse.ArgumentParser:

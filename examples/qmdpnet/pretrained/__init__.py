@@ -18,14 +18,13 @@ Example:
 from __future__ import annotations
 
 import builtins
-import json
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Union
 
 import torch
 
-from examples.navnet.integrity import sha256_file
+from examples.common.cards import card_names, read_card, verify_weights
 from examples.qmdpnet.model import QMDPNet, QMDPNetConfig
 
 __all__ = ["FOLDER", "CARD_FORMAT", "ModelCard", "PretrainedError", "list", "card", "verify", "load"]
@@ -87,34 +86,19 @@ def _folder(folder) -> Path:
 
 def list(folder: Union[str, Path, None] = None) -> builtins.list[str]:  # noqa: A001 (torchvision's name)
     """Names of the shipped policies, sorted."""
-    return sorted(p.stem for p in _folder(folder).glob("*.json"))
+    return card_names(_folder(folder))
 
 
 def card(name: str, folder: Union[str, Path, None] = None) -> ModelCard:
     """The card of ``name`` (PretrainedError naming what ships if there is none)."""
-    path = _folder(folder) / f"{name}.json"
-    if not isinstance(name, str) or not name or "/" in name or not path.is_file():
-        raise PretrainedError(f"no shipped policy named {name!r}; shipped: {', '.join(list(folder)) or 'none'}")
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as err:
-        raise PretrainedError(f"model card {str(path)!r} is not readable JSON: {err}") from err
-    result = ModelCard.from_dict(data, source=f"model card {str(path)!r}")
-    if result.name != name:
-        raise PretrainedError(f"model card {str(path)!r} names the policy {result.name!r}, not {name!r}")
-    return result
+    return read_card(_folder(folder), name, lambda data, source: ModelCard.from_dict(data, source=source),
+                     PretrainedError)
 
 
 def verify(name: str, folder: Union[str, Path, None] = None) -> ModelCard:
     """Check that the weights of ``name`` exist and have the card's SHA-256; returns the card."""
     c = card(name, folder)
-    path = _folder(folder) / c.file
-    if not path.is_file():
-        raise PretrainedError(f"the weights of {name!r} ({str(path)!r}) are missing")
-    found = sha256_file(path)
-    if found != c.sha256:
-        raise PretrainedError(f"the weights of {name!r} ({str(path)!r}) are corrupted or not the shipped file: "
-                              f"sha256 {found[:16]}..., its card records {c.sha256[:16]}...")
+    verify_weights(_folder(folder) / c.file, c.sha256, name, PretrainedError)
     return c
 
 
