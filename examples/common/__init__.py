@@ -1,1 +1,4 @@
-"""Pieces that NavNet and the QMDP-net example share: dataset shards and their manifests (`shards`), shipped weights and their model cards (`cards`)."""
+"""Pieces that NavNet and the QMDP-net example share.
+
+``shards``: dataset shards and their manifests; ``cards``: shipped weights and their model cards.
+"""
