@@ -347,7 +347,10 @@ def test_ctrl_c_in_generate_is_one_line_and_leaves_a_consistent_directory(tmp_pa
     out = tmp_path / "D"
     cmd = [sys.executable, "-m", "examples.navnet.generate", "--task", "grid", "--envs", "2000", "--trajectories", "1",
            "--envs-per-shard", "1", "--no-progress", "--out", str(out)]
-    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    # A job started in the background of a non-interactive shell inherits SIGINT ignored, and Python then
+    # installs no KeyboardInterrupt handler: restore the default so the test sees what a terminal's Ctrl-C does.
+    proc = subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.time() + 120
         while not data.shard_path(out, 1).exists() and proc.poll() is None and time.time() < deadline:
