@@ -464,6 +464,13 @@ def value_iteration(
     return q.contiguous(), values
 
 
+def _planner_settings(gamma: float, num_iterations: int, backward: BackwardMode | str
+                      ) -> tuple[float, int, BackwardMode]:
+    """Checked ``(gamma, K, backward mode)`` of a planning module (:class:`ValueIteration`, ``QMDPLayer``)."""
+    return (V.check_gamma(gamma), V.check_num_iterations(num_iterations),
+            BackwardMode(V.check_choice(backward, "backward", _MODES)))
+
+
 class ValueIteration(nn.Module):
     """Value-iteration layer: holds the transition model and the settings, calls :func:`value_iteration`.
 
@@ -500,9 +507,7 @@ class ValueIteration(nn.Module):
     ) -> None:
         super().__init__()
         self.transition = transition
-        self.gamma = V.check_gamma(gamma)
-        self.num_iterations = V.check_num_iterations(num_iterations)
-        self.backward = BackwardMode(V.check_choice(backward, "backward", _MODES))
+        self.gamma, self.num_iterations, self.backward = _planner_settings(gamma, num_iterations, backward)
 
     def forward(
         self, reward: torch.Tensor, initial_values: torch.Tensor | None = None, blocked: torch.Tensor | None = None

@@ -6,7 +6,7 @@ import torch
 from torch import nn
 
 from . import _validation as V
-from .planning import BackwardMode, value_iteration
+from .planning import BackwardMode, _planner_settings, value_iteration
 from .transitions import Transition
 
 __all__ = ["QMDPLayer", "belief_readout"]
@@ -82,9 +82,7 @@ class QMDPLayer(nn.Module):
     ) -> None:
         super().__init__()
         self.transition = transition
-        self.gamma = V.check_gamma(gamma)
-        self.num_iterations = V.check_num_iterations(num_iterations)
-        self.backward = BackwardMode(V.check_choice(backward, "backward", tuple(m.value for m in BackwardMode)))
+        self.gamma, self.num_iterations, self.backward = _planner_settings(gamma, num_iterations, backward)
 
     def value_iteration(self, reward: torch.Tensor, initial_values: torch.Tensor | None = None,
                         blocked: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
