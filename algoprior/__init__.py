@@ -2,7 +2,8 @@
 
 A histogram Bayes filter, value iteration and the QMDP belief readout, built on
 transition models that are shared by the filter (push-forward) and the planner
-(pull-back), and occupancy mapping under the belief. Everything is batch first: grid beliefs ``(B, L, M, N)``, tabular
+(pull-back), planning-only models (:class:`PlanningModel`, e.g. VIN's signed kernel), and
+occupancy mapping under the belief. Everything is batch first: grid beliefs ``(B, L, M, N)``, tabular
 beliefs ``(B, S)``, state-action tensors ``(B, A, *state)``.
 """
 
@@ -19,6 +20,7 @@ from .grid import grid_expectation, grid_log_predict, grid_log_predict_all, grid
 from .indexing import soft_index
 from .mapping import belief_scatter, log_odds_update
 from .planning import BackwardMode, ValueIteration, hold_blocked, value_iteration
+from .planning_model import PlanningModel, SignedGridKernel
 from .qmdp import QMDPLayer, belief_readout
 from .tabular import (
     tabular_expectation,
@@ -36,7 +38,9 @@ __all__ = [
     "BackwardMode",
     "GridTransition",
     "HistogramFilter",
+    "PlanningModel",
     "QMDPLayer",
+    "SignedGridKernel",
     "TabularTransition",
     "Transition",
     "ValueIteration",

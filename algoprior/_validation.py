@@ -234,15 +234,15 @@ def check_choice(value: object, name: str, choices: Sequence[str]) -> str:
 
 
 def check_gamma(gamma: object) -> float:
-    """Raise unless ``gamma`` is a real number in [0, 1)."""
+    """Raise unless ``gamma`` is a real number in [0, 1] (1: undiscounted, over the finite ``K`` steps)."""
     if isinstance(gamma, torch.Tensor):
         if gamma.numel() != 1:
-            raise ValueError(f"gamma must be a scalar in [0, 1), got a tensor of shape {tuple(gamma.shape)}")
+            raise ValueError(f"gamma must be a scalar in [0, 1], got a tensor of shape {tuple(gamma.shape)}")
         gamma = gamma.item()
     if isinstance(gamma, bool) or not isinstance(gamma, numbers.Real):  # numpy scalars are Real
-        raise InputTypeError(f"gamma must be a float in [0, 1), got {type(gamma).__name__}")
-    if not 0.0 <= float(gamma) < 1.0:
-        raise ValueError(f"gamma must lie in [0, 1), got {gamma}")
+        raise InputTypeError(f"gamma must be a float in [0, 1], got {type(gamma).__name__}")
+    if not 0.0 <= float(gamma) <= 1.0:
+        raise ValueError(f"gamma must lie in [0, 1], got {gamma}")
     return float(gamma)
 
 

@@ -2,11 +2,16 @@
 
 Convention:
     ``Q_{k+1}(s, a) = R(s, a) + gamma * sum_{s'} T(s, a, s') V_k(s')`` and
-    ``V_k(s) = max_a Q_k(s, a)``, with ``V_0`` = ``initial_values`` (default zeros);
-    after ``K = num_iterations`` steps the result is ``(Q_K, V_K)``. Rewards and
+    ``V_k(s) = max_a Q_k(s, a)``, with ``V_0`` = ``initial_values`` (default zeros;
+    ``"max_reward"``: ``V_0 = max_a R``, Value Iteration Networks' start); after
+    ``K = num_iterations`` steps the result is ``(Q_K, V_K)``. ``gamma`` lies in ``[0, 1]``:
+    ``gamma = 1`` is the undiscounted ``K``-step problem (VIN's, whose learned transition
+    weights carry any discount). Rewards and
     Q-values are ``(B, A, *state)`` (action dim 1), values ``(B, *state)``. The
-    transition's pull-back ``expectation`` supplies ``T V``; the max routes gradients
-    to the argmax action (the greedy policy).
+    model's pull-back ``expectation`` supplies ``T V`` (any :class:`~algoprior.PlanningModel`:
+    a :class:`~algoprior.Transition`, or the signed, planning-only
+    :class:`~algoprior.SignedGridKernel`); the max routes gradients to the argmax action
+    (the greedy policy).
 
 Blocked states (``blocked``, optional): states the agent can never occupy, such as the
 obstacle cells of a grid map. In every pull-back their value is replaced by the lowest value
@@ -47,7 +52,7 @@ from torch.utils.checkpoint import checkpoint
 from . import _validation as V
 from ._deprecation import deprecated_aliases
 from ._ops import pad_grid, pad_grid_adjoint
-from .transitions import Transition
+from .planning_model import PlanningModel
 
 __all__ = ["BackwardMode", "ValueIteration", "hold_blocked", "value_iteration"]
 
@@ -71,7 +76,7 @@ Op = Callable[[torch.Tensor], torch.Tensor]
 
 
 def _check_inputs(
-    reward: torch.Tensor, transition: Transition, initial_values: torch.Tensor | None, gamma: float, steps: int
+    reward: torch.Tensor, transition: PlanningModel, initial_values: torch.Tensor | None, gamma: float, steps: int
 ) -> None:
     V.check_floating(reward, "reward")
     state = tuple(transition.state_shape)
@@ -90,7 +95,7 @@ def _check_inputs(
     if r_max is not None:
         # |V_k| <= max|V_0| + max|R| * sum_{j<k} gamma^j for a stochastic transition: raise
         # before the iteration overflows to inf (and inf * 0 = NaN in the pull-back).
-        horizon = (1 - gamma**steps) / (1 - gamma)  # sum_{j<K} gamma^j
+        horizon = float(steps) if gamma == 1.0 else (1 - gamma**steps) / (1 - gamma)  # sum_{j<K} gamma^j
         bound = v_max + r_max * max(1.0, horizon)
         limit = torch.finfo(reward.dtype).max / 4
         if bound > limit:
@@ -378,11 +383,11 @@ def _hold_blocked(values: torch.Tensor, blocked: torch.Tensor) -> torch.Tensor:
 
 def value_iteration(
     reward: torch.Tensor,
-    transition: Transition,
+    transition: PlanningModel,
     *,
     gamma: float,
     num_iterations: int,
-    initial_values: torch.Tensor | None = None,
+    initial_values: torch.Tensor | str | None = None,
     backward: BackwardMode | str = "unrolled",
     blocked: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -392,10 +397,12 @@ def value_iteration(
 
     Args:
         reward: ``R``, ``(B, A, *state)`` finite (grid ``(B, A, L, M, N)``, tabular ``(B, A, S)``).
-        transition: a transition model; its ``expectation`` gives ``T V``.
-        gamma: discount in ``[0, 1)``.
+        transition: a :class:`~algoprior.PlanningModel` (every transition is one); its
+            ``expectation`` gives ``T V``.
+        gamma: discount in ``[0, 1]``.
         num_iterations: ``K >= 1``.
-        initial_values: ``V_0``, ``(B, *state)``; zeros if None.
+        initial_values: ``V_0``, ``(B, *state)``; zeros if None; ``"max_reward"`` for
+            ``V_0 = max_a R`` (differentiated through the first argmax, like every max here).
         backward: ``"unrolled"``, ``"checkpoint"`` or ``"implicit"``.
         blocked: optional bool ``(B, *state)``, states the agent can never occupy: their value
             is held at the lowest free value in every pull-back (module docstring).
@@ -406,7 +413,8 @@ def value_iteration(
         All three backward modes give the same forward values.
 
     Raises:
-        ValueError: bad shapes, non-finite rewards, ``gamma`` outside ``[0, 1)``, ``K < 1``.
+        ValueError: bad shapes, non-finite rewards, ``gamma`` outside ``[0, 1]``, ``K < 1``,
+            an ``initial_values`` string other than ``"max_reward"``.
 
     Example:
         >>> import torch
@@ -421,6 +429,10 @@ def value_iteration(
     num_iterations = V.check_num_iterations(num_iterations)
     mode = V.check_choice(backward, "backward", _MODES)
     V.check_tensor(reward, "reward")
+    if isinstance(initial_values, str):
+        V.check_choice(initial_values, "initial_values", ("max_reward",))
+        V.check_floating(reward, "reward")
+        initial_values = _max_over_actions(reward)
     _check_inputs(reward, transition, initial_values, gamma, num_iterations)
     if initial_values is None:
         initial_values = reward.new_zeros((reward.shape[0],) + tuple(reward.shape[2:]))
@@ -475,8 +487,8 @@ class ValueIteration(nn.Module):
     """Value-iteration layer: holds the transition model and the settings, calls :func:`value_iteration`.
 
     Args:
-        transition: transition model (its parameters become this module's).
-        gamma: discount in ``[0, 1)``.
+        transition: a :class:`~algoprior.PlanningModel` (its parameters become this module's).
+        gamma: discount in ``[0, 1]``.
         num_iterations: ``K >= 1``.
         backward: ``"unrolled"``, ``"checkpoint"`` or ``"implicit"``.
 
@@ -499,7 +511,7 @@ class ValueIteration(nn.Module):
 
     def __init__(
         self,
-        transition: Transition,
+        transition: PlanningModel,
         *,
         gamma: float,
         num_iterations: int,
@@ -510,7 +522,8 @@ class ValueIteration(nn.Module):
         self.gamma, self.num_iterations, self.backward = _planner_settings(gamma, num_iterations, backward)
 
     def forward(
-        self, reward: torch.Tensor, initial_values: torch.Tensor | None = None, blocked: torch.Tensor | None = None
+        self, reward: torch.Tensor, initial_values: torch.Tensor | str | None = None,
+        blocked: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """``(Q_K, V_K)`` for ``reward (B, A, *state)``; see :func:`value_iteration`."""
         return value_iteration(

@@ -52,7 +52,7 @@ class QMDPLayer(nn.Module):
 
     Args:
         transition: transition model (shared with the filter if you like).
-        gamma: discount in ``[0, 1)``.
+        gamma: discount in ``[0, 1]``.
         num_iterations: ``K >= 1`` value-iteration steps.
         backward: ``"unrolled"``, ``"checkpoint"`` or ``"implicit"``.
 

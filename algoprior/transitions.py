@@ -26,13 +26,17 @@ from . import grid as _grid
 from . import tabular as _tab
 from ._ops import BOUNDARIES, log_soft_index
 from .indexing import _soft_index
+from .planning_model import PlanningModel, _positive_int
 
 __all__ = ["GridTransition", "TabularTransition", "Transition"]
 
 
 @runtime_checkable
-class Transition(Protocol):
-    """What the filter and the planner need from a transition model.
+class Transition(PlanningModel, Protocol):
+    """What the filter and the planner need from a transition model: pull-back and push-forward.
+
+    A :class:`PlanningModel` (the pull-back ``expectation``) that also pushes beliefs
+    forward, in linear and log space.
 
     ``state_shape`` may hold ``None`` for sizes the model does not fix (a shared grid
     kernel works on any ``M x N``). Beliefs and values are ``(B, *state_shape)``;
@@ -136,14 +140,6 @@ class _TransitionModule(nn.Module, abc.ABC):
         return self.predict(belief, action)
 
 
-def _positive_int(value: object, name: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise V.InputTypeError(f"{name} must be an int >= 1, got {type(value).__name__}")
-    if value < 1:
-        raise ValueError(f"{name} must be >= 1, got {value}")
-    return value
-
-
 class GridTransition(_TransitionModule):
     """Local ``k x k`` transition kernels per action on an ``M x N`` grid with ``L`` orientations.
 
@@ -207,6 +203,32 @@ class GridTransition(_TransitionModule):
         """Logits ~ N(0, 0.01^2): a near-uniform kernel with the symmetry between actions broken."""
         if getattr(self, "logits", None) is not None:
             nn.init.normal_(self.logits, std=0.01)
+
+    @classmethod
+    def from_logits(cls, logits: torch.Tensor, boundary: str = "zero") -> GridTransition:
+        """A learned model that starts from ``logits (A, L, L, k, k)`` (copied into the parameter).
+
+        The kernel is their softmax over the last three dims, e.g. logits of ``log(kernel)``
+        start learning from a known kernel.
+
+        Example:
+            >>> import torch
+            >>> from algoprior import GridTransition
+            >>> logits = torch.full((1, 1, 1, 3, 3), -20.0)
+            >>> logits[0, 0, 0, 1, 2] = 0.0  # start from "move east"
+            >>> model = GridTransition.from_logits(logits)
+            >>> round(float(model.kernel[0, 0, 0, 1, 2]), 6), model.logits.requires_grad
+            (1.0, True)
+        """
+        _grid._check_grid_kernel(logits, "logits", probabilities=False)
+        if logits.ndim != 5:
+            raise ValueError(f"logits must have shape (A, L, L, k, k), got {tuple(logits.shape)}")
+        V.check_finite(logits, "logits")
+        a, l, _, k, _ = logits.shape
+        obj = cls(a, l, k, boundary)
+        with torch.no_grad():
+            obj.logits.data = logits.detach().clone()
+        return obj
 
     @classmethod
     def from_kernel(cls, kernel: torch.Tensor, boundary: str = "zero") -> GridTransition:
@@ -357,6 +379,18 @@ class TabularTransition(_TransitionModule):
         """Logits ~ N(0, 0.01^2)."""
         if getattr(self, "logits", None) is not None:
             nn.init.normal_(self.logits, std=0.01)
+
+    @classmethod
+    def from_logits(cls, logits: torch.Tensor) -> TabularTransition:
+        """A learned model that starts from ``logits (A, S, S)`` (copied into the parameter)."""
+        V.check_floating(logits, "logits")
+        if logits.ndim != 3 or logits.shape[-1] != logits.shape[-2]:
+            raise ValueError(f"logits must have shape (A, S, S), got {tuple(logits.shape)}")
+        V.check_finite(logits, "logits")
+        obj = cls(logits.shape[0], logits.shape[-1])
+        with torch.no_grad():
+            obj.logits.data = logits.detach().clone()
+        return obj
 
     @classmethod
     def from_matrix(cls, matrix: torch.Tensor) -> TabularTransition:

@@ -427,7 +427,7 @@ class TestBadInput:
         reward = kwargs.pop("reward", self.reward)
         return ap.value_iteration(reward, self.transition, **kwargs)
 
-    @pytest.mark.parametrize("gamma", [1.0, 1.5, -0.1, float("nan")])
+    @pytest.mark.parametrize("gamma", [1.0001, 1.5, -0.1, float("nan")])
     def test_gamma_outside_unit_interval(self, gamma):
         with pytest.raises(ValueError, match="gamma"):
             self._vi(gamma=gamma)

@@ -146,7 +146,7 @@ class TestBadInput:
     def test_layer_checks_gamma_and_iterations(self):
         transition = ap.GridTransition.from_kernel(self.p.t("kernel"))
         with pytest.raises(ValueError, match="gamma"):
-            ap.QMDPLayer(transition, gamma=1.0, num_iterations=3)
+            ap.QMDPLayer(transition, gamma=1.5, num_iterations=3)
         with pytest.raises(ValueError, match="num_iterations"):
             ap.QMDPLayer(transition, gamma=0.5, num_iterations=0)
 
