@@ -45,7 +45,7 @@ from examples.common.shards import (
 from examples.vin.gridworld import GridworldConfig, sample_environment
 
 __all__ = ["KIND", "GOAL_VALUE", "split_seeds", "dataset_settings", "environment_arrays", "write_block",
-           "write_dataset_manifest", "GridworldDataset", "network_inputs"]
+           "write_dataset_manifest", "GridworldDataset", "held_out", "network_inputs"]
 
 KIND = "vin-gridworld"
 #: The goal image holds this value at the goal (the reference data's reward prior).
@@ -212,3 +212,8 @@ def network_inputs(grids: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
     goal_image = torch.zeros_like(grids)
     goal_image[torch.arange(len(goals)), goals[:, 0], goals[:, 1]] = GOAL_VALUE
     return torch.stack([grids, goal_image], 1)
+
+
+def held_out(config: GridworldConfig, maps: int, *, split: str = "test", first: int = 0) -> GridworldDataset:
+    """The first ``maps`` maps of ``split`` drawn from their seeds, in memory (what a generated dataset holds)."""
+    return GridworldDataset.from_arrays(environment_arrays(split_seeds(split, maps, first), config), config)

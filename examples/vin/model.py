@@ -57,7 +57,9 @@ class VINConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an int >= 1, got {value!r}")
-        ap.BackwardMode(self.backward)  # raises ValueError naming the modes
+        modes = [m.value for m in ap.BackwardMode]
+        if self.backward not in modes:
+            raise ValueError(f"backward must be one of {modes}, got {self.backward!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)

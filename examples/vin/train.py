@@ -64,6 +64,9 @@ def train(args: argparse.Namespace) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     data = GridworldDataset(args.train)
     val = GridworldDataset(args.val, limit=args.val_maps)
+    if val.manifest["split"] != "val":
+        raise DataError(f"--val holds {val.manifest['split']!r} maps: choices are made on validation data only "
+                        "(examples.vin.generate --split val)")
     if val.config.size != data.config.size:
         raise DataError(f"--val holds {val.config.size}x{val.config.size} maps, the training data "
                         f"{data.config.size}x{data.config.size}")
