@@ -80,6 +80,7 @@ def write_card(path: Path, data: dict) -> None:
         with os.fdopen(fd, "w") as handle:
             json.dump(data, handle, indent=1)
             handle.write("\n")
+        os.chmod(tmp, 0o644)  # mkstemp makes it private; a card is for everyone to read
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
