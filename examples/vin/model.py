@@ -81,6 +81,18 @@ class VIN(nn.Module):
         self.q = nn.Conv2d(1, config.l_q, 3, padding=1, bias=False)
         self.transition = ap.SignedGridKernel(config.l_q, num_orientations=1, kernel_size=3, boundary="zero")
         self.fc = nn.Linear(config.l_q, len(ACTIONS), bias=False)
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """Every weight and bias ~ N(0, 0.01^2), the reference's initialisation.
+
+        Small weights matter here: with ``gamma = 1`` the value-iteration weights multiply the
+        values ``K`` times, so torch's default (uniform in +-1/3 for a 3x3 kernel) starts with
+        values that grow like ``3^K``.
+        """
+        for tensor in (self.h.weight, self.h.bias, self.r.weight, self.q.weight, self.transition.weight,
+                       self.fc.weight):
+            nn.init.normal_(tensor, std=0.01)
 
     def q_values(self, grids: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
         """``Q_K`` of every cell: ``(E, l_q, M, M)``."""

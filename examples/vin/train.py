@@ -1,9 +1,10 @@
 """Train VIN on shortest-path demonstrations (the paper's recipe: RMSProp, stepped learning rates).
 
 Each epoch visits every training map once, in batches of ``--maps-per-batch`` maps with all their
-demonstrations' states (value iteration runs once per map); the loss is the cross-entropy of
+demonstrations' states (value iteration runs once per map; 3 maps are about the 12 x 10 states of
+the reference's updates); the loss is the cross-entropy of
 the expert's move. The learning rate steps through ``--lrs`` (the reference's 0.01, 0.005,
-0.002, 0.001), ``--epochs-per-stage`` epochs each. After every epoch the greedy policy is rolled
+0.002, 0.001), ``--epochs-per-stage`` epochs each (the paper: 30). After every epoch the greedy policy is rolled
 out on the validation maps; the checkpoint with the best validation success (then accuracy)
 is ``best.pt``. Only validation maps are used for any choice.
 
@@ -166,7 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lrs", type=_lrs, default=[0.01, 0.005, 0.002, 0.001],
                    help="RMSProp learning rate of each stage, comma-separated (0.01,0.005,0.002,0.001)")
     p.add_argument("--epochs-per-stage", type=positive_int, default=30, help="epochs at each learning rate (30)")
-    p.add_argument("--maps-per-batch", type=positive_int, default=12, help="maps per update (12, the reference's)")
+    p.add_argument("--maps-per-batch", type=positive_int, default=3,
+                   help="maps per update, with all their states (3: about the reference's 120 states per update)")
     p.add_argument("--val-maps", type=positive_int, default=None, help="validation maps used (default all)")
     p.add_argument("--seed", type=int, default=0, help="initialisation and shuffling seed")
     p.add_argument("--max-minutes", type=positive_float, default=None,
