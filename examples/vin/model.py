@@ -33,7 +33,10 @@ import algoprior as ap
 from examples.vin.data import network_inputs
 from examples.vin.gridworld import ACTIONS
 
-__all__ = ["VINConfig", "VIN"]
+__all__ = ["VINConfig", "VIN", "INITS"]
+
+#: Initialisations: the reference's N(0, 0.01^2) (:meth:`VIN.reset_parameters`), or torch's layer defaults.
+INITS = ("reference", "torch")
 
 
 @dataclass(frozen=True)
@@ -68,20 +71,28 @@ class VINConfig:
 class VIN(nn.Module):
     """VIN built from :func:`algoprior.value_iteration` and :class:`algoprior.SignedGridKernel`.
 
+    Args:
+        config: the sizes.
+        init: ``"reference"`` (every weight ~ N(0, 0.01^2)) or ``"torch"`` (the layers' defaults;
+            :class:`algoprior.SignedGridKernel`'s is ``nn.Conv2d``'s).
+
     Shape:
         grids ``(E, M, M)`` (1 = obstacle), goals ``(E, 2)``; per sample ``sample_env (S,)``
         (which map) and ``positions (S, 2)`` -> logits ``(S, 8)``.
     """
 
-    def __init__(self, config: VINConfig = VINConfig()) -> None:
+    def __init__(self, config: VINConfig = VINConfig(), init: str = "reference") -> None:
         super().__init__()
+        if init not in INITS:
+            raise ValueError(f"init must be one of {INITS}, got {init!r}")
         self.config = config
         self.h = nn.Conv2d(2, config.l_h, 3, padding=1, bias=True)
         self.r = nn.Conv2d(config.l_h, 1, 1, bias=False)
         self.q = nn.Conv2d(1, config.l_q, 3, padding=1, bias=False)
         self.transition = ap.SignedGridKernel(config.l_q, num_orientations=1, kernel_size=3, boundary="zero")
         self.fc = nn.Linear(config.l_q, len(ACTIONS), bias=False)
-        self.reset_parameters()
+        if init == "reference":
+            self.reset_parameters()
 
     def reset_parameters(self) -> None:
         """Every weight and bias ~ N(0, 0.01^2), the reference's initialisation.

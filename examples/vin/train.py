@@ -35,7 +35,7 @@ from examples.navnet.integrity import DataError, atomic_write
 from examples.vin.data import GridworldDataset
 from examples.vin.gridworld import PAPER_K
 from examples.vin.metrics import measure, summary_line
-from examples.vin.model import VIN, VINConfig
+from examples.vin.model import INITS, VIN, VINConfig
 
 __all__ = ["train", "lr_at", "main"]
 
@@ -55,7 +55,7 @@ def _save(path: Path, obj: dict) -> None:
 def _settings(args: argparse.Namespace, config: VINConfig) -> dict:
     return {"config": config.to_dict(), "lrs": args.lrs, "epochs_per_stage": args.epochs_per_stage,
             "maps_per_batch": args.maps_per_batch, "seed": args.seed, "train": str(args.train),
-            "val": str(args.val), "val_maps": args.val_maps}
+            "val": str(args.val), "val_maps": args.val_maps, "init": args.init}
 
 
 def train(args: argparse.Namespace) -> dict:
@@ -75,7 +75,7 @@ def train(args: argparse.Namespace) -> dict:
     config = VINConfig(k=k, l_h=args.l_h, l_q=args.l_q)
     settings = _settings(args, config)
     torch.manual_seed(args.seed)
-    net = VIN(config)
+    net = VIN(config, init=args.init)
     optimizer = torch.optim.RMSprop(net.parameters(), lr=args.lrs[0], alpha=0.9, eps=1e-6)
     epochs = args.epochs_per_stage * len(args.lrs)
     state = {"epoch": 0, "history": [], "best": None, "seconds": 0.0}
@@ -169,6 +169,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs-per-stage", type=positive_int, default=30, help="epochs at each learning rate (30)")
     p.add_argument("--maps-per-batch", type=positive_int, default=3,
                    help="maps per update, with all their states (3: about the reference's 120 states per update)")
+    p.add_argument("--init", choices=INITS, default="reference",
+                   help="initialisation: the reference's N(0, 0.01^2) or torch's layer defaults (reference)")
     p.add_argument("--val-maps", type=positive_int, default=None, help="validation maps used (default all)")
     p.add_argument("--seed", type=int, default=0, help="initialisation and shuffling seed")
     p.add_argument("--max-minutes", type=positive_float, default=None,
