@@ -39,6 +39,7 @@ from examples.navnet.episodes import ALL_TASKS, GRID_TASK, make_layout, sample_s
 from examples.navnet import pretrained
 from examples.navnet.model import NavNetPolicy, load_model
 from examples.navnet.rollout import EpisodeResult, run_episode, summarize
+from examples.navnet.evaluation.ablations import ABLATIONS, with_ablations
 from examples.navnet.episode_pictures import episode_frames, policy_frames, save_pictures
 from examples.navnet.stats import paired_comparison, success_interval
 from examples.navnet.table import PAPER_TABLE, format_paired, format_table
@@ -133,7 +134,7 @@ class PolicySpec(NamedTuple):
     detect_blocked: bool = False
     #: Plan with the map's occupied cells as blocked states (``NavNetConfig.block_obstacles``).
     block_obstacles: bool = False
-    #: Read out with the true pose instead of the filter's belief (``NavNetPolicy.true_pose``).
+    #: Read out with the true pose instead of the filter's belief (``evaluation.ablations.TruePose``).
     true_pose: bool = False
 
     def load_model(self):
@@ -143,12 +144,11 @@ class PolicySpec(NamedTuple):
             changes["block_obstacles"] = True
         return load_model(self.checkpoint, map_location=self.device, config_changes=changes or None)
 
-    def policy(self, model=None) -> NavNetPolicy:
-        """The policy around ``model`` (loaded from the checkpoint if not given)."""
-        return NavNetPolicy(self.load_model()[0] if model is None else model, self.device, sample=self.sample,
-                            temperature=self.temperature, record=self.record, true_cones=self.true_cones,
-                            sensor_likelihood=self.sensor_likelihood, detect_blocked=self.detect_blocked,
-                            true_pose=self.true_pose)
+    def policy(self, model=None):
+        """The policy around ``model`` (loaded from the checkpoint if not given), in its ablations' wrappers."""
+        policy = NavNetPolicy(self.load_model()[0] if model is None else model, self.device, sample=self.sample,
+                              temperature=self.temperature, record=self.record, detect_blocked=self.detect_blocked)
+        return with_ablations(policy, [name for name in ABLATIONS if getattr(self, name)])
 
 
 _POLICIES: dict = {}

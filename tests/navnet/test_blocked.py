@@ -67,7 +67,7 @@ def test_a_mapping_network_marks_the_cell_it_ran_into():
         policy.reset(None, "C", floor, goal)
         policy.act(_image(10))
         policy.act(_image(10))
-        logs.append((policy._state["log_odds"].clone(), torch.from_numpy(policy.beliefs[-1])[None]))
+        logs.append((policy.occupancy.log_odds.clone(), torch.from_numpy(policy.beliefs[-1])[None]))
     (plain, _), (bumped, belief) = logs
     assert float(plain.abs().max()) == 0.0  # logit 0: the detector wrote nothing
     ahead = torch.zeros(1, 9)

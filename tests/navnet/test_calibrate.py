@@ -154,7 +154,7 @@ def test_policy_writes_the_detector_within_its_limits():
         policy = NavNetPolicy(model)
         policy.reset(None, "C", floor, goal)
         policy.act({"image": np.zeros((60, 80, 3), np.uint8)})
-        maps.append(policy._state["log_odds"])
+        maps.append(policy.occupancy.log_odds)
     assert float(maps[0].max()) > 0
     # Same belief, same weights: the first step's map scales with the clipped reading.
     torch.testing.assert_close(maps[1], maps[0] * (0.25 / EVIDENCE_LIMIT))

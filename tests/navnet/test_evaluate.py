@@ -11,6 +11,7 @@ import torch
 from examples.navnet import evaluate
 from examples.navnet.data import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet.expert import ClairvoyantExpert
+from examples.navnet.evaluation.ablations import TruePose
 from examples.navnet.model import NavNet, NavNetPolicy, config_for_task, load_model, save_checkpoint
 
 
@@ -145,7 +146,7 @@ def test_detect_blocked_and_block_obstacles_options(checkpoints, capsys):
     res = evaluate.main([*common, "--block-obstacles"])
     assert res["block_obstacles"] is True and res["detect_blocked"] is False and res["true_pose"] is False
     assert evaluate.main([*common, "--true-pose", "--workers", "2"])["true_pose"] is True
-    assert evaluate.PolicySpec(str(checkpoints["A"]), true_pose=True).policy().true_pose
+    assert isinstance(evaluate.PolicySpec(str(checkpoints["A"]), true_pose=True).policy(), TruePose)
     model, ckpt = evaluate.PolicySpec(str(checkpoints["A"]), block_obstacles=True, planning_steps=5).load_model()
     assert model.config.block_obstacles and model.planner.num_iterations == 5
     assert not ckpt["config"].get("block_obstacles", False)  # the file is unchanged

@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from examples.navnet import sensing
+from examples.navnet.evaluation.ablations import TrueCones, TruePose
 from examples.navnet.model import NavNet, NavNetPolicy, config_for_task
 from examples.navnet.model.mapping import (
     EVIDENCE_LIMIT,
@@ -182,19 +183,19 @@ def test_policy_replans_when_the_detector_sees_obstacles():
     policy = NavNetPolicy(net, record=True)
     floor, goal = open_room()
     policy.reset(None, "C", floor, goal)
-    first_plan = policy._state["q_values"].clone()
+    first_plan = policy.state.q_values.clone()
     image = np.zeros((60, 80, 3), np.uint8)
     for _ in range(4):  # spread over ~1,150 free states, a reading adds ~0.09 to a cell
         policy.act({"image": image})
     assert policy.replans >= 1
-    assert not torch.equal(policy._state["q_values"], first_plan)
+    assert not torch.equal(policy.state.q_values, first_plan)
     marked = policy.planning_maps[-1]
     assert marked.shape == (19, 19) and (marked >= floor).all() and (marked > floor).any()
     assert marked[9, 9] == 0  # the goal is never marked
-    torch.testing.assert_close(policy._state["q_values"],
+    torch.testing.assert_close(policy.state.q_values,
                                net.plan(torch.from_numpy(marked)[None], torch.from_numpy(goal)[None]))
     policy.reset(None, "C", floor, goal)  # a new episode starts from the floor map again
-    assert policy.replans == 0 and torch.equal(policy._state["q_values"], first_plan)
+    assert policy.replans == 0 and torch.equal(policy.state.q_values, first_plan)
 
 
 def test_policy_without_evidence_keeps_the_floor_plan():
@@ -233,21 +234,21 @@ def test_true_cones_replace_the_detector():
     floor, goal = open_room()
     image = np.zeros((60, 80, 3), np.uint8)
     for reading, replans in ((0.0, False), (1.0, True)):
-        policy = NavNetPolicy(net, true_cones=True)
+        policy = TrueCones(NavNetPolicy(net))
         policy.reset(None, "C", floor, goal)
         for _ in range(4):
             policy.act({"image": image, "cone": np.full(9, reading, np.float32)})
         assert (policy.replans > 0) == replans
         # Every cell of the map moved towards the reading, never against it.
-        log_odds = policy._state["log_odds"]
+        log_odds = policy.occupancy.log_odds
         assert bool((log_odds <= 0).all() if reading == 0 else (log_odds >= 0).all())
         assert bool((log_odds != 0).any())
 
 
 def test_true_cones_need_a_mapping_network_and_the_reading():
     with pytest.raises(ValueError, match="true_cones .* config.mapping = False"):
-        NavNetPolicy(NavNet(config_for_task("C", **SMALL)), true_cones=True)
-    policy = NavNetPolicy(NavNet(config_for_task("C", **SMALL, mapping=True)), true_cones=True)
+        TrueCones(NavNetPolicy(NavNet(config_for_task("C", **SMALL))))
+    policy = TrueCones(NavNetPolicy(NavNet(config_for_task("C", **SMALL, mapping=True))))
     policy.reset(None, "C", *open_room())
     with pytest.raises(ValueError, match=r"must contain \['cone', 'image'\].*with true_cones"):
         policy.act({"image": np.zeros((60, 80, 3), np.uint8)})
@@ -259,10 +260,10 @@ def test_true_pose_maps_the_cone_of_that_pose():
     net = NavNet(config_for_task("C", **SMALL, mapping=True, map_threshold=0.25, map_confidence=0.0))
     floor, goal = open_room()
     pose = (5, 4, 0)
-    policy = NavNetPolicy(net, true_cones=True, true_pose=True)
+    policy = TruePose(TrueCones(NavNetPolicy(net)))
     policy.reset(None, "C", floor, goal)
     policy.act({"image": np.zeros((60, 80, 3), np.uint8), "cone": np.ones(9, np.float32)}, {"pose": pose})
-    written = policy._state["log_odds"][0].numpy() > 0
+    written = policy.occupancy.log_odds[0].numpy() > 0
     expected = np.zeros_like(written)
     for i, j in sensing.cone_cells(pose):
         expected[i, j] = floor[i, j] < 0.5 and goal[i, j] < 0.5

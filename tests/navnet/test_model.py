@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from examples.navnet.evaluation.ablations import SensorLikelihood, TruePose
 from examples.navnet.model import (
     CheckpointError,
     NavNet,
@@ -168,7 +169,7 @@ def test_sensor_likelihood_replaces_the_observation_model(log_space):
     beliefs = []
     for seed in (0, 1):  # two unrelated images
         image = np.random.default_rng(seed).integers(0, 256, (60, 80, 3), dtype=np.uint8)
-        policy = NavNetPolicy(net, record=True, sensor_likelihood=True)
+        policy = SensorLikelihood(NavNetPolicy(net, record=True))
         policy.reset(None, "A", floor_np, goal[0].numpy())
         policy.act({"image": image, "cone": cone}, {})
         beliefs.append(policy.beliefs[0])
@@ -195,23 +196,23 @@ def test_true_pose_replaces_the_filters_belief():
     logits, filtered = [], []
     for seed in (0, 1):  # two unrelated images
         image = np.random.default_rng(seed).integers(0, 256, (60, 80, 3), dtype=np.uint8)
-        policy = NavNetPolicy(net, record=True, true_pose=True)
+        policy = TruePose(NavNetPolicy(net, record=True))
         policy.reset(None, "A", floor_np, goal[0].numpy())
         policy.act({"image": image}, {"pose": pose})
         expected = np.zeros_like(policy.beliefs[0])
         expected[pose[2], pose[0], pose[1]] = 1.0
         np.testing.assert_array_equal(policy.beliefs[0], expected)
         logits.append(policy.last_logits)
-        filtered.append(net.belief_probabilities(policy._state["belief"]))
+        filtered.append(net.belief_probabilities(policy.state.belief))
     torch.testing.assert_close(logits[0], logits[1])
     assert not torch.allclose(filtered[0], filtered[1])
-    q = policy._state["q_values"][0, :, pose[2], pose[0], pose[1]]
+    q = policy.state.q_values[0, :, pose[2], pose[0], pose[1]]
     torch.testing.assert_close(logits[0], net.act_logits(q[None, None], None, torch.zeros(1, 1, dtype=torch.long))[0, -1])
     with pytest.raises(ValueError, match=r"true_pose .*info\['pose'\]"):
         policy.act({"image": image}, {})
     with pytest.raises(ValueError, match=r"info\['pose'\] must be .* inside the \(19, 19\) grid"):
         policy.act({"image": image}, {"pose": (19, 3, 0)})
-    assert len(policy.beliefs) == 1 and len(policy._state["action_history"]) == 1  # rejected before any change
+    assert len(policy.beliefs) == 1 and len(policy.state.values) == 1  # rejected before any change
 
 
 def test_plan_map_changes_the_plan_not_the_belief():

@@ -1,4 +1,4 @@
-"""NavNet network: config, blocks, the recurrent network, the closed-loop policy, checkpoints."""
+"""NavNet network: config, blocks, the recurrent network and its step state, the closed-loop policy, checkpoints."""
 
 from .actor import HistoryActor, LinearActor, action_history, center_values, value_history
 from .checkpoint import (
@@ -14,13 +14,17 @@ from .checkpoint import (
 from .config import NavNetConfig, config_for_task
 from .encoders import ConeEncoder, ImageEncoder, MapEncoder, RewardModel, images_to_float
 from .navnet import NavNet
-from .policy import NavNetPolicy
+from .policy import NavNetPolicy, OccupancyState
+from .state import NavNetState, StepEvidence
 
 __all__ = [
     "NavNetConfig",
     "config_for_task",
     "NavNet",
+    "NavNetState",
+    "StepEvidence",
     "NavNetPolicy",
+    "OccupancyState",
     "ImageEncoder",
     "ConeEncoder",
     "MapEncoder",

@@ -14,7 +14,8 @@ and the planner share one learned ``GridTransition`` f_T.
 
 from __future__ import annotations
 
-from typing import Optional
+from dataclasses import replace
+from typing import Callable, Optional, Union
 
 import torch
 from torch import nn
@@ -26,8 +27,12 @@ from .config import NavNetConfig
 from .encoders import ConeEncoder, ImageEncoder, MapEncoder, RewardModel
 from .mapping import ObstacleDetector
 from .plan_section import cell_values, plan_section as egocentric_plan_section
+from .state import NavNetState, StepEvidence
 
-__all__ = ["NavNet", "LIKELIHOOD_FLOOR"]
+__all__ = ["NavNet", "LIKELIHOOD_FLOOR", "BeforeReadout"]
+
+#: ``(state, belief probabilities) -> (state, probabilities)``: see :meth:`NavNet.step`.
+BeforeReadout = Callable[[NavNetState, torch.Tensor], tuple[NavNetState, torch.Tensor]]
 
 #: Added to z(s) = exp(log z - max log z) so the belief update never divides by zero.
 LIKELIHOOD_FLOOR = 1e-12
@@ -161,12 +166,105 @@ class NavNet(nn.Module):
                                           self.config.plan_window)
         return section.view(b, t, -1)
 
+    # ----------------------------------------------------------------- one step
+    def initial_state(self, floor_map: torch.Tensor, goal: torch.Tensor,
+                      q_values: Optional[torch.Tensor] = None) -> NavNetState:
+        """The state before the first observation: plan (unless ``q_values`` is given), psi, b_init.
+
+        Args:
+            floor_map: ``(B, M, N)``, 1 = occupied.
+            goal: ``(B, M, N)`` one-hot goal cell.
+            q_values: ``(B, A, L, M, N)`` a plan made elsewhere (e.g. on another map), or None
+                to plan on ``floor_map``.
+        """
+        return NavNetState(
+            q_values=self.plan(floor_map, goal) if q_values is None else q_values,
+            map_embedding=self.map_encoder(floor_map),
+            initial_belief=self.initial_belief(floor_map),
+        )
+
+    def observe(self, state: NavNetState, observation: torch.Tensor, *,
+                log_likelihood: Optional[torch.Tensor] = None) -> StepEvidence:
+        """What one observation ``(B, H, W, 3)`` uint8 or ``(B, bits)`` contributes to a step.
+
+        Args:
+            state: gives the map embedding f_Z matches the observation against.
+            observation: this step's images or cone readings.
+            log_likelihood: ``(B, L, M, N)`` an unnormalised ``log z(s)`` to use instead of
+                f_Z's (an ablation's true sensor model); f_Z's image CNN then does not run.
+        """
+        if log_likelihood is None:
+            features = self.encode_observations(observation)  # (B, F)
+            log_likelihood = self.log_likelihood(state.map_embedding, features[:, None])[:, 0]
+        image_features = self.actor.image_encoder(observation) if self.config.actor == "history" else None
+        return StepEvidence(self.likelihood_input(log_likelihood), image_features)
+
+    def step(self, state: NavNetState, observation: Union[torch.Tensor, StepEvidence],
+             previous_action: Optional[torch.Tensor] = None, *,
+             before_readout: Optional[BeforeReadout] = None) -> tuple[NavNetState, torch.Tensor]:
+        """One step: filter update with ``a_{t-1}`` and ``z_t``, QMDP readout, actor.
+
+        Args:
+            state: :meth:`initial_state` or the state the previous step returned.
+            observation: this step's observation ``(B, H, W, 3)`` uint8 or ``(B, bits)``, or its
+                :class:`StepEvidence` (from :meth:`observe`, or computed for a whole sequence).
+            previous_action: int64 ``(B,)`` the action taken before this step; None at the
+                first step, which updates b_init without a prediction (``b_0 = eta z_0 b_init``).
+            before_readout: ``(state, probabilities) -> (state, probabilities)``, called
+                between the filter and the readout: a closed-loop policy maps and re-plans there
+                (a new ``state.q_values``), an ablation replaces the belief the readout uses.
+
+        Returns:
+            ``(state after this step, logits (B, A))``.
+        """
+        first = state.belief is None
+        if first != (previous_action is None):
+            raise ValueError("previous_action must be None exactly at the first step (state.belief is None), got "
+                             f"belief {'None' if first else 'set'} and previous_action "
+                             f"{'None' if previous_action is None else 'set'}")
+        evidence = observation if isinstance(observation, StepEvidence) else self.observe(state, observation)
+        if first:
+            belief = self.first_update(state.initial_belief, evidence.likelihood)
+        else:
+            belief = self.filter(state.belief, previous_action, evidence.likelihood)
+        state = replace(state, belief=belief)
+        probabilities = self.belief_probabilities(belief)
+        if before_readout is not None:
+            state, probabilities = before_readout(state, probabilities)
+        return self._decide(state, probabilities, evidence.image_features, previous_action)
+
+    def _decide(self, state: NavNetState, probabilities: torch.Tensor, image_features: Optional[torch.Tensor],
+                previous_action: Optional[torch.Tensor]) -> tuple[NavNetState, torch.Tensor]:
+        """Readout and actor on the latest ``history + 1`` steps; the logits of the newest."""
+        c = self.config
+        keep = c.history + 1
+        q = self.planner.readout(probabilities, state.q_values)  # (B, A)
+        state = replace(
+            state,
+            values=_latest(state.values + (q,), keep),
+            image_features=_latest(state.image_features + (image_features,), keep) if c.actor == "history" else (),
+            plan_sections=(_latest(state.plan_sections + (self.plan_section(probabilities[:, None], state.q_values)[:, 0],),
+                                   keep) if c.plan_window else ()),
+        )
+        values = torch.stack(state.values, dim=1)  # (B, t', A)
+        # The actor sees the previous actions; the current step's is a placeholder (shifted out).
+        past = state.previous_actions + (() if previous_action is None else (previous_action,))
+        past = _latest(past, values.shape[1] - 1)
+        actions = torch.stack(past + (torch.zeros_like(q[:, 0], dtype=torch.long),), dim=1)
+        images = torch.stack(state.image_features, dim=1) if state.image_features else None
+        sections = torch.stack(state.plan_sections, dim=1) if state.plan_sections else None
+        logits = self.act_logits(values, images, actions, sections)[:, -1]
+        return replace(state, previous_actions=_latest(past, c.history)), logits
+
     # ----------------------------------------------------------------- whole sequences
     def forward(self, floor_map: torch.Tensor, goal: torch.Tensor, observations: torch.Tensor,
                 actions: torch.Tensor, mask: Optional[torch.Tensor] = None, *,
                 tbptt: Optional[int] = None, return_beliefs: bool = False, return_cone_logits: bool = False,
                 plan_map: Optional[torch.Tensor] = None):
         """Action logits for demonstrated trajectories (teacher forcing on the actions).
+
+        The loop over :meth:`step`: the observations' :class:`StepEvidence` is computed for
+        every step in one batch (no recurrence there), then each step runs in turn.
 
         Args:
             floor_map: ``(B, M, N)``, 1 = occupied.
@@ -214,46 +312,47 @@ class NavNet(nn.Module):
         flat_obs = observations.reshape(b * t, *observations.shape[2:])
         index = mask.reshape(-1).nonzero().squeeze(1)
         valid_obs = flat_obs.index_select(0, index)
-        features = self._scatter(self.encode_observations(valid_obs), index, b * t).view(b, t, -1)
 
         per_step = plan_map is not None and plan_map.dim() == 4
         q_values = self.plan_each_step(plan_map, goal) if per_step else self.plan(
             floor_map if plan_map is None else plan_map, goal)
-        log_z = self.log_likelihood(self.map_encoder(floor_map), features)  # (B, T, L, M, N)
-        z = self.likelihood_input(log_z).transpose(0, 1)  # time first for the filter
-        beliefs = self._filter(self.initial_belief(floor_map), actions.t(), z, tbptt)  # (T, B, L, M, N)
+        state = self.initial_state(floor_map, goal, q_values[:, 0] if per_step else q_values)
+        evidence = self._sequence_evidence(state, valid_obs, index, b, t)
 
-        probabilities = self.belief_probabilities(beliefs)
-        q = torch.stack([self.planner.readout(probabilities[k], q_values[:, k] if per_step else q_values)
-                         for k in range(t)], dim=1)
-
-        image_features = None
-        if c.actor == "history":
-            image_features = self._scatter(self.actor.image_encoder(valid_obs), index, b * t).view(b, t, -1)
-        logits = self.act_logits(q, image_features, actions, self.plan_section(probabilities.transpose(0, 1), q_values))
-        outputs = [logits]
+        logits, beliefs = [], []
+        for k in range(t):
+            # Truncated BPTT: the belief entering steps 1 + tbptt, 1 + 2 tbptt, ... is a constant.
+            if tbptt is not None and k > 1 and (k - 1) % int(tbptt) == 0:
+                state = replace(state, belief=state.belief.detach())
+            if per_step:
+                state = replace(state, q_values=q_values[:, k])
+            state, step_logits = self.step(state, evidence(k), None if k == 0 else actions[:, k - 1])
+            logits.append(step_logits)
+            if return_beliefs:
+                beliefs.append(self.belief_probabilities(state.belief))
+        outputs = [torch.stack(logits, dim=1)]
         if return_beliefs:
-            outputs.append(probabilities.transpose(0, 1))
+            outputs.append(torch.stack(beliefs, dim=1))
         if return_cone_logits:
             outputs.append(self._scatter(self.obstacle_detector(valid_obs), index, b * t).view(b, t, -1))
         return outputs[0] if len(outputs) == 1 else tuple(outputs)
 
-    def _filter(self, initial_belief, actions_tb, z_tb, tbptt):
-        t = z_tb.shape[0]
-        first = self.first_update(initial_belief, z_tb[0])
-        chunks = [first.unsqueeze(0)]
-        window = t if tbptt is None else int(tbptt)
-        belief, start = first, 1
-        while start < t:
-            stop = min(start + window, t)
-            if tbptt is not None and start > 1:
-                belief = belief.detach()
-            seq = self.filter.forward_sequence(belief, actions_tb[start - 1 : stop - 1], z_tb[start:stop])
-            chunks.append(seq)
-            belief, start = seq[-1], stop
-        return torch.cat(chunks, dim=0)
+    def _sequence_evidence(self, state: NavNetState, valid_obs: torch.Tensor, index: torch.Tensor,
+                           b: int, t: int) -> Callable[[int], StepEvidence]:
+        """Every step's evidence in one batch (padding steps get zero features); ``k -> StepEvidence``."""
+        features = self._scatter(self.encode_observations(valid_obs), index, b * t).view(b, t, -1)
+        likelihood = self.likelihood_input(self.log_likelihood(state.map_embedding, features))  # (B, T, L, M, N)
+        image_features = None
+        if self.config.actor == "history":
+            image_features = self._scatter(self.actor.image_encoder(valid_obs), index, b * t).view(b, t, -1)
+        return lambda k: StepEvidence(likelihood[:, k], None if image_features is None else image_features[:, k])
 
     @staticmethod
     def _scatter(values: torch.Tensor, index: torch.Tensor, size: int) -> torch.Tensor:
         out = values.new_zeros(size, values.shape[1])
         return out.index_copy(0, index, values)
+
+
+def _latest(items: tuple, count: int) -> tuple:
+    """The last ``count`` items (none for ``count <= 0``)."""
+    return items[max(len(items) - count, 0):] if count > 0 else ()

@@ -1,0 +1,1 @@
+"""Evaluating NavNet in closed loop: privileged ablations around the policy."""
