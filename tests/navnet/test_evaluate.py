@@ -184,19 +184,23 @@ def test_outcomes_intervals_and_paired_comparison(checkpoints, tmp_path, capsys)
 
 
 def test_episode_frames_draw_the_mapped_cells():
+    from examples.navnet.episode_pictures import COLOURS, map_cells
     from examples.navnet.rollout import EpisodeResult
 
     floor = np.zeros((19, 19), np.float32)
     floor[0] = 1
     planned = floor.copy()
     planned[4, 4] = 1
-    result = EpisodeResult(success=False, collided=False, collisions=0, steps=2,
-                           poses=np.array([[2, 2, 0], [2, 3, 0]]), actions=np.array([0, 0]),
-                           observations=np.zeros((2, 9), np.float32), final_pose=(2, 4, 0), images=None)
-    plain = evaluate.episode_frames(floor, (9, 9), result, [], cell=1)
-    mapped = evaluate.episode_frames(floor, (9, 9), result, [], cell=1, planning_maps=[floor, planned])
-    assert (mapped[0] == plain[0]).all()  # nothing mapped yet at step 0
-    # camera placeholder (19 x 25) + 4 columns of padding, then the map panel: cell (4, 4) is column 33
-    changed = np.argwhere((mapped[1] != plain[1]).any(-1))
-    assert changed.tolist() == [[4, 25 + 4 + 4]]
-    assert tuple(mapped[1][4, 33]) == (255, 150, 40)
+    poses = np.array([[2, 2, 0], [2, 3, 0]])
+    plain, mapped = map_cells(floor, (9, 9), poses), map_cells(floor, (9, 9), poses, planned)
+    assert np.argwhere((mapped != plain).any(-1)).tolist() == [[4, 4]]  # only the marked cell differs
+    assert tuple(mapped[4, 4]) == COLOURS["marked by the network"]
+    assert tuple(plain[2, 3]) == COLOURS["robot (arrow: heading)"] and tuple(plain[2, 2]) == COLOURS["path so far"]
+    assert tuple(plain[9, 9]) == COLOURS["goal"] and tuple(plain[0, 5]) == COLOURS["wall"]
+    result = EpisodeResult(success=False, collided=False, collisions=0, steps=2, poses=poses, actions=np.array([0, 0]),
+                           observations=np.zeros((2, 9), np.float32), final_pose=(2, 4, 0),
+                           images=np.zeros((2, 60, 80, 3), np.uint8))
+    beliefs = [np.full((4, 19, 19), 1 / 1444, np.float32)] * 2
+    frames = evaluate.episode_frames(floor, (9, 9), result, beliefs, planning_maps=[floor, planned])
+    assert len(frames) == 2 and frames[0].shape == frames[1].shape and frames[0].dtype == np.uint8
+    assert frames[0].shape[2] == 3 and (frames[0] != frames[1]).any()  # the step in the title, the robot moved
