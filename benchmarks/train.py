@@ -44,9 +44,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from examples.navnet.model import NavNet, NavNetPolicy, config_for_task  # noqa: E402
 from examples.navnet import train as train_cli  # noqa: E402
-from examples.navnet.curriculum import freeze_except  # noqa: E402
-from examples.navnet.distributed import ProcessGroup  # noqa: E402
-from examples.navnet.losses import belief_nll, cone_bce, masked_loss  # noqa: E402
+from examples.navnet.training.curriculum import freeze_except  # noqa: E402
+from examples.navnet.training.distributed import ProcessGroup  # noqa: E402
+from examples.navnet.training.losses import belief_nll, cone_bce, masked_loss  # noqa: E402
 from examples.navnet.model.mapping import seen_obstacles  # noqa: E402
 
 
@@ -224,7 +224,7 @@ def seen_map_counts(root: Path) -> dict:
 
 
 def bench_eval(task: str, args: argparse.Namespace) -> dict:
-    from examples.navnet.evaluate import evaluate, held_out_seeds
+    from examples.navnet.evaluation.closed_loop import evaluate, held_out_seeds
 
     model = NavNet(_config(task, planning_steps=args.planning_steps))
     seeds = held_out_seeds(args.eval_envs)

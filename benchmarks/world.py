@@ -55,9 +55,9 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
 
     from examples.navnet import data, generate
-    from examples.navnet.episodes import make_layout, sample_start, task_maps
+    from examples.navnet.world.episodes import make_layout, sample_start, task_maps
     from examples.navnet.expert import ClairvoyantExpert, ExpertConfig
-    from examples.navnet.rollout import run_episode
+    from examples.navnet.evaluation.rollout import run_episode
     from examples.navnet.world.scene import Scene
 
     out: dict = {"task": args.task, "envs": args.envs, "trajectories": args.trajectories, "torch_threads": 1, "clock": "process_time"}

@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from examples.navnet import sensing  # noqa: E402
-from examples.navnet.episodes import sample_start, task_maps  # noqa: E402
+from examples.navnet.world.episodes import sample_start, task_maps  # noqa: E402
 from examples.navnet.expert import ClairvoyantExpert  # noqa: E402
 from examples.navnet.world.draw import topdown_image  # noqa: E402
 from examples.navnet.world.grid import HEADINGS, NUM_ACTIONS, NUM_ORIENTATIONS, step_pose  # noqa: E402

@@ -22,7 +22,7 @@ import tempfile
 from pathlib import Path
 from typing import Callable, Optional, Sequence, TypeVar
 
-from examples.navnet.integrity import sha256_file
+from examples.common.integrity import sha256_file
 
 __all__ = ["card_names", "read_card", "verify_weights", "write_card", "sha256_file"]
 

@@ -7,7 +7,7 @@ its size, SHA-256 and generation settings, and says whether the dataset is ``"co
 
 The implementation is NavNet's, re-exported here unchanged: the shard naming, the scan of
 complete shards, the manifest and :func:`verify_dataset` come from :mod:`examples.navnet.data`,
-atomic writes and checksums from :mod:`examples.navnet.integrity`. This module adds what a
+atomic writes and checksums from :mod:`examples.common.integrity`. This module adds what a
 dataset of other contents needs: a writer of a shard of arbitrary arrays, the resume plan
 (which shards are missing or unreadable) and the seed block arithmetic.
 
@@ -34,11 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
-from examples.navnet.data import (  # the one implementation of the store
+from examples.navnet.data.shards import (  # the one implementation of the store
     MANIFEST,
     SHARD_DIR,
-    SPLIT_OFFSETS,
-    SPLIT_SIZE,
     _savez,
     read_shard_meta,
     shard_files,
@@ -47,7 +45,8 @@ from examples.navnet.data import (  # the one implementation of the store
     verify_dataset,
     write_manifest,
 )
-from examples.navnet.integrity import DataError, atomic_write, remove_temp_files, sha256_file
+from examples.common.integrity import DataError, atomic_write, remove_temp_files, sha256_file
+from examples.navnet.data.splits import SPLIT_OFFSETS, SPLIT_SIZE
 
 __all__ = [
     "MANIFEST",

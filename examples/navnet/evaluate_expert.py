@@ -20,9 +20,9 @@ from dataclasses import asdict, fields
 
 import numpy as np
 
-from examples.navnet.cli import fraction, non_negative_float, non_negative_int, positive_int, run_cli
+from examples.common.cli import fraction, non_negative_float, non_negative_int, positive_int, run_cli
 from examples.navnet.data import SPLIT_OFFSETS, SPLIT_SIZE
-from examples.navnet.episodes import ALL_TASKS, make_layout, sample_start
+from examples.navnet.world.episodes import ALL_TASKS, make_layout, sample_start
 
 __all__ = ["PAPER_QMDP", "evaluate", "build_parser", "main"]
 
@@ -59,7 +59,7 @@ def _episode(job: tuple) -> tuple:
     import torch
 
     from examples.navnet.expert import ClairvoyantExpert, ExpertConfig
-    from examples.navnet.rollout import run_episode
+    from examples.navnet.evaluation.rollout import run_episode
 
     torch.set_num_threads(1)
     task, seed, attempt, config = job
@@ -71,7 +71,7 @@ def _episode(job: tuple) -> tuple:
 
 def evaluate(task: str, seeds, config: dict, *, attempt: int = 0, workers: int = 1) -> dict:
     """Run one expert episode per seed and summarise (``rollout.summarize`` metrics)."""
-    from examples.navnet.rollout import EpisodeResult, summarize
+    from examples.navnet.evaluation.rollout import EpisodeResult, summarize
 
     jobs = [(task, int(s), attempt, config) for s in seeds]
     if workers > 1:

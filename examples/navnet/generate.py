@@ -45,20 +45,21 @@ from typing import Optional
 
 import numpy as np
 
-from examples.navnet.cli import non_negative_int, positive_float, positive_int, probability, run_cli
+from examples.common.cli import non_negative_int, positive_float, positive_int, probability, run_cli
 from examples.navnet import data
-from examples.navnet.integrity import DataError, check_zip, remove_temp_files, verify_file
-from examples.navnet.episodes import ALL_TASKS, GRID_TASK, make_layout, sample_start, sampling_seed, task_maps
+from examples.navnet.data.provenance import checkpoint_digest
+from examples.common.integrity import DataError, check_zip, remove_temp_files, verify_file
+from examples.navnet.world.episodes import ALL_TASKS, GRID_TASK, make_layout, sample_start, sampling_seed, task_maps
 from examples.navnet.world.tasks import MAX_STEPS
 
 __all__ = ["main", "build_parser", "generate_block", "code_version", "merge"]
 
 #: Files whose content determines the generated data (hashed into the manifest).
 SOURCE_FILES = (
-    "examples/navnet/sensing.py",
+    "examples/navnet/world/sensing.py",
     "examples/navnet/expert.py",
-    "examples/navnet/episodes.py",
-    "examples/navnet/rollout.py",
+    "examples/navnet/world/episodes.py",
+    "examples/navnet/evaluation/rollout.py",
     "examples/navnet/data.py",
     "examples/navnet/generate.py",
     "examples/navnet/world/grid.py",
@@ -126,15 +127,6 @@ def _learner_model(path: str):
     return _LEARNERS[path]
 
 
-def checkpoint_digest(path: Path) -> str:
-    """First 16 hex digits of the SHA-256 of a file (identifies the learner of a rollout dataset)."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()[:16]
-
-
 def generate_block(job: dict) -> dict:
     """Generate and write one shard: the environments of one seed block.
 
@@ -148,7 +140,7 @@ def generate_block(job: dict) -> dict:
         The shard's metadata.
     """
     from examples.navnet.expert import ClairvoyantExpert, ExpertConfig
-    from examples.navnet.rollout import run_episode
+    from examples.navnet.evaluation.rollout import run_episode
 
     task = job["task"]
     expert = ClairvoyantExpert(ExpertConfig(**job["expert"]))
@@ -184,9 +176,9 @@ def generate_block(job: dict) -> dict:
 
 def _write_learner_block(job: dict, expert) -> dict:
     """One shard of DAgger rollouts: the learner drives, the expert labels every step."""
-    from examples.navnet.dagger import ExpertLabelledPolicy
+    from examples.navnet.data.dagger import ExpertLabelledPolicy
     from examples.navnet.model import NavNetPolicy
-    from examples.navnet.rollout import run_episode
+    from examples.navnet.evaluation.rollout import run_episode
 
     task, spec = job["task"], job["learner"]
     temperature = spec.get("temperature")  # None: the learner takes its argmax

@@ -39,7 +39,7 @@ import time
 from pathlib import Path
 from typing import Optional, Sequence
 
-from examples.navnet.cli import non_negative_float, non_negative_int, positive_float, positive_int, run_cli
+from examples.common.cli import non_negative_float, non_negative_int, positive_float, positive_int, run_cli
 from examples.navnet.presets import PRESETS, STAGES, Preset, get_preset
 
 __all__ = ["build_parser", "main", "preset_of", "run_pipeline", "stage_commands"]
@@ -246,7 +246,7 @@ def _dataset_complete(args: list[str]) -> bool:
         print(f"[pipeline] {err}: generating again", file=sys.stderr)
         return False
     if "--learner" in args:  # rollouts are reused only if the same network drove them
-        from examples.navnet.generate import checkpoint_digest
+        from examples.navnet.data.provenance import checkpoint_digest
 
         learner = Path(opt("--learner"))
         return learner.is_file() and (manifest.get("learner") or {}).get("sha256") == checkpoint_digest(learner)

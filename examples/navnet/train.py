@@ -57,24 +57,26 @@ from torch.nn import functional as F
 from torch.utils.data import ConcatDataset, DataLoader, Dataset, Subset
 from torch.utils.data.distributed import DistributedSampler
 
-from examples.navnet.cli import (check_output_dir, device, fraction, non_negative_float, non_negative_int, positive_float,
+from examples.common.cli import (check_output_dir, device, fraction, non_negative_float, non_negative_int, positive_float,
                                  positive_int, run_cli)
-from examples.navnet.curriculum import freeze_except, initialise_from, param_groups
+from examples.navnet.training.batches import batch_inputs
+from examples.navnet.training.curriculum import freeze_except, initialise_from, param_groups
 from examples.navnet.data import DataError, TrajectoryDataset, collate_trajectories, verify_dataset
-from examples.navnet.distributed import ProcessGroup, default_threads
-from examples.navnet.losses import belief_nll, cone_bce, masked_loss
+from examples.navnet.training.distributed import ProcessGroup, default_threads
+from examples.navnet.training.losses import belief_nll, cone_bce, masked_loss
 from examples.navnet.model import (
     CheckpointError,
     NavNet,
     NavNetConfig,
     config_for_task,
     load_checkpoint,
+    scale_widths as _scaled,
     rng_state,
     save_checkpoint,
     set_rng_state,
 )
 from examples.navnet.model.mapping import seen_obstacles
-from examples.navnet.training_log import write_log
+from examples.navnet.training.log import write_log
 
 __all__ = ["build_parser", "main", "train", "split_by_seed", "trajectory_seeds", "batch_inputs", "model_config",
            "seed_everything", "CachedDataset", "TASKS"]
@@ -231,28 +233,6 @@ def split_by_seed(seeds: np.ndarray, fraction: float, seed: int) -> tuple[np.nda
     val_envs = set(rng.permutation(envs)[:n_val].tolist())
     is_val = np.array([s in val_envs for s in seeds.tolist()], dtype=bool)
     return np.flatnonzero(~is_val), np.flatnonzero(is_val)
-
-
-def batch_inputs(batch: dict, config: NavNetConfig) -> tuple[torch.Tensor, ...]:
-    """(map, goal, observations, executed actions, mask) of a collated batch for ``config``'s observation type."""
-    if config.observation == "image":
-        if "images" not in batch:
-            raise ValueError("the network reads camera images but the dataset has none "
-                             "(generate it for task A, B or C, or train --task grid)")
-        obs = batch["images"]
-    else:
-        obs = batch["observations"]
-    return batch["map"], batch["goal"], obs, batch["actions"], batch["mask"]
-
-
-def _scaled(config: NavNetConfig, width: float) -> NavNetConfig:
-    if width == 1.0:
-        return config
-    s = lambda v: max(4, int(round(v * width)))  # noqa: E731
-    return config.replace(match_channels=s(config.match_channels), map_channels=s(config.map_channels),
-                          image_channels=tuple(s(v) for v in config.image_channels),
-                          image_features=s(config.image_features), reward_channels=s(config.reward_channels),
-                          actor_hidden=s(config.actor_hidden))
 
 
 def model_config(args: argparse.Namespace) -> NavNetConfig:

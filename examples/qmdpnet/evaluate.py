@@ -3,7 +3,7 @@
 Both policies drive every test episode from the same initial belief, start and goal, and meet the
 same move failures and observation bit flips (the episode's noise is drawn from its seed), so the
 comparison is paired: McNemar's exact test on the episodes only one of them solves
-(:func:`examples.navnet.stats.paired_comparison`), and Wilson intervals for each success rate.
+(:func:`examples.common.stats.paired_comparison`), and Wilson intervals for each success rate.
 
 The test episodes are pure functions of their seeds (the test split's first ``--envs`` seeds),
 so no dataset is needed; ``--data DIR`` evaluates on the episodes of a generated dataset instead
@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 import algoprior as ap
-from examples.navnet.stats import paired_comparison, success_interval
+from examples.common.stats import paired_comparison, success_interval
 from examples.qmdpnet.data import GridDataset, episodes_of, split_seeds
 from examples.qmdpnet.expert import QMDPExpert
 from examples.qmdpnet.model import NetPolicy, QMDPNet

@@ -9,7 +9,8 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from examples.navnet import calibrate, data, sensing
+from examples.navnet import calibrate, data
+from examples.navnet.world import sensing
 from examples.navnet.model import NavNet, NavNetPolicy, config_for_task, load_checkpoint, save_checkpoint
 from examples.navnet.model.config import NavNetConfig
 from examples.navnet.model.mapping import (

@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 import torch
 
-from examples.navnet import data, generate, sensing, train
-from examples.navnet.dagger import ExpertLabelledPolicy
-from examples.navnet.episodes import make_layout, sample_start, task_maps
+from examples.navnet import data, generate, train
+from examples.navnet.world import sensing
+from examples.navnet.data.dagger import ExpertLabelledPolicy
+from examples.navnet.world.episodes import make_layout, sample_start, task_maps
 from examples.navnet.expert import ClairvoyantExpert
 from examples.navnet.model import NavNet, config_for_task, save_checkpoint
-from examples.navnet.rollout import run_episode
+from examples.navnet.evaluation.rollout import run_episode
 from examples.navnet.world.grid import NUM_ACTIONS, NUM_ORIENTATIONS, step_pose
 
 from test_data import assert_same_contents, shard_contents
@@ -242,7 +243,7 @@ def labelled_dataset(root, label: int):
         arrays = {k: z[k] for k in z.files}
     arrays["labels"] = np.full_like(arrays["actions"], label)
     with open(data.shard_path(root, 0), "wb") as fh:
-        data._savez(fh, arrays)
+        data.shards._savez(fh, arrays)
     data.write_manifest(root, {"task": "grid", "images": False, "envs_per_shard": 3})  # the new shard's checksum
     return root
 

@@ -184,8 +184,8 @@ def test_outcomes_intervals_and_paired_comparison(checkpoints, tmp_path, capsys)
 
 
 def test_episode_frames_draw_the_mapped_cells():
-    from examples.navnet.episode_pictures import COLOURS, map_cells
-    from examples.navnet.rollout import EpisodeResult
+    from examples.navnet.evaluation.pictures import COLOURS, map_cells
+    from examples.navnet.evaluation.rollout import EpisodeResult
 
     floor = np.zeros((19, 19), np.float32)
     floor[0] = 1

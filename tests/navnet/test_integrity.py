@@ -15,8 +15,10 @@ import numpy as np
 import pytest
 import torch
 
-from examples.navnet import cli, data, generate, integrity, train
-from examples.navnet.integrity import DataError
+from examples.navnet import data, generate, train
+from examples.common import cli
+from examples.common import integrity
+from examples.common.integrity import DataError
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[2]
@@ -262,7 +264,7 @@ def test_manifest_without_checksums_is_verified_by_zip_crc(dataset):
 
 def test_full_disk_leaves_no_temporary_file(tmp_path, reference, monkeypatch, capsys):
     out = tmp_path / "D"
-    savez = data._savez
+    savez = data.shards._savez
     writes = []
 
     def disk_full(fh, arrays):
@@ -272,13 +274,13 @@ def test_full_disk_leaves_no_temporary_file(tmp_path, reference, monkeypatch, ca
             raise OSError(errno.ENOSPC, "No space left on device")
         savez(fh, arrays)
 
-    monkeypatch.setattr(data, "_savez", disk_full)
+    monkeypatch.setattr(data.shards, "_savez", disk_full)
     assert cli.run_cli(generate.main, "generate", [*ARGS, "--out", str(out)]) == cli.EXIT_FAILURE
     err = capsys.readouterr().err
     assert err.strip().splitlines() == ["generate: error: [Errno 28] No space left on device"]
     assert not list((out / data.SHARD_DIR).glob(".*tmp*"))
     assert data.read_manifest(out)["complete"] is False and len(data.read_manifest(out)["shards"]) == 2
-    monkeypatch.setattr(data, "_savez", savez)
+    monkeypatch.setattr(data.shards, "_savez", savez)
     stale = data.shard_path(out, 3).with_name(".shard-000003.npz.tmp-99999")  # left by a killed run
     stale.write_bytes(b"partial")
     assert generate.main([*ARGS, "--out", str(out)]) == 0

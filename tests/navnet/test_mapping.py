@@ -9,7 +9,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from examples.navnet import sensing
+from examples.navnet.world import sensing
 from examples.navnet.evaluation.ablations import TrueCones, TruePose
 from examples.navnet.model import NavNet, NavNetPolicy, config_for_task
 from examples.navnet.model.mapping import (

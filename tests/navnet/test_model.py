@@ -158,7 +158,7 @@ def test_policy_rejects_missing_observation():
 def test_sensor_likelihood_replaces_the_observation_model(log_space):
     """The ablation's first belief is Bayes' rule with the cone sensor's likelihood (a numpy reference),
     whatever the image; the next steps predict with f_T as usual."""
-    from examples.navnet import sensing
+    from examples.navnet.world import sensing
 
     net = _net("A", log_space=log_space)
     floor, goal = _maps(1)
@@ -402,7 +402,7 @@ def test_checkpoint_version_and_weight_mismatch(tmp_path):
 
 def test_belief_loss_trains_the_filter_blocks_only():
     """The localisation loss reaches f_Z and f_T and nothing the belief does not depend on."""
-    from examples.navnet.losses import belief_nll
+    from examples.navnet.training.losses import belief_nll
 
     net = _net("grid")
     floor, goal = _maps(2)

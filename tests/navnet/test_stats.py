@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from examples.navnet.stats import paired_comparison, success_interval
+from examples.common.stats import paired_comparison, success_interval
 
 
 def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:

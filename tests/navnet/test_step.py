@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from examples.navnet.episodes import make_layout
+from examples.navnet.world.episodes import make_layout
 from examples.navnet.evaluate import start_pose
 from examples.navnet.model import NavNet, NavNetPolicy, NavNetState, config_for_task
-from examples.navnet.rollout import run_episode
+from examples.navnet.evaluation.rollout import run_episode
 
 from small_worlds import SMALL
 

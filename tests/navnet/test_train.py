@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 import torch
 
-from examples.navnet import curriculum, data, train
-from examples.navnet.distributed import ProcessGroup
+from examples.navnet import data, train
+from examples.navnet.training import curriculum
+from examples.navnet.training.distributed import ProcessGroup
 from examples.navnet.model import CheckpointError, NavNet, config_for_task, load_checkpoint, load_model, save_checkpoint
 
 REPO = Path(__file__).resolve().parents[2]

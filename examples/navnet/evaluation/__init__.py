@@ -1,1 +1,13 @@
-"""Evaluating NavNet in closed loop: privileged ablations around the policy."""
+"""Evaluating NavNet: closed-loop episodes, their statistics and tables, pictures, ablations, and offline checks.
+
+- :mod:`~examples.navnet.evaluation.rollout`: one episode of any policy, and the Table I metrics.
+- :mod:`~examples.navnet.evaluation.closed_loop`: every policy on the same held-out environments and starts.
+- :mod:`~examples.navnet.evaluation.table`: the results as the paper's Table I.
+- :mod:`~examples.navnet.evaluation.pictures`: camera, map and belief of an episode, step by step.
+- :mod:`~examples.navnet.evaluation.ablations`: privileged wrappers (true pose, true cones, true sensor model).
+- :mod:`~examples.navnet.evaluation.calibration`: the obstacle detector's evidence per cone cell.
+- :mod:`~examples.navnet.evaluation.diagnosis`: why episodes fail, from replayed DAgger rollouts.
+
+``python -m examples.navnet.evaluate`` is the command that puts them together; the success
+rates' intervals and paired tests are :mod:`examples.common.stats`'.
+"""

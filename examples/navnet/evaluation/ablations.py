@@ -28,7 +28,7 @@ from typing import Optional
 import numpy as np
 import torch
 
-from examples.navnet import sensing
+from examples.navnet.world import sensing
 from examples.navnet.model.mapping import EVIDENCE_LIMIT
 
 __all__ = ["PolicyWrapper", "TruePose", "TrueCones", "SensorLikelihood", "ABLATIONS", "with_ablations", "pose_belief"]

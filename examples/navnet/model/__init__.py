@@ -11,7 +11,7 @@ from .checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from .config import NavNetConfig, config_for_task
+from .config import NavNetConfig, config_for_task, scale_widths
 from .encoders import ConeEncoder, ImageEncoder, MapEncoder, RewardModel, images_to_float
 from .navnet import NavNet
 from .policy import NavNetPolicy, OccupancyState
@@ -20,6 +20,7 @@ from .state import NavNetState, StepEvidence
 __all__ = [
     "NavNetConfig",
     "config_for_task",
+    "scale_widths",
     "NavNet",
     "NavNetState",
     "StepEvidence",

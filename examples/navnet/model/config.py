@@ -20,7 +20,7 @@ from typing import Any, Optional
 
 from .mapping import LOG_ODDS_LIMIT, MIN_CONFIDENCE
 
-__all__ = ["NavNetConfig", "OBSERVATIONS", "ACTORS", "config_for_task"]
+__all__ = ["NavNetConfig", "OBSERVATIONS", "ACTORS", "config_for_task", "scale_widths"]
 
 OBSERVATIONS = ("cone", "image")
 ACTORS = ("linear", "history")
@@ -210,3 +210,19 @@ def config_for_task(task: str, **overrides: Any) -> NavNetConfig:
     if task not in variants:
         raise ValueError(f"task must be one of {tuple(variants)}, got {task!r}")
     return NavNetConfig(**{**variants[task], **overrides})
+
+
+def scale_widths(config: NavNetConfig, width: float) -> NavNetConfig:
+    """``config`` with every layer width (channels, features, hidden units) times ``width``, at least 4.
+
+    Example:
+        >>> scale_widths(config_for_task("A"), 0.25).image_features
+        16
+    """
+    if width == 1.0:
+        return config
+    s = lambda v: max(4, int(round(v * width)))  # noqa: E731
+    return config.replace(match_channels=s(config.match_channels), map_channels=s(config.map_channels),
+                          image_channels=tuple(s(v) for v in config.image_channels),
+                          image_features=s(config.image_features), reward_channels=s(config.reward_channels),
+                          actor_hidden=s(config.actor_hidden))

@@ -7,7 +7,7 @@ collisions but loops in front of furniture the plan does not know. With ``mappin
 NavNet also keeps a map of what it has seen and re-plans on it:
 
 1. an :class:`ObstacleDetector` reads the occupancy of the 3 x 3 cone of cells in front of
-   the robot (the clairvoyant expert's sensor, :mod:`examples.navnet.sensing`) from the
+   the robot (the clairvoyant expert's sensor, :mod:`examples.navnet.world.sensing`) from the
    camera image, trained with the demonstrations' cone readings as labels;
 2. :func:`update_log_odds` adds that evidence to a log-odds occupancy grid at every pose the
    belief allows, weighted by the belief (:func:`scatter_cone`), once the belief is
@@ -53,7 +53,7 @@ from torch import nn
 
 from algoprior import belief_scatter, log_odds_update
 
-from ..sensing import NUM_CONE_CELLS, cone_offsets
+from ..world.sensing import NUM_CONE_CELLS, cone_offsets
 from ..world.grid import NUM_ORIENTATIONS, free_regions
 from .encoders import ImageEncoder
 

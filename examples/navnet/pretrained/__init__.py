@@ -200,9 +200,9 @@ def load_model(name: str, device: Union[str, torch.device] = "cpu", *,
 
 
 def policy_spec(name: str, *, device: str = "cpu", record: bool = False, folder: Union[str, Path, None] = None):
-    """A picklable :class:`~examples.navnet.evaluate.PolicySpec` of ``name`` with the card's settings
-    (for :func:`~examples.navnet.evaluate.evaluate_in_workers`); verifies the file first."""
-    from ..evaluate import PolicySpec
+    """A picklable :class:`~examples.navnet.evaluation.closed_loop.PolicySpec` of ``name`` with the card's settings
+    (for :func:`~examples.navnet.evaluation.closed_loop.evaluate_in_workers`); verifies the file first."""
+    from ..evaluation.closed_loop import PolicySpec
 
     c = verify(name, folder)
     e = c.evaluation

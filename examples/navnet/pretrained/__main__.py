@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from examples.navnet import pretrained
-from examples.navnet.table import format_paired, format_table
+from examples.navnet.evaluation.table import format_paired, format_table
 
 
 def card_table(names: Sequence[str], split: str = "test") -> str:

@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from examples.common.cards import write_card as write_json_card
-from examples.navnet.cli import non_negative_int, positive_float, positive_int
+from examples.common.cli import non_negative_int, positive_float, positive_int
 from examples.navnet.model.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from examples.navnet.pretrained import FOLDER, EvaluationSettings, ModelCard, sha256_of
 

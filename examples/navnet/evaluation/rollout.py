@@ -26,8 +26,8 @@ from typing import Callable, Optional, Protocol, Sequence, Union, runtime_checka
 
 import numpy as np
 
-from examples.navnet import sensing
-from examples.navnet.episodes import task_maps
+from examples.navnet.world import sensing
+from examples.navnet.world.episodes import task_maps
 from examples.navnet.world.grid import NUM_ACTIONS, step_pose, validate_pose
 from examples.navnet.world.tasks import MAX_STEPS
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from typing import Optional
 
-from examples.navnet.episodes import GRID_TASK
+from examples.navnet.world.episodes import GRID_TASK
 
 __all__ = ["PAPER_TABLE", "format_table", "format_paired"]
 

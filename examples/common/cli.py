@@ -99,13 +99,13 @@ def check_output_dir(parser: argparse.ArgumentParser, flag: str, path: Path) -> 
 def run_cli(main: Callable, prog: str, argv: Optional[Sequence[str]] = None) -> int:
     """Run a tool's ``main(argv)``; its exit status, with expected failures reported in one line.
 
-    Bad data (:class:`~examples.navnet.integrity.DataError`), a bad checkpoint
+    Bad data (:class:`~examples.common.integrity.DataError`), a bad checkpoint
     (``CheckpointError``) and OS errors (a missing file, a full disk) print
     ``PROG: error: MESSAGE`` and give :data:`EXIT_FAILURE`; Ctrl-C gives
     :data:`EXIT_INTERRUPTED`. Anything else is a bug and keeps its traceback. A ``main`` that
     returns an int returns its status; one that returns anything else succeeded.
     """
-    from examples.navnet.integrity import DataError
+    from examples.common.integrity import DataError
 
     expected: tuple = (DataError, OSError)
     try:

@@ -16,7 +16,7 @@ whose shards carry the labels next to the executed actions (``data.py``).
 Example:
     >>> import numpy as np
     >>> from examples.navnet.expert import ClairvoyantExpert
-    >>> from examples.navnet.rollout import run_episode
+    >>> from examples.navnet.evaluation.rollout import run_episode
     >>> from examples.navnet.world.layout import Layout
     >>> walls = np.ones((5, 7), bool); walls[1:4, 1:6] = False
     >>> class Spin:  # a learner that only turns left

@@ -42,8 +42,8 @@ import torch
 
 from algoprior import GridTransition, HistogramFilter, QMDPLayer, belief_readout, histogram_update
 
-from examples.navnet import sensing
-from examples.navnet.episodes import task_maps
+from examples.navnet.world import sensing
+from examples.navnet.world.episodes import task_maps
 from examples.navnet.world.grid import FORWARD, HEADINGS, NUM_ACTIONS, NUM_ORIENTATIONS, STAY, TURN_LEFT, TURN_RIGHT
 
 __all__ = ["ExpertConfig", "ClairvoyantExpert", "true_kernel", "true_reward"]
