@@ -56,80 +56,126 @@ def map_cells(floor_map: np.ndarray, goal: Sequence[int], poses: np.ndarray,
     return cells
 
 
-def _heading_marker(heading: int) -> tuple[int, int, float]:
-    """A matplotlib triangle marker pointing along ``HEADINGS[heading]`` (rows grow downwards)."""
+def _upscale_to(image: np.ndarray, height: int, width: int) -> np.ndarray:
+    """Nearest-neighbour resize of ``(h, w, ...)`` to ``(height, width, ...)``."""
+    rows = np.arange(height) * image.shape[0] // height
+    cols = np.arange(width) * image.shape[1] // width
+    return image[rows[:, None], cols[None, :]]
+
+
+def _cell_pixels(size: int, cells: int) -> np.ndarray:
+    """Which grid cell each of ``size`` pixels shows (as :func:`_upscale_to` maps them)."""
+    return np.arange(size) * cells // size
+
+
+def _arrow_mask(height: int, width: int, heading: int) -> np.ndarray:
+    """``(height, width)`` bool: a triangle pointing along ``HEADINGS[heading]`` (rows grow downwards)."""
     drow, dcol = HEADINGS[heading]
-    return (3, 0, float(np.degrees(np.arctan2(-drow, dcol))) - 90.0)  # (3, 0, 0) points up
+    v, u = np.meshgrid((np.arange(height) + 0.5) / height * 2 - 1, (np.arange(width) + 0.5) / width * 2 - 1,
+                       indexing="ij")
+    along, across = u * dcol + v * drow, u * drow - v * dcol  # towards the tip, and sideways
+    return (np.abs(along) <= 0.6) & (np.abs(across) <= (0.6 - along) / 1.2 * 0.7)
 
 
 class _EpisodeFigure:
-    """One matplotlib figure redrawn for every step (building it once keeps a frame at ~30 ms)."""
+    """The frames of one episode: matplotlib draws titles, legends and the colour bar once, and
+    every step's panels (and the camera's time bar) are written into the panels' pixel boxes
+    with numpy (nearest neighbour): a frame costs about a millisecond, a matplotlib redraw of
+    the figure a hundred times more.
+    """
 
     def __init__(self, floor_map: np.ndarray, camera_shape: Optional[tuple], marked: bool, beliefs: bool,
                  summary: str) -> None:
+        from matplotlib import colormaps
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
+        from matplotlib.lines import Line2D
         from matplotlib.patches import Patch
 
-        self.figure = Figure(figsize=_FIGSIZE, dpi=_DPI)
-        self.canvas = FigureCanvasAgg(self.figure)
-        self.figure.suptitle(summary, fontsize=11)
-        grid = self.figure.add_gridspec(1, 3, width_ratios=(1.25, 1, 1), left=0.02, right=0.93, bottom=0.2,
-                                        top=0.84, wspace=0.12)
-        self.camera_axes, self.map_axes, self.belief_axes = (self.figure.add_subplot(grid[k]) for k in range(3))
-        for axes in (self.camera_axes, self.map_axes, self.belief_axes):
-            axes.set_xticks([])
-            axes.set_yticks([])
+        figure = Figure(figsize=_FIGSIZE, dpi=_DPI)
+        self.canvas = FigureCanvasAgg(figure)
+        figure.suptitle(summary, fontsize=11)
+        grid = figure.add_gridspec(1, 3, width_ratios=(1.25, 1, 1), left=0.02, right=0.93, bottom=0.2, top=0.84,
+                                   wspace=0.12)
+        axes = [figure.add_subplot(grid[k]) for k in range(3)]
+        for ax in axes:
+            ax.set_xticks([])
+            ax.set_yticks([])
+        camera_axes, map_axes, belief_axes = axes
         m, n = floor_map.shape
-        if camera_shape is None:
-            self.camera = None
-            self.camera_axes.set_title("Camera")
-            self.camera_axes.text(0.5, 0.5, "no camera\n(the grid stage reads cones)", ha="center", va="center",
-                                  transform=self.camera_axes.transAxes, color="0.4")
-        else:
-            self.camera = self.camera_axes.imshow(np.zeros(camera_shape, np.uint8))
-        self.map = self.map_axes.imshow(np.zeros((m, n, 3), np.uint8), interpolation="nearest")
-        self.map_axes.set_title("Map: path and goal")
-        (self.map_robot,) = self.map_axes.plot([], [], linestyle="none", color="white", markersize=7)
+        self.floor_map = floor_map
+        self.has_camera, self.has_beliefs = camera_shape is not None, beliefs
+        empty = np.full((60, 80, 3), 235, np.uint8)  # a light panel where nothing is recorded
+        camera_axes.imshow(empty if camera_shape is None else np.zeros(camera_shape, np.uint8))  # the panel's aspect
+        camera_axes.set_title("Camera (bar below: time)" if camera_shape is not None else "Camera")
+        if not self.has_camera:
+            camera_axes.text(0.5, 0.5, "no camera\n(the grid stage reads cones)", ha="center", va="center",
+                             transform=camera_axes.transAxes, color="0.6")
+        map_axes.imshow(np.zeros((m, n, 3), np.uint8))
+        map_axes.set_title("Map: path and goal")
         kinds = [k for k in COLOURS if marked or k != "marked by the network"]
         handles = [Patch(facecolor=np.array(COLOURS[k]) / 255, edgecolor="0.5", label=k) for k in kinds]
-        self.map_axes.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.02), ncol=3, fontsize=8,
-                             frameon=False, handlelength=1.2, columnspacing=1.0)
-        self.belief_axes.set_title("Belief over cells (all headings)")
+        map_axes.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.02), ncol=3, fontsize=8,
+                        frameon=False, handlelength=1.2, columnspacing=1.0)
+        belief_axes.set_title("Belief over cells (all headings)")
         if beliefs:
-            self.belief = self.belief_axes.imshow(np.zeros((m, n)), cmap="viridis", vmin=0.0, vmax=1.0,
-                                                  interpolation="nearest")
-            walls = np.zeros((m, n, 4))
-            walls[floor_map > 0.5] = (*np.array(COLOURS["wall"]) / 255, 0.6)  # where the belief can never be
-            self.belief_axes.imshow(walls, interpolation="nearest")
-            colorbar = self.figure.colorbar(self.belief, ax=self.belief_axes, fraction=0.046, pad=0.03)
+            shown = belief_axes.imshow(np.zeros((m, n)), cmap="viridis", vmin=0.0, vmax=1.0)
+            colorbar = figure.colorbar(shown, ax=belief_axes, fraction=0.046, pad=0.03)
             colorbar.set_label("probability / its maximum", fontsize=8)
             colorbar.ax.tick_params(labelsize=7)
-            (self.belief_robot,) = self.belief_axes.plot([], [], linestyle="none", marker="s", markersize=7,
-                                                         markerfacecolor="none", markeredgecolor="red",
-                                                         markeredgewidth=1.5, label="true pose")
-            self.belief_axes.legend(loc="upper center", bbox_to_anchor=(0.5, -0.02), fontsize=8, frameon=False)
+            marker = Line2D([], [], linestyle="none", marker="s", markersize=7, markerfacecolor="none",
+                            markeredgecolor="red", markeredgewidth=1.5, label="true pose")
+            belief_axes.legend(handles=[marker], loc="upper center", bbox_to_anchor=(0.5, -0.02), fontsize=8,
+                               frameon=False)
         else:
-            self.belief = None
-            self.belief_axes.imshow(np.full((m, n), 0.9), cmap="gray", vmin=0.0, vmax=1.0)
-            self.belief_axes.text(0.5, 0.5, "no belief recorded", ha="center", va="center",
-                                  transform=self.belief_axes.transAxes, color="0.4")
+            belief_axes.imshow(np.full((m, n, 3), 235, np.uint8))
+            belief_axes.text(0.5, 0.5, "no belief recorded", ha="center", va="center",
+                             transform=belief_axes.transAxes, color="0.6")
+        self.canvas.draw()
+        self.background = np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
+        height = int(self.canvas.get_width_height()[1])
+        # Pixel boxes (rows, cols) of the three panels, inside their frames.
+        self.boxes = []
+        for ax in axes:
+            x0, y0, x1, y1 = ax.get_window_extent().extents
+            self.boxes.append((int(round(height - y1)) + 1, int(round(height - y0)) - 1,
+                               int(round(x0)) + 1, int(round(x1)) - 1))
+        self.viridis = (colormaps["viridis"](np.linspace(0, 1, 256))[:, :3] * 255).astype(np.uint8)
+
+    def _panel(self, frame: np.ndarray, box: tuple, image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Write ``image`` into ``frame`` at ``box``; which cell row and column each pixel shows."""
+        r0, r1, c0, c1 = box
+        frame[r0:r1, c0:c1] = _upscale_to(image, r1 - r0, c1 - c0)
+        return _cell_pixels(r1 - r0, image.shape[0]), _cell_pixels(c1 - c0, image.shape[1])
 
     def draw(self, step: int, steps: int, camera: Optional[np.ndarray], cells: np.ndarray,
              heat: Optional[np.ndarray], pose: Sequence[int]) -> np.ndarray:
         """The frame ``(H, W, 3)`` uint8 of one step."""
+        frame = self.background.copy()
         i, j, heading = (int(v) for v in pose)
-        if self.camera is not None:
-            self.camera.set_data(camera)
-            self.camera_axes.set_title(f"Camera, step {step + 1} of {steps}")
-        self.map.set_data(cells)
-        self.map_robot.set_data([j], [i])
-        self.map_robot.set_marker(_heading_marker(heading))
-        if self.belief is not None and heat is not None:
-            self.belief.set_data(heat)
-            self.belief_robot.set_data([j], [i])
-        self.canvas.draw()
-        return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
+        if self.has_camera:
+            self._panel(frame, self.boxes[0], camera)
+            r0, r1, c0, c1 = self.boxes[0]  # the time bar: how much of the episode has passed
+            frame[r1 + 4:r1 + 9, c0:c1] = 225
+            frame[r1 + 4:r1 + 9, c0:c0 + (c1 - c0) * (step + 1) // steps] = COLOURS["path so far"]
+        rows, cols = self._panel(frame, self.boxes[1], cells)
+        r0, _, c0, _ = self.boxes[1]
+        inside_r, inside_c = np.flatnonzero(rows == i) + r0, np.flatnonzero(cols == j) + c0
+        arrow = _arrow_mask(len(inside_r), len(inside_c), heading)
+        frame[np.ix_(inside_r, inside_c)] = np.where(arrow[..., None], 255, frame[np.ix_(inside_r, inside_c)])
+        if self.has_beliefs and heat is not None:
+            colours = self.viridis[np.clip((heat * 255).round().astype(int), 0, 255)]
+            walls = self.floor_map > 0.5  # where the belief can never be: shaded like the map's walls
+            colours[walls] = (0.4 * colours[walls] + 0.6 * np.array(COLOURS["wall"])).astype(np.uint8)
+            rows, cols = self._panel(frame, self.boxes[2], colours)
+            r0, _, c0, _ = self.boxes[2]
+            inside_r, inside_c = np.flatnonzero(rows == i) + r0, np.flatnonzero(cols == j) + c0
+            edge = np.zeros((len(inside_r), len(inside_c)), bool)
+            edge[:2], edge[-2:], edge[:, :2], edge[:, -2:] = True, True, True, True
+            block = frame[np.ix_(inside_r, inside_c)]
+            block[edge] = (255, 0, 0)
+            frame[np.ix_(inside_r, inside_c)] = block
+        return frame
 
 
 def _summary(result: EpisodeResult) -> str:
