@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from examples.common.cli import non_negative_float, non_negative_int, positive_float, positive_int, run_cli
+from examples.navnet.evaluation.stage import EvaluateConfig, run as run_evaluation
 from examples.navnet.presets import PRESETS, STAGES, Preset, get_preset
 
 __all__ = ["build_parser", "main", "preset_of", "run_pipeline", "stage_commands"]
@@ -113,7 +114,7 @@ def _data_dir(out: Path, task: str, split: str) -> Path:
 def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, nproc: int = 1,
                    threads: Optional[int] = None, seed: int = 0, device: str = "auto", workers: Optional[int] = None,
                    progress: bool = True) -> dict[str, list[list[str]]]:
-    """The argument lists of every step.
+    """The argument lists of every step (the evaluation: its config).
 
     Returns:
         ``{"generate": [...], "train": [...], "dagger": {task: [{"generate": [...], "train": [...]}, ...]},
@@ -121,7 +122,7 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
         one training run per stage, the DAgger rounds of the stages that have them (rollouts of the
         previous network, then fine-tuning), Task C's detector, its actor on seen-map plans (empty
         without ``seen_map_epochs``) and the calibration (all three empty without
-        ``mapping_epochs``), evaluation.
+        ``mapping_epochs``), and the evaluation's :class:`~examples.navnet.evaluation.stage.EvaluateConfig`.
 
     Example:
         >>> cmds = stage_commands(get_preset("tiny"), Path("runs/t"), stages=("grid", "A", "B"))
@@ -201,21 +202,14 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
                               "--out", calibrated] + quiet + (["--threads", str(threads)] if threads else []))
     evaluated = [t for t in stages if t != "grid"]
     if evaluated:
-        ev = ["--envs", str(preset.test_envs), "--episodes-per-env", str(preset.episodes_per_env),
-              "--max-steps", str(preset.eval_max_steps or preset.max_steps), "--pictures", str(preset.pictures), "--paper",
-              "--out", str(out / "eval")] + quiet
-        if preset.eval_temperature is not None:
-            ev += ["--sample", "--temperature", str(preset.eval_temperature)]
-        if preset.eval_planning_steps is not None:
-            ev += ["--planning-steps", str(preset.eval_planning_steps)]
-        if preset.eval_detect_blocked:
-            ev += ["--detect-blocked"]
-        if preset.eval_block_obstacles:
-            ev += ["--block-obstacles"]
-        for task in evaluated:
-            result = calibrated if task == "C" and calibrated else ckpt(task)
-            ev += ["--checkpoint", f"{task}={result}"]
-        evaluate.append(ev)
+        evaluate.append(EvaluateConfig(
+            checkpoint=tuple((task, Path(calibrated if task == "C" and calibrated else ckpt(task))) for task in evaluated),
+            envs=preset.test_envs, episodes_per_env=preset.episodes_per_env,
+            max_steps=preset.eval_max_steps or preset.max_steps, pictures=preset.pictures, paper=True,
+            out=out / "eval", no_progress=not progress,
+            sample=preset.eval_temperature is not None, temperature=preset.eval_temperature,
+            planning_steps=preset.eval_planning_steps, detect_blocked=preset.eval_detect_blocked,
+            block_obstacles=preset.eval_block_obstacles))
     return {"generate": gen, "train": train, "dagger": dagger, "mapping": mapping, "seen_map": seen_map,
             "calibrate": calibrate, "evaluate": evaluate}
 
@@ -314,7 +308,6 @@ def run_pipeline(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, n
                  progress: bool = True, evaluate: bool = True) -> dict:
     """Run every step; returns ``{"seconds": {...}, "results": evaluate's dict or None}``."""
     from examples.navnet import calibrate as calibrate_mod
-    from examples.navnet import evaluate as evaluate_mod
     from examples.navnet import generate
 
     cmds = stage_commands(preset, out, stages=stages, nproc=nproc, threads=threads, seed=seed, device=device,
@@ -367,13 +360,13 @@ def run_pipeline(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, n
     results = None
     if evaluate and cmds["evaluate"]:
         start = time.perf_counter()
-        for args in cmds["evaluate"]:
-            print(f"[pipeline] evaluate {' '.join(args)}", file=sys.stderr)
-            results = evaluate_mod.main(args)
+        for config in cmds["evaluate"]:
+            print(f"[pipeline] evaluate {json.dumps(config.to_dict())}", file=sys.stderr)
+            results = run_evaluation(config)
         seconds["evaluate"] = time.perf_counter() - start
     seconds["total"] = sum(seconds.values())
     summary = {"preset": preset.name, "stages": list(stages), "nproc": nproc, "seconds": seconds,
-               "commands": cmds}
+               "commands": {**cmds, "evaluate": [config.to_dict() for config in cmds["evaluate"]]}}
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / ".pipeline.json.tmp"
     tmp.write_text(json.dumps(summary, indent=1) + "\n")

@@ -118,14 +118,11 @@ def test_task_envs_override_one_stage(tmp_path, monkeypatch):
 
 def test_temperature_reaches_the_evaluation(tmp_path, capsys):
     parser = pipeline.build_parser()
-    opt = lambda args, flag: args[args.index(flag) + 1]  # noqa: E731
     greedy = pipeline.stage_commands(pipeline.preset_of(parser, parser.parse_args([])), tmp_path)["evaluate"][0]
-    assert "--sample" not in greedy
+    assert isinstance(greedy, evaluate.EvaluateConfig) and not greedy.sample
     preset = pipeline.preset_of(parser, parser.parse_args(["--temperature", "0.5"]))
     sampled = pipeline.stage_commands(preset, tmp_path)["evaluate"][0]
-    assert "--sample" in sampled and float(opt(sampled, "--temperature")) == 0.5
-    parsed = evaluate.build_parser().parse_args(sampled)  # evaluate understands them
-    assert parsed.sample and parsed.temperature == 0.5
+    assert sampled.sample and sampled.temperature == 0.5
     with pytest.raises(SystemExit):
         parser.parse_args(["--temperature", "0"])
     assert "--temperature" in capsys.readouterr().err
@@ -134,11 +131,11 @@ def test_temperature_reaches_the_evaluation(tmp_path, capsys):
 def test_eval_planning_steps_reach_the_evaluation(tmp_path, capsys):
     parser = pipeline.build_parser()
     plain = pipeline.stage_commands(pipeline.preset_of(parser, parser.parse_args([])), tmp_path)["evaluate"][0]
-    assert "--planning-steps" not in plain
+    assert plain.planning_steps is None
     preset = pipeline.preset_of(parser, parser.parse_args(["--eval-planning-steps", "90"]))
     assert preset.eval_planning_steps == 90 and preset.planning_steps == PRESETS["small"].planning_steps
     longer = pipeline.stage_commands(preset, tmp_path)["evaluate"][0]
-    assert evaluate.build_parser().parse_args(longer).planning_steps == 90
+    assert longer.planning_steps == 90
     opt = lambda args, flag: args[args.index(flag) + 1]  # noqa: E731
     trains = pipeline.stage_commands(preset, tmp_path)["train"]
     assert trains and all(int(opt(cmd, "--planning-steps")) == preset.planning_steps for cmd in trains)  # training keeps its K
@@ -155,9 +152,8 @@ def test_evaluation_options_reach_the_evaluation_only(tmp_path, flag, field):
         preset = pipeline.preset_of(parser, parser.parse_args(argv))
         assert getattr(preset, field) is flagged
         cmds = pipeline.stage_commands(preset, tmp_path)
-        assert (flag in cmds["evaluate"][0]) is flagged
+        assert getattr(cmds["evaluate"][0], flag[2:].replace("-", "_")) is flagged
         assert not any(flag in args for args in cmds["train"])
-    assert getattr(evaluate.build_parser().parse_args(cmds["evaluate"][0]), flag[2:].replace("-", "_"))
 
 
 def test_mapping_stage_trains_the_detector_of_task_c(tmp_path, capsys):
@@ -181,7 +177,7 @@ def test_mapping_stage_trains_the_detector_of_task_c(tmp_path, capsys):
         cmds = pipeline.stage_commands(stage, tmp_path)
         assert len(cmds["seen_map"]) == (0 if p == "C-map" else 1)
         evaluated = cmds["evaluate"][0]
-        checkpoints = [evaluated[k + 1] for k, a in enumerate(evaluated) if a == "--checkpoint"]
+        checkpoints = [f"{task}={path}" for task, path in evaluated.checkpoint]
         (calibration,) = cmds["calibrate"]  # the detector's evidence, measured on C's validation demonstrations
         assert opt(calibration, "--checkpoint") == str(tmp_path / "train" / p / "best.pt")
         assert opt(calibration, "--data") == str(tmp_path / "data" / "C-val")
@@ -195,8 +191,7 @@ def test_mapping_stage_trains_the_detector_of_task_c(tmp_path, capsys):
         pipeline.preset_of(parser, parser.parse_args(["--mapping-epochs", "0", "--seen-map-epochs", "1"]))
     assert "--seen-map-epochs needs Task C's mapping" in capsys.readouterr().err
     assert pipeline.preset_of(parser, parser.parse_args(["--seen-map-epochs", "2"])).seen_map_epochs == 2
-    checkpoints = [off["evaluate"][0][k + 1] for k, a in enumerate(off["evaluate"][0]) if a == "--checkpoint"]
-    assert checkpoints[-1].endswith("train/C-dagger/best.pt")
+    assert str(off["evaluate"][0].checkpoint[-1][1]).endswith("train/C-dagger/best.pt")
     assert pipeline.stage_commands(preset, tmp_path, stages=("grid", "A", "B"))["mapping"] == []
 
 

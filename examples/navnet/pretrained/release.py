@@ -94,21 +94,15 @@ def recipe_steps(recipe: Path, checkpoint: Path) -> list[dict]:
 
 def _evaluate(weights: Path, task: str, settings: EvaluationSettings, split: str, envs: int, workers: int,
               out: Optional[Path], pictures: int) -> dict:
-    from examples.navnet import evaluate
+    """The evaluation stage on the shipped file, with the card's test-time settings."""
+    from examples.navnet.evaluation.stage import EvaluateConfig, run
 
-    argv = ["--checkpoint", f"{task}={weights}", "--split", split, "--envs", str(envs), "--workers", str(workers),
-            "--no-progress", "--pictures", str(pictures)]
-    if out is not None:
-        argv += ["--out", str(out)]
-    if settings.planning_steps is not None:
-        argv += ["--planning-steps", str(settings.planning_steps)]
-    if settings.sample:
-        argv += ["--sample", "--temperature", str(settings.temperature), "--sample-seed", str(settings.sample_seed)]
-    if settings.block_obstacles:
-        argv += ["--block-obstacles"]
-    if settings.detect_blocked:
-        argv += ["--detect-blocked"]
-    return evaluate.main(argv)
+    return run(EvaluateConfig(
+        checkpoint=((task, Path(weights)),), split=split, envs=envs, workers=workers, no_progress=True,
+        pictures=pictures, out=out, planning_steps=settings.planning_steps, sample=settings.sample,
+        temperature=settings.temperature if settings.sample else None,
+        sample_seed=settings.sample_seed if settings.sample else None,
+        block_obstacles=settings.block_obstacles, detect_blocked=settings.detect_blocked))
 
 
 def _result(entry: dict, split: str, seeds: list) -> dict:
