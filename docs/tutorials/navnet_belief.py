@@ -26,7 +26,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from examples.navnet import sensing  # noqa: E402
+from examples.navnet.world import sensing  # noqa: E402
 from examples.navnet.world.episodes import sample_start, task_maps  # noqa: E402
 from examples.navnet.expert import ClairvoyantExpert  # noqa: E402
 from examples.navnet.world.draw import topdown_image  # noqa: E402

@@ -23,7 +23,7 @@ truncated (its checksum, or its zip CRC-32s where no manifest lists it) is regen
 shard or manifest made with other settings is refused, however the directory got into that
 state; temporary files of interrupted runs are removed.
 
-With ``--learner`` the episodes are driven by a trained network instead (``dagger.py``): every
+With ``--learner`` the episodes are driven by a trained network instead (``data/dagger.py``): every
 episode is kept, and the shards store the expert's action at each visited state as the label.
 """
 
@@ -57,10 +57,10 @@ __all__ = ["main", "build_parser", "generate_block", "code_version", "merge"]
 #: Files whose content determines the generated data (hashed into the manifest).
 SOURCE_FILES = (
     "examples/navnet/world/sensing.py",
-    "examples/navnet/expert.py",
+    "examples/navnet/expert/clairvoyant.py",
     "examples/navnet/world/episodes.py",
     "examples/navnet/evaluation/rollout.py",
-    "examples/navnet/data.py",
+    "examples/navnet/data/shards.py",
     "examples/navnet/generate.py",
     "examples/navnet/world/grid.py",
     "examples/navnet/world/layout.py",

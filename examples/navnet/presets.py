@@ -14,7 +14,7 @@ paper      10000 x 5          500          10-15   200         the paper's data 
 The grid stage uses the same counts (its episodes are cheap: no rendering). After each image
 stage (A, B, C) ``dagger_rounds[stage]`` DAgger rounds run: the latest network drives
 ``dagger_rollouts`` episodes per training environment, the expert labels them, and the network
-is fine-tuned on the demonstrations plus every round's rollouts (``dagger.py``); the next stage
+is fine-tuned on the demonstrations plus every round's rollouts (``data/dagger.py``); the next stage
 starts from the last fine-tuned one. With ``mapping_epochs`` the Task C network then gains
 the obstacle detector and occupancy mapping (``train.py --mapping --train-only
 obstacle_detector``, on C's demonstrations and rollouts); with ``seen_map_epochs`` its actor

@@ -3,7 +3,7 @@
 The expert knows the true collision grid (every wall and every collider object), the goal and
 the deterministic motion model; it does not know its pose. It starts from a uniform belief over
 the free (cell, orientation) states, tracks the belief with a histogram Bayes filter on the
-9-bit cone observations (``sensing.py``) and acts with QMDP on the true model:
+9-bit cone observations (``world/sensing.py``) and acts with QMDP on the true model:
 
 * transition: ``GridTransition.from_kernel`` with a spatial kernel ``(1, A, L, M, N, L, 3, 3)``;
   forward into an occupied or off-grid cell keeps the pose, turns change the heading,
