@@ -239,12 +239,12 @@ class NavNet(nn.Module):
         c = self.config
         keep = c.history + 1
         q = self.planner.readout(probabilities, state.q_values)  # (B, A)
+        section = self.plan_section(probabilities[:, None], state.q_values)[:, 0] if c.plan_window else None
         state = replace(
             state,
             values=_latest(state.values + (q,), keep),
             image_features=_latest(state.image_features + (image_features,), keep) if c.actor == "history" else (),
-            plan_sections=(_latest(state.plan_sections + (self.plan_section(probabilities[:, None], state.q_values)[:, 0],),
-                                   keep) if c.plan_window else ()),
+            plan_sections=_latest(state.plan_sections + (section,), keep) if c.plan_window else (),
         )
         values = torch.stack(state.values, dim=1)  # (B, t', A)
         # The actor sees the previous actions; the current step's is a placeholder (shifted out).
