@@ -1,4 +1,4 @@
-"""NavNet network: config, blocks, the recurrent network, the closed-loop policy, checkpoints."""
+"""NavNet network: config, blocks, the recurrent network and its step state, the closed-loop policy, checkpoints."""
 
 from .actor import HistoryActor, LinearActor, action_history, center_values, value_history
 from .checkpoint import (
@@ -11,16 +11,21 @@ from .checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from .config import NavNetConfig, config_for_task
+from .config import NavNetConfig, config_for_task, scale_widths
 from .encoders import ConeEncoder, ImageEncoder, MapEncoder, RewardModel, images_to_float
 from .navnet import NavNet
-from .policy import NavNetPolicy
+from .policy import NavNetPolicy, OccupancyState
+from .state import NavNetState, StepEvidence
 
 __all__ = [
     "NavNetConfig",
     "config_for_task",
+    "scale_widths",
     "NavNet",
+    "NavNetState",
+    "StepEvidence",
     "NavNetPolicy",
+    "OccupancyState",
     "ImageEncoder",
     "ConeEncoder",
     "MapEncoder",
