@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from examples.navnet.cli import positive_int, run_cli
+from examples.common.cli import positive_int, run_cli
 from examples.vin import pretrained
 from examples.vin.data import GridworldDataset, held_out
 from examples.vin.gridworld import PAPER_SUCCESS

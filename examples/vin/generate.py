@@ -22,7 +22,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from examples.common.shards import MANIFEST, DataError, resume_plan, seed_blocks
-from examples.navnet.cli import non_negative_int, positive_int, run_cli
+from examples.common.cli import non_negative_int, positive_int, run_cli
 from examples.vin.data import dataset_settings, split_seeds, write_block, write_dataset_manifest
 from examples.vin.gridworld import GridworldConfig
 

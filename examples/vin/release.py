@@ -20,8 +20,8 @@ from pathlib import Path
 import torch
 
 from examples.common.cards import sha256_file, write_card
-from examples.navnet.cli import positive_int, run_cli
-from examples.navnet.integrity import atomic_write
+from examples.common.cli import positive_int, run_cli
+from examples.common.integrity import atomic_write
 from examples.vin import pretrained
 from examples.vin.data import GridworldDataset, held_out
 from examples.vin.gridworld import PAPER_SUCCESS

@@ -30,8 +30,8 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from examples.navnet.cli import positive_float, positive_int, run_cli
-from examples.navnet.integrity import DataError, atomic_write
+from examples.common.cli import positive_float, positive_int, run_cli
+from examples.common.integrity import DataError, atomic_write
 from examples.vin.data import GridworldDataset
 from examples.vin.gridworld import PAPER_K
 from examples.vin.metrics import measure, summary_line

@@ -1,0 +1,47 @@
+"""NavNet's demonstration data: the split seeds, the shard store, the training dataset, DAgger labels.
+
+- :mod:`~examples.navnet.data.splits`: the disjoint seed ranges of train, val and test.
+- :mod:`~examples.navnet.data.shards`: the files (shards, manifests) and their verification.
+- :mod:`~examples.navnet.data.dataset`: ``TrajectoryDataset`` and batching for training.
+- :mod:`~examples.navnet.data.dagger`: a learner drives, the expert labels (``generate --learner``).
+- :mod:`~examples.navnet.data.provenance`: what a dataset records about the code and checkpoint that made it.
+"""
+
+from examples.common.integrity import DataError
+
+from .dataset import TrajectoryDataset, collate_trajectories
+from .shards import (
+    FORMAT_VERSION,
+    MANIFEST,
+    SHARD_DIR,
+    complete_shards,
+    read_manifest,
+    read_shard_meta,
+    shard_files,
+    shard_path,
+    shard_settings_mismatch,
+    verify_dataset,
+    write_manifest,
+    write_shard,
+)
+from .splits import SPLIT_OFFSETS, SPLIT_SIZE
+
+__all__ = [
+    "SPLIT_OFFSETS",
+    "SPLIT_SIZE",
+    "MANIFEST",
+    "SHARD_DIR",
+    "FORMAT_VERSION",
+    "shard_path",
+    "write_shard",
+    "read_shard_meta",
+    "shard_files",
+    "complete_shards",
+    "write_manifest",
+    "read_manifest",
+    "verify_dataset",
+    "shard_settings_mismatch",
+    "DataError",
+    "TrajectoryDataset",
+    "collate_trajectories",
+]
