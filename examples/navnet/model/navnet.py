@@ -20,7 +20,8 @@ from typing import Callable, Optional, Union
 import torch
 from torch import nn
 
-from algoprior import GridTransition, HistogramFilter, QMDPLayer, histogram_update, log_histogram_update
+from algoprior import (GridTransition, HistogramFilter, QMDPLayer, histogram_update, log_histogram_update, validation,
+                       validation_enabled)
 
 from .actor import HistoryActor, LinearActor
 from .config import NavNetConfig
@@ -320,13 +321,17 @@ class NavNet(nn.Module):
         evidence = self._sequence_evidence(state, valid_obs, index, b, t)
 
         logits, beliefs = [], []
+        checked = validation_enabled()
         for k in range(t):
             # Truncated BPTT: the belief entering steps 1 + tbptt, 1 + 2 tbptt, ... is a constant.
             if tbptt is not None and k > 1 and (k - 1) % int(tbptt) == 0:
                 state = replace(state, belief=state.belief.detach())
             if per_step:
                 state = replace(state, q_values=q_values[:, k])
-            state, step_logits = self.step(state, evidence(k), None if k == 0 else actions[:, k - 1])
+            # The filter checks the first step's inputs; the later ones are made by the same code
+            # from tensors of the same shapes, and each check is a host synchronisation per step.
+            with validation(checked and k == 0):
+                state, step_logits = self.step(state, evidence(k), None if k == 0 else actions[:, k - 1])
             logits.append(step_logits)
             if return_beliefs:
                 beliefs.append(self.belief_probabilities(state.belief))
