@@ -7,6 +7,9 @@ The network is a QMDP algorithm whose models are learned, end to end, from exper
   paper's QMDP-net) or one for each ("untied", the paper's ablation);
 * ``f_R``: a CNN on the map and goal images, ``conv3x3(2 -> hidden), ReLU, conv1x1(hidden -> A)``;
 * planner: :class:`algoprior.QMDPLayer`, ``K`` value-iteration steps on ``f_R`` through ``f_T``;
+  with ``block_obstacles`` the map's obstacle cells are ``blocked`` states of the value
+  iteration (their value held at the lowest free value in every pull-back), so that values do
+  not flow through walls under the spatially invariant ``f_T`` (see ``block_obstacles``);
 * ``f_Z``: a CNN on the map, ``conv3x3(1 -> hidden), conv1x1(hidden -> O), sigmoid``, normalised
   over the ``O`` observation channels: ``Z(s, o)`` per cell;
 * ``f_O``: a small fully connected net from the 4 observed bits to soft-indexing weights over
@@ -51,6 +54,12 @@ class QMDPNetConfig:
         hidden: channels of the hidden layers of ``f_R`` and ``f_Z``.
         num_observation_channels: ``O``, channels of ``f_Z`` and outputs of ``f_O``.
         tie_transition: one ``f_T`` for the filter and the planner (False: one each).
+        block_obstacles: pass the map's obstacles to the planner as ``blocked`` states. The
+            learned ``f_T`` is one kernel for every cell, so without this the planner's values
+            pass through obstacle cells unless ``f_R`` learns to make them very costly; QMDP on
+            the true reward and observation model with such a kernel solves only 79 % of the
+            10 x 10 validation episodes (99.8 % with the obstacles blocked). False is the
+            reference code's planner (and the value for checkpoints that predate this field).
     """
 
     num_iterations: int = 20
@@ -58,6 +67,7 @@ class QMDPNetConfig:
     hidden: int = 150
     num_observation_channels: int = 16
     tie_transition: bool = True
+    block_obstacles: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.num_iterations, bool) or not isinstance(self.num_iterations, int) or self.num_iterations < 1:
@@ -111,7 +121,8 @@ class QMDPNet(nn.Module):
     def plan(self, grid: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """``Q_K``: ``(B, A, 1, N, N)``."""
         reward = self.f_r(torch.stack([grid, goal], 1))
-        return self.planner.plan(reward[:, :, None])
+        blocked = (grid > 0.5)[:, None] if self.config.block_obstacles else None
+        return self.planner.plan(reward[:, :, None], blocked=blocked)
 
     def observation_model(self, grid: torch.Tensor) -> torch.Tensor:
         """``Z(s, k)`` normalised over the ``O`` channels: ``(B, O, N, N)``."""

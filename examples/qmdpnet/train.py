@@ -125,6 +125,8 @@ def main(argv=None) -> int:
     parser.add_argument("--K", type=int, default=20, help="value-iteration steps of the planner")
     parser.add_argument("--hidden", type=int, default=150)
     parser.add_argument("--untied", action="store_true", help="separate f_T for the filter and the planner")
+    parser.add_argument("--no-block", action="store_true",
+                        help="the reference's planner: obstacles are not blocked states of the value iteration")
     parser.add_argument("--val-envs", type=int, default=None, help="validation environments used (default all)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-minutes", type=float, default=None, help="stop after the epoch that passes this wall clock")
@@ -141,7 +143,8 @@ def main(argv=None) -> int:
     if val.manifest["split"] != "val":
         raise SystemExit(f"error: {args.val} is the {val.manifest['split']!r} split; selection uses validation data only")
     val_episodes = episodes_of(val)
-    config = QMDPNetConfig(num_iterations=args.K, hidden=args.hidden, tie_transition=not args.untied)
+    config = QMDPNetConfig(num_iterations=args.K, hidden=args.hidden, tie_transition=not args.untied,
+                           block_obstacles=not args.no_block)
     torch.manual_seed(args.seed)
     net = QMDPNet(config)
     optimizer = torch.optim.Adam(net.parameters(), lr=args.lr)

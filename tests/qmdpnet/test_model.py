@@ -96,3 +96,59 @@ def test_bad_inputs_name_the_argument():
         net(grid, goal, b0[:, :3], actions, observations)
     with pytest.raises(ValueError, match="observations"):
         net(grid, goal, b0, actions, observations[:, :2])
+
+
+def test_block_obstacles_holds_the_planner_at_obstacle_cells():
+    torch.manual_seed(3)
+    net = QMDPNet(QMDPNetConfig(num_iterations=4, hidden=8, block_obstacles=True))
+    grid, goal, b0, actions, observations = _batch()
+    reward = net.f_r(torch.stack([grid, goal], 1))[:, :, None]
+    expected = net.planner.plan(reward, blocked=(grid > 0.5)[:, None])
+    assert torch.allclose(net.plan(grid, goal), expected)
+    assert not torch.allclose(net.planner.plan(reward), expected)
+    # a config without the field (an older checkpoint) keeps the reference's unblocked planner
+    assert QMDPNetConfig(**{k: v for k, v in net.config.to_dict().items() if k != "block_obstacles"}).block_obstacles is False
+    net(grid, goal, b0, actions, observations).logsumexp(-1).sum().backward()
+    assert all(p.grad is not None for p in net.parameters())
+
+
+class _InvariantQMDP:
+    """QMDP on the true reward and observation model with one kernel for every cell (QMDP-net's f_T form)."""
+
+    def __init__(self, config, blocked):
+        self.config, self.blocked = config, blocked
+
+    def reset(self, grid, goal, b0, env_index=None):
+        from examples.qmdpnet.pomdp import MOVES, neighbour_bits, true_reward
+
+        kernel = torch.zeros((5, 1, 1, 3, 3), dtype=torch.float64)
+        for a, (di, dj) in enumerate(MOVES):
+            kernel[a, 0, 0, 1, 1] += 1.0 - self.config.p_move if a < 4 else 1.0
+            kernel[a, 0, 0, 1 + di, 1 + dj] += self.config.p_move if a < 4 else 0.0
+        transition = ap.GridTransition.from_kernel(kernel)
+        planner = ap.QMDPLayer(transition, gamma=self.config.gamma, num_iterations=3 * self.config.size)
+        self.q = planner.plan(true_reward(grid, goal, self.config), blocked=grid[:, None] if self.blocked else None)
+        self.filter = ap.HistogramFilter(transition, zero_mass="uniform")
+        self.bits = neighbour_bits(grid)
+        b = b0.double()[:, None]
+        self.belief = b / b.sum((1, 2, 3), keepdim=True)
+
+    def act(self, last_action, observation):
+        from examples.qmdpnet.pomdp import observation_likelihood
+
+        z = observation_likelihood(self.bits, observation, self.config.p_obs)
+        self.belief = self.filter(self.belief, last_action, z)
+        return ap.belief_readout(self.belief, self.q).argmax(1)
+
+
+def test_a_cell_invariant_planner_needs_the_obstacles_blocked():
+    """Why ``block_obstacles``: with one kernel for all cells, values flow through obstacle cells."""
+    from examples.qmdpnet.pomdp import sample_environment
+    from examples.qmdpnet.rollout import rollout, stack_episodes
+
+    config = GridConfig(size=10)
+    episodes = stack_episodes([sample_environment(1_000_000 + s, config, 1) for s in range(100)])
+    with ap.validation(False), torch.no_grad():
+        free = rollout(_InvariantQMDP(config, blocked=False), episodes, config)["success"].double().mean()
+        held = rollout(_InvariantQMDP(config, blocked=True), episodes, config)["success"].double().mean()
+    assert held >= 0.95 and held - free >= 0.1, (float(free), float(held))
