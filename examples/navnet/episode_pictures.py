@@ -11,14 +11,11 @@ from typing import Sequence
 
 import numpy as np
 
+from examples.common.pictures import save_pictures, upscale as _upscale
 from examples.navnet.episodes import task_maps
 from examples.navnet.rollout import EpisodeResult
 
 __all__ = ["episode_frames", "policy_frames", "save_pictures"]
-
-
-def _upscale(image: np.ndarray, factor: int) -> np.ndarray:
-    return np.repeat(np.repeat(image, factor, axis=0), factor, axis=1)
 
 
 def episode_frames(floor_map: np.ndarray, goal: tuple[int, int], result: EpisodeResult,
@@ -80,14 +77,3 @@ def policy_frames(layout, task: str, result: EpisodeResult, policy) -> list[np.n
     floor, _ = task_maps(layout, task)
     return episode_frames(floor, tuple(layout.goal), result, getattr(policy, "beliefs", []),
                           planning_maps=getattr(policy, "planning_maps", []))
-
-
-def save_pictures(out: Path, name: str, frames: list[np.ndarray]) -> list[str]:
-    import imageio.v2 as imageio
-
-    if not frames:
-        return []
-    gif, png = out / f"{name}.gif", out / f"{name}.png"
-    imageio.mimsave(gif, frames, duration=0.25, loop=0)
-    imageio.imwrite(png, frames[-1])
-    return [gif.name, png.name]

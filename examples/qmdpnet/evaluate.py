@@ -13,6 +13,11 @@ Example::
 
     python -m examples.qmdpnet.evaluate --pretrained                 # every shipped policy
     python -m examples.qmdpnet.evaluate --weights runs/qmdpnet/grid10/best.pt --size 10
+    python -m examples.qmdpnet.evaluate --pretrained --pictures 4 --out runs/qmdpnet/pictures
+
+``--pictures K`` draws the first ``K`` episodes: ``<name>_episode_<seed>.gif`` (one frame per
+decision: the map with the network's path so far | the network's belief | the expert's whole
+path on the same episode) and a ``.png`` of the last frame.
 """
 
 from __future__ import annotations
@@ -34,7 +39,7 @@ from examples.qmdpnet.model import NetPolicy, QMDPNet
 from examples.qmdpnet.pomdp import GridConfig, sample_environment
 from examples.qmdpnet.rollout import rollout, stack_episodes, summarise
 
-__all__ = ["PAPER_TABLE", "held_out_episodes", "compare", "format_report", "main"]
+__all__ = ["PAPER_TABLE", "held_out_episodes", "compare", "format_report", "episode_pictures", "main"]
 
 #: QMDP-net's Table 1 (success %) for the grid tasks, as quoted in the project's issue 24 (not
 #: re-checked against the paper here); None where the issue gives no figure.
@@ -80,6 +85,46 @@ def compare(net: QMDPNet, episodes: dict, config: GridConfig, *, expert_iteratio
     out["outcomes"] = {"seed": episodes["seed"].tolist(), "trajectory": episodes["trajectory"].tolist(),
                        "qmdpnet": ours["success"].tolist(), "expert": theirs["success"].tolist()}
     return out
+
+
+class _RecordingPolicy(NetPolicy):
+    """:class:`NetPolicy` that keeps every belief (``b0``, then the belief at each decision)."""
+
+    def reset(self, grid, goal, b0, env_index=None) -> None:
+        super().reset(grid, goal, b0, env_index)
+        self.beliefs = [self.belief[:, 0].clone()]
+
+    def act(self, last_action, observation):
+        action = super().act(last_action, observation)
+        self.beliefs.append(self.belief[:, 0].clone())
+        return action
+
+
+def episode_pictures(net: QMDPNet, episodes: dict, config: GridConfig, count: int, out, name: str = "qmdpnet",
+                     cell: int = 16) -> list[str]:
+    """Pictures of the first ``count`` episodes (module docstring); returns the files written in ``out``."""
+    from examples.common.pictures import belief_panel, grid_panel, save_pictures, side_by_side
+
+    count = min(int(count), len(episodes["seed"]))
+    sub = {k: v[:count] for k, v in episodes.items()}
+    policy = _RecordingPolicy(net.eval())
+    with ap.validation(False):
+        ours = rollout(policy, sub, config)
+        theirs = rollout(QMDPExpert(config), sub, config)
+    beliefs = torch.stack(policy.beliefs, 1).numpy()  # (B, T + 1, N, N)
+    files = []
+    for e in range(count):
+        grid = sub["grid"][e].numpy()
+        goal = tuple(int(x) for x in sub["goal"][e])
+        steps = int(ours["steps"][e])
+        path = [tuple(int(x) for x in p) for p in ours["positions"][e, : steps + 1]]
+        expert_path = [tuple(int(x) for x in p) for p in theirs["positions"][e, : int(theirs["steps"][e]) + 1]]
+        expert = grid_panel(grid, goal, expert_path, cell)
+        frames = [side_by_side([grid_panel(grid, goal, path[:t], cell), belief_panel(beliefs[e, t], cell, path[t - 1]),
+                                expert]) for t in range(1, steps + 1)]
+        outcome = "success" if bool(ours["success"][e]) else "failure"
+        files += save_pictures(Path(out), f"{name}_episode_{int(sub['seed'][e])}_{outcome}", frames)
+    return files
 
 
 def _pct(x: float) -> str:
@@ -140,6 +185,8 @@ def main(argv=None) -> int:
     parser.add_argument("--data", help="evaluate on the episodes of this dataset directory instead")
     parser.add_argument("--K", type=int, default=None, help="planner steps at test time (default: the trained K)")
     parser.add_argument("--json", help="write the results here")
+    parser.add_argument("--pictures", type=int, default=0, help="draw the first K episodes (module docstring)")
+    parser.add_argument("--out", default="runs/qmdpnet/pictures", help="folder of the pictures")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -173,6 +220,9 @@ def main(argv=None) -> int:
             result["expert_reproduces_dataset"] = bool(np.array_equal(stored, np.array(result["outcomes"]["expert"])))
         print(format_report(result, config.size, title=f"{name}, {where}\n\n"))
         print()
+        if args.pictures:
+            written = episode_pictures(net, episodes, config, args.pictures, args.out, name=Path(name).stem)
+            print(f"pictures: {len(written)} files in {args.out}")
         results[name] = result
     if args.json:
         Path(args.json).write_text(json.dumps(_jsonable(results), indent=1) + "\n")

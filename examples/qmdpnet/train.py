@@ -34,7 +34,7 @@ from examples.qmdpnet.data import GridDataset, collate, episodes_of
 from examples.qmdpnet.model import NetPolicy, QMDPNet, QMDPNetConfig
 from examples.qmdpnet.rollout import rollout, summarise
 
-__all__ = ["batches", "train_epoch", "validate", "save_weights", "load_weights", "main"]
+__all__ = ["batches", "param_groups", "train_epoch", "validate", "save_weights", "load_weights", "main"]
 
 
 def batches(lengths: np.ndarray, batch_size: int, rng: np.random.Generator, limit: int | None = None,
@@ -94,6 +94,20 @@ def validate(net: QMDPNet, episodes: dict, config) -> dict:
     return summarise(rollout(NetPolicy(net), episodes, config))
 
 
+def param_groups(net: QMDPNet, transition_scale: float = 1.0) -> list[dict]:
+    """Adam parameter groups: the ``f_T`` logits (learning rate times ``transition_scale``) and the rest.
+
+    Example:
+        >>> net = QMDPNet(QMDPNetConfig(num_iterations=2, hidden=4, tie_transition=False))
+        >>> [(len(g["params"]), g["lr_scale"]) for g in param_groups(net, 10.0)]
+        [(2, 10.0), (13, 1.0)]
+    """
+    kernels = {id(p) for m in (net.f_t_planner, net.f_t_filter) for p in m.parameters()}
+    first = [p for p in net.parameters() if id(p) in kernels]
+    rest = [p for p in net.parameters() if id(p) not in kernels]
+    return [{"params": first, "lr_scale": float(transition_scale)}, {"params": rest, "lr_scale": 1.0}]
+
+
 def save_weights(path, net: QMDPNet, **extra) -> None:
     """A weights-only checkpoint (config and state dict, loadable with ``weights_only=True``)."""
     torch.save({"config": net.config.to_dict(), "state_dict": net.state_dict(), **extra}, path)
@@ -122,6 +136,8 @@ def main(argv=None) -> int:
     parser.add_argument("--epochs", type=int, default=10, help="epochs on whole demonstrations")
     parser.add_argument("--batch-size", type=int, default=100)
     parser.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (cosine to lr/10 over the second stage)")
+    parser.add_argument("--lr-transition", type=float, default=1.0,
+                        help="learning-rate factor of the f_T logits (the kernels start uniform and learn slowly at --lr)")
     parser.add_argument("--K", type=int, default=20, help="value-iteration steps of the planner")
     parser.add_argument("--hidden", type=int, default=150)
     parser.add_argument("--untied", action="store_true", help="separate f_T for the filter and the planner")
@@ -147,7 +163,7 @@ def main(argv=None) -> int:
                            block_obstacles=not args.no_block)
     torch.manual_seed(args.seed)
     net = QMDPNet(config)
-    optimizer = torch.optim.Adam(net.parameters(), lr=args.lr)
+    optimizer = torch.optim.Adam(param_groups(net, args.lr_transition), lr=args.lr)
     stages = [("lim", args.lim_traj_len)] * args.lim_epochs + [("full", None)] * args.epochs
     history, best, epoch0, elapsed0 = [], None, 0, 0.0
     last = out / "last.pt"
@@ -170,7 +186,7 @@ def main(argv=None) -> int:
             else:
                 lr = args.lr
             for group in optimizer.param_groups:
-                group["lr"] = lr
+                group["lr"] = lr * group.get("lr_scale", 1.0)
             rng = np.random.default_rng([args.seed, epoch])
             t0 = time.time()
             stats = train_epoch(net, optimizer, train, batch_size=args.batch_size, limit=limit, rng=rng,

@@ -88,3 +88,15 @@ def test_compare_is_paired():
     p = result["paired"]
     assert p["both"] + p["first_only"] + p["second_only"] + p["neither"] == 3
     assert result["outcomes"]["expert"] == [bool(v) for v in result["outcomes"]["expert"]]
+
+
+def test_episode_pictures(tmp_path):
+    from examples.qmdpnet.evaluate import episode_pictures
+    from examples.qmdpnet.model import QMDPNet, QMDPNetConfig
+
+    config = GridConfig(size=6)
+    episodes = held_out_episodes(config, 2, split="val")
+    torch.manual_seed(0)
+    files = episode_pictures(QMDPNet(QMDPNetConfig(num_iterations=2, hidden=4)), episodes, config, 2, tmp_path, cell=4)
+    assert len(files) == 4 and all((tmp_path / f).stat().st_size > 0 for f in files)
+    assert {f.rsplit(".", 1)[1] for f in files} == {"gif", "png"}
