@@ -39,9 +39,9 @@ from torch import nn
 
 from algoprior import GridTransition, HistogramFilter, QMDPLayer, belief_readout
 
-from examples.qmdpnet.pomdp import NUM_ACTIONS, observation_index
+from examples.qmdpnet.pomdp import MOVES, NUM_ACTIONS, observation_index
 
-__all__ = ["QMDPNetConfig", "QMDPNet", "NetPolicy", "observation_bits"]
+__all__ = ["QMDPNetConfig", "QMDPNet", "NetPolicy", "observation_bits", "init_transition_moves"]
 
 
 @dataclass(frozen=True)
@@ -91,6 +91,27 @@ def observation_bits(index: torch.Tensor) -> torch.Tensor:
     """
     shifts = torch.tensor([3, 2, 1, 0], device=index.device)
     return ((index[..., None] >> shifts) & 1).float()
+
+
+@torch.no_grad()
+def init_transition_moves(net: "QMDPNet", logit: float = 2.0) -> None:
+    """Start every learned ``f_T`` at the actions' intended moves: logit ``logit`` on the cell that
+    action ``a`` moves to (``MOVES[a]``; the centre for "stay"), 0 on the other eight.
+
+    This uses what the actions are called, nothing of the POMDP's ``p_move`` (the reference code
+    starts from a near-uniform kernel); the kernel is learned from there.
+
+    Example:
+        >>> net = QMDPNet(QMDPNetConfig(num_iterations=2, hidden=4))
+        >>> init_transition_moves(net)
+        >>> k = net.f_t_planner.kernel[0, 0, 0]  # "right"
+        >>> round(float(k[1, 2]), 3), round(float(k[1, 1]), 3)
+        (0.48, 0.065)
+    """
+    for model in {id(m): m for m in (net.f_t_planner, net.f_t_filter)}.values():
+        model.logits.zero_()
+        for a, (di, dj) in enumerate(MOVES):
+            model.logits[a, :, :, 1 + di, 1 + dj] = logit
 
 
 class QMDPNet(nn.Module):

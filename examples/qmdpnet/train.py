@@ -31,7 +31,7 @@ from tqdm import tqdm
 
 import algoprior as ap
 from examples.qmdpnet.data import GridDataset, collate, episodes_of
-from examples.qmdpnet.model import NetPolicy, QMDPNet, QMDPNetConfig
+from examples.qmdpnet.model import NetPolicy, QMDPNet, QMDPNetConfig, init_transition_moves
 from examples.qmdpnet.rollout import rollout, summarise
 
 __all__ = ["batches", "param_groups", "train_epoch", "validate", "save_weights", "load_weights", "main"]
@@ -138,6 +138,8 @@ def main(argv=None) -> int:
     parser.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate (cosine to lr/10 over the second stage)")
     parser.add_argument("--lr-transition", type=float, default=1.0,
                         help="learning-rate factor of the f_T logits (the kernels start uniform and learn slowly at --lr)")
+    parser.add_argument("--init-transition", choices=["uniform", "moves"], default="uniform",
+                        help="f_T's start: near uniform (the reference) or the actions' intended moves")
     parser.add_argument("--K", type=int, default=20, help="value-iteration steps of the planner")
     parser.add_argument("--hidden", type=int, default=150)
     parser.add_argument("--untied", action="store_true", help="separate f_T for the filter and the planner")
@@ -163,6 +165,8 @@ def main(argv=None) -> int:
                            block_obstacles=not args.no_block)
     torch.manual_seed(args.seed)
     net = QMDPNet(config)
+    if args.init_transition == "moves":
+        init_transition_moves(net)
     optimizer = torch.optim.Adam(param_groups(net, args.lr_transition), lr=args.lr)
     stages = [("lim", args.lim_traj_len)] * args.lim_epochs + [("full", None)] * args.epochs
     history, best, epoch0, elapsed0 = [], None, 0, 0.0
