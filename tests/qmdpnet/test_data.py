@@ -108,3 +108,23 @@ def test_observations_are_stored_as_indices(tmp_path):
     ds = GridDataset(tmp_path)
     assert ds.arrays["observations"].max() < 16
     assert int(observation_index(torch.tensor([True, True, True, True]))) == 15
+
+
+def test_the_expert_fed_the_training_inputs_gives_the_labels(tmp_path):
+    """No off-by-one: filtering (action t, observation t) from b0, the expert chooses label t (action t + 1)."""
+    import algoprior as ap
+    from examples.qmdpnet.expert import QMDPExpert
+    from examples.qmdpnet.model import observation_bits
+
+    config = GridConfig(size=7)
+    generate(tmp_path, config, split="train", envs=6, trajectories=3, envs_per_shard=6, progress=False)
+    ds = GridDataset(tmp_path)
+    batch = collate([ds[i] for i in range(len(ds))])
+    expert = QMDPExpert(config)
+    with ap.validation(False):
+        goal = torch.nonzero(batch["goal"])[:, 1:]
+        expert.reset(batch["grid"] > 0.5, goal, batch["b0"])
+        chosen = torch.stack([expert.act(batch["actions"][:, t], observation_bits(batch["observations"][:, t]) > 0.5)
+                              for t in range(batch["actions"].shape[1])], 1)
+    mask = batch["mask"]
+    assert torch.equal(chosen[mask], batch["labels"][mask])
