@@ -9,7 +9,9 @@ The network is a QMDP algorithm whose models are learned, end to end, from exper
 * planner: :class:`algoprior.QMDPLayer`, ``K`` value-iteration steps on ``f_R`` through ``f_T``;
   with ``block_obstacles`` the map's obstacle cells are ``blocked`` states of the value
   iteration (their value held at the lowest free value in every pull-back), so that values do
-  not flow through walls under the spatially invariant ``f_T`` (see ``block_obstacles``);
+  not flow through walls under the spatially invariant ``f_T`` (see ``block_obstacles``); with
+  ``stay_at_obstacles`` the share of ``f_T`` that would enter an obstacle stays in the source
+  cell instead, in the planner and the filter (the POMDP's own collision rule, on the learned kernel);
 * ``f_Z``: a CNN on the map, ``conv3x3(1 -> hidden), conv1x1(hidden -> O), sigmoid``, normalised
   over the ``O`` observation channels: ``Z(s, o)`` per cell;
 * ``f_O``: a small fully connected net from the 4 observed bits to soft-indexing weights over
@@ -37,11 +39,12 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
-from algoprior import GridTransition, HistogramFilter, QMDPLayer, belief_readout
+from algoprior import GridTransition, HistogramFilter, QMDPLayer, belief_readout, histogram_step
+from algoprior import value_iteration as ap_value_iteration
 
 from examples.qmdpnet.pomdp import MOVES, NUM_ACTIONS, observation_index
 
-__all__ = ["QMDPNetConfig", "QMDPNet", "NetPolicy", "observation_bits", "init_transition_moves"]
+__all__ = ["QMDPNetConfig", "QMDPNet", "NetPolicy", "observation_bits", "init_transition_moves", "StayAtObstacles"]
 
 
 @dataclass(frozen=True)
@@ -60,6 +63,10 @@ class QMDPNetConfig:
             the true reward and observation model with such a kernel solves only 79 % of the
             10 x 10 validation episodes (99.8 % with the obstacles blocked). False is the
             reference code's planner (and the value for checkpoints that predate this field).
+        stay_at_obstacles: apply ``f_T`` as a spatial kernel built from the map: the mass a
+            move would put on an obstacle (or off the grid) stays in the source cell, so that
+            ``Q(s, a)`` of a move into a wall is ``R(s, a) + gamma V(s)``, as in the POMDP. Used by
+            the planner and the filter; parameter free (the learned kernel is the shared one).
     """
 
     num_iterations: int = 20
@@ -68,6 +75,7 @@ class QMDPNetConfig:
     num_observation_channels: int = 16
     tie_transition: bool = True
     block_obstacles: bool = False
+    stay_at_obstacles: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.num_iterations, bool) or not isinstance(self.num_iterations, int) or self.num_iterations < 1:
@@ -91,6 +99,48 @@ def observation_bits(index: torch.Tensor) -> torch.Tensor:
     """
     shifts = torch.tensor([3, 2, 1, 0], device=index.device)
     return ((index[..., None] >> shifts) & 1).float()
+
+
+class StayAtObstacles:
+    """A shared ``f_T`` on given maps with the POMDP's collision rule: the share of a move that
+    would enter an obstacle (or leave the grid) stays in the source cell.
+
+    It is the spatial kernel ``kernel[b, a, s, d] = k_a(d) free(s + d)``, centre ``+ sum_d k_a(d)
+    occupied(s + d)``, applied without building it: a transition for :func:`algoprior.histogram_step`
+    (``predict``) and a :class:`algoprior.PlanningModel` for :func:`algoprior.value_iteration`
+    (``expectation``), both through the shared kernel's convolutions.
+
+    Args:
+        model: the learned :class:`algoprior.GridTransition` (``L = 1``).
+        grid: ``(B, N, N)``, obstacles 1.
+
+    Example:
+        >>> k = torch.zeros(1, 1, 1, 3, 3); k[0, 0, 0, 1, 2] = 0.8; k[0, 0, 0, 1, 1] = 0.2  # right
+        >>> grid = torch.zeros(1, 3, 3); grid[0, 1, 2] = 1
+        >>> t = StayAtObstacles(GridTransition.from_kernel(k), grid)
+        >>> b = torch.zeros(1, 1, 3, 3); b[0, 0, 1, 0] = 0.5; b[0, 0, 1, 1] = 0.5
+        >>> t.predict(b, torch.tensor([0]))[0, 0, 1].tolist()  # the robot at the wall stays
+        [0.10000000149011612, 0.8999999761581299, 0.0]
+    """
+
+    def __init__(self, model: GridTransition, grid: torch.Tensor) -> None:
+        self.model = model
+        self.num_actions = model.num_actions
+        self.state_shape = (1,) + tuple(grid.shape[1:])
+        self.free = (grid < 0.5).to(model.kernel.dtype)[:, None]  # (B, 1, N, N)
+        self.stay = 1.0 - model.expectation(self.free)  # (B, A, 1, N, N): the share that hits an obstacle
+
+    def expectation(self, values: torch.Tensor) -> torch.Tensor:
+        """``(T V)(s, a) = sum_d k_a(d) [free(s + d) V(s + d) + occupied(s + d) V(s)]``."""
+        return self.model.expectation(values * self.free) + self.stay * values[:, None]
+
+    def predict(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Push ``belief (B, 1, N, N)`` forward under ``action`` (int64 ``(B,)`` or float ``(B, A)``)."""
+        if action.is_floating_point():
+            stay = (self.stay * action[:, :, None, None, None]).sum(1)
+        else:
+            stay = self.stay[torch.arange(len(action), device=action.device), action]
+        return self.model.predict(belief, action) * self.free + belief * stay
 
 
 @torch.no_grad()
@@ -139,11 +189,26 @@ class QMDPNet(nn.Module):
         self.planner = QMDPLayer(self.f_t_planner, gamma=config.gamma, num_iterations=config.num_iterations)
         self.filter = HistogramFilter(self.f_t_filter, zero_mass="uniform")
 
-    def plan(self, grid: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+    def transitions(self, grid: torch.Tensor):
+        """``(planner, filter)`` transition models for ``grid`` (the learned ones, or their spatial
+        ``stay_at_obstacles`` form)."""
+        if not self.config.stay_at_obstacles:
+            return self.f_t_planner, self.f_t_filter
+        planner = StayAtObstacles(self.f_t_planner, grid)
+        if self.config.tie_transition:
+            return planner, planner
+        return planner, StayAtObstacles(self.f_t_filter, grid)
+
+    def plan(self, grid: torch.Tensor, goal: torch.Tensor, transition=None) -> torch.Tensor:
         """``Q_K``: ``(B, A, 1, N, N)``."""
         reward = self.f_r(torch.stack([grid, goal], 1))
         blocked = (grid > 0.5)[:, None] if self.config.block_obstacles else None
-        return self.planner.plan(reward[:, :, None], blocked=blocked)
+        if transition is None:
+            transition = self.transitions(grid)[0]
+        if transition is self.f_t_planner:
+            return self.planner.plan(reward[:, :, None], blocked=blocked)
+        return ap_value_iteration(reward[:, :, None], transition, gamma=self.config.gamma,
+                                  num_iterations=self.config.num_iterations, blocked=blocked)[0]
 
     def observation_model(self, grid: torch.Tensor) -> torch.Tensor:
         """``Z(s, k)`` normalised over the ``O`` channels: ``(B, O, N, N)``."""
@@ -156,9 +221,14 @@ class QMDPNet(nn.Module):
         return (z * w[:, :, None, None]).sum(1, keepdim=True)
 
     def step(self, belief: torch.Tensor, q: torch.Tensor, z: torch.Tensor, action: torch.Tensor,
-             observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """One filter step and the action logits: ``(belief (B, 1, N, N), logits (B, A))``."""
-        belief = self.filter(belief, action, self.likelihood(z, observation))
+             observation: torch.Tensor, transition=None) -> tuple[torch.Tensor, torch.Tensor]:
+        """One filter step and the action logits: ``(belief (B, 1, N, N), logits (B, A))``.
+
+        ``transition``: the filter's model from :meth:`transitions` (default the learned ``f_T``)."""
+        if transition is None or transition is self.f_t_filter:
+            belief = self.filter(belief, action, self.likelihood(z, observation))
+        else:
+            belief = histogram_step(belief, action, self.likelihood(z, observation), transition, zero_mass="uniform")
         return belief, self.f_pi(belief_readout(belief, q))
 
     def forward(self, grid: torch.Tensor, goal: torch.Tensor, b0: torch.Tensor, actions: torch.Tensor,
@@ -169,12 +239,13 @@ class QMDPNet(nn.Module):
         if actions.ndim != 2 or actions.shape != observations.shape or actions.shape[0] != grid.shape[0]:
             raise ValueError(f"actions and observations must have shape (B, T) with B = {grid.shape[0]}, got "
                              f"{tuple(actions.shape)} and {tuple(observations.shape)}")
-        q = self.plan(grid, goal)
+        planner, filt = self.transitions(grid)
+        q = self.plan(grid, goal, planner)
         z = self.observation_model(grid)
         belief = b0[:, None] / b0.sum((1, 2), keepdim=True)[:, None]
         logits = []
         for t in range(actions.shape[1]):
-            belief, out = self.step(belief, q, z, actions[:, t], observations[:, t])
+            belief, out = self.step(belief, q, z, actions[:, t], observations[:, t], filt)
             logits.append(out)
         return torch.stack(logits, 1)
 
@@ -190,12 +261,14 @@ class NetPolicy:
         g = grid.float()
         goal_map = torch.zeros_like(g)
         goal_map[torch.arange(len(goal)), goal[:, 0], goal[:, 1]] = 1.0
-        self.q = self.net.plan(g, goal_map)
+        planner, self.transition = self.net.transitions(g)
+        self.q = self.net.plan(g, goal_map, planner)
         self.z = self.net.observation_model(g)
         b = b0.float()[:, None]
         self.belief = b / b.sum((1, 2, 3), keepdim=True)
 
     @torch.no_grad()
     def act(self, last_action: torch.Tensor, observation: torch.Tensor) -> torch.Tensor:
-        self.belief, logits = self.net.step(self.belief, self.q, self.z, last_action, observation_index(observation))
+        self.belief, logits = self.net.step(self.belief, self.q, self.z, last_action, observation_index(observation),
+                                            self.transition)
         return logits.argmax(1)

@@ -152,3 +152,50 @@ def test_a_cell_invariant_planner_needs_the_obstacles_blocked():
         free = rollout(_InvariantQMDP(config, blocked=False), episodes, config)["success"].double().mean()
         held = rollout(_InvariantQMDP(config, blocked=True), episodes, config)["success"].double().mean()
     assert held >= 0.95 and held - free >= 0.1, (float(free), float(held))
+
+
+def test_stay_at_obstacles_is_the_dense_spatial_kernel():
+    """``StayAtObstacles`` = the spatial kernel with moves into obstacles returned to the source cell;
+    with the true move kernel it is the POMDP's own transition (away from the goal)."""
+    from examples.qmdpnet.model import StayAtObstacles
+    from examples.qmdpnet.pomdp import MOVES, sample_environment, true_kernel
+
+    config = GridConfig(size=8)
+    envs = [sample_environment(s, config) for s in range(4)]
+    grid = torch.from_numpy(np.stack([e.grid for e in envs]))
+    goal = torch.tensor([e.goal for e in envs])
+    kernel = torch.zeros((5, 1, 1, 3, 3), dtype=torch.float64)
+    for a, (di, dj) in enumerate(MOVES):
+        kernel[a, 0, 0, 1, 1] = 1.0 - config.p_move if a < 4 else 1.0
+        kernel[a, 0, 0, 1 + di, 1 + dj] += config.p_move if a < 4 else 0.0
+    model = StayAtObstacles(ap.GridTransition.from_kernel(kernel), grid.double())
+    dense = ap.GridTransition.from_kernel(true_kernel(grid, goal, config.p_move))
+    g = torch.Generator().manual_seed(0)
+    values = torch.randn(4, 1, 8, 8, generator=g, dtype=torch.float64)
+    away = torch.ones(4, 1, 8, 8, dtype=torch.bool)
+    away[torch.arange(4), 0, goal[:, 0], goal[:, 1]] = False
+    where = (away & ~grid[:, None])[:, None].expand(-1, 5, -1, -1, -1)
+    assert torch.allclose(model.expectation(values)[where], dense.expectation(values)[where])
+    belief = torch.rand(4, 1, 8, 8, generator=g, dtype=torch.float64) * (~grid[:, None] & away)
+    belief = belief / belief.sum((1, 2, 3), keepdim=True)
+    for a in range(5):
+        action = torch.full((4,), a)
+        assert torch.allclose(model.predict(belief, action), dense.predict(belief, action))
+    soft = torch.softmax(torch.randn(4, 5, generator=g, dtype=torch.float64), 1)
+    assert torch.allclose(model.predict(belief, soft), dense.predict(belief, soft))
+
+
+def test_stay_at_obstacles_network_matches_its_policy_and_learns():
+    torch.manual_seed(4)
+    net = QMDPNet(QMDPNetConfig(num_iterations=4, hidden=8, stay_at_obstacles=True)).eval()
+    grid, goal, b0, actions, observations = _batch()
+    logits = net(grid, goal, b0, actions, observations)
+    policy = NetPolicy(net)
+    policy.reset(grid > 0.5, torch.nonzero(goal)[:, 1:], b0)
+    bits = observation_bits(observations) > 0.5
+    for t in range(actions.shape[1]):
+        assert torch.equal(policy.act(actions[:, t], bits[:, t]), logits[:, t].argmax(1))
+    net.train()
+    net(grid, goal, b0, actions, observations).logsumexp(-1).sum().backward()
+    for name, p in net.named_parameters():
+        assert p.grad is not None and bool(p.grad.abs().sum() > 0), name
