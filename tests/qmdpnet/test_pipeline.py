@@ -100,3 +100,15 @@ def test_episode_pictures(tmp_path):
     files = episode_pictures(QMDPNet(QMDPNetConfig(num_iterations=2, hidden=4)), episodes, config, 2, tmp_path, cell=4)
     assert len(files) == 4 and all((tmp_path / f).stat().st_size > 0 for f in files)
     assert {f.rsplit(".", 1)[1] for f in files} == {"gif", "png"}
+
+
+def test_diagnose_cli(tmp_path, capsys):
+    from examples.qmdpnet import diagnose
+    from examples.qmdpnet.model import QMDPNet, QMDPNetConfig
+
+    generate.main([str(tmp_path / "val"), "--split", "val", "--size", "6", "--envs", "3", "--trajectories", "1", "--quiet"])
+    torch.manual_seed(0)
+    train.save_weights(tmp_path / "w.pt", QMDPNet(QMDPNetConfig(num_iterations=2, hidden=4, stay_at_obstacles=True)))
+    assert diagnose.main(["--val", str(tmp_path / "val"), "--oracles", "--weights", str(tmp_path / "w.pt")]) == 0
+    out = capsys.readouterr().out
+    assert out.count("| planner ") == 6 and out.count("| belief ") == 4

@@ -1,0 +1,131 @@
+"""Where a QMDP-net falls short of the expert: module swaps and model oracles, closed loop on validation episodes.
+
+* ``--weights CKPT``: the network with its belief or its action values swapped for the expert's
+  (the expert's belief is the Bayes filter on the true POMDP; its values are QMDP's ``Q`` and the
+  argmax, without ``f_pi``): four rows, net/net, net/expert, expert/net, expert/expert.
+* ``--oracles``: QMDP on the true reward and observation model with the kernel QMDP-net can
+  represent, one 3 x 3 kernel for every cell (moves succeed with ``p_move``), in the planner, the
+  filter or both, and with obstacles blocked or moves into them staying put
+  (:class:`~examples.qmdpnet.model.StayAtObstacles`): what the architecture allows, before learning.
+
+Example::
+
+    python -m examples.qmdpnet.diagnose --val data/qmdpnet/grid10/val --oracles
+    python -m examples.qmdpnet.diagnose --val data/qmdpnet/grid10/val --weights runs/qmdpnet/grid10/best.pt
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import torch
+
+import algoprior as ap
+from algoprior import GridTransition, belief_readout, histogram_step, value_iteration
+from examples.qmdpnet.data import GridDataset, episodes_of
+from examples.qmdpnet.expert import QMDPExpert
+from examples.qmdpnet.model import NetPolicy, StayAtObstacles
+from examples.qmdpnet.pomdp import MOVES, GridConfig, neighbour_bits, observation_likelihood, true_kernel, true_reward
+from examples.qmdpnet.rollout import rollout, summarise
+
+__all__ = ["SwapPolicy", "InvariantQMDP", "invariant_kernel", "main"]
+
+
+class SwapPolicy:
+    """A network and the expert run side by side; acts on the belief of one and the values of the other."""
+
+    def __init__(self, net, config: GridConfig, belief: str = "net", values: str = "net") -> None:
+        self.net, self.expert, self.belief, self.values = NetPolicy(net), QMDPExpert(config), belief, values
+
+    def reset(self, grid, goal, b0, env_index=None) -> None:
+        self.net.reset(grid, goal, b0, env_index)
+        self.expert.reset(grid, goal, b0, env_index)
+
+    def act(self, last_action, observation):
+        self.net.act(last_action, observation)
+        self.expert.act(last_action, observation)
+        b = self.net.belief if self.belief == "net" else self.expert.belief.float()
+        if self.values == "net":
+            return self.net.net.f_pi(belief_readout(b, self.net.q)).argmax(1)
+        return belief_readout(b.double(), self.expert.q_values).argmax(1)
+
+
+def invariant_kernel(config: GridConfig, dtype=torch.float64) -> torch.Tensor:
+    """The POMDP's moves as one shared kernel ``(5, 1, 1, 3, 3)``: the intended cell ``p_move``, the centre the rest."""
+    kernel = torch.zeros((5, 1, 1, 3, 3), dtype=dtype)
+    for a, (di, dj) in enumerate(MOVES):
+        kernel[a, 0, 0, 1, 1] = 1.0 - config.p_move if (di, dj) != (0, 0) else 1.0
+        if (di, dj) != (0, 0):
+            kernel[a, 0, 0, 1 + di, 1 + dj] = config.p_move
+    return kernel
+
+
+class InvariantQMDP:
+    """QMDP on the true reward and observation model; ``planner`` and ``filter`` each "true" (the
+    spatial kernel), "shared" (one kernel for every cell), "blocked" (shared, obstacles held at the
+    lowest value; planner only) or "stay" (:class:`~examples.qmdpnet.model.StayAtObstacles`)."""
+
+    def __init__(self, config: GridConfig, planner: str, filter: str, num_iterations: int | None = None) -> None:
+        self.config, self.planner, self.filter = config, planner, filter
+        self.k = 3 * config.size if num_iterations is None else num_iterations
+
+    def _model(self, kind, grid, goal):
+        if kind == "true":
+            return GridTransition.from_kernel(true_kernel(grid, goal, self.config.p_move))
+        shared = GridTransition.from_kernel(invariant_kernel(self.config))
+        return StayAtObstacles(shared, grid.double()) if kind == "stay" else shared
+
+    def reset(self, grid, goal, b0, env_index=None) -> None:
+        blocked = grid[:, None] if self.planner == "blocked" else None
+        model = self._model("shared" if self.planner == "blocked" else self.planner, grid, goal)
+        self.q = value_iteration(true_reward(grid, goal, self.config), model, gamma=self.config.gamma,
+                                 num_iterations=self.k, blocked=blocked)[0]
+        self.transition = self._model(self.filter, grid, goal)
+        self.bits = neighbour_bits(grid)
+        b = b0.double()[:, None]
+        self.b = b / b.sum((1, 2, 3), keepdim=True)
+
+    def act(self, last_action, observation):
+        z = observation_likelihood(self.bits, observation, self.config.p_obs)
+        self.b = histogram_step(self.b, last_action, z, self.transition, zero_mass="uniform")
+        return belief_readout(self.b, self.q).argmax(1)
+
+
+def _row(name, s) -> str:
+    return (f"| {name} | {100 * s['success_rate']:.1f} % | {100 * s['collision_rate']:.1f} % | "
+            f"{s['mean_steps']:.1f} |")
+
+
+def main(argv=None) -> int:
+    from examples.qmdpnet.train import load_weights
+
+    parser = argparse.ArgumentParser(prog="python -m examples.qmdpnet.diagnose", description=__doc__.split("\n")[0])
+    parser.add_argument("--val", required=True, help="validation dataset directory")
+    parser.add_argument("--weights", help="a checkpoint: module swaps with the expert")
+    parser.add_argument("--oracles", action="store_true", help="QMDP with QMDP-net's kernel form on the true models")
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    val = GridDataset(args.val)
+    if val.manifest["split"] != "val":
+        raise SystemExit(f"error: {args.val} is the {val.manifest['split']!r} split; diagnose on validation data")
+    config, episodes = val.config, episodes_of(val)
+    header = ["| policy | success | collisions | steps (successes) |", "|---|---|---|---|"]
+    with ap.validation(False), torch.no_grad():
+        if args.oracles:
+            print("\n".join(header))
+            for planner, filt in (("true", "true"), ("shared", "shared"), ("shared", "true"), ("true", "shared"),
+                                  ("blocked", "shared"), ("stay", "stay")):
+                s = summarise(rollout(InvariantQMDP(config, planner, filt), episodes, config))
+                print(_row(f"planner {planner}, filter {filt}", s))
+        if args.weights:
+            net = load_weights(args.weights)
+            print("\n".join(header))
+            for belief, values in (("net", "net"), ("net", "expert"), ("expert", "net"), ("expert", "expert")):
+                s = summarise(rollout(SwapPolicy(net, config, belief, values), episodes, config))
+                print(_row(f"belief {belief}, values {values}", s))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
