@@ -145,8 +145,8 @@ def main(argv=None) -> int:
     parser.add_argument("--untied", action="store_true", help="separate f_T for the filter and the planner")
     parser.add_argument("--stay-at-obstacles", action="store_true",
                         help="f_T's mass that would enter an obstacle stays in the source cell (planner and filter)")
-    parser.add_argument("--no-block", action="store_true",
-                        help="the reference's planner: obstacles are not blocked states of the value iteration")
+    parser.add_argument("--block-obstacles", action="store_true",
+                        help="the map's obstacles are blocked states of the value iteration (default: the reference's planner)")
     parser.add_argument("--val-envs", type=int, default=None, help="validation environments used (default all)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-minutes", type=float, default=None, help="stop after the epoch that passes this wall clock")
@@ -164,7 +164,7 @@ def main(argv=None) -> int:
         raise SystemExit(f"error: {args.val} is the {val.manifest['split']!r} split; selection uses validation data only")
     val_episodes = episodes_of(val)
     config = QMDPNetConfig(num_iterations=args.K, hidden=args.hidden, tie_transition=not args.untied,
-                           block_obstacles=not args.no_block, stay_at_obstacles=args.stay_at_obstacles)
+                           block_obstacles=args.block_obstacles, stay_at_obstacles=args.stay_at_obstacles)
     torch.manual_seed(args.seed)
     net = QMDPNet(config)
     if args.init_transition == "moves":
