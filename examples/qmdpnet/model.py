@@ -119,8 +119,8 @@ class StayAtObstacles:
         >>> grid = torch.zeros(1, 3, 3); grid[0, 1, 2] = 1
         >>> t = StayAtObstacles(GridTransition.from_kernel(k), grid)
         >>> b = torch.zeros(1, 1, 3, 3); b[0, 0, 1, 0] = 0.5; b[0, 0, 1, 1] = 0.5
-        >>> t.predict(b, torch.tensor([0]))[0, 0, 1].tolist()  # the robot at the wall stays
-        [0.10000000149011612, 0.8999999761581299, 0.0]
+        >>> [round(x, 3) for x in t.predict(b, torch.tensor([0]))[0, 0, 1].tolist()]  # the robot at the wall stays
+        [0.1, 0.9, 0.0]
     """
 
     def __init__(self, model: GridTransition, grid: torch.Tensor) -> None:
