@@ -232,6 +232,153 @@ def _log_window_mix(patches: torch.Tensor, w: torch.Tensor, log_kernel: bool) ->
     return torch.where(pos, torch.log(torch.where(pos, s, torch.ones_like(s))), -torch.inf) + m
 
 
+def _window_max(log_belief: torch.Tensor, k: int, boundary: str) -> torch.Tensor:
+    """Largest source log belief of every push-forward target: ``(B, L, M, N) -> (B, 1, M, N)``."""
+    c = k // 2
+    top = log_belief.amax(1, keepdim=True)
+    if k == 1:
+        return top
+    m, n = top.shape[-2:]
+    padded = pad_grid(top, k - 1 - c, c, boundary, fill=-torch.inf)
+    # separable running maxima over shifted slices: several times faster than max_pool2d on CPU
+    rows = padded[..., 0:n]
+    for j in range(1, k):
+        rows = torch.maximum(rows, padded[..., j : j + n])
+    out = rows[..., 0:m, :]
+    for i in range(1, k):
+        out = torch.maximum(out, rows[..., i : i + m, :])
+    return out
+
+
+def _linear_pushforward(e: torch.Tensor, probs: torch.Tensor, action: torch.Tensor | None,
+                        boundary: str) -> torch.Tensor:
+    """Linear shared-kernel push-forward of ``e (B, L, M, N)``: ``(B, L2, M, N)`` (``action`` int64
+    ``(B,)``, a grouped ``conv2d``) or ``(B, A*L2, M, N)`` (``action`` None, every action)."""
+    bsz, l, m, n = e.shape
+    k = probs.shape[-1]
+    if action is None:
+        return _pushforward_conv(e, _pushforward_weight(probs).reshape(-1, l, k, k), boundary)
+    w = _pushforward_weight(probs[action]).reshape(bsz * l, l, k, k)
+    return _pushforward_conv(e.reshape(1, bsz * l, m, n), w, boundary, groups=bsz).view(bsz, l, m, n)
+
+
+def _window_pushforward(e: torch.Tensor, probs: torch.Tensor, action: torch.Tensor | None,
+                        boundary: str) -> torch.Tensor:
+    """:func:`_linear_pushforward` as shifted slices and one batched matmul (float64 ``conv2d``
+    with one group per batch element is a loop over the groups on CPU)."""
+    bsz, l, m, n = e.shape
+    k = probs.shape[-1]
+    c = k // 2
+    padded = pad_grid(e, k - 1 - c, c, boundary)
+    patches = torch.stack([padded[:, :, i : i + m, j : j + n] for i in range(k) for j in range(k)], 2)
+    w = _pushforward_weight(probs if action is None else probs[action]).flatten(-3)  # (A or B, L2, P)
+    w = w.reshape(1, -1, l * k * k) if action is None else w
+    return torch.matmul(w, patches.reshape(bsz, l * k * k, m * n)).view(bsz, -1, m, n)
+
+
+def _cutoff(dtype: torch.dtype) -> float:
+    """Shifted log beliefs below this are flushed to ``exp = 0`` (``tiny * 2^mantissa``).
+
+    Every kept ``exp`` times a kernel entry above ``2^-mantissa`` stays a normal number:
+    subnormal operands make ``exp`` and ``conv2d`` many times slower on x86.
+    """
+    finfo = torch.finfo(dtype)
+    return math.log(finfo.tiny / finfo.eps)
+
+
+def _exact_floor(dtype: torch.dtype, terms: int) -> float:
+    """Smallest sum of ``terms`` non-negative terms that flushing and underflow (each below
+    ``exp(_cutoff)``) cannot perturb by more than ``eps`` relative."""
+    return terms * math.exp(_cutoff(dtype)) / torch.finfo(dtype).eps
+
+
+def _shifted_exp(log_belief: torch.Tensor, shift: torch.Tensor, clamp: bool = False) -> torch.Tensor:
+    """``exp(log_b - shift)`` (``clamp``: of ``min(log_b - shift, 0)``), flushed to 0 below the cutoff."""
+    cut = _cutoff(log_belief.dtype)
+    z = log_belief - shift
+    z = torch.clamp(z, cut, 0.0) if clamp else torch.clamp_min(z, cut)
+    # exp of an argument that underflows (or of -inf) takes a slow path: clamp, then zero
+    return F.threshold(torch.exp(z), math.exp(cut), 0.0)
+
+
+def _log_pushforward_shared(log_belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tensor | None,
+                            boundary: str, log_kernel: bool) -> torch.Tensor:
+    """Exact log-space push-forward with a shared kernel through shifted linear ``conv2d`` s.
+
+    ``out = m + log(conv(exp(log_b - m), K))``: one exponential per cell instead of one per
+    ``(cell, source)`` pair. With ``m_b`` the largest log belief of batch element ``b``,
+    ``exp(log_b - m_b) <= 1`` never overflows, and every term that underflows is below
+    ``tiny / eps`` (shifted log beliefs below that are flushed to 0, which keeps subnormal
+    numbers, many times slower on x86, out of ``exp`` and ``conv2d``): a target whose sum
+    ``s`` reaches ``P * tiny / eps^2`` (``P = L * k * k`` terms; about ``e^-51`` in float32,
+    ``e^-632`` in float64) carries a relative error of at most ``eps`` from them, as good as
+    a per-target shift. That is the common case, one
+    ``conv2d`` and one reduction to check it.
+
+    The targets below that floor are computed again, only for the batch elements that hold
+    them, in float64 with the shift ``m'_b``, the largest window maximum of those targets,
+    and ``exp(min(log_b - m'_b, 0))`` (flushed likewise): no source of these targets exceeds ``m'_b``, so the
+    clamp never touches them and nothing overflows. Up to three such rounds cover beliefs
+    that span thousands of nats; what is left (sources whose kernel entries are themselves
+    below the floor) is computed per target with its own shift (:func:`log_mix`). Targets
+    whose every source is ``-inf`` are ``-inf`` with a zero gradient. Shifts are constants
+    (detached): the gradient is that of the exact logsumexp, finite at zero kernel entries.
+
+    Returns ``(B, L2, M, N)`` (``action`` int64 ``(B,)``, only the executed action) or
+    ``(B, A*L2, M, N)`` (``action`` None).
+    """
+    bsz, l, m, n = log_belief.shape
+    k = kernel.shape[-1]
+    with torch.no_grad():
+        shift = log_belief.reshape(bsz, -1).amax(1)
+        shift = torch.where(torch.isfinite(shift), shift, torch.zeros_like(shift)).view(bsz, 1, 1, 1)
+    probs = torch.exp(kernel) if log_kernel else kernel
+    s = _linear_pushforward(_shifted_exp(log_belief, shift), probs, action, boundary)
+    floor = _exact_floor(s.dtype, l * k * k)
+    if s.numel() == 0 or bool(s.amin() >= floor):  # one reduction: the common case
+        return torch.log(s) + shift
+    ok = s >= floor
+    out = torch.log(torch.where(ok, s, torch.ones_like(s))) + shift
+    with torch.no_grad():
+        top = _window_max(log_belief.detach(), k, boundary)  # (B, 1, M, N)
+        reached = torch.isfinite(top)
+    out = torch.where(ok | reached, out, -torch.inf)
+    todo = ~ok & reached
+    wide = log_belief.double()
+    wide_probs = probs.double()
+    floor = _exact_floor(torch.float64, l * k * k)
+    for _ in range(3):
+        need = torch.nonzero(todo.reshape(bsz, -1).any(1)).flatten()  # batch elements with work left
+        if need.shape[0] == 0:
+            return out
+        left = todo[need]
+        with torch.no_grad():
+            shift = torch.where(left, top[need], -torch.inf).reshape(need.shape[0], -1).amax(1).view(-1, 1, 1, 1)
+        sub = _shifted_exp(wide[need], shift, clamp=True)
+        s = _window_pushforward(sub, wide_probs, None if action is None else action[need], boundary)
+        good = left & (s >= floor)
+        if not bool(good.any()):
+            break
+        vals = (torch.log(torch.where(good, s, torch.ones_like(s))) + shift).to(out.dtype)
+        out = out.index_put((need,), torch.where(good, vals, out[need]))
+        todo = todo.index_put((need,), left & ~good)
+    redo = torch.nonzero(todo)
+    if redo.shape[0] == 0:
+        return out
+    b, ch, rows, cols = redo.unbind(1)
+    c = k // 2
+    padded = pad_grid(log_belief, k - 1 - c, c, boundary, fill=-torch.inf)
+    dev = log_belief.device
+    ii = torch.arange(k, device=dev).view(1, 1, k, 1)
+    jj = torch.arange(k, device=dev).view(1, 1, 1, k)
+    ll = torch.arange(l, device=dev).view(1, l, 1, 1)
+    sources = padded[b.view(-1, 1, 1, 1), ll, rows.view(-1, 1, 1, 1) + ii, cols.view(-1, 1, 1, 1) + jj]
+    wflat = _pushforward_weight(kernel).flatten(-3)  # (A, L2, L*k*k), the order of ``sources``
+    weights = wflat.reshape(-1, l * k * k)[ch] if action is None else wflat[action[b], ch]
+    exact = log_mix(sources.reshape(-1, l * k * k), weights, 1, log_weights=log_kernel)
+    return out.index_put((b, ch, rows, cols), exact)
+
+
 def _log_predict_all_impl(log_belief: torch.Tensor, kernel: torch.Tensor, boundary: str, *,
                          log_kernel: bool = False) -> torch.Tensor:
     """Log-space push-forward without checks, a true logsumexp over the sources.
@@ -243,6 +390,10 @@ def _log_predict_all_impl(log_belief: torch.Tensor, kernel: torch.Tensor, bounda
     k = kernel.shape[-1]
     c = k // 2
     if kernel.ndim == 5:
+        if not torch.compiler.is_compiling():
+            out = _log_pushforward_shared(log_belief, kernel, None, boundary, log_kernel)
+            return out.view(bsz, kernel.shape[0], l, m, n)
+        # compiled: no data-dependent fallback, one matmul with a per-target shift
         patches, w = _log_windows(log_belief, kernel, boundary)  # w: (A, L2, L*k*k)
         out = _log_window_mix(patches, w.reshape(1, -1, w.shape[-1]), log_kernel)
         return out.reshape(bsz, w.shape[0], l, m, n)
@@ -279,6 +430,8 @@ def _log_predict_impl(log_belief: torch.Tensor, kernel: torch.Tensor, action: to
     if kernel.ndim == 8:
         chosen = kernel[rows, action].unsqueeze(1)
         return _log_predict_all_impl(log_belief, chosen, boundary, log_kernel=log_kernel)[:, 0]
+    if log_belief.shape[0] > 0 and not torch.compiler.is_compiling():
+        return _log_pushforward_shared(log_belief, kernel, action, boundary, log_kernel)
     patches, w = _log_windows(log_belief, kernel[action], boundary)  # w: (B, L2, L*k*k)
     return _log_window_mix(patches, w, log_kernel).reshape(log_belief.shape)
 

@@ -591,3 +591,102 @@ def test_log_predict_is_exact_over_a_wide_dynamic_range(boundary):
     torch.testing.assert_close(got[finite], expected[finite], rtol=1e-10, atol=1e-9)
     hard = module.log_predict(log_b, torch.tensor([2, 0])).reshape(2, -1)
     torch.testing.assert_close(hard, got[torch.arange(2), torch.tensor([2, 0])])
+
+
+# ----------------------------------------------------------------------------- log space beyond the shift's range
+def _wide_log_belief(gen, shape, dtype, span):
+    """Log beliefs spread over ``span`` nats (beyond one shift's exact range) with some -inf cells."""
+    log_b = -span * torch.rand(shape, dtype=torch.float64, generator=gen)
+    log_b[torch.rand(shape, generator=gen) < 0.2] = -torch.inf
+    log_b[0, 0, 0, 0] = 0.0  # every batch element's max stays finite except where all are -inf
+    return log_b.to(dtype)
+
+
+def _windowed_log_predict_all(log_b, kernel, boundary, log_kernel=False):
+    """The per-target shifted matmul (the compiled path): the reference for the shifted conv."""
+    from algoprior import grid as G
+
+    patches, w = G._log_windows(log_b, kernel, boundary)
+    out = G._log_window_mix(patches, w.reshape(1, -1, w.shape[-1]), log_kernel)
+    return out.reshape(log_b.shape[0], kernel.shape[0], *log_b.shape[1:])
+
+
+@pytest.mark.parametrize("boundary", ["zero", "wrap"])
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_log_predict_beyond_the_underflow_range_matches_dense(boundary, k, dtype):
+    """Beliefs spanning 4x the single-shift range: the exact fallback recomputes the underflowed targets."""
+    gen = torch.Generator().manual_seed(21 + k)
+    A, L, M, N, B = 3, 2, 5, 6, 3
+    kernel = torch.rand(A, L, L, k, k, dtype=torch.float64, generator=gen)
+    kernel[torch.rand(kernel.shape, generator=gen) < 0.4] = 0.0
+    kernel[..., 0, k // 2, k // 2] = 1.0
+    kernel = kernel / kernel.sum((-3, -2, -1), keepdim=True)
+    span = 300.0 if dtype == torch.float32 else 2800.0
+    log_b = _wide_log_belief(gen, (B, L, M, N), dtype, span)
+    log_b[2] = -torch.inf  # a batch element with no mass at all
+    T = torch.as_tensor(batch_grid_matrix(kernel.numpy(), B, (M, N), boundary))
+    with np.errstate(divide="ignore"):
+        expected = torch.logsumexp(torch.log(T) + log_b.double().reshape(B, 1, -1, 1), 2)  # (B, A, S)
+    module = ap.GridTransition.from_kernel(kernel.to(dtype), boundary=boundary)
+    got = module.log_predict_all(log_b).reshape(B, A, -1)
+    finite = torch.isfinite(expected)
+    assert torch.equal(torch.isfinite(got), finite)
+    rtol = 1e-5 if dtype == torch.float32 else 1e-12
+    torch.testing.assert_close(got[finite].double(), expected[finite], rtol=rtol, atol=rtol * span)
+    act = torch.tensor([2, 0, 1])
+    hard = module.log_predict(log_b, act).reshape(B, -1)
+    torch.testing.assert_close(hard, got[torch.arange(B), act])
+
+
+@pytest.mark.parametrize("boundary", ["zero", "wrap"])
+@pytest.mark.parametrize("learned", [False, True])
+def test_log_predict_gradients_beyond_the_underflow_range_equal_the_windowed_path(boundary, learned, dtype):
+    """The shifted conv and its exact fallback give the gradients of the per-target logsumexp."""
+    gen = torch.Generator().manual_seed(5)
+    A, L, M, N, B = 2, 2, 4, 5, 2
+    span = 250.0 if dtype == torch.float32 else 2500.0
+    log_b = _wide_log_belief(gen, (B, L, M, N), dtype, span).requires_grad_()
+    logits = torch.randn(A, L, L, 3, 3, dtype=dtype, generator=gen)
+    if not learned:
+        logits[:, :, :, 0] = -torch.inf  # exact zeros in a fixed kernel
+    logits.requires_grad_()
+    proj = torch.randn(B, A, L, M, N, dtype=dtype, generator=gen)
+    act = torch.tensor([1, 0])
+
+    def run(fast):
+        lk = torch.log_softmax(logits.reshape(A, L, -1), -1).reshape(logits.shape)
+        kern, is_log = (lk, True) if learned else (lk.exp(), False)
+        if fast:
+            from algoprior import grid as G
+            outs = G._log_predict_all_impl(log_b, kern, boundary, log_kernel=is_log)
+            one = G._log_predict_impl(log_b, kern, act, boundary, log_kernel=is_log)
+        else:
+            outs = _windowed_log_predict_all(log_b, kern, boundary, is_log)
+            one = outs[torch.arange(B), act]
+        loss = (torch.where(torch.isfinite(outs), outs, 0) * proj).sum()
+        loss = loss + (torch.where(torch.isfinite(one), one, 0) * proj[:, 0]).sum()
+        gb, gl = torch.autograd.grad(loss, (log_b, logits))
+        return outs, gb, gl
+
+    ref, fast = run(False), run(True)
+    rtol, atol = (1e-4, 1e-4) if dtype == torch.float32 else (1e-10, 1e-10)
+    torch.testing.assert_close(fast[0], ref[0], rtol=rtol, atol=atol * span)
+    for a, b in zip(fast[1:], ref[1:]):
+        assert torch.isfinite(a).all()
+        torch.testing.assert_close(a, b, rtol=rtol, atol=atol)
+
+
+def test_gradcheck_log_predict_beyond_the_underflow_range():
+    """float64 beliefs spanning 2,000 nats, so that the exact fallback runs inside gradcheck."""
+    gen = torch.Generator().manual_seed(3)
+    log_b = _wide_log_belief(gen, (2, 2, 3, 3), torch.float64, 2000.0)
+    log_b = torch.where(torch.isfinite(log_b), log_b, -1500.0).requires_grad_()
+    kernel = torch.rand(2, 2, 2, 3, 3, dtype=torch.float64, generator=gen)
+    kernel[:, :, :, 0] = 0.0
+    kernel = (kernel / kernel.sum((-3, -2, -1), keepdim=True)).requires_grad_()
+
+    def f(lb, ker):
+        ker = ker.abs()  # finite differences step across the zeros
+        return ap.grid_log_predict_all(lb, ker), ap.grid_log_predict(lb, ker, torch.tensor([1, 0]))
+
+    assert torch.autograd.gradcheck(f, (log_b, kernel))
