@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 
@@ -48,12 +50,18 @@ def logsumexp(x: torch.Tensor, dim: int | tuple[int, ...]) -> torch.Tensor:
 
     ``torch.logsumexp`` returns -inf there but a NaN gradient; here the gradient is 0,
     so log beliefs that are exactly zero somewhere never poison a backward pass.
+
+    Terms more than ``log(tiny) + 10`` below the largest (about 77 nats in float32, 698 in
+    float64, and ``-inf``) enter at that floor: ``exp`` of an argument that underflows
+    takes a slow path on CPU, and ``n`` such terms move the sum by at most
+    ``n * tiny * e^10`` relative to its largest term, far below ``eps``.
     """
     m = x.detach().amax(dim=dim, keepdim=True)
+    live = m != -torch.inf
     m = torch.where(torch.isfinite(m), m, torch.zeros_like(m))
-    s = torch.exp(x - m).sum(dim=dim, keepdim=True)
-    pos = s > 0
-    out = torch.where(pos, torch.log(torch.where(pos, s, torch.ones_like(s))), -torch.inf) + m
+    floor = math.log(torch.finfo(x.dtype).tiny) + 10
+    s = torch.exp(torch.clamp_min(x - m, floor)).sum(dim=dim, keepdim=True)
+    out = torch.where(live, torch.log(s) + m, -torch.inf)
     dims = (dim,) if isinstance(dim, int) else dim
     return out.squeeze(dims)
 

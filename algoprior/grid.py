@@ -87,6 +87,42 @@ def _check_boundary(boundary: object) -> str:
 
 
 # --------------------------------------------------------------------------- kernels
+def _row_kernel(kernel: torch.Tensor, boundary: str, centre: int | None = None) -> torch.Tensor:
+    """A shared kernel ``(..., k, k)`` acting on a grid of one row (``M = 1``), as ``(..., k)``.
+
+    On one row a move by ``i - c`` rows either leaves the grid (``"zero"``: only the centre
+    row ``i = c`` stays) or comes back to the same row (``"wrap"``: the rows add up), so the
+    1-D problem needs only a ``conv1d`` with ``k`` taps instead of a ``conv2d`` with ``k * k``.
+    ``centre``: the row that stays (``k // 2``; ``k - 1 - k // 2`` in a flipped kernel).
+    """
+    if boundary == "wrap":
+        return kernel.sum(-2)
+    return kernel[..., kernel.shape[-1] // 2 if centre is None else centre, :]
+
+
+def _pad_row(x: torch.Tensor, lo: int, hi: int, boundary: str) -> torch.Tensor:
+    """Pad the last dim of ``(B, C, N)`` by ``lo`` before and ``hi`` after (zeros or torus)."""
+    if lo == 0 and hi == 0:
+        return x
+    n = x.shape[-1]
+    if boundary == "zero":
+        return F.pad(x, (lo, hi))
+    if lo <= n and hi <= n:
+        return F.pad(x, (lo, hi), mode="circular")
+    return x.index_select(-1, torch.arange(-lo, n + hi, device=x.device) % n)
+
+
+def _row_conv(x: torch.Tensor, weight: torch.Tensor, lo: int, hi: int, boundary: str, groups: int = 1) -> torch.Tensor:
+    """``conv1d`` of ``(B, C, 1, N)`` with ``(C2, C / groups, k)`` on the row padded by ``(lo, hi)``."""
+    bsz, ch, _, n = x.shape
+    row = x.reshape(bsz, ch, n)
+    if boundary == "zero" and lo == hi:
+        out = F.conv1d(row, weight, padding=lo, groups=groups)
+    else:
+        out = F.conv1d(_pad_row(row, lo, hi, boundary), weight, groups=groups)
+    return out.unsqueeze(-2)
+
+
 def _expectation_impl(values: torch.Tensor, kernel: torch.Tensor, boundary: str) -> torch.Tensor:
     """Pull-back without checks: ``(B, L, M, N) -> (B, A, L, M, N)``."""
     bsz, l, m, n = values.shape
@@ -94,6 +130,9 @@ def _expectation_impl(values: torch.Tensor, kernel: torch.Tensor, boundary: str)
     c = k // 2
     if kernel.ndim == 5:
         a = kernel.shape[0]
+        if m == 1:  # one row: a 1-D cross-correlation
+            w1 = _row_kernel(kernel, boundary).reshape(a * l, l, k)
+            return _row_conv(values, w1, c, k - 1 - c, boundary).view(bsz, a, l, m, n)
         w = kernel.reshape(a * l, l, k, k)
         if boundary == "zero" and k % 2 == 1:
             out = F.conv2d(values, w, padding=c)
@@ -132,8 +171,12 @@ def _pushforward_weight(kernel: torch.Tensor) -> torch.Tensor:
 
 
 def _pushforward_conv(belief: torch.Tensor, weight: torch.Tensor, boundary: str, groups: int = 1) -> torch.Tensor:
+    """``conv2d`` of the padded belief with a :func:`_pushforward_weight` (``conv1d`` on one row)."""
     k = weight.shape[-1]
     c = k // 2
+    if belief.shape[-2] == 1:
+        # flipped, the centre row c of the kernel is row k - 1 - c
+        return _row_conv(belief, _row_kernel(weight, boundary, k - 1 - c), k - 1 - c, c, boundary, groups)
     if boundary == "zero" and k % 2 == 1:
         return F.conv2d(belief, weight, padding=c, groups=groups)
     return F.conv2d(pad_grid(belief, k - 1 - c, c, boundary), weight, groups=groups)

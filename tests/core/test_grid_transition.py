@@ -690,3 +690,55 @@ def test_gradcheck_log_predict_beyond_the_underflow_range():
         return ap.grid_log_predict_all(lb, ker), ap.grid_log_predict(lb, ker, torch.tensor([1, 0]))
 
     assert torch.autograd.gradcheck(f, (log_b, kernel))
+
+
+# ----------------------------------------------------------------------------- one-row grids (the 1-D fast path)
+@given(
+    seed=seeds,
+    k=st.integers(1, 5),
+    n=st.integers(1, 7),
+    boundary=st.sampled_from(["zero", "wrap"]),
+)
+def test_one_row_grid_matches_dense_matrix(seed, k, n, boundary, assert_close):
+    """M = 1 runs as a conv1d with the row kernel: every operation against the dense T (full k x k kernels)."""
+    gen = torch.Generator().manual_seed(seed)
+    B, A, L = 2, 3, 2
+    kernel = torch.rand(A, L, L, k, k, dtype=torch.float64, generator=gen)
+    kernel = kernel / kernel.sum((-3, -2, -1), keepdim=True)
+    belief = torch.softmax(torch.randn(B, L * n, dtype=torch.float64, generator=gen), -1).view(B, L, 1, n)
+    belief[0, 0, 0, 0] = 0.0
+    values = torch.randn(B, L, 1, n, dtype=torch.float64, generator=gen)
+    T = torch.as_tensor(batch_grid_matrix(kernel.numpy(), B, (1, n), boundary))  # (B, A, S, S)
+    flat = belief.reshape(B, 1, -1, 1)
+    expected_all = (T * flat).sum(2)  # (B, A, S)
+    got_all = ap.grid_predict_all(belief, kernel, boundary=boundary).reshape(B, A, -1)
+    assert_close(got_all, expected_all)
+    act = torch.tensor([2, 1])
+    assert_close(ap.grid_predict(belief, kernel, act, boundary=boundary).reshape(B, -1), expected_all[[0, 1], act])
+    assert_close(
+        ap.grid_expectation(values, kernel, boundary=boundary).reshape(B, A, -1),
+        (T * values.reshape(B, 1, 1, -1)).sum(-1),
+    )
+    with np.errstate(divide="ignore"):
+        log_expected = torch.logsumexp(torch.log(T) + flat.log(), 2)
+    got_log = ap.grid_log_predict_all(belief.log(), kernel, boundary=boundary).reshape(B, A, -1)
+    finite = torch.isfinite(log_expected)
+    assert torch.equal(torch.isfinite(got_log), finite)
+    assert_close(got_log[finite], log_expected[finite])
+
+
+@pytest.mark.parametrize("boundary", ["zero", "wrap"])
+@pytest.mark.parametrize("k", [2, 3])
+def test_gradcheck_one_row_grid(boundary, k):
+    gen = torch.Generator().manual_seed(k)
+    kernel = torch.rand(2, 2, 2, k, k, dtype=torch.float64, generator=gen)
+    kernel = (kernel / kernel.sum((-3, -2, -1), keepdim=True)).requires_grad_()
+    belief = torch.softmax(torch.randn(2, 10, dtype=torch.float64, generator=gen), -1).view(2, 2, 1, 5)
+    belief.requires_grad_()
+    act = torch.tensor([1, 0])
+
+    def f(b, ker):
+        return (ap.grid_predict(b, ker, act, boundary=boundary), ap.grid_predict_all(b, ker, boundary=boundary),
+                ap.grid_expectation(b, ker, boundary=boundary), ap.grid_log_predict(b.log(), ker, act, boundary=boundary))
+
+    assert torch.autograd.gradcheck(f, (belief, kernel))
