@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
@@ -12,8 +13,16 @@ from .indexing import _soft_index
 BOUNDARIES = ("zero", "wrap")
 
 
-def _wrap_index(size: int, lo: int, hi: int, device: torch.device) -> torch.Tensor:
+@functools.lru_cache(maxsize=64)
+def _cached_wrap_index(size: int, lo: int, hi: int, device: torch.device) -> torch.Tensor:
     return torch.arange(-lo, size + hi, device=device) % size
+
+
+def wrap_index(size: int, lo: int, hi: int, device: torch.device) -> torch.Tensor:
+    """Indices ``-lo .. size + hi - 1`` modulo ``size`` (the torus padding), built once per shape."""
+    if torch.compiler.is_compiling():
+        return torch.arange(-lo, size + hi, device=device) % size
+    return _cached_wrap_index(size, lo, hi, device)
 
 
 def pad_grid(x: torch.Tensor, lo: int, hi: int, boundary: str, fill: float = 0.0) -> torch.Tensor:
@@ -29,8 +38,8 @@ def pad_grid(x: torch.Tensor, lo: int, hi: int, boundary: str, fill: float = 0.0
     m, n = x.shape[-2:]
     if lo <= m and hi <= m and lo <= n and hi <= n and x.ndim in (3, 4):
         return F.pad(x, (lo, hi, lo, hi), mode="circular")
-    x = x.index_select(-2, _wrap_index(m, lo, hi, x.device))
-    return x.index_select(-1, _wrap_index(n, lo, hi, x.device))
+    x = x.index_select(-2, wrap_index(m, lo, hi, x.device))
+    return x.index_select(-1, wrap_index(n, lo, hi, x.device))
 
 
 def pad_grid_adjoint(y: torch.Tensor, lo: int, hi: int, boundary: str) -> torch.Tensor:
@@ -40,9 +49,9 @@ def pad_grid_adjoint(y: torch.Tensor, lo: int, hi: int, boundary: str) -> torch.
     if boundary == "zero":
         return y[..., lo : lo + m, lo : lo + n]
     out = y.new_zeros(y.shape[:-2] + (m, np_))
-    out = out.index_add(-2, _wrap_index(m, lo, hi, y.device), y)
+    out = out.index_add(-2, wrap_index(m, lo, hi, y.device), y)
     res = y.new_zeros(y.shape[:-2] + (m, n))
-    return res.index_add(-1, _wrap_index(n, lo, hi, y.device), out)
+    return res.index_add(-1, wrap_index(n, lo, hi, y.device), out)
 
 
 def logsumexp(x: torch.Tensor, dim: int | tuple[int, ...]) -> torch.Tensor:

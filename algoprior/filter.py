@@ -51,8 +51,9 @@ def _check_pair(
     if belief.ndim < 2:
         raise ValueError(f"{bname} must have shape (B, *state), got {tuple(belief.shape)}")
     V.check_same_dtype(lik, lname, belief, bname)
-    symbols = ("B",) + tuple(f"s{i}" for i in range(belief.ndim - 1))
-    V.check_shape(lik, lname, symbols, tuple(belief.shape))
+    if lik.shape != belief.shape:
+        symbols = ("B",) + tuple(f"s{i}" for i in range(belief.ndim - 1))
+        V.check_shape(lik, lname, symbols, tuple(belief.shape))
     pairs = ((belief, bname), (lik, lname)) if belief_values else ((lik, lname),)
     for x, name in pairs:
         V.check_values_of_kind(x, name, "log" if log else "probabilities")
@@ -79,16 +80,20 @@ def _rescaled_product(belief: torch.Tensor, likelihood: torch.Tensor) -> torch.T
 def _update_impl(belief: torch.Tensor, likelihood: torch.Tensor, zero_mass: str) -> torch.Tensor:
     post = (belief * likelihood).flatten(1)
     mass = post.sum(1, keepdim=True)
-    if V.values_checked() and not bool(torch.isfinite(mass).all()):
-        # The products or their sum overflowed (e.g. likelihoods near the dtype's max): the
-        # update is scale-free, so normalise both factors first. Skipped with validation off.
-        post = _rescaled_product(belief, likelihood)
-        mass = post.sum(1, keepdim=True)
-    zero = mass <= 0
+    checked = V.values_checked() and mass.numel() > 0
+    if checked:
+        lo, hi = (float(v) for v in torch.aminmax(mass.detach()))  # one pass for both checks below
+        if not math.isfinite(hi):
+            # The products or their sum overflowed (e.g. likelihoods near the dtype's max): the
+            # update is scale-free, so normalise both factors first. Skipped with validation off.
+            post = _rescaled_product(belief, likelihood)
+            mass = post.sum(1, keepdim=True)
+            lo = float(mass.detach().min())
     if zero_mass == "error":
-        if V.values_checked() and bool(zero.any()):
-            _raise_zero_mass(zero.flatten(), "histogram_update")
-        return (post / mass).reshape(belief.shape)
+        if checked and lo <= 0:
+            _raise_zero_mass((mass <= 0).flatten(), "histogram_update")
+        return (post / mass).view(belief.shape)
+    zero = mass <= 0
     post = post / torch.where(zero, torch.ones_like(mass), mass)
     uniform = torch.full_like(post, 1.0 / post.shape[1])
     if zero_mass == "uniform":

@@ -26,13 +26,14 @@ Convention (used by every function here):
 from __future__ import annotations
 
 import math
+import weakref
 
 import torch
 import torch.nn.functional as F
 
 from . import _validation as V
 from ._deprecation import deprecated_aliases
-from ._ops import BOUNDARIES, log_mix, log_soft_index, pad_grid, pad_grid_adjoint
+from ._ops import BOUNDARIES, log_mix, log_soft_index, pad_grid, pad_grid_adjoint, wrap_index
 from .indexing import _soft_index
 
 __all__ = [
@@ -107,9 +108,9 @@ def _pad_row(x: torch.Tensor, lo: int, hi: int, boundary: str) -> torch.Tensor:
     n = x.shape[-1]
     if boundary == "zero":
         return F.pad(x, (lo, hi))
-    if lo <= n and hi <= n:
-        return F.pad(x, (lo, hi), mode="circular")
-    return x.index_select(-1, torch.arange(-lo, n + hi, device=x.device) % n)
+    if lo <= n and hi <= n and n > 1024:
+        return torch.cat([x[..., n - lo :], x, x[..., :hi]], -1)
+    return x.index_select(-1, wrap_index(n, lo, hi, x.device))
 
 
 def _row_conv(x: torch.Tensor, weight: torch.Tensor, lo: int, hi: int, boundary: str, groups: int = 1) -> torch.Tensor:
@@ -171,15 +172,62 @@ def _pushforward_weight(kernel: torch.Tensor) -> torch.Tensor:
 
 
 def _pushforward_conv(belief: torch.Tensor, weight: torch.Tensor, boundary: str, groups: int = 1) -> torch.Tensor:
-    """``conv2d`` of the padded belief with a :func:`_pushforward_weight` (``conv1d`` on one row)."""
+    """``conv2d`` of the belief padded by ``(k-1-c, c)`` with a push-forward weight
+    ``(C2, L, k, k)``, or ``conv1d`` with a row weight ``(C2, L, k)`` (a one-row grid)."""
     k = weight.shape[-1]
     c = k // 2
-    if belief.shape[-2] == 1:
-        # flipped, the centre row c of the kernel is row k - 1 - c
-        return _row_conv(belief, _row_kernel(weight, boundary, k - 1 - c), k - 1 - c, c, boundary, groups)
+    if weight.ndim == 3:
+        return _row_conv(belief, weight, k - 1 - c, c, boundary, groups)
     if boundary == "zero" and k % 2 == 1:
         return F.conv2d(belief, weight, padding=c, groups=groups)
     return F.conv2d(pad_grid(belief, k - 1 - c, c, boundary), weight, groups=groups)
+
+
+_DERIVED: dict[int, tuple[weakref.ref, dict]] = {}  # id(kernel) -> (weak ref, {key: (version, weights)})
+
+
+def _pushforward_weights(kernel: torch.Tensor, boundary: str, one_row: bool) -> torch.Tensor:
+    """A shared kernel as push-forward weights, ``(A, L2, L, k, k)`` (``(A, L2, L, k)`` on one row).
+
+    Kept per kernel tensor (and its version counter) when nothing needs its gradient, so a
+    fixed kernel is flipped once rather than at every step.
+    """
+    def make() -> torch.Tensor:
+        w = _pushforward_weight(kernel)
+        if one_row:  # flipped, the centre row c of the kernel is row k - 1 - c
+            k = kernel.shape[-1]
+            w = _row_kernel(w, boundary, k - 1 - k // 2)
+        return w.contiguous()
+
+    if kernel.requires_grad or torch.compiler.is_compiling():
+        return make()
+    key = (boundary, one_row)
+    slot = _DERIVED.get(id(kernel))
+    if slot is None or slot[0]() is not kernel:
+        # the callback runs before the id can be reused by another tensor
+        ref = weakref.ref(kernel, lambda _, i=id(kernel): _DERIVED.pop(i, None))
+        slot = _DERIVED[id(kernel)] = (ref, {})
+    entries = slot[1]
+    hit = entries.get(key)
+    if hit is None or hit[0] != kernel._version:
+        hit = entries[key] = (kernel._version, make())
+    return hit[1]
+
+
+def _pushforward(belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tensor | None,
+                 boundary: str) -> torch.Tensor:
+    """Linear shared-kernel push-forward: ``(B, A*L2, M, N)`` (``action`` None, every action)
+    or ``(B, L2, M, N)`` (int64 ``action (B,)``: each element's kernel, a grouped convolution)."""
+    bsz, l = belief.shape[:2]
+    w = _pushforward_weights(kernel, boundary, belief.shape[-2] == 1)
+    if action is None or w.shape[0] == 1:
+        out = _pushforward_conv(belief, w.reshape((-1,) + w.shape[2:]), boundary)
+        return out if action is None else out.view(bsz, -1, *belief.shape[2:])
+    if bsz == 0:  # convolutions have no zero groups
+        return belief * 0
+    w = w[action].reshape((-1,) + w.shape[2:])
+    grouped = belief.reshape(1, bsz * l, *belief.shape[2:])
+    return _pushforward_conv(grouped, w, boundary, groups=bsz).view(belief.shape)
 
 
 def _predict_all_impl(belief: torch.Tensor, kernel: torch.Tensor, boundary: str) -> torch.Tensor:
@@ -193,9 +241,7 @@ def _predict_all_impl(belief: torch.Tensor, kernel: torch.Tensor, boundary: str)
     k = kernel.shape[-1]
     c = k // 2
     if kernel.ndim == 5:
-        a = kernel.shape[0]
-        w = _pushforward_weight(kernel).reshape(a * l, l, k, k)
-        return _pushforward_conv(belief, w, boundary).view(bsz, a, l, m, n)
+        return _pushforward(belief, kernel, None, boundary).view(bsz, kernel.shape[0], l, m, n)
     a = kernel.shape[1]
     ker = kernel.reshape(bsz, a, l, m * n, l * k * k)
     contrib = torch.einsum("balqx,blq->baxq", ker, belief.reshape(bsz, l, m * n))
@@ -216,12 +262,7 @@ def _predict_impl(belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tens
     if kernel.ndim == 8:
         chosen = kernel[torch.arange(kernel.shape[0], device=kernel.device), action]
         return _predict_all_impl(belief, chosen.unsqueeze(1), boundary)[:, 0]
-    bsz, l, m, n = belief.shape
-    if bsz == 0:  # conv2d has no zero groups
-        return belief * 0
-    k = kernel.shape[-1]
-    w = _pushforward_weight(kernel[action]).reshape(bsz * l, l, k, k)
-    return _pushforward_conv(belief.reshape(1, bsz * l, m, n), w, boundary, groups=bsz).view(bsz, l, m, n)
+    return _pushforward(belief, kernel, action, boundary)
 
 
 def _log_windows(log_belief: torch.Tensor, kernel: torch.Tensor, boundary: str) -> tuple[torch.Tensor, torch.Tensor]:
@@ -293,21 +334,9 @@ def _window_max(log_belief: torch.Tensor, k: int, boundary: str) -> torch.Tensor
     return out
 
 
-def _linear_pushforward(e: torch.Tensor, probs: torch.Tensor, action: torch.Tensor | None,
-                        boundary: str) -> torch.Tensor:
-    """Linear shared-kernel push-forward of ``e (B, L, M, N)``: ``(B, L2, M, N)`` (``action`` int64
-    ``(B,)``, a grouped ``conv2d``) or ``(B, A*L2, M, N)`` (``action`` None, every action)."""
-    bsz, l, m, n = e.shape
-    k = probs.shape[-1]
-    if action is None:
-        return _pushforward_conv(e, _pushforward_weight(probs).reshape(-1, l, k, k), boundary)
-    w = _pushforward_weight(probs[action]).reshape(bsz * l, l, k, k)
-    return _pushforward_conv(e.reshape(1, bsz * l, m, n), w, boundary, groups=bsz).view(bsz, l, m, n)
-
-
 def _window_pushforward(e: torch.Tensor, probs: torch.Tensor, action: torch.Tensor | None,
                         boundary: str) -> torch.Tensor:
-    """:func:`_linear_pushforward` as shifted slices and one batched matmul (float64 ``conv2d``
+    """:func:`_pushforward` as shifted slices and one batched matmul (float64 ``conv2d``
     with one group per batch element is a loop over the groups on CPU)."""
     bsz, l, m, n = e.shape
     k = probs.shape[-1]
@@ -376,7 +405,7 @@ def _log_pushforward_shared(log_belief: torch.Tensor, kernel: torch.Tensor, acti
         shift = log_belief.reshape(bsz, -1).amax(1)
         shift = torch.where(torch.isfinite(shift), shift, torch.zeros_like(shift)).view(bsz, 1, 1, 1)
     probs = torch.exp(kernel) if log_kernel else kernel
-    s = _linear_pushforward(_shifted_exp(log_belief, shift), probs, action, boundary)
+    s = _pushforward(_shifted_exp(log_belief, shift), probs, action, boundary)
     floor = _exact_floor(s.dtype, l * k * k)
     if s.numel() == 0 or bool(s.amin() >= floor):  # one reduction: the common case
         return torch.log(s) + shift
