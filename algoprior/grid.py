@@ -199,7 +199,7 @@ def _pushforward_weights(kernel: torch.Tensor, boundary: str, one_row: bool) -> 
             w = _row_kernel(w, boundary, k - 1 - k // 2)
         return w.contiguous()
 
-    if kernel.requires_grad or torch.compiler.is_compiling():
+    if kernel.requires_grad or kernel.is_inference() or torch.compiler.is_compiling():
         return make()
     key = (boundary, one_row)
     slot = _DERIVED.get(id(kernel))

@@ -75,17 +75,23 @@ def _check_inputs(
 ) -> None:
     V.check_floating(reward, "reward")
     state = tuple(transition.state_shape)
-    symbols = ("B", "A") + (("L", "M", "N") if len(state) == 3 else tuple(f"s{i}" for i in range(len(state))))
-    if len(state) == 1:
-        symbols = ("B", "A", "S")
-    V.check_shape(reward, "reward", symbols, (None, transition.num_actions) + state)
+
+    def symbols() -> tuple[str, ...]:  # built only for an error message
+        if len(state) == 1:
+            return ("B", "A", "S")
+        return ("B", "A") + (("L", "M", "N") if len(state) == 3 else tuple(f"s{i}" for i in range(len(state))))
+
+    expected = (None, transition.num_actions) + state
+    if reward.ndim != len(expected) or any(e is not None and e != s for e, s in zip(expected, reward.shape)):
+        V.check_shape(reward, "reward", symbols(), expected)
     r_max = V.check_finite(reward, "reward")
     v_max = 0.0
     if initial_values is not None:
         V.check_floating(initial_values, "initial_values")
         V.check_same_dtype(initial_values, "initial_values", reward, "reward")
         expected = (reward.shape[0],) + tuple(reward.shape[2:])
-        V.check_shape(initial_values, "initial_values", symbols[:1] + symbols[2:], expected)
+        if tuple(initial_values.shape) != expected:
+            V.check_shape(initial_values, "initial_values", symbols()[:1] + symbols()[2:], expected)
         v_max = V.check_finite(initial_values, "initial_values") or 0.0
     if r_max is not None:
         # |V_k| <= max|V_0| + max|R| * sum_{j<k} gamma^j for a stochastic transition: raise
@@ -158,6 +164,8 @@ class _MaxOverActions(torch.autograd.Function):
 
 def _max_over_actions(q: torch.Tensor) -> torch.Tensor:
     """``V(s) = max_a Q(s, a)`` over dim 1, differentiated through the first argmax."""
+    if not (q.requires_grad and torch.is_grad_enabled()):
+        return q.amax(1)  # no graph: skip the autograd.Function's overhead
     return _MaxOverActions.apply(q)
 
 
@@ -422,7 +430,8 @@ def value_iteration(
     mode = V.check_choice(backward, "backward", _MODES)
     V.check_tensor(reward, "reward")
     _check_inputs(reward, transition, initial_values, gamma, num_iterations)
-    if initial_values is None:
+    zeros = initial_values is None
+    if zeros:
         initial_values = reward.new_zeros((reward.shape[0],) + tuple(reward.shape[2:]))
     if blocked is not None:
         blocked = _check_blocked(blocked, (reward.shape[0],) + tuple(reward.shape[2:]), "the values (B, *state)")
@@ -436,24 +445,30 @@ def value_iteration(
         if fast is not None and reward.ndim == 5 and initial_values.shape[1] == reward.shape[2]:
             weight, boundary = fast
             V.check_same_dtype(reward, "reward", weight, "the transition kernel")
-            V.check_finite(initial_values, "initial_values")
+            if not zeros:
+                V.check_finite(initial_values, "initial_values")
             b, a, l, m, n = reward.shape
             return _ConvValueIteration.apply(
                 reward.reshape(b, a * l, m, n), initial_values, weight, num_iterations, boundary
             )
     # The first pull-back goes through the public, checked method (state shape, dtype,
     # batch of spatial models); later ones use the unchecked operator when there is one.
-    first = gamma * transition.expectation(hold(initial_values))
-    syms = ("B", "A") + tuple(f"s{i}" for i in range(reward.ndim - 2))
-    V.check_shape(first, "transition.expectation(values)", syms, tuple(reward.shape))
-    q = reward + first
+    if zeros:  # V_0 = 0 needs no value check: only the shapes of the public method
+        with V.validation(False):
+            first = transition.expectation(hold(initial_values))
+    else:
+        first = transition.expectation(hold(initial_values))
+    if first.shape != reward.shape:
+        syms = ("B", "A") + tuple(f"s{i}" for i in range(reward.ndim - 2))
+        V.check_shape(first, "transition.expectation(values)", syms, tuple(reward.shape))
+    q = reward + gamma * first
     values = _max_over_actions(q)
-    factory = getattr(transition, "_expectation_op", None)
-    pull_back: Op = factory(gamma) if factory is not None else (lambda v: gamma * transition.expectation(v))
-    op: Op = pull_back if blocked is None else (lambda v: pull_back(hold(v)))
     steps = num_iterations - 1
     if steps == 0:
         return q, values
+    factory = getattr(transition, "_expectation_op", None)
+    pull_back: Op = factory(gamma) if factory is not None else (lambda v: gamma * transition.expectation(v))
+    op: Op = pull_back if blocked is None else (lambda v: pull_back(hold(v)))
     if mode == "unrolled" or not grad_needed or (mode == "implicit" and steps == 1):
         q, values = _unrolled(reward, op, values, steps)
     elif mode == "checkpoint":
