@@ -312,6 +312,17 @@ def _implicit(reward: torch.Tensor, op: Op, values: torch.Tensor, steps: int,
         if steps > 3:
             _, v_prev = _unrolled(reward, op, values, steps - 3)
         _, v_far = _unrolled(reward, op, v_prev, 1) if steps > 2 else (None, values)
+    return _implicit_tail(reward, op, v_prev, v_far, steps, gamma)
+
+
+@torch.compiler.disable
+def _implicit_tail(reward: torch.Tensor, op: Op, v_prev: torch.Tensor, v_far: torch.Tensor, steps: int,
+                   gamma: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The last two Bellman steps of :func:`_implicit` and the hook with the adjoint solve.
+
+    Always eager: the hook's vector-Jacobian products re-enter the graph of ``v_last``
+    (``retain_graph=True``), which a compiled backward with donated buffers cannot do.
+    """
     v_in = v_far.detach().requires_grad_(True)
     _, v_last = _bellman(reward, op, v_in)  # V_{K-1}, differentiable in the parameters and v_in
     if steps > 2 and V.values_checked():
@@ -453,7 +464,7 @@ def value_iteration(
             )
     # The first pull-back goes through the public, checked method (state shape, dtype,
     # batch of spatial models); later ones use the unchecked operator when there is one.
-    if zeros:  # V_0 = 0 needs no value check: only the shapes of the public method
+    if zeros and V.values_checked():  # V_0 = 0 needs no value check: only the shapes of the public method
         with V.validation(False):
             first = transition.expectation(hold(initial_values))
     else:

@@ -58,3 +58,41 @@ def test_compiled_gradients(assert_close):
     torch.compile(layer)(reward, belief).square().sum().backward()
     for q, g in zip(layer.parameters(), eager):
         assert_close(q.grad, g, rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("backward", ["unrolled", "checkpoint", "implicit"])
+def test_compiled_value_iteration_gradients_in_every_backward_mode(backward, assert_close):
+    """Learned kernel (unrolled: the hand-written _ConvValueIteration); implicit's adjoint solve runs eagerly."""
+    p = _problem()
+    torch.manual_seed(0)
+    transition = ap.GridTransition(num_actions=3, num_orientations=2, kernel_size=3)
+    vi = ap.ValueIteration(transition, gamma=0.9, num_iterations=5, backward=backward)
+    reward = p.t("reward", torch.float32).requires_grad_()
+
+    def grads(fn):
+        reward.grad, transition.logits.grad = None, None
+        q, v = fn(reward)
+        (q.square().sum() + v.sum()).backward()
+        return q.detach(), reward.grad.clone(), transition.logits.grad.clone()
+
+    eager, compiled = grads(vi), grads(torch.compile(vi))
+    for got, want in zip(compiled, eager):
+        assert_close(got, want, rtol=1e-4, atol=1e-5)
+
+
+def test_compiled_log_filter_step_with_gradients(assert_close):
+    """Compiled, the log-space push-forward takes the per-target shifted matmul (no data-dependent fallback)."""
+    p = _problem()
+    transition = ap.GridTransition(num_actions=3, num_orientations=2, kernel_size=3)
+    module = ap.HistogramFilter(transition, log_space=True, zero_mass="uniform")
+    log_b = p.t("belief", torch.float32).log().requires_grad_()
+    log_z = p.t("likelihood", torch.float32).log()
+
+    def run(fn):
+        log_b.grad, transition.logits.grad = None, None
+        out = fn(log_b, p.t("action"), log_z)
+        torch.where(torch.isfinite(out), out, 0).sum().backward()
+        return out.detach(), log_b.grad.clone(), transition.logits.grad.clone()
+
+    for got, want in zip(run(torch.compile(module)), run(module)):
+        assert_close(got, want, rtol=1e-4, atol=1e-5)
