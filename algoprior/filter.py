@@ -22,6 +22,7 @@ graph break.
 from __future__ import annotations
 
 import math
+import warnings
 
 import torch
 from torch import nn
@@ -57,6 +58,22 @@ def _check_pair(
     pairs = ((belief, bname), (lik, lname)) if belief_values else ((lik, lname),)
     for x, name in pairs:
         V.check_values_of_kind(x, name, "log" if log else "probabilities")
+
+
+def _model_second(fn: str, second: object, third: object, fourth: object, names: tuple[str, str, str, str]
+                  ) -> tuple[object, object, object]:
+    """``(transition, x, y)`` from the 0.2 order ``fn(state, transition, x, y)`` or, with a
+    ``DeprecationWarning``, from the 0.1 order ``fn(state, x, y, transition)``."""
+    if isinstance(second, torch.Tensor) and not isinstance(fourth, torch.Tensor) and fourth is not None:
+        s, x, y, _ = names
+        warnings.warn(
+            f"{fn}({s}, {x}, {y}, transition) is deprecated (since 0.2, removed in 0.3): the model comes "
+            f"second, {fn}({s}, transition, {x}, {y}) (see the conventions page, 'Argument order')",
+            DeprecationWarning,
+            stacklevel=3,
+        )
+        return fourth, second, third
+    return second, third, fourth
 
 
 def _raise_zero_mass(zero: torch.Tensor, fn: str) -> None:
@@ -183,9 +200,9 @@ def log_histogram_update(
 
 def histogram_step(
     belief: torch.Tensor,
+    transition: Transition,
     action: torch.Tensor,
     likelihood: torch.Tensor,
-    transition: Transition,
     *,
     zero_mass: str = "error",
 ) -> torch.Tensor:
@@ -193,9 +210,9 @@ def histogram_step(
 
     Args:
         belief: ``(B, *state)``.
+        transition: e.g. :class:`~algoprior.GridTransition` or :class:`~algoprior.TabularTransition`.
         action: int64 ``(B,)`` or float ``(B, A)`` soft-indexing weights.
         likelihood: ``(B, *state)`` non-negative.
-        transition: e.g. :class:`~algoprior.GridTransition` or :class:`~algoprior.TabularTransition`.
         zero_mass: ``"error"``, ``"uniform"`` or ``"prior"``.
 
     Returns:
@@ -205,9 +222,11 @@ def histogram_step(
         >>> import torch
         >>> from algoprior import TabularTransition, histogram_step
         >>> move = TabularTransition.from_matrix(torch.tensor([[[0.0, 1.0], [1.0, 0.0]]]))
-        >>> histogram_step(torch.tensor([[0.8, 0.2]]), torch.tensor([0]), torch.tensor([[1.0, 1.0]]), move)
+        >>> histogram_step(torch.tensor([[0.8, 0.2]]), move, torch.tensor([0]), torch.tensor([[1.0, 1.0]]))
         tensor([[0.2000, 0.8000]])
     """
+    transition, action, likelihood = _model_second(  # type: ignore[assignment]
+        "histogram_step", transition, action, likelihood, ("belief", "action", "likelihood", "transition"))
     zero_mass = V.check_choice(zero_mass, "zero_mass", ZERO_MASS)
     predicted = transition.predict(belief, action)
     # The transition checked the belief; a prediction from it needs no value check.
@@ -217,9 +236,9 @@ def histogram_step(
 
 def log_histogram_step(
     log_belief: torch.Tensor,
+    transition: Transition,
     action: torch.Tensor,
     log_likelihood: torch.Tensor,
-    transition: Transition,
     *,
     zero_mass: str = "error",
 ) -> torch.Tensor:
@@ -227,9 +246,9 @@ def log_histogram_step(
 
     Args:
         log_belief: ``(B, *state)`` log probabilities.
+        transition: a transition model with ``log_predict``.
         action: int64 ``(B,)`` or non-negative float ``(B, A)``.
         log_likelihood: ``(B, *state)``.
-        transition: a transition model with ``log_predict``.
         zero_mass: ``"error"``, ``"uniform"`` or ``"prior"``.
 
     Returns:
@@ -240,9 +259,12 @@ def log_histogram_step(
         >>> from algoprior import TabularTransition, log_histogram_step
         >>> move = TabularTransition.from_matrix(torch.tensor([[[0.0, 1.0], [1.0, 0.0]]]))
         >>> log_b = torch.tensor([[0.8, 0.2]]).log()
-        >>> log_histogram_step(log_b, torch.tensor([0]), torch.zeros(1, 2), move).exp()
+        >>> log_histogram_step(log_b, move, torch.tensor([0]), torch.zeros(1, 2)).exp()
         tensor([[0.2000, 0.8000]])
     """
+    transition, action, log_likelihood = _model_second(  # type: ignore[assignment]
+        "log_histogram_step", transition, action, log_likelihood,
+        ("log_belief", "action", "log_likelihood", "transition"))
     zero_mass = V.check_choice(zero_mass, "zero_mass", ZERO_MASS)
     predicted = transition.log_predict(log_belief, action)
     _check_pair(predicted, "log_belief", log_likelihood, "log_likelihood", log=True, belief_values=False)
@@ -302,7 +324,7 @@ def _run(initial, actions, likelihoods, transition, zero_mass, log):  # type: ig
         try:
             if t == 0 or fast is None:
                 # The first step runs the public, checked path (shapes, dtypes, values).
-                belief = step(belief, actions[t], likelihoods[t], transition, zero_mass=zero_mass)
+                belief = step(belief, transition, actions[t], likelihoods[t], zero_mass=zero_mass)
             else:
                 belief = update(fast(belief, actions[t]), likelihoods[t], zero_mass)
         except ValueError as err:
@@ -315,9 +337,9 @@ def _run(initial, actions, likelihoods, transition, zero_mass, log):  # type: ig
 
 def histogram_filter(
     initial_belief: torch.Tensor,
+    transition: Transition,
     actions: torch.Tensor,
     likelihoods: torch.Tensor,
-    transition: Transition,
     *,
     zero_mass: str = "error",
 ) -> torch.Tensor:
@@ -327,9 +349,9 @@ def histogram_filter(
 
     Args:
         initial_belief: ``(B, *state)``.
+        transition: a transition model.
         actions: int64 ``(T, B)`` or float ``(T, B, A)``.
         likelihoods: ``(T, B, *state)`` non-negative.
-        transition: a transition model.
         zero_mass: ``"error"``, ``"uniform"`` or ``"prior"``.
 
     Returns:
@@ -340,19 +362,22 @@ def histogram_filter(
         >>> from algoprior import TabularTransition, histogram_filter
         >>> stay = TabularTransition.from_matrix(torch.eye(3).unsqueeze(0))
         >>> z = torch.tensor([[[1.0, 2.0, 1.0]], [[1.0, 2.0, 1.0]]])  # (T=2, B=1, S=3)
-        >>> histogram_filter(torch.full((1, 3), 1 / 3), torch.zeros(2, 1, dtype=torch.int64), z, stay)
+        >>> histogram_filter(torch.full((1, 3), 1 / 3), stay, torch.zeros(2, 1, dtype=torch.int64), z)
         tensor([[[0.2500, 0.5000, 0.2500]],
         <BLANKLINE>
                 [[0.1667, 0.6667, 0.1667]]])
     """
+    transition, actions, likelihoods = _model_second(  # type: ignore[assignment]
+        "histogram_filter", transition, actions, likelihoods,
+        ("initial_belief", "actions", "likelihoods", "transition"))
     return _run(initial_belief, actions, likelihoods, transition, zero_mass, log=False)
 
 
 def log_histogram_filter(
     initial_log_belief: torch.Tensor,
+    transition: Transition,
     actions: torch.Tensor,
     log_likelihoods: torch.Tensor,
-    transition: Transition,
     *,
     zero_mass: str = "error",
 ) -> torch.Tensor:
@@ -360,9 +385,9 @@ def log_histogram_filter(
 
     Args:
         initial_log_belief: ``(B, *state)`` log probabilities.
+        transition: a transition model with ``log_predict``.
         actions: int64 ``(T, B)`` or non-negative float ``(T, B, A)``.
         log_likelihoods: ``(T, B, *state)``.
-        transition: a transition model with ``log_predict``.
         zero_mass: ``"error"``, ``"uniform"`` or ``"prior"``.
 
     Returns:
@@ -373,9 +398,12 @@ def log_histogram_filter(
         >>> from algoprior import TabularTransition, log_histogram_filter
         >>> stay = TabularTransition.from_matrix(torch.eye(2).unsqueeze(0))
         >>> log_z = torch.tensor([[-50.0, -51.0]]).expand(3, 1, 2)  # would underflow float32 linearly
-        >>> log_histogram_filter(torch.zeros(1, 2), torch.zeros(3, 1, dtype=torch.int64), log_z, stay)[-1].exp()
+        >>> log_histogram_filter(torch.zeros(1, 2), stay, torch.zeros(3, 1, dtype=torch.int64), log_z)[-1].exp()
         tensor([[0.9526, 0.0474]])
     """
+    transition, actions, log_likelihoods = _model_second(  # type: ignore[assignment]
+        "log_histogram_filter", transition, actions, log_likelihoods,
+        ("initial_log_belief", "actions", "log_likelihoods", "transition"))
     return _run(initial_log_belief, actions, log_likelihoods, transition, zero_mass, log=True)
 
 
@@ -416,7 +444,7 @@ class HistogramFilter(nn.Module):
         ``likelihood (B, *state)`` -> ``(B, *state)``.
         """
         step = log_histogram_step if self.log_space else histogram_step
-        return step(belief, action, likelihood, self.transition, zero_mass=self.zero_mass)
+        return step(belief, self.transition, action, likelihood, zero_mass=self.zero_mass)
 
     def forward_sequence(
         self, initial_belief: torch.Tensor, actions: torch.Tensor, likelihoods: torch.Tensor
@@ -428,7 +456,7 @@ class HistogramFilter(nn.Module):
         ``actions[t]`` and updates with ``likelihoods[t]``.
         """
         run = log_histogram_filter if self.log_space else histogram_filter
-        return run(initial_belief, actions, likelihoods, self.transition, zero_mass=self.zero_mass)
+        return run(initial_belief, self.transition, actions, likelihoods, zero_mass=self.zero_mass)
 
     def extra_repr(self) -> str:
         return f"log_space={self.log_space}, zero_mass={self.zero_mass!r}"

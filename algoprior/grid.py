@@ -519,11 +519,8 @@ def grid_predict_all(belief: torch.Tensor, kernel: torch.Tensor, *, boundary: st
     ``b'_a(s) = sum_{s'} T(s', a, s) b(s')``. With ``boundary="zero"`` the result may
     sum to less than the belief.
 
-    Convention:
-        ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c))``, ``c = k // 2``
-        (spatial: ``kernel[b, a, l, m, n, l2, i, j]``); the push-forward sends the mass of
-        source ``(l, m, n)`` to ``(l2, m + i - c, n + j - c)``. ``boundary="zero"``: mass
-        moved off the grid is lost; ``"wrap"``: torus.
+    Kernel layout (``kernel[a, l, l2, i, j]`` moves by ``(i - c, j - c)``, ``c = k // 2``), direction
+    of ``T`` and boundaries: :ref:`conventions-direction`, :ref:`conventions-boundary`.
 
     Args:
         belief: ``(B, L, M, N)`` non-negative.
@@ -556,11 +553,8 @@ def grid_predict(
 ) -> torch.Tensor:
     """Push a grid belief forward under one action per batch element (paper eq. 1).
 
-    Convention:
-        ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c))``, ``c = k // 2``
-        (spatial: ``kernel[b, a, l, m, n, l2, i, j]``); the push-forward sends the mass of
-        source ``(l, m, n)`` to ``(l2, m + i - c, n + j - c)``. ``boundary="zero"``: mass
-        moved off the grid is lost; ``"wrap"``: torus.
+    Kernel layout (``kernel[a, l, l2, i, j]`` moves by ``(i - c, j - c)``, ``c = k // 2``), direction
+    of ``T`` and boundaries: :ref:`conventions-direction`, :ref:`conventions-boundary`.
 
     Args:
         belief: ``(B, L, M, N)`` non-negative.
@@ -595,11 +589,8 @@ def grid_expectation(values: torch.Tensor, kernel: torch.Tensor, *, boundary: st
     ``(T V)(s, a) = sum_{s'} T(s, a, s') V(s')``: a cross-correlation of ``V`` with the
     kernel. With ``boundary="zero"`` off-grid values read as 0.
 
-    Convention:
-        ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c))``, ``c = k // 2``
-        (spatial: ``kernel[b, a, l, m, n, l2, i, j]``); the pull-back reads ``V`` at
-        ``(l2, m + i - c, n + j - c)``, so it is the cross-correlation of ``V`` with the
-        kernel. ``boundary="zero"``: ``V = 0`` off the grid; ``"wrap"``: torus.
+    Kernel layout (``kernel[a, l, l2, i, j]`` moves by ``(i - c, j - c)``, ``c = k // 2``), direction
+    of ``T`` and boundaries: :ref:`conventions-direction`, :ref:`conventions-boundary`.
 
     Args:
         values: ``(B, L, M, N)`` finite.
@@ -630,11 +621,8 @@ def grid_log_predict_all(log_belief: torch.Tensor, kernel: torch.Tensor, *, boun
     ``log b'_a(s) = logsumexp_{s'} (log T(s', a, s) + log b(s'))``, exact where the
     linear-space version underflows. Cells that no mass reaches get ``-inf``.
 
-    Convention:
-        ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c))``, ``c = k // 2``
-        (spatial: ``kernel[b, a, l, m, n, l2, i, j]``); the push-forward sends the mass of
-        source ``(l, m, n)`` to ``(l2, m + i - c, n + j - c)``. ``boundary="zero"``: mass
-        moved off the grid is lost; ``"wrap"``: torus.
+    Kernel layout (``kernel[a, l, l2, i, j]`` moves by ``(i - c, j - c)``, ``c = k // 2``), direction
+    of ``T`` and boundaries: :ref:`conventions-direction`, :ref:`conventions-boundary`.
 
     Args:
         log_belief: ``(B, L, M, N)`` log probabilities (finite or ``-inf``).
@@ -668,11 +656,8 @@ def grid_log_predict(
     With float weights ``w`` the result is the log of the weighted mixture,
     ``logsumexp_a (log w_a + log b'_a)``, matching :func:`grid_predict`.
 
-    Convention:
-        ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c))``, ``c = k // 2``
-        (spatial: ``kernel[b, a, l, m, n, l2, i, j]``); the push-forward sends the mass of
-        source ``(l, m, n)`` to ``(l2, m + i - c, n + j - c)``. ``boundary="zero"``: mass
-        moved off the grid is lost; ``"wrap"``: torus.
+    Kernel layout (``kernel[a, l, l2, i, j]`` moves by ``(i - c, j - c)``, ``c = k // 2``), direction
+    of ``T`` and boundaries: :ref:`conventions-direction`, :ref:`conventions-boundary`.
 
     Args:
         log_belief: ``(B, L, M, N)`` log probabilities.

@@ -84,9 +84,7 @@ def _log_predict_all_impl(log_belief: torch.Tensor, matrix: torch.Tensor, *, log
 def tabular_predict_all(belief: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
     """Push a belief forward under every action: ``b'_a(s') = sum_s T[a, s, s'] b(s)``.
 
-    Convention:
-        ``matrix[..., a, s, s'] = T(s, a, s')``, rows sum to 1; the push-forward sums over
-        the source ``s`` (a row), the pull-back over the target ``s'`` (a column).
+    ``matrix[..., a, s, s'] = T(s, a, s')``, rows summing to 1: :ref:`conventions-direction`.
 
     Args:
         belief: ``(B, S)`` non-negative.
@@ -110,9 +108,7 @@ def tabular_predict_all(belief: torch.Tensor, matrix: torch.Tensor) -> torch.Ten
 def tabular_predict(belief: torch.Tensor, matrix: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
     """Push a belief forward under one action per batch element (eq. 1).
 
-    Convention:
-        ``matrix[..., a, s, s'] = T(s, a, s')``, rows sum to 1; the push-forward sums over
-        the source ``s`` (a row), the pull-back over the target ``s'`` (a column).
+    ``matrix[..., a, s, s'] = T(s, a, s')``, rows summing to 1: :ref:`conventions-direction`.
 
     Args:
         belief: ``(B, S)`` non-negative.
@@ -138,9 +134,7 @@ def tabular_predict(belief: torch.Tensor, matrix: torch.Tensor, action: torch.Te
 def tabular_expectation(values: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
     """Expected next-state values ``(T V)(s, a) = sum_{s'} T[a, s, s'] V(s')`` (eq. 3).
 
-    Convention:
-        ``matrix[..., a, s, s'] = T(s, a, s')``, rows sum to 1; the push-forward sums over
-        the source ``s`` (a row), the pull-back over the target ``s'`` (a column).
+    ``matrix[..., a, s, s'] = T(s, a, s')``, rows summing to 1: :ref:`conventions-direction`.
 
     Args:
         values: ``(B, S)`` finite.
@@ -164,9 +158,7 @@ def tabular_expectation(values: torch.Tensor, matrix: torch.Tensor) -> torch.Ten
 def tabular_log_predict_all(log_belief: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
     """Log-space push-forward under every action: ``logsumexp_s (log T[a, s, s'] + log b(s))``.
 
-    Convention:
-        ``matrix[..., a, s, s'] = T(s, a, s')``, rows sum to 1; the push-forward sums over
-        the source ``s`` (a row), the pull-back over the target ``s'`` (a column).
+    ``matrix[..., a, s, s'] = T(s, a, s')``, rows summing to 1: :ref:`conventions-direction`.
 
     Args:
         log_belief: ``(B, S)`` log probabilities (finite or ``-inf``).
@@ -190,9 +182,7 @@ def tabular_log_predict_all(log_belief: torch.Tensor, matrix: torch.Tensor) -> t
 def tabular_log_predict(log_belief: torch.Tensor, matrix: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
     """Log-space push-forward under one action per batch element.
 
-    Convention:
-        ``matrix[..., a, s, s'] = T(s, a, s')``, rows sum to 1; the push-forward sums over
-        the source ``s`` (a row), the pull-back over the target ``s'`` (a column).
+    ``matrix[..., a, s, s'] = T(s, a, s')``, rows summing to 1: :ref:`conventions-direction`.
 
     Args:
         log_belief: ``(B, S)`` log probabilities.

@@ -119,7 +119,7 @@ np.testing.assert_allclose(posterior[steps - 1], exact, rtol=0, atol=1e-12)
 
 # --- Log space gives the same beliefs -------------------------------------------------
 log_beliefs = algoprior.log_histogram_filter(
-    initial_belief.log(), actions_t, likelihoods_t.log(), transition
+    initial_belief.log(), transition, actions_t, likelihoods_t.log()
 )
 np.testing.assert_allclose(log_beliefs.exp().reshape(T, N).numpy(), reference, rtol=0, atol=1e-10)
 

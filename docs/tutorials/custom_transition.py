@@ -81,10 +81,10 @@ torch.testing.assert_close(lhs, rhs, rtol=0, atol=1e-12)
 # Same results as the dense model: filter (probability and log space) and value iteration.
 actions = torch.randint(0, 3, (T, B), generator=generator)
 likelihoods = torch.rand(T, B, S, generator=generator, dtype=torch.float64) + 0.01
-ours = algoprior.histogram_filter(belief, actions, likelihoods, ring)
-reference = algoprior.histogram_filter(belief, actions, likelihoods, dense)
+ours = algoprior.histogram_filter(belief, ring, actions, likelihoods)
+reference = algoprior.histogram_filter(belief, dense, actions, likelihoods)
 torch.testing.assert_close(ours, reference, rtol=0, atol=1e-12)
-ours_log = algoprior.log_histogram_filter(belief.log(), actions, likelihoods.log(), ring)
+ours_log = algoprior.log_histogram_filter(belief.log(), ring, actions, likelihoods.log())
 torch.testing.assert_close(ours_log.exp(), reference, rtol=0, atol=1e-10)
 
 reward = torch.zeros(B, 3, S, dtype=torch.float64)

@@ -115,7 +115,7 @@ for t in range(horizon):
     tiger = torch.where(action == LISTEN, tiger, new_tiger)
     correct = torch.rand(batch, generator=generator, dtype=torch.float64) < ACCURACY
     heard_left = torch.where(correct, tiger == TIGER_LEFT, tiger == TIGER_RIGHT)
-    belief = algoprior.histogram_step(belief, action, likelihood(action, heard_left), transition)
+    belief = algoprior.histogram_step(belief, transition, action, likelihood(action, heard_left))
 assert opened_at_uniform == 0  # at the uniform belief QMDP listens: 189 > 145
 
 # --- Exact value of this policy (numpy): a Markov chain on (tiger side, net count) -------

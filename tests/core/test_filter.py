@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 
 import numpy as np
 import pytest
@@ -79,9 +80,9 @@ def test_filter_sequence_matches_filterpy_loop(seed, n, steps, batch, assert_clo
 
     beliefs = ap.histogram_filter(
         torch.as_tensor(initial).reshape(batch, 1, 1, n),
+        transition,
         torch.as_tensor(actions),
         torch.as_tensor(likelihoods).reshape(steps, batch, 1, 1, n),
-        transition,
     )
     assert beliefs.shape == (steps, batch, 1, 1, n)
     for b in range(batch):
@@ -101,7 +102,7 @@ def test_filter_matches_dense_reference(p, steps, seed, assert_close):
     rng = np.random.default_rng(seed)
     actions, likelihoods = _sequence(p, steps, rng)
     T = batch_grid_matrix(p.kernel, p.batch, p.grid, p.boundary)
-    beliefs = ap.histogram_filter(p.t("belief"), actions, likelihoods, ap.GridTransition.from_kernel(p.t("kernel"), boundary=p.boundary))
+    beliefs = ap.histogram_filter(p.t("belief"), ap.GridTransition.from_kernel(p.t("kernel"), boundary=p.boundary), actions, likelihoods)
     b = p.belief.reshape(p.batch, -1)
     for t in range(steps):
         prior = dense_predict_all(b, T)[np.arange(p.batch), actions[t].numpy()]
@@ -117,8 +118,8 @@ def test_soft_actions_in_a_sequence(assert_close):
     transition = ap.GridTransition.from_kernel(p.t("kernel"))
     one_hot = torch.nn.functional.one_hot(actions, p.num_actions).double()  # (T, B, A)
     assert_close(
-        ap.histogram_filter(p.t("belief"), one_hot, likelihoods, transition),
-        ap.histogram_filter(p.t("belief"), actions, likelihoods, transition),
+        ap.histogram_filter(p.t("belief"), transition, one_hot, likelihoods),
+        ap.histogram_filter(p.t("belief"), transition, actions, likelihoods),
     )
 
 
@@ -126,15 +127,15 @@ def test_filter_is_the_loop_of_steps(assert_close):
     p = _grid_problem(2, boundary="wrap", spatial=True)
     actions, likelihoods = _sequence(p, 4, np.random.default_rng(2))
     transition = ap.GridTransition.from_kernel(p.t("kernel"), boundary="wrap")
-    beliefs = ap.histogram_filter(p.t("belief"), actions, likelihoods, transition)
+    beliefs = ap.histogram_filter(p.t("belief"), transition, actions, likelihoods)
     b = p.t("belief")
     for t in range(4):
-        b = ap.histogram_step(b, actions[t], likelihoods[t], transition)
+        b = ap.histogram_step(b, transition, actions[t], likelihoods[t])
         assert_close(beliefs[t], b)
     # and a step is predict then update
     b0 = p.t("belief")
     expected = ap.histogram_update(transition.predict(b0, actions[0]), likelihoods[0])
-    assert_close(ap.histogram_step(b0, actions[0], likelihoods[0], transition), expected)
+    assert_close(ap.histogram_step(b0, transition, actions[0], likelihoods[0]), expected)
 
 
 def test_tabular_filter(assert_close):
@@ -142,7 +143,7 @@ def test_tabular_filter(assert_close):
     rng = np.random.default_rng(3)
     actions = torch.as_tensor(rng.integers(0, 2, size=(3, 2)))
     likelihoods = torch.as_tensor(rng.uniform(0.1, 1.0, size=(3, 2, 5)))
-    beliefs = ap.histogram_filter(p.t("belief"), actions, likelihoods, ap.TabularTransition.from_matrix(p.t("matrix")))
+    beliefs = ap.histogram_filter(p.t("belief"), ap.TabularTransition.from_matrix(p.t("matrix")), actions, likelihoods)
     b = p.belief
     for t in range(3):
         prior = dense_predict_all(b, p.matrix)[np.arange(2), actions[t].numpy()]
@@ -167,7 +168,7 @@ def test_updated_beliefs_are_distributions(p, seed, sparse_likelihood, assert_cl
         likelihood = np.ones_like(likelihood)
     for out in (
         ap.histogram_update(prior, torch.as_tensor(likelihood)),
-        ap.histogram_step(p.t("belief"), p.t("action"), torch.as_tensor(likelihood), transition),
+        ap.histogram_step(p.t("belief"), transition, p.t("action"), torch.as_tensor(likelihood)),
     ):
         assert (out >= 0).all()
         assert_close(out.sum(dim=(-3, -2, -1)), torch.ones(p.batch, dtype=torch.float64))
@@ -179,18 +180,18 @@ def test_log_space_equals_linear_space(p, steps, seed, assert_close):
     actions, likelihoods = _sequence(p, steps, rng)
     transition = ap.GridTransition.from_kernel(p.t("kernel"), boundary=p.boundary)
     # With boundary="zero" all the mass can leave the grid; both spaces must then fall back alike.
-    linear = ap.histogram_filter(p.t("belief"), actions, likelihoods, transition, zero_mass="uniform")
-    log = ap.log_histogram_filter(p.t("belief").log(), actions, likelihoods.log(), transition, zero_mass="uniform")
+    linear = ap.histogram_filter(p.t("belief"), transition, actions, likelihoods, zero_mass="uniform")
+    log = ap.log_histogram_filter(p.t("belief").log(), transition, actions, likelihoods.log(), zero_mass="uniform")
     assert log.shape == linear.shape
     assert_close(log.exp(), linear)
-    b = ap.log_histogram_step(p.t("belief").log(), actions[0], likelihoods[0].log(), transition)
+    b = ap.log_histogram_step(p.t("belief").log(), transition, actions[0], likelihoods[0].log())
     assert_close(b.exp(), linear[0])
     prior = transition.predict(p.t("belief"), actions[0])
     assert_close(ap.log_histogram_update(prior.log(), likelihoods[0].log()).exp(), linear[0])
     # soft actions (T, B, A): the log of the weighted mixture
     weights = torch.as_tensor(rng.dirichlet(np.ones(p.num_actions), size=(steps, p.batch)))
-    soft = ap.histogram_filter(p.t("belief"), weights, likelihoods, transition, zero_mass="uniform")
-    log_soft = ap.log_histogram_filter(p.t("belief").log(), weights, likelihoods.log(), transition, zero_mass="uniform")
+    soft = ap.histogram_filter(p.t("belief"), transition, weights, likelihoods, zero_mass="uniform")
+    log_soft = ap.log_histogram_filter(p.t("belief").log(), transition, weights, likelihoods.log(), zero_mass="uniform")
     assert_close(log_soft.exp(), soft)
 
 
@@ -203,12 +204,12 @@ def test_log_filter_stays_finite_over_10000_steps(assert_close):
     log_lik = torch.as_tensor(rng.normal(size=(steps, B) + p.state_shape))
     transition = ap.GridTransition.from_kernel(p.t("kernel"), boundary="zero")
     log_b0 = p.t("belief").log()
-    beliefs = ap.log_histogram_filter(log_b0, actions, log_lik - 800.0, transition)
+    beliefs = ap.log_histogram_filter(log_b0, transition, actions, log_lik - 800.0)
     assert beliefs.shape == (steps, B) + p.state_shape
     assert torch.isfinite(beliefs).all()
     assert_close(torch.logsumexp(beliefs.flatten(2), -1), torch.zeros(steps, B, dtype=torch.float64), atol=1e-9, rtol=0)
     # normalisation makes a constant offset in the log likelihood irrelevant (checked on a prefix: time)
-    prefix = ap.log_histogram_filter(log_b0, actions[:1000], log_lik[:1000], transition)
+    prefix = ap.log_histogram_filter(log_b0, transition, actions[:1000], log_lik[:1000])
     assert_close(beliefs[:1000], prefix, atol=1e-8, rtol=1e-8)
 
 
@@ -286,8 +287,8 @@ def test_zero_mass_option_reaches_step_filter_and_module(zero_mass, assert_close
     action = torch.zeros(4, dtype=torch.int64)
     module = ap.HistogramFilter(transition, zero_mass=zero_mass)
     calls = [
-        lambda: ap.histogram_step(prior, action, likelihood, transition, zero_mass=zero_mass),
-        lambda: ap.histogram_filter(prior, action[None], likelihood[None], transition, zero_mass=zero_mass)[0],
+        lambda: ap.histogram_step(prior, transition, action, likelihood, zero_mass=zero_mass),
+        lambda: ap.histogram_filter(prior, transition, action[None], likelihood[None], zero_mass=zero_mass)[0],
         lambda: module(prior, action, likelihood),
     ]
     if zero_mass == "error":
@@ -336,8 +337,8 @@ def test_module_equals_functional(log_space, dtype, assert_close):
         step, seq = ap.histogram_step, ap.histogram_filter
     out = module(b0, actions[0], likelihoods[0])
     assert out.dtype == dtype
-    assert_close(out, step(b0, actions[0], likelihoods[0], transition))
-    assert_close(module.forward_sequence(b0, actions, likelihoods), seq(b0, actions, likelihoods, transition))
+    assert_close(out, step(b0, transition, actions[0], likelihoods[0]))
+    assert_close(module.forward_sequence(b0, actions, likelihoods), seq(b0, transition, actions, likelihoods))
     # no belief kept on the module: a second call with the same input gives the same output
     assert_close(module(b0, actions[0], likelihoods[0]), out)
 
@@ -348,7 +349,7 @@ def test_float32_matches_float64():
     out = {}
     for dt in (torch.float32, torch.float64):
         out[dt] = ap.histogram_filter(
-            p.t("belief", dt), actions, likelihoods.to(dt), ap.GridTransition.from_kernel(p.t("kernel", dt))
+            p.t("belief", dt), ap.GridTransition.from_kernel(p.t("kernel", dt)), actions, likelihoods.to(dt)
         )
     assert out[torch.float32].dtype == torch.float32
     torch.testing.assert_close(out[torch.float32].double(), out[torch.float64], rtol=1e-4, atol=1e-6)
@@ -382,13 +383,13 @@ def test_gradcheck_step_and_filter(boundary):
     weights = torch.softmax(torch.randn(3, p.batch, p.num_actions, dtype=torch.float64), -1).requires_grad_()
 
     def step(b, z, lg):
-        return ap.histogram_step(b, actions[0], z, ap.GridTransition.from_kernel(_kernel(lg), boundary=boundary))
+        return ap.histogram_step(b, ap.GridTransition.from_kernel(_kernel(lg), boundary=boundary), actions[0], z)
 
     def run(b, z, lg, w):
-        return ap.histogram_filter(b, w, z, ap.GridTransition.from_kernel(_kernel(lg), boundary=boundary))
+        return ap.histogram_filter(b, ap.GridTransition.from_kernel(_kernel(lg), boundary=boundary), w, z)
 
     def log_run(lb, lz, lg):
-        return ap.log_histogram_filter(lb, actions, lz, ap.GridTransition.from_kernel(_kernel(lg), boundary=boundary))
+        return ap.log_histogram_filter(lb, ap.GridTransition.from_kernel(_kernel(lg), boundary=boundary), actions, lz)
 
     assert torch.autograd.gradcheck(step, (belief, likelihoods[0], logits))
     assert torch.autograd.gradcheck(run, (belief, likelihoods, logits, weights))
@@ -426,7 +427,7 @@ class TestBadInput:
         with pytest.raises(ValueError, match="likelihood"):
             ap.histogram_update(self.belief, self.lik[0])  # would broadcast over the batch
         with pytest.raises(ValueError, match="likelihood"):
-            ap.histogram_step(self.belief, self.action, self.lik[:, :1], self.transition)
+            ap.histogram_step(self.belief, self.transition, self.action, self.lik[:, :1])
 
     def test_likelihood_negative_or_non_finite(self):
         for bad_value in (-0.5, float("nan"), float("inf")):
@@ -455,14 +456,14 @@ class TestBadInput:
     def test_sequence_shapes(self):
         actions, lik = _sequence(self.p, 3, np.random.default_rng(11))
         with pytest.raises(ValueError, match="actions|likelihoods"):
-            ap.histogram_filter(self.belief, actions[:2], lik, self.transition)
+            ap.histogram_filter(self.belief, self.transition, actions[:2], lik)
         with pytest.raises(ValueError, match="actions"):
-            ap.histogram_filter(self.belief, actions[:, :1], lik, self.transition)
+            ap.histogram_filter(self.belief, self.transition, actions[:, :1], lik)
         with pytest.raises(ValueError, match="likelihoods"):
-            ap.histogram_filter(self.belief, actions, lik[0], self.transition)
+            ap.histogram_filter(self.belief, self.transition, actions, lik[0])
         with pytest.raises(ValueError, match="actions"):
             wrong = torch.full((3, self.p.batch, self.p.num_actions + 1), 0.25, dtype=torch.float64)
-            ap.histogram_filter(self.belief, wrong, lik, self.transition)
+            ap.histogram_filter(self.belief, self.transition, wrong, lik)
 
     def test_mixed_dtypes_are_not_promoted(self):
         with pytest.raises(ValueError, match="likelihood|belief"):
@@ -473,7 +474,7 @@ class TestBadInput:
         transition = ap.GridTransition.from_kernel(p.t("kernel"))
         belief = torch.full((p.batch, p.num_orientations, 3, 3), 1.0 / 18, dtype=torch.float64)
         with pytest.raises(ValueError, match="belief|kernel"):
-            ap.histogram_step(belief, p.t("action"), torch.ones_like(belief), transition)
+            ap.histogram_step(belief, transition, p.t("action"), torch.ones_like(belief))
 
 
 def test_zero_mass_prior_renormalises_the_prediction(assert_close):
@@ -484,3 +485,28 @@ def test_zero_mass_prior_renormalises_the_prediction(assert_close):
     for b in (1, 3):
         assert_close(out[b], prior[b] / prior[b].sum())
     assert_close(out.sum(dim=(-3, -2, -1)), torch.ones(4, dtype=torch.float64))
+
+
+# ----------------------------------------------------------------------------- argument order (0.2)
+def test_old_argument_order_warns_and_gives_the_same_result():
+    """0.1 passed the model last; that order works for one release with a DeprecationWarning."""
+    transition = ap.TabularTransition.from_matrix(torch.tensor([[[0.9, 0.1], [0.2, 0.8]]], dtype=torch.float64))
+    b = torch.tensor([[0.7, 0.3]], dtype=torch.float64)
+    a = torch.tensor([0])
+    z = torch.tensor([[0.5, 2.0]], dtype=torch.float64)
+    cases = [
+        (ap.histogram_step, (b, a, z), (b, transition, a, z)),
+        (ap.log_histogram_step, (b.log(), a, z.log()), (b.log(), transition, a, z.log())),
+        (ap.histogram_filter, (b, a[None], z[None]), (b, transition, a[None], z[None])),
+        (ap.log_histogram_filter, (b.log(), a[None], z[None].log()), (b.log(), transition, a[None], z[None].log())),
+    ]
+    for fn, old, new in cases:
+        with pytest.warns(DeprecationWarning, match=rf"{fn.__name__}\(.*transition\) is deprecated.*model comes second"):
+            got = fn(*old, transition, zero_mass="uniform")
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # the new order does not warn
+            want = fn(*new, zero_mass="uniform")
+        assert torch.equal(got, want)
+    # keywords work in either order
+    keywords = ap.histogram_step(b, action=a, likelihood=z, transition=transition)
+    assert torch.equal(keywords, ap.histogram_step(b, transition, a, z))

@@ -92,9 +92,9 @@ def test_negative_soft_action_weights_are_rejected_by_the_linear_filter():
     b = torch.tensor([[0.5, 0.5]], dtype=F64)
     bad = torch.tensor([[1.5, -0.5]], dtype=F64)
     with pytest.raises(ValueError, match="action must be non-negative"):
-        ap.histogram_step(b, bad, torch.ones(1, 2, dtype=F64), T)
+        ap.histogram_step(b, T, bad, torch.ones(1, 2, dtype=F64))
     with pytest.raises(ValueError, match="actions must be non-negative"):
-        ap.histogram_filter(b, bad[None], torch.ones(1, 1, 2, dtype=F64), T)
+        ap.histogram_filter(b, T, bad[None], torch.ones(1, 1, 2, dtype=F64))
     grid = ap.GridTransition.from_kernel(torch.full((2, 1, 1, 3, 3), 1 / 9, dtype=F64))
     with pytest.raises(ValueError, match="action must be non-negative"):
         ap.HistogramFilter(grid)(torch.full((1, 1, 3, 3), 1 / 9, dtype=F64), bad, torch.ones(1, 1, 3, 3, dtype=F64))
@@ -121,14 +121,14 @@ def test_empty_batch_everywhere():
     a = torch.zeros(0, dtype=torch.int64)
     assert ap.histogram_update(b, z).shape == (0, 1, 4, 4)
     assert ap.log_histogram_update(b, z).shape == (0, 1, 4, 4)
-    assert ap.histogram_step(b, a, z, grid).shape == (0, 1, 4, 4)
-    assert ap.log_histogram_step(b, a, z, grid).shape == (0, 1, 4, 4)
+    assert ap.histogram_step(b, grid, a, z).shape == (0, 1, 4, 4)
+    assert ap.log_histogram_step(b, grid, a, z).shape == (0, 1, 4, 4)
     seq_a, seq_z = torch.zeros(3, 0, dtype=torch.int64), torch.zeros(3, 0, 1, 4, 4, dtype=F64)
-    assert ap.histogram_filter(b, seq_a, seq_z, grid).shape == (3, 0, 1, 4, 4)
-    assert ap.log_histogram_filter(b, seq_a, seq_z, grid).shape == (3, 0, 1, 4, 4)
+    assert ap.histogram_filter(b, grid, seq_a, seq_z).shape == (3, 0, 1, 4, 4)
+    assert ap.log_histogram_filter(b, grid, seq_a, seq_z).shape == (3, 0, 1, 4, 4)
     tb, tz = torch.zeros(0, 2, dtype=F64), torch.zeros(3, 0, 2, dtype=F64)
-    assert ap.histogram_filter(tb, seq_a, tz, tab).shape == (3, 0, 2)
-    assert ap.log_histogram_filter(tb, seq_a, tz, tab).shape == (3, 0, 2)
+    assert ap.histogram_filter(tb, tab, seq_a, tz).shape == (3, 0, 2)
+    assert ap.log_histogram_filter(tb, tab, seq_a, tz).shape == (3, 0, 2)
     assert ap.belief_readout(b, torch.zeros(0, 2, 1, 4, 4, dtype=F64)).shape == (0, 2)
 
 
