@@ -1,4 +1,4 @@
-"""Shared pytest configuration: dtype fixtures, tolerances, hypothesis profiles, opt-in markers.
+"""Shared pytest configuration: device and dtype parameters, tolerances, hypothesis profiles, opt-in markers.
 
 CI runs ``pytest -n 2 -q`` on two cores, so every worker uses one torch thread and hypothesis
 draws a modest number of examples. Select another profile with ``HYPOTHESIS_PROFILE=dev``
@@ -15,6 +15,9 @@ from hypothesis import HealthCheck, settings
 
 # Two workers on two cores: intra-op threads would only oversubscribe the machine.
 torch.set_num_threads(1)
+# Float32 comparisons on CUDA need full-precision convolutions and matmuls (no TF32).
+torch.backends.cudnn.allow_tf32 = False
+torch.backends.cuda.matmul.allow_tf32 = False
 
 settings.register_profile(
     "ci",
@@ -67,9 +70,27 @@ def dtype(request) -> torch.dtype:
     return request.param
 
 
-@pytest.fixture(scope="session")
-def device() -> torch.device:
-    return torch.device(os.environ.get("ALGOPRIOR_TEST_DEVICE", "cpu"))
+def pytest_addoption(parser):
+    parser.addoption(
+        "--device",
+        default=os.environ.get("ALGOPRIOR_TEST_DEVICE", "all"),
+        choices=("all", "cpu", "cuda"),
+        help="device(s) for tests that take the `device` argument: cpu, cuda, or all (the default: "
+        "cpu and cuda, the cuda cases skipped where no CUDA device exists)",
+    )
+
+
+def _device_params(option: str) -> list:
+    no_cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+    cpu = pytest.param(torch.device("cpu"), id="cpu")
+    cuda = pytest.param(torch.device("cuda"), id="cuda", marks=no_cuda)
+    return {"cpu": [cpu], "cuda": [cuda], "all": [cpu, cuda]}[option]
+
+
+def pytest_generate_tests(metafunc):
+    """``device``: each test that names it runs once per selected device (kornia's ``--device``)."""
+    if "device" in metafunc.fixturenames:
+        metafunc.parametrize("device", _device_params(metafunc.config.getoption("--device")))
 
 
 def pytest_collection_modifyitems(config, items):

@@ -49,11 +49,11 @@ class GridProblem:
     def spatial(self) -> bool:
         return self.kernel.ndim == 8
 
-    def t(self, name: str, dtype=torch.float64) -> torch.Tensor:
+    def t(self, name: str, dtype=torch.float64, device=None) -> torch.Tensor:
         x = getattr(self, name)
         if np.issubdtype(x.dtype, np.integer):
-            return torch.as_tensor(x, dtype=torch.int64)
-        return torch.as_tensor(x, dtype=dtype)
+            return torch.as_tensor(x, dtype=torch.int64, device=device)
+        return torch.as_tensor(x, dtype=dtype, device=device)
 
 
 def make_grid_problem(
@@ -148,11 +148,11 @@ class TabularProblem:
             return self.matrix
         return np.broadcast_to(self.matrix, (self.batch,) + self.matrix.shape).copy()
 
-    def t(self, name: str, dtype=torch.float64) -> torch.Tensor:
+    def t(self, name: str, dtype=torch.float64, device=None) -> torch.Tensor:
         x = getattr(self, name)
         if np.issubdtype(x.dtype, np.integer):
-            return torch.as_tensor(x, dtype=torch.int64)
-        return torch.as_tensor(x, dtype=dtype)
+            return torch.as_tensor(x, dtype=torch.int64, device=device)
+        return torch.as_tensor(x, dtype=dtype, device=device)
 
 
 def make_tabular_problem(seed, *, batch, num_actions, num_states, batched, sparsity=0.0) -> TabularProblem:

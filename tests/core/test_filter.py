@@ -323,13 +323,13 @@ def test_zero_mass_unknown_option():
 
 
 @pytest.mark.parametrize("log_space", [False, True])
-def test_module_equals_functional(log_space, dtype, assert_close):
+def test_module_equals_functional(log_space, dtype, device, assert_close):
     p = _grid_problem(6)
-    transition = ap.GridTransition.from_kernel(p.t("kernel", dtype))
+    transition = ap.GridTransition.from_kernel(p.t("kernel", dtype, device))
     actions, likelihoods = _sequence(p, 3, np.random.default_rng(6))
-    likelihoods = likelihoods.to(dtype)
+    actions, likelihoods = actions.to(device), likelihoods.to(dtype=dtype, device=device)
     module = ap.HistogramFilter(transition, log_space=log_space)
-    b0 = p.t("belief", dtype)
+    b0 = p.t("belief", dtype, device)
     if log_space:
         b0, likelihoods = b0.log(), likelihoods.log()
         step, seq = ap.log_histogram_step, ap.log_histogram_filter

@@ -15,7 +15,7 @@ from ._reference import batch_grid_matrix, dense_expectation, dense_predict_all,
 from ._strategies import grid_problems, make_grid_problem, seeds
 
 
-def _transition(p, dtype=torch.float64):
+def _transition(p, dtype=torch.float64, device=None):
     return ap.GridTransition.from_kernel(p.t("kernel", dtype), boundary=p.boundary)
 
 
@@ -67,17 +67,17 @@ class TestSmoke:
         assert any(v.shape == p.kernel.shape for v in module.state_dict().values())
 
     @pytest.mark.parametrize("spatial", [False, True], ids=["shared", "spatial"])
-    def test_cardinality(self, spatial, dtype):
+    def test_cardinality(self, spatial, dtype, device):
         p = _problem(spatial=spatial)
-        module = _transition(p, dtype)
+        module = _transition(p, dtype, device)
         B, A, (L, M, N) = p.batch, p.num_actions, p.state_shape
-        assert module.predict(p.t("belief", dtype), p.t("action")).shape == (B, L, M, N)
-        assert module.predict(p.t("belief", dtype), p.t("action_weights", dtype)).shape == (B, L, M, N)
-        assert module.predict_all(p.t("belief", dtype)).shape == (B, A, L, M, N)
-        assert module.expectation(p.t("values", dtype)).shape == (B, A, L, M, N)
-        assert module.log_predict(p.t("belief", dtype).log(), p.t("action")).shape == (B, L, M, N)
-        assert module.log_predict_all(p.t("belief", dtype).log()).shape == (B, A, L, M, N)
-        for out in (module.predict_all(p.t("belief", dtype)), module.expectation(p.t("values", dtype))):
+        assert module.predict(p.t("belief", dtype, device), p.t("action", device=device)).shape == (B, L, M, N)
+        assert module.predict(p.t("belief", dtype, device), p.t("action_weights", dtype, device)).shape == (B, L, M, N)
+        assert module.predict_all(p.t("belief", dtype, device)).shape == (B, A, L, M, N)
+        assert module.expectation(p.t("values", dtype, device)).shape == (B, A, L, M, N)
+        assert module.log_predict(p.t("belief", dtype, device).log(), p.t("action", device=device)).shape == (B, L, M, N)
+        assert module.log_predict_all(p.t("belief", dtype, device).log()).shape == (B, A, L, M, N)
+        for out in (module.predict_all(p.t("belief", dtype, device)), module.expectation(p.t("values", dtype, device))):
             assert out.dtype == dtype
 
     def test_state_shape_of_spatial_kernel(self):
@@ -317,11 +317,11 @@ def test_one_hot_action_weights_equal_int_actions(p, assert_close):
 
 @pytest.mark.parametrize("spatial", [False, True], ids=["shared", "spatial"])
 @pytest.mark.parametrize("boundary", ["zero", "wrap"])
-def test_module_equals_functional(spatial, boundary, dtype, assert_close):
+def test_module_equals_functional(spatial, boundary, dtype, device, assert_close):
     p = _problem(1, spatial=spatial, boundary=boundary)
-    kernel, b, V = p.t("kernel", dtype), p.t("belief", dtype), p.t("values", dtype)
+    kernel, b, V = p.t("kernel", dtype, device), p.t("belief", dtype, device), p.t("values", dtype, device)
     module = ap.GridTransition.from_kernel(kernel, boundary=boundary)
-    assert_close(module.predict(b, p.t("action")), ap.grid_predict(b, kernel, p.t("action"), boundary=boundary))
+    assert_close(module.predict(b, p.t("action", device=device)), ap.grid_predict(b, kernel, p.t("action", device=device), boundary=boundary))
     assert_close(module.predict_all(b), ap.grid_predict_all(b, kernel, boundary=boundary))
     assert_close(module.expectation(V), ap.grid_expectation(V, kernel, boundary=boundary))
 

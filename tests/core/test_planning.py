@@ -25,8 +25,8 @@ def _grid_problem(seed=0, *, boundary="zero", spatial=False, B=2, A=3, L=2, grid
     )
 
 
-def _grid_transition(p, dtype=torch.float64, kernel=None):
-    return ap.GridTransition.from_kernel(p.t("kernel", dtype) if kernel is None else kernel, boundary=p.boundary)
+def _grid_transition(p, dtype=torch.float64, kernel=None, device=None):
+    return ap.GridTransition.from_kernel(p.t("kernel", dtype, device) if kernel is None else kernel, boundary=p.boundary)
 
 
 def _kernel(logits):
@@ -388,11 +388,11 @@ def test_learned_transition_gets_gradients(backward):
 
 
 @pytest.mark.parametrize("backward", BACKWARDS)
-def test_module_equals_functional(backward, dtype, assert_close):
+def test_module_equals_functional(backward, dtype, device, assert_close):
     p = _grid_problem(9)
-    transition = _grid_transition(p, dtype)
+    transition = _grid_transition(p, dtype, device=device)
     module = ap.ValueIteration(transition, gamma=0.8, num_iterations=7, backward=backward)
-    reward, v0 = p.t("reward", dtype), p.t("values", dtype)
+    reward, v0 = p.t("reward", dtype, device), p.t("values", dtype, device)
     q, v = module(reward)
     assert q.dtype == dtype and v.dtype == dtype
     q_f, v_f = ap.value_iteration(reward, transition, gamma=0.8, num_iterations=7, backward=backward)

@@ -60,11 +60,11 @@ def test_qmdp_layer_matches_dense_reference(p, gamma, K, assert_close):
 
 
 @pytest.mark.parametrize("backward", BACKWARDS)
-def test_module_equals_functional(backward, dtype, assert_close):
+def test_module_equals_functional(backward, dtype, device, assert_close):
     p = _grid_problem(1)
-    transition = ap.GridTransition.from_kernel(p.t("kernel", dtype))
+    transition = ap.GridTransition.from_kernel(p.t("kernel", dtype, device))
     layer = ap.QMDPLayer(transition, gamma=0.7, num_iterations=6, backward=backward)
-    reward, belief, v0 = p.t("reward", dtype), p.t("belief", dtype), p.t("values", dtype)
+    reward, belief, v0 = p.t("reward", dtype, device), p.t("belief", dtype, device), p.t("values", dtype, device)
     q, _ = ap.value_iteration(reward, transition, gamma=0.7, num_iterations=6, backward=backward)
     plan = layer.plan(reward)
     assert plan.dtype == dtype

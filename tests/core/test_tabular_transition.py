@@ -17,8 +17,8 @@ def _problem(seed=0, *, batched=False, B=2, A=3, S=5):
     return make_tabular_problem(seed, batch=B, num_actions=A, num_states=S, batched=batched)
 
 
-def _transition(p, dtype=torch.float64):
-    return ap.TabularTransition.from_matrix(p.t("matrix", dtype))
+def _transition(p, dtype=torch.float64, device=None):
+    return ap.TabularTransition.from_matrix(p.t("matrix", dtype, device))
 
 
 class TestSmoke:
@@ -41,15 +41,15 @@ class TestSmoke:
         torch.testing.assert_close(out.double(), torch.as_tensor(expected), rtol=1e-5, atol=1e-6)
 
     @pytest.mark.parametrize("batched", [False, True])
-    def test_cardinality(self, batched, dtype):
+    def test_cardinality(self, batched, dtype, device):
         p = _problem(batched=batched)
-        module = _transition(p, dtype)
+        module = _transition(p, dtype, device)
         B, A, S = p.batch, p.num_actions, p.num_states
-        assert module.predict(p.t("belief", dtype), p.t("action")).shape == (B, S)
-        assert module.predict_all(p.t("belief", dtype)).shape == (B, A, S)
-        out = module.expectation(p.t("values", dtype))
+        assert module.predict(p.t("belief", dtype, device), p.t("action", device=device)).shape == (B, S)
+        assert module.predict_all(p.t("belief", dtype, device)).shape == (B, A, S)
+        out = module.expectation(p.t("values", dtype, device))
         assert out.shape == (B, A, S) and out.dtype == dtype
-        assert module.log_predict_all(p.t("belief", dtype).log()).shape == (B, A, S)
+        assert module.log_predict_all(p.t("belief", dtype, device).log()).shape == (B, A, S)
 
 
 @given(p=tabular_problems())
@@ -95,11 +95,11 @@ def test_log_predict_matches_log_of_predict(p, assert_close):
 
 
 @pytest.mark.parametrize("batched", [False, True])
-def test_module_equals_functional(batched, dtype, assert_close):
+def test_module_equals_functional(batched, dtype, device, assert_close):
     p = _problem(1, batched=batched)
-    matrix, b, V = p.t("matrix", dtype), p.t("belief", dtype), p.t("values", dtype)
+    matrix, b, V = p.t("matrix", dtype, device), p.t("belief", dtype, device), p.t("values", dtype, device)
     module = ap.TabularTransition.from_matrix(matrix)
-    assert_close(module.predict(b, p.t("action")), ap.tabular_predict(b, matrix, p.t("action")))
+    assert_close(module.predict(b, p.t("action", device=device)), ap.tabular_predict(b, matrix, p.t("action", device=device)))
     assert_close(module.predict_all(b), ap.tabular_predict_all(b, matrix))
     assert_close(module.expectation(V), ap.tabular_expectation(V, matrix))
 
