@@ -349,7 +349,7 @@ def _window_pushforward(e: torch.Tensor, probs: torch.Tensor, action: torch.Tens
 
 
 def _cutoff(dtype: torch.dtype) -> float:
-    """Shifted log beliefs below this are flushed to ``exp = 0`` (``tiny * 2^mantissa``).
+    """Shifted log beliefs below this are raised to it (``log(tiny * 2^mantissa)``).
 
     Every kept ``exp`` times a kernel entry above ``2^-mantissa`` stays a normal number:
     subnormal operands make ``exp`` and ``conv2d`` many times slower on x86.
@@ -359,18 +359,19 @@ def _cutoff(dtype: torch.dtype) -> float:
 
 
 def _exact_floor(dtype: torch.dtype, terms: int) -> float:
-    """Smallest sum of ``terms`` non-negative terms that flushing and underflow (each below
+    """Smallest sum of ``terms`` non-negative terms that the cutoff and underflow (each at most
     ``exp(_cutoff)``) cannot perturb by more than ``eps`` relative."""
     return terms * math.exp(_cutoff(dtype)) / torch.finfo(dtype).eps
 
 
 def _shifted_exp(log_belief: torch.Tensor, shift: torch.Tensor, clamp: bool = False) -> torch.Tensor:
-    """``exp(log_b - shift)`` (``clamp``: of ``min(log_b - shift, 0)``), flushed to 0 below the cutoff."""
+    """``exp(log_b - shift)`` (``clamp``: of ``min(log_b - shift, 0)``), at least ``exp(cutoff)``."""
     cut = _cutoff(log_belief.dtype)
     z = log_belief - shift
-    z = torch.clamp(z, cut, 0.0) if clamp else torch.clamp_min(z, cut)
-    # exp of an argument that underflows (or of -inf) takes a slow path: clamp, then zero
-    return F.threshold(torch.exp(z), math.exp(cut), 0.0)
+    # exp of an argument that underflows (or of -inf) takes a slow path: raise those to the
+    # cutoff. Each such term then errs by at most exp(cut), as it would flushed to 0; a target
+    # reached by nothing else stays below the exactness floor and is recomputed.
+    return torch.exp(torch.clamp(z, cut, 0.0) if clamp else torch.clamp_min(z, cut))
 
 
 def _log_pushforward_shared(log_belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tensor | None,
@@ -380,8 +381,8 @@ def _log_pushforward_shared(log_belief: torch.Tensor, kernel: torch.Tensor, acti
     ``out = m + log(conv(exp(log_b - m), K))``: one exponential per cell instead of one per
     ``(cell, source)`` pair. With ``m_b`` the largest log belief of batch element ``b``,
     ``exp(log_b - m_b) <= 1`` never overflows, and every term that underflows is below
-    ``tiny / eps`` (shifted log beliefs below that are flushed to 0, which keeps subnormal
-    numbers, many times slower on x86, out of ``exp`` and ``conv2d``): a target whose sum
+    ``tiny / eps`` (shifted log beliefs below ``log(tiny / eps)`` are raised to it, which keeps
+    subnormal numbers, many times slower on x86, out of ``exp`` and ``conv2d``): a target whose sum
     ``s`` reaches ``P * tiny / eps^2`` (``P = L * k * k`` terms; about ``e^-51`` in float32,
     ``e^-632`` in float64) carries a relative error of at most ``eps`` from them, as good as
     a per-target shift. That is the common case, one
@@ -389,7 +390,7 @@ def _log_pushforward_shared(log_belief: torch.Tensor, kernel: torch.Tensor, acti
 
     The targets below that floor are computed again, only for the batch elements that hold
     them, in float64 with the shift ``m'_b``, the largest window maximum of those targets,
-    and ``exp(min(log_b - m'_b, 0))`` (flushed likewise): no source of these targets exceeds ``m'_b``, so the
+    and ``exp(min(log_b - m'_b, 0))`` (with the same cutoff): no source of these targets exceeds ``m'_b``, so the
     clamp never touches them and nothing overflows. Up to three such rounds cover beliefs
     that span thousands of nats; what is left (sources whose kernel entries are themselves
     below the floor) is computed per target with its own shift (:func:`log_mix`). Targets
@@ -498,9 +499,8 @@ def _log_predict_impl(log_belief: torch.Tensor, kernel: torch.Tensor, action: to
     """
     if action.is_floating_point():
         return log_soft_index(_log_predict_all_impl(log_belief, kernel, boundary, log_kernel=log_kernel), action)
-    rows = torch.arange(log_belief.shape[0], device=log_belief.device)
     if kernel.ndim == 8:
-        chosen = kernel[rows, action].unsqueeze(1)
+        chosen = kernel[torch.arange(log_belief.shape[0], device=log_belief.device), action].unsqueeze(1)
         return _log_predict_all_impl(log_belief, chosen, boundary, log_kernel=log_kernel)[:, 0]
     if log_belief.shape[0] > 0 and not torch.compiler.is_compiling():
         return _log_pushforward_shared(log_belief, kernel, action, boundary, log_kernel)

@@ -30,7 +30,11 @@ algoprior in the same process, ``ratio`` = peer time / algoprior time (above 1: 
 * ``log_space``: the log-space :class:`~algoprior.HistogramFilter` step against the linear one;
 * ``filterpy``: ``filterpy.discrete_bayes.predict`` (wrap) + ``update`` on a 1-D belief of
   n = 100, 10^4, 10^6 cells against the same step in algoprior (a ``(1, 1, 1, n)`` grid with a
-  ``1 x 5`` kernel, float64), with validation on (default) and off;
+  ``5 x 5`` kernel whose centre row holds the 1-D kernel, which the one-row path runs as a
+  ``conv1d``; float64), with validation on (default) and off;
+* ``overhead``: at small shapes (B1, 8 x 8), ``ValueIteration`` (K = 1), a filter step and
+  ``belief_readout`` against the bare tensor ops they run (``overhead`` = algoprior time / bare
+  time, with validation on and off);
 * ``machine.bandwidth_gbs``: a large tensor copy (read + write bytes per second), the memory
   bandwidth ceiling beside the matmul one.
 
@@ -421,6 +425,50 @@ def filterpy_rows(repeats: int, sizes: tuple[int, ...]) -> dict[str, dict] | Non
     return rows
 
 
+def overhead_rows(repeats: int) -> dict[str, dict]:
+    """Small shapes, where Python and checks dominate: each layer against the bare tensor ops it runs."""
+    g = torch.Generator().manual_seed(6)
+    rows: dict[str, dict] = {}
+    a, l, m = 4, 4, 8
+    transition = ap.GridTransition(a, l, 3)
+    vi = ap.ValueIteration(transition, gamma=GAMMA, num_iterations=1)
+    reward = torch.randn(1, a, l, m, m, generator=g)
+
+    def bare_vi():  # type: ignore[no-untyped-def]
+        k = torch.softmax(transition.logits.reshape(a, l, -1), -1).reshape(a * l, l, 3, 3)
+        q = reward + GAMMA * F.conv2d(reward.new_zeros(1, l, m, m), k, padding=1).view(1, a, l, m, m)
+        return q, q.amax(1)
+
+    filt = ap.HistogramFilter(transition)
+    belief = torch.softmax(torch.randn(1, l * m * m, generator=g), -1).view(1, l, m, m)
+    z = torch.rand(1, l, m, m, generator=g)
+    action = torch.zeros(1, dtype=torch.int64)
+
+    def bare_filter():  # type: ignore[no-untyped-def]
+        k = torch.softmax(transition.logits.reshape(a, l, -1), -1).reshape(transition.logits.shape)
+        w = k[action].flip(-1, -2).transpose(1, 2).reshape(l, l, 3, 3)
+        post = F.conv2d(belief, w, padding=1) * z
+        return post / post.sum((1, 2, 3), keepdim=True)
+
+    q = torch.randn(1, a, l, m, m, generator=g)
+    cases = {
+        "value_iteration B1 8x8 K1": (lambda: vi(reward), bare_vi),
+        "filter_step B1 8x8": (lambda: filt(belief, action, z), bare_filter),
+        "belief_readout B1 8x8": (lambda: ap.belief_readout(belief, q),
+                                  lambda: torch.bmm(q.flatten(2), belief.flatten(1).unsqueeze(-1)).squeeze(-1)),
+    }
+    for name, (ours, bare) in cases.items():
+        with torch.no_grad():
+            t = _time_forward({"algoprior": ours, "bare": bare}, 50 * repeats)
+            with ap.validation(False):
+                t_off = _time_forward({"algoprior": ours}, 50 * repeats)
+        rows[name] = {"algoprior_us": round(1e6 * t["algoprior"], 1), "bare_us": round(1e6 * t["bare"], 1),
+                      "algoprior_validation_off_us": round(1e6 * t_off["algoprior"], 1),
+                      "overhead": round(t["algoprior"] / t["bare"], 2),
+                      "overhead_validation_off": round(t_off["algoprior"] / t["bare"], 2)}
+    return rows
+
+
 def peers(repeats: int, quick: bool) -> dict:
     out: dict = {}
     for bsz, size, k_iter in VIN_SHAPES[:2] if quick else VIN_SHAPES:
@@ -440,6 +488,7 @@ def peers(repeats: int, quick: bool) -> dict:
                               for key in ("forward_ms", "forward_backward_ms")}
     out["log_space"] = row
     out["filterpy"] = filterpy_rows(repeats, (100, 10**4) if quick else (100, 10**4, 10**6))
+    out["overhead"] = overhead_rows(repeats)
     print("timed peers", file=sys.stderr, flush=True)
     return out
 
