@@ -1,26 +1,18 @@
 """Grid transition models as local kernels: push-forward, pull-back and log-space push-forward.
 
-Convention (used by every function here):
-    A kernel holds transition PROBABILITIES, either
+The kernel layout, the direction of ``T`` and the boundary rules are stated once, on the
+conventions page (:ref:`conventions-direction`, :ref:`conventions-boundary`): a shared
+kernel ``(A, L, L, k, k)`` has ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c,
+n + j - c))`` with ``c = k // 2``; a spatial one ``(B, A, L, M, N, L, k, k)`` adds the batch
+element and the source cell.
 
-    * shared ``(A, L, L, k, k)``: ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c))``
-      with ``c = k // 2``, the same for every cell and batch element, or
-    * spatial ``(B, A, L, M, N, L, k, k)``: ``kernel[b, a, l, m, n, l2, i, j]``, the same
-      move probabilities but separate for every batch element and source cell (a map-dependent
-      model, e.g. walls that block a move).
-
-    ``T(s, a, .)`` is a distribution: every ``kernel[a, l]`` (resp. ``kernel[b, a, l, m, n]``)
-    sums to 1 over its last three dims. The push-forward (filter prediction, eq. 1) is
-    ``b'(s) = sum_{s'} T(s', a, s) b(s')`` and the pull-back (value iteration, eq. 3) is
-    ``(T V)(s, a) = sum_{s'} T(s, a, s') V(s')``; they are exact adjoints:
-    ``<predict_all(b)[:, a], V> = <b, expectation(V)[:, a]>``.
-
-    Boundary: ``"zero"`` loses the mass that moves off the grid (the pull-back reads
-    ``V = 0`` off the grid); ``"wrap"`` treats the grid as a torus.
-
-    Implementation: the pull-back is a cross-correlation of ``V`` with the kernel
-    (``conv2d``; ``unfold`` for spatial kernels) and the push-forward is its transpose
-    (``conv_transpose2d``; ``fold``), so adjointness holds to rounding error.
+Implementation: the pull-back is a cross-correlation of ``V`` with the kernel (``conv2d``;
+``unfold`` and a batched matmul for spatial kernels) and the push-forward is its adjoint, a
+``conv2d`` with the flipped kernel on the belief padded the other way (``fold`` for spatial
+kernels), so adjointness holds to rounding error. A grid of one row runs both as ``conv1d``
+with the row kernel. The log-space push-forward with a shared kernel is a shifted linear
+``conv2d`` with exact recomputation where the shift's range ends
+(:func:`_log_pushforward_shared`); spatial kernels take a per-target logsumexp.
 """
 
 from __future__ import annotations
