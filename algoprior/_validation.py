@@ -68,10 +68,12 @@ def validation_enabled() -> bool:
 def set_validation(enabled: bool) -> None:
     """Turn value checks on or off for the whole process (on by default).
 
-    Like ``torch.distributions.Distribution.set_default_validate_args``. Off, no function
-    of the library reads a tensor value on the host: no NaN / sign / normalisation /
-    index-range / overflow checks, and ``zero_mass="error"`` no longer raises (an element
-    with zero total mass comes out as NaN). Shape and dtype checks still run.
+    Like ``torch.distributions.Distribution.set_default_validate_args``. Off, no check
+    reads a tensor value on the host: no NaN / sign / normalisation / index-range /
+    overflow checks, and ``zero_mass="error"`` no longer raises (an element with zero total
+    mass comes out as NaN). Shape and dtype checks still run. Two reads that are not checks
+    remain (the conventions page, "Validation"): the implicit backward's early stop and the
+    log-space shared-kernel push-forward's range test.
 
     Example:
         >>> import algoprior as ap
