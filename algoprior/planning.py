@@ -273,6 +273,18 @@ class _ConvValueIteration(torch.autograd.Function):
         return d_reward, d_values, d_weight, None, None
 
 
+@torch.compiler.disable
+def _conv_value_iteration(reward: torch.Tensor, values: torch.Tensor, weight: torch.Tensor, steps: int,
+                          boundary: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """:class:`_ConvValueIteration` on a reward ``(B, A, L, M, N)``.
+
+    Always eager: its forward and backward are already a few large ``conv2d`` s per step, and
+    compiled they ran at about half the eager speed (a 20-step loop traced into one graph).
+    """
+    b, a, l, m, n = reward.shape
+    return _ConvValueIteration.apply(reward.reshape(b, a * l, m, n), values, weight, steps, boundary)
+
+
 def _checkpointed(reward: torch.Tensor, op: Op, values: torch.Tensor, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
     chunk = max(1, math.isqrt(steps))
     done, q = 0, reward
@@ -305,6 +317,7 @@ def _check_contraction(v_prev: torch.Tensor, v_far: torch.Tensor, v_last: torch.
         )
 
 
+@torch.compiler.disable
 def _implicit(reward: torch.Tensor, op: Op, values: torch.Tensor, steps: int,
               gamma: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
     with torch.no_grad():
@@ -320,8 +333,9 @@ def _implicit_tail(reward: torch.Tensor, op: Op, v_prev: torch.Tensor, v_far: to
                    gamma: float) -> tuple[torch.Tensor, torch.Tensor]:
     """The last two Bellman steps of :func:`_implicit` and the hook with the adjoint solve.
 
-    Always eager: the hook's vector-Jacobian products re-enter the graph of ``v_last``
-    (``retain_graph=True``), which a compiled backward with donated buffers cannot do.
+    Always eager (like :func:`_implicit`, which calls it): the hook's vector-Jacobian
+    products re-enter the graph of ``v_last`` (``retain_graph=True``), which a compiled
+    backward with donated buffers cannot do.
     """
     v_in = v_far.detach().requires_grad_(True)
     _, v_last = _bellman(reward, op, v_in)  # V_{K-1}, differentiable in the parameters and v_in
@@ -458,10 +472,7 @@ def value_iteration(
             V.check_same_dtype(reward, "reward", weight, "the transition kernel")
             if not zeros:
                 V.check_finite(initial_values, "initial_values")
-            b, a, l, m, n = reward.shape
-            return _ConvValueIteration.apply(
-                reward.reshape(b, a * l, m, n), initial_values, weight, num_iterations, boundary
-            )
+            return _conv_value_iteration(reward, initial_values, weight, num_iterations, boundary)
     # The first pull-back goes through the public, checked method (state shape, dtype,
     # batch of spatial models); later ones use the unchecked operator when there is one.
     if zeros and V.values_checked():  # V_0 = 0 needs no value check: only the shapes of the public method
