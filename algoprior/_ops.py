@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import functools
+import math
+
 import torch
 import torch.nn.functional as F
 
@@ -10,8 +13,16 @@ from .indexing import _soft_index
 BOUNDARIES = ("zero", "wrap")
 
 
-def _wrap_index(size: int, lo: int, hi: int, device: torch.device) -> torch.Tensor:
+@functools.lru_cache(maxsize=64)
+def _cached_wrap_index(size: int, lo: int, hi: int, device: torch.device) -> torch.Tensor:
     return torch.arange(-lo, size + hi, device=device) % size
+
+
+def wrap_index(size: int, lo: int, hi: int, device: torch.device) -> torch.Tensor:
+    """Indices ``-lo .. size + hi - 1`` modulo ``size`` (the torus padding), built once per shape."""
+    if torch.compiler.is_compiling():
+        return torch.arange(-lo, size + hi, device=device) % size
+    return _cached_wrap_index(size, lo, hi, device)
 
 
 def pad_grid(x: torch.Tensor, lo: int, hi: int, boundary: str, fill: float = 0.0) -> torch.Tensor:
@@ -27,8 +38,8 @@ def pad_grid(x: torch.Tensor, lo: int, hi: int, boundary: str, fill: float = 0.0
     m, n = x.shape[-2:]
     if lo <= m and hi <= m and lo <= n and hi <= n and x.ndim in (3, 4):
         return F.pad(x, (lo, hi, lo, hi), mode="circular")
-    x = x.index_select(-2, _wrap_index(m, lo, hi, x.device))
-    return x.index_select(-1, _wrap_index(n, lo, hi, x.device))
+    x = x.index_select(-2, wrap_index(m, lo, hi, x.device))
+    return x.index_select(-1, wrap_index(n, lo, hi, x.device))
 
 
 def pad_grid_adjoint(y: torch.Tensor, lo: int, hi: int, boundary: str) -> torch.Tensor:
@@ -38,9 +49,9 @@ def pad_grid_adjoint(y: torch.Tensor, lo: int, hi: int, boundary: str) -> torch.
     if boundary == "zero":
         return y[..., lo : lo + m, lo : lo + n]
     out = y.new_zeros(y.shape[:-2] + (m, np_))
-    out = out.index_add(-2, _wrap_index(m, lo, hi, y.device), y)
+    out = out.index_add(-2, wrap_index(m, lo, hi, y.device), y)
     res = y.new_zeros(y.shape[:-2] + (m, n))
-    return res.index_add(-1, _wrap_index(n, lo, hi, y.device), out)
+    return res.index_add(-1, wrap_index(n, lo, hi, y.device), out)
 
 
 def logsumexp(x: torch.Tensor, dim: int | tuple[int, ...]) -> torch.Tensor:
@@ -48,12 +59,18 @@ def logsumexp(x: torch.Tensor, dim: int | tuple[int, ...]) -> torch.Tensor:
 
     ``torch.logsumexp`` returns -inf there but a NaN gradient; here the gradient is 0,
     so log beliefs that are exactly zero somewhere never poison a backward pass.
+
+    Terms more than ``log(tiny) + 10`` below the largest (about 77 nats in float32, 698 in
+    float64, and ``-inf``) enter at that floor: ``exp`` of an argument that underflows
+    takes a slow path on CPU, and ``n`` such terms move the sum by at most
+    ``n * tiny * e^10`` relative to its largest term, far below ``eps``.
     """
     m = x.detach().amax(dim=dim, keepdim=True)
+    live = m != -torch.inf
     m = torch.where(torch.isfinite(m), m, torch.zeros_like(m))
-    s = torch.exp(x - m).sum(dim=dim, keepdim=True)
-    pos = s > 0
-    out = torch.where(pos, torch.log(torch.where(pos, s, torch.ones_like(s))), -torch.inf) + m
+    floor = math.log(torch.finfo(x.dtype).tiny) + 10
+    s = torch.exp(torch.clamp_min(x - m, floor)).sum(dim=dim, keepdim=True)
+    out = torch.where(live, torch.log(s) + m, -torch.inf)
     dims = (dim,) if isinstance(dim, int) else dim
     return out.squeeze(dims)
 

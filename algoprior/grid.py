@@ -1,38 +1,31 @@
 """Grid transition models as local kernels: push-forward, pull-back and log-space push-forward.
 
-Convention (used by every function here):
-    A kernel holds transition PROBABILITIES, either
+The kernel layout, the direction of ``T`` and the boundary rules are stated once, on the
+conventions page (:ref:`conventions-direction`, :ref:`conventions-boundary`): a shared
+kernel ``(A, L, L, k, k)`` has ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c,
+n + j - c))`` with ``c = k // 2``; a spatial one ``(B, A, L, M, N, L, k, k)`` adds the batch
+element and the source cell.
 
-    * shared ``(A, L, L, k, k)``: ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c))``
-      with ``c = k // 2``, the same for every cell and batch element, or
-    * spatial ``(B, A, L, M, N, L, k, k)``: ``kernel[b, a, l, m, n, l2, i, j]``, the same
-      move probabilities but separate for every batch element and source cell (a map-dependent
-      model, e.g. walls that block a move).
-
-    ``T(s, a, .)`` is a distribution: every ``kernel[a, l]`` (resp. ``kernel[b, a, l, m, n]``)
-    sums to 1 over its last three dims. The push-forward (filter prediction, eq. 1) is
-    ``b'(s) = sum_{s'} T(s', a, s) b(s')`` and the pull-back (value iteration, eq. 3) is
-    ``(T V)(s, a) = sum_{s'} T(s, a, s') V(s')``; they are exact adjoints:
-    ``<predict_all(b)[:, a], V> = <b, expectation(V)[:, a]>``.
-
-    Boundary: ``"zero"`` loses the mass that moves off the grid (the pull-back reads
-    ``V = 0`` off the grid); ``"wrap"`` treats the grid as a torus.
-
-    Implementation: the pull-back is a cross-correlation of ``V`` with the kernel
-    (``conv2d``; ``unfold`` for spatial kernels) and the push-forward is its transpose
-    (``conv_transpose2d``; ``fold``), so adjointness holds to rounding error.
+Implementation: the pull-back is a cross-correlation of ``V`` with the kernel (``conv2d``;
+``unfold`` and a batched matmul for spatial kernels) and the push-forward is its adjoint, a
+``conv2d`` with the flipped kernel on the belief padded the other way (``fold`` for spatial
+kernels), so adjointness holds to rounding error. A grid of one row runs both as ``conv1d``
+with the row kernel. The log-space push-forward with a shared kernel is a shifted linear
+``conv2d`` with exact recomputation where the shift's range ends
+(:func:`_log_pushforward_shared`); spatial kernels take a per-target logsumexp.
 """
 
 from __future__ import annotations
 
 import math
+import weakref
 
 import torch
 import torch.nn.functional as F
 
 from . import _validation as V
 from ._deprecation import deprecated_aliases
-from ._ops import BOUNDARIES, log_mix, log_soft_index, pad_grid, pad_grid_adjoint
+from ._ops import BOUNDARIES, log_mix, log_soft_index, pad_grid, pad_grid_adjoint, wrap_index
 from .indexing import _soft_index
 
 __all__ = [
@@ -87,6 +80,42 @@ def _check_boundary(boundary: object) -> str:
 
 
 # --------------------------------------------------------------------------- kernels
+def _row_kernel(kernel: torch.Tensor, boundary: str, centre: int | None = None) -> torch.Tensor:
+    """A shared kernel ``(..., k, k)`` acting on a grid of one row (``M = 1``), as ``(..., k)``.
+
+    On one row a move by ``i - c`` rows either leaves the grid (``"zero"``: only the centre
+    row ``i = c`` stays) or comes back to the same row (``"wrap"``: the rows add up), so the
+    1-D problem needs only a ``conv1d`` with ``k`` taps instead of a ``conv2d`` with ``k * k``.
+    ``centre``: the row that stays (``k // 2``; ``k - 1 - k // 2`` in a flipped kernel).
+    """
+    if boundary == "wrap":
+        return kernel.sum(-2)
+    return kernel[..., kernel.shape[-1] // 2 if centre is None else centre, :]
+
+
+def _pad_row(x: torch.Tensor, lo: int, hi: int, boundary: str) -> torch.Tensor:
+    """Pad the last dim of ``(B, C, N)`` by ``lo`` before and ``hi`` after (zeros or torus)."""
+    if lo == 0 and hi == 0:
+        return x
+    n = x.shape[-1]
+    if boundary == "zero":
+        return F.pad(x, (lo, hi))
+    if lo <= n and hi <= n and n > 1024:
+        return torch.cat([x[..., n - lo :], x, x[..., :hi]], -1)
+    return x.index_select(-1, wrap_index(n, lo, hi, x.device))
+
+
+def _row_conv(x: torch.Tensor, weight: torch.Tensor, lo: int, hi: int, boundary: str, groups: int = 1) -> torch.Tensor:
+    """``conv1d`` of ``(B, C, 1, N)`` with ``(C2, C / groups, k)`` on the row padded by ``(lo, hi)``."""
+    bsz, ch, _, n = x.shape
+    row = x.reshape(bsz, ch, n)
+    if boundary == "zero" and lo == hi:
+        out = F.conv1d(row, weight, padding=lo, groups=groups)
+    else:
+        out = F.conv1d(_pad_row(row, lo, hi, boundary), weight, groups=groups)
+    return out.unsqueeze(-2)
+
+
 def _expectation_impl(values: torch.Tensor, kernel: torch.Tensor, boundary: str) -> torch.Tensor:
     """Pull-back without checks: ``(B, L, M, N) -> (B, A, L, M, N)``."""
     bsz, l, m, n = values.shape
@@ -94,6 +123,9 @@ def _expectation_impl(values: torch.Tensor, kernel: torch.Tensor, boundary: str)
     c = k // 2
     if kernel.ndim == 5:
         a = kernel.shape[0]
+        if m == 1:  # one row: a 1-D cross-correlation
+            w1 = _row_kernel(kernel, boundary).reshape(a * l, l, k)
+            return _row_conv(values, w1, c, k - 1 - c, boundary).view(bsz, a, l, m, n)
         w = kernel.reshape(a * l, l, k, k)
         if boundary == "zero" and k % 2 == 1:
             out = F.conv2d(values, w, padding=c)
@@ -132,11 +164,62 @@ def _pushforward_weight(kernel: torch.Tensor) -> torch.Tensor:
 
 
 def _pushforward_conv(belief: torch.Tensor, weight: torch.Tensor, boundary: str, groups: int = 1) -> torch.Tensor:
+    """``conv2d`` of the belief padded by ``(k-1-c, c)`` with a push-forward weight
+    ``(C2, L, k, k)``, or ``conv1d`` with a row weight ``(C2, L, k)`` (a one-row grid)."""
     k = weight.shape[-1]
     c = k // 2
+    if weight.ndim == 3:
+        return _row_conv(belief, weight, k - 1 - c, c, boundary, groups)
     if boundary == "zero" and k % 2 == 1:
         return F.conv2d(belief, weight, padding=c, groups=groups)
     return F.conv2d(pad_grid(belief, k - 1 - c, c, boundary), weight, groups=groups)
+
+
+_DERIVED: dict[int, tuple[weakref.ref, dict]] = {}  # id(kernel) -> (weak ref, {key: (version, weights)})
+
+
+def _pushforward_weights(kernel: torch.Tensor, boundary: str, one_row: bool) -> torch.Tensor:
+    """A shared kernel as push-forward weights, ``(A, L2, L, k, k)`` (``(A, L2, L, k)`` on one row).
+
+    Kept per kernel tensor (and its version counter) when nothing needs its gradient, so a
+    fixed kernel is flipped once rather than at every step.
+    """
+    def make() -> torch.Tensor:
+        w = _pushforward_weight(kernel)
+        if one_row:  # flipped, the centre row c of the kernel is row k - 1 - c
+            k = kernel.shape[-1]
+            w = _row_kernel(w, boundary, k - 1 - k // 2)
+        return w.contiguous()
+
+    if kernel.requires_grad or kernel.is_inference() or torch.compiler.is_compiling():
+        return make()
+    key = (boundary, one_row)
+    slot = _DERIVED.get(id(kernel))
+    if slot is None or slot[0]() is not kernel:
+        # the callback runs before the id can be reused by another tensor
+        ref = weakref.ref(kernel, lambda _, i=id(kernel): _DERIVED.pop(i, None))
+        slot = _DERIVED[id(kernel)] = (ref, {})
+    entries = slot[1]
+    hit = entries.get(key)
+    if hit is None or hit[0] != kernel._version:
+        hit = entries[key] = (kernel._version, make())
+    return hit[1]
+
+
+def _pushforward(belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tensor | None,
+                 boundary: str) -> torch.Tensor:
+    """Linear shared-kernel push-forward: ``(B, A*L2, M, N)`` (``action`` None, every action)
+    or ``(B, L2, M, N)`` (int64 ``action (B,)``: each element's kernel, a grouped convolution)."""
+    bsz, l = belief.shape[:2]
+    w = _pushforward_weights(kernel, boundary, belief.shape[-2] == 1)
+    if action is None or w.shape[0] == 1:
+        out = _pushforward_conv(belief, w.reshape((-1,) + w.shape[2:]), boundary)
+        return out if action is None else out.view(bsz, -1, *belief.shape[2:])
+    if bsz == 0:  # convolutions have no zero groups
+        return belief * 0
+    w = w[action].reshape((-1,) + w.shape[2:])
+    grouped = belief.reshape(1, bsz * l, *belief.shape[2:])
+    return _pushforward_conv(grouped, w, boundary, groups=bsz).view(belief.shape)
 
 
 def _predict_all_impl(belief: torch.Tensor, kernel: torch.Tensor, boundary: str) -> torch.Tensor:
@@ -150,9 +233,7 @@ def _predict_all_impl(belief: torch.Tensor, kernel: torch.Tensor, boundary: str)
     k = kernel.shape[-1]
     c = k // 2
     if kernel.ndim == 5:
-        a = kernel.shape[0]
-        w = _pushforward_weight(kernel).reshape(a * l, l, k, k)
-        return _pushforward_conv(belief, w, boundary).view(bsz, a, l, m, n)
+        return _pushforward(belief, kernel, None, boundary).view(bsz, kernel.shape[0], l, m, n)
     a = kernel.shape[1]
     ker = kernel.reshape(bsz, a, l, m * n, l * k * k)
     contrib = torch.einsum("balqx,blq->baxq", ker, belief.reshape(bsz, l, m * n))
@@ -173,12 +254,7 @@ def _predict_impl(belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tens
     if kernel.ndim == 8:
         chosen = kernel[torch.arange(kernel.shape[0], device=kernel.device), action]
         return _predict_all_impl(belief, chosen.unsqueeze(1), boundary)[:, 0]
-    bsz, l, m, n = belief.shape
-    if bsz == 0:  # conv2d has no zero groups
-        return belief * 0
-    k = kernel.shape[-1]
-    w = _pushforward_weight(kernel[action]).reshape(bsz * l, l, k, k)
-    return _pushforward_conv(belief.reshape(1, bsz * l, m, n), w, boundary, groups=bsz).view(bsz, l, m, n)
+    return _pushforward(belief, kernel, action, boundary)
 
 
 def _log_windows(log_belief: torch.Tensor, kernel: torch.Tensor, boundary: str) -> tuple[torch.Tensor, torch.Tensor]:
@@ -232,6 +308,142 @@ def _log_window_mix(patches: torch.Tensor, w: torch.Tensor, log_kernel: bool) ->
     return torch.where(pos, torch.log(torch.where(pos, s, torch.ones_like(s))), -torch.inf) + m
 
 
+def _window_max(log_belief: torch.Tensor, k: int, boundary: str) -> torch.Tensor:
+    """Largest source log belief of every push-forward target: ``(B, L, M, N) -> (B, 1, M, N)``."""
+    c = k // 2
+    top = log_belief.amax(1, keepdim=True)
+    if k == 1:
+        return top
+    m, n = top.shape[-2:]
+    padded = pad_grid(top, k - 1 - c, c, boundary, fill=-torch.inf)
+    # separable running maxima over shifted slices: several times faster than max_pool2d on CPU
+    rows = padded[..., 0:n]
+    for j in range(1, k):
+        rows = torch.maximum(rows, padded[..., j : j + n])
+    out = rows[..., 0:m, :]
+    for i in range(1, k):
+        out = torch.maximum(out, rows[..., i : i + m, :])
+    return out
+
+
+def _window_pushforward(e: torch.Tensor, probs: torch.Tensor, action: torch.Tensor | None,
+                        boundary: str) -> torch.Tensor:
+    """:func:`_pushforward` as shifted slices and one batched matmul (float64 ``conv2d``
+    with one group per batch element is a loop over the groups on CPU)."""
+    bsz, l, m, n = e.shape
+    k = probs.shape[-1]
+    c = k // 2
+    padded = pad_grid(e, k - 1 - c, c, boundary)
+    patches = torch.stack([padded[:, :, i : i + m, j : j + n] for i in range(k) for j in range(k)], 2)
+    w = _pushforward_weight(probs if action is None else probs[action]).flatten(-3)  # (A or B, L2, P)
+    w = w.reshape(1, -1, l * k * k) if action is None else w
+    return torch.matmul(w, patches.reshape(bsz, l * k * k, m * n)).view(bsz, -1, m, n)
+
+
+def _cutoff(dtype: torch.dtype) -> float:
+    """Shifted log beliefs below this are raised to it (``log(tiny * 2^mantissa)``).
+
+    Every kept ``exp`` times a kernel entry above ``2^-mantissa`` stays a normal number:
+    subnormal operands make ``exp`` and ``conv2d`` many times slower on x86.
+    """
+    finfo = torch.finfo(dtype)
+    return math.log(finfo.tiny / finfo.eps)
+
+
+def _exact_floor(dtype: torch.dtype, terms: int) -> float:
+    """Smallest sum of ``terms`` non-negative terms that the cutoff and underflow (each at most
+    ``exp(_cutoff)``) cannot perturb by more than ``eps`` relative."""
+    return terms * math.exp(_cutoff(dtype)) / torch.finfo(dtype).eps
+
+
+def _shifted_exp(log_belief: torch.Tensor, shift: torch.Tensor, clamp: bool = False) -> torch.Tensor:
+    """``exp(log_b - shift)`` (``clamp``: of ``min(log_b - shift, 0)``), at least ``exp(cutoff)``."""
+    cut = _cutoff(log_belief.dtype)
+    z = log_belief - shift
+    # exp of an argument that underflows (or of -inf) takes a slow path: raise those to the
+    # cutoff. Each such term then errs by at most exp(cut), as it would flushed to 0; a target
+    # reached by nothing else stays below the exactness floor and is recomputed.
+    return torch.exp(torch.clamp(z, cut, 0.0) if clamp else torch.clamp_min(z, cut))
+
+
+def _log_pushforward_shared(log_belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tensor | None,
+                            boundary: str, log_kernel: bool) -> torch.Tensor:
+    """Exact log-space push-forward with a shared kernel through shifted linear ``conv2d`` s.
+
+    ``out = m + log(conv(exp(log_b - m), K))``: one exponential per cell instead of one per
+    ``(cell, source)`` pair. With ``m_b`` the largest log belief of batch element ``b``,
+    ``exp(log_b - m_b) <= 1`` never overflows, and every term that underflows is below
+    ``tiny / eps`` (shifted log beliefs below ``log(tiny / eps)`` are raised to it, which keeps
+    subnormal numbers, many times slower on x86, out of ``exp`` and ``conv2d``): a target whose sum
+    ``s`` reaches ``P * tiny / eps^2`` (``P = L * k * k`` terms; about ``e^-51`` in float32,
+    ``e^-632`` in float64) carries a relative error of at most ``eps`` from them, as good as
+    a per-target shift. That is the common case, one
+    ``conv2d`` and one reduction to check it.
+
+    The targets below that floor are computed again, only for the batch elements that hold
+    them, in float64 with the shift ``m'_b``, the largest window maximum of those targets,
+    and ``exp(min(log_b - m'_b, 0))`` (with the same cutoff): no source of these targets exceeds ``m'_b``, so the
+    clamp never touches them and nothing overflows. Up to three such rounds cover beliefs
+    that span thousands of nats; what is left (sources whose kernel entries are themselves
+    below the floor) is computed per target with its own shift (:func:`log_mix`). Targets
+    whose every source is ``-inf`` are ``-inf`` with a zero gradient. Shifts are constants
+    (detached): the gradient is that of the exact logsumexp, finite at zero kernel entries.
+
+    Returns ``(B, L2, M, N)`` (``action`` int64 ``(B,)``, only the executed action) or
+    ``(B, A*L2, M, N)`` (``action`` None).
+    """
+    bsz, l, m, n = log_belief.shape
+    k = kernel.shape[-1]
+    with torch.no_grad():
+        shift = log_belief.reshape(bsz, -1).amax(1)
+        shift = torch.where(torch.isfinite(shift), shift, torch.zeros_like(shift)).view(bsz, 1, 1, 1)
+    probs = torch.exp(kernel) if log_kernel else kernel
+    s = _pushforward(_shifted_exp(log_belief, shift), probs, action, boundary)
+    floor = _exact_floor(s.dtype, l * k * k)
+    if s.numel() == 0 or bool(s.amin() >= floor):  # one reduction: the common case
+        return torch.log(s) + shift
+    ok = s >= floor
+    out = torch.log(torch.where(ok, s, torch.ones_like(s))) + shift
+    with torch.no_grad():
+        top = _window_max(log_belief.detach(), k, boundary)  # (B, 1, M, N)
+        reached = torch.isfinite(top)
+    out = torch.where(ok | reached, out, -torch.inf)
+    todo = ~ok & reached
+    wide = log_belief.double()
+    wide_probs = probs.double()
+    floor = _exact_floor(torch.float64, l * k * k)
+    for _ in range(3):
+        need = torch.nonzero(todo.reshape(bsz, -1).any(1)).flatten()  # batch elements with work left
+        if need.shape[0] == 0:
+            return out
+        left = todo[need]
+        with torch.no_grad():
+            shift = torch.where(left, top[need], -torch.inf).reshape(need.shape[0], -1).amax(1).view(-1, 1, 1, 1)
+        sub = _shifted_exp(wide[need], shift, clamp=True)
+        s = _window_pushforward(sub, wide_probs, None if action is None else action[need], boundary)
+        good = left & (s >= floor)
+        if not bool(good.any()):
+            break
+        vals = (torch.log(torch.where(good, s, torch.ones_like(s))) + shift).to(out.dtype)
+        out = out.index_put((need,), torch.where(good, vals, out[need]))
+        todo = todo.index_put((need,), left & ~good)
+    redo = torch.nonzero(todo)
+    if redo.shape[0] == 0:
+        return out
+    b, ch, rows, cols = redo.unbind(1)
+    c = k // 2
+    padded = pad_grid(log_belief, k - 1 - c, c, boundary, fill=-torch.inf)
+    dev = log_belief.device
+    ii = torch.arange(k, device=dev).view(1, 1, k, 1)
+    jj = torch.arange(k, device=dev).view(1, 1, 1, k)
+    ll = torch.arange(l, device=dev).view(1, l, 1, 1)
+    sources = padded[b.view(-1, 1, 1, 1), ll, rows.view(-1, 1, 1, 1) + ii, cols.view(-1, 1, 1, 1) + jj]
+    wflat = _pushforward_weight(kernel).flatten(-3)  # (A, L2, L*k*k), the order of ``sources``
+    weights = wflat.reshape(-1, l * k * k)[ch] if action is None else wflat[action[b], ch]
+    exact = log_mix(sources.reshape(-1, l * k * k), weights, 1, log_weights=log_kernel)
+    return out.index_put((b, ch, rows, cols), exact)
+
+
 def _log_predict_all_impl(log_belief: torch.Tensor, kernel: torch.Tensor, boundary: str, *,
                          log_kernel: bool = False) -> torch.Tensor:
     """Log-space push-forward without checks, a true logsumexp over the sources.
@@ -243,6 +455,10 @@ def _log_predict_all_impl(log_belief: torch.Tensor, kernel: torch.Tensor, bounda
     k = kernel.shape[-1]
     c = k // 2
     if kernel.ndim == 5:
+        if not torch.compiler.is_compiling():
+            out = _log_pushforward_shared(log_belief, kernel, None, boundary, log_kernel)
+            return out.view(bsz, kernel.shape[0], l, m, n)
+        # compiled: no data-dependent fallback, one matmul with a per-target shift
         patches, w = _log_windows(log_belief, kernel, boundary)  # w: (A, L2, L*k*k)
         out = _log_window_mix(patches, w.reshape(1, -1, w.shape[-1]), log_kernel)
         return out.reshape(bsz, w.shape[0], l, m, n)
@@ -275,10 +491,11 @@ def _log_predict_impl(log_belief: torch.Tensor, kernel: torch.Tensor, action: to
     """
     if action.is_floating_point():
         return log_soft_index(_log_predict_all_impl(log_belief, kernel, boundary, log_kernel=log_kernel), action)
-    rows = torch.arange(log_belief.shape[0], device=log_belief.device)
     if kernel.ndim == 8:
-        chosen = kernel[rows, action].unsqueeze(1)
+        chosen = kernel[torch.arange(log_belief.shape[0], device=log_belief.device), action].unsqueeze(1)
         return _log_predict_all_impl(log_belief, chosen, boundary, log_kernel=log_kernel)[:, 0]
+    if log_belief.shape[0] > 0 and not torch.compiler.is_compiling():
+        return _log_pushforward_shared(log_belief, kernel, action, boundary, log_kernel)
     patches, w = _log_windows(log_belief, kernel[action], boundary)  # w: (B, L2, L*k*k)
     return _log_window_mix(patches, w, log_kernel).reshape(log_belief.shape)
 
@@ -294,11 +511,8 @@ def grid_predict_all(belief: torch.Tensor, kernel: torch.Tensor, *, boundary: st
     ``b'_a(s) = sum_{s'} T(s', a, s) b(s')``. With ``boundary="zero"`` the result may
     sum to less than the belief.
 
-    Convention:
-        ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c))``, ``c = k // 2``
-        (spatial: ``kernel[b, a, l, m, n, l2, i, j]``); the push-forward sends the mass of
-        source ``(l, m, n)`` to ``(l2, m + i - c, n + j - c)``. ``boundary="zero"``: mass
-        moved off the grid is lost; ``"wrap"``: torus.
+    Kernel layout (``kernel[a, l, l2, i, j]`` moves by ``(i - c, j - c)``, ``c = k // 2``), direction
+    of ``T`` and boundaries: :ref:`conventions-direction`, :ref:`conventions-boundary`.
 
     Args:
         belief: ``(B, L, M, N)`` non-negative.
@@ -331,11 +545,8 @@ def grid_predict(
 ) -> torch.Tensor:
     """Push a grid belief forward under one action per batch element (paper eq. 1).
 
-    Convention:
-        ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c))``, ``c = k // 2``
-        (spatial: ``kernel[b, a, l, m, n, l2, i, j]``); the push-forward sends the mass of
-        source ``(l, m, n)`` to ``(l2, m + i - c, n + j - c)``. ``boundary="zero"``: mass
-        moved off the grid is lost; ``"wrap"``: torus.
+    Kernel layout (``kernel[a, l, l2, i, j]`` moves by ``(i - c, j - c)``, ``c = k // 2``), direction
+    of ``T`` and boundaries: :ref:`conventions-direction`, :ref:`conventions-boundary`.
 
     Args:
         belief: ``(B, L, M, N)`` non-negative.
@@ -370,11 +581,8 @@ def grid_expectation(values: torch.Tensor, kernel: torch.Tensor, *, boundary: st
     ``(T V)(s, a) = sum_{s'} T(s, a, s') V(s')``: a cross-correlation of ``V`` with the
     kernel. With ``boundary="zero"`` off-grid values read as 0.
 
-    Convention:
-        ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c))``, ``c = k // 2``
-        (spatial: ``kernel[b, a, l, m, n, l2, i, j]``); the pull-back reads ``V`` at
-        ``(l2, m + i - c, n + j - c)``, so it is the cross-correlation of ``V`` with the
-        kernel. ``boundary="zero"``: ``V = 0`` off the grid; ``"wrap"``: torus.
+    Kernel layout (``kernel[a, l, l2, i, j]`` moves by ``(i - c, j - c)``, ``c = k // 2``), direction
+    of ``T`` and boundaries: :ref:`conventions-direction`, :ref:`conventions-boundary`.
 
     Args:
         values: ``(B, L, M, N)`` finite.
@@ -405,11 +613,8 @@ def grid_log_predict_all(log_belief: torch.Tensor, kernel: torch.Tensor, *, boun
     ``log b'_a(s) = logsumexp_{s'} (log T(s', a, s) + log b(s'))``, exact where the
     linear-space version underflows. Cells that no mass reaches get ``-inf``.
 
-    Convention:
-        ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c))``, ``c = k // 2``
-        (spatial: ``kernel[b, a, l, m, n, l2, i, j]``); the push-forward sends the mass of
-        source ``(l, m, n)`` to ``(l2, m + i - c, n + j - c)``. ``boundary="zero"``: mass
-        moved off the grid is lost; ``"wrap"``: torus.
+    Kernel layout (``kernel[a, l, l2, i, j]`` moves by ``(i - c, j - c)``, ``c = k // 2``), direction
+    of ``T`` and boundaries: :ref:`conventions-direction`, :ref:`conventions-boundary`.
 
     Args:
         log_belief: ``(B, L, M, N)`` log probabilities (finite or ``-inf``).
@@ -443,11 +648,8 @@ def grid_log_predict(
     With float weights ``w`` the result is the log of the weighted mixture,
     ``logsumexp_a (log w_a + log b'_a)``, matching :func:`grid_predict`.
 
-    Convention:
-        ``kernel[a, l, l2, i, j] = T((l, m, n), a, (l2, m + i - c, n + j - c))``, ``c = k // 2``
-        (spatial: ``kernel[b, a, l, m, n, l2, i, j]``); the push-forward sends the mass of
-        source ``(l, m, n)`` to ``(l2, m + i - c, n + j - c)``. ``boundary="zero"``: mass
-        moved off the grid is lost; ``"wrap"``: torus.
+    Kernel layout (``kernel[a, l, l2, i, j]`` moves by ``(i - c, j - c)``, ``c = k // 2``), direction
+    of ``T`` and boundaries: :ref:`conventions-direction`, :ref:`conventions-boundary`.
 
     Args:
         log_belief: ``(B, L, M, N)`` log probabilities.

@@ -15,7 +15,7 @@ from ._reference import batch_grid_matrix, dense_expectation, dense_predict_all,
 from ._strategies import grid_problems, make_grid_problem, seeds
 
 
-def _transition(p, dtype=torch.float64):
+def _transition(p, dtype=torch.float64, device=None):
     return ap.GridTransition.from_kernel(p.t("kernel", dtype), boundary=p.boundary)
 
 
@@ -67,17 +67,17 @@ class TestSmoke:
         assert any(v.shape == p.kernel.shape for v in module.state_dict().values())
 
     @pytest.mark.parametrize("spatial", [False, True], ids=["shared", "spatial"])
-    def test_cardinality(self, spatial, dtype):
+    def test_cardinality(self, spatial, dtype, device):
         p = _problem(spatial=spatial)
-        module = _transition(p, dtype)
+        module = _transition(p, dtype, device)
         B, A, (L, M, N) = p.batch, p.num_actions, p.state_shape
-        assert module.predict(p.t("belief", dtype), p.t("action")).shape == (B, L, M, N)
-        assert module.predict(p.t("belief", dtype), p.t("action_weights", dtype)).shape == (B, L, M, N)
-        assert module.predict_all(p.t("belief", dtype)).shape == (B, A, L, M, N)
-        assert module.expectation(p.t("values", dtype)).shape == (B, A, L, M, N)
-        assert module.log_predict(p.t("belief", dtype).log(), p.t("action")).shape == (B, L, M, N)
-        assert module.log_predict_all(p.t("belief", dtype).log()).shape == (B, A, L, M, N)
-        for out in (module.predict_all(p.t("belief", dtype)), module.expectation(p.t("values", dtype))):
+        assert module.predict(p.t("belief", dtype, device), p.t("action", device=device)).shape == (B, L, M, N)
+        assert module.predict(p.t("belief", dtype, device), p.t("action_weights", dtype, device)).shape == (B, L, M, N)
+        assert module.predict_all(p.t("belief", dtype, device)).shape == (B, A, L, M, N)
+        assert module.expectation(p.t("values", dtype, device)).shape == (B, A, L, M, N)
+        assert module.log_predict(p.t("belief", dtype, device).log(), p.t("action", device=device)).shape == (B, L, M, N)
+        assert module.log_predict_all(p.t("belief", dtype, device).log()).shape == (B, A, L, M, N)
+        for out in (module.predict_all(p.t("belief", dtype, device)), module.expectation(p.t("values", dtype, device))):
             assert out.dtype == dtype
 
     def test_state_shape_of_spatial_kernel(self):
@@ -317,11 +317,11 @@ def test_one_hot_action_weights_equal_int_actions(p, assert_close):
 
 @pytest.mark.parametrize("spatial", [False, True], ids=["shared", "spatial"])
 @pytest.mark.parametrize("boundary", ["zero", "wrap"])
-def test_module_equals_functional(spatial, boundary, dtype, assert_close):
+def test_module_equals_functional(spatial, boundary, dtype, device, assert_close):
     p = _problem(1, spatial=spatial, boundary=boundary)
-    kernel, b, V = p.t("kernel", dtype), p.t("belief", dtype), p.t("values", dtype)
+    kernel, b, V = p.t("kernel", dtype, device), p.t("belief", dtype, device), p.t("values", dtype, device)
     module = ap.GridTransition.from_kernel(kernel, boundary=boundary)
-    assert_close(module.predict(b, p.t("action")), ap.grid_predict(b, kernel, p.t("action"), boundary=boundary))
+    assert_close(module.predict(b, p.t("action", device=device)), ap.grid_predict(b, kernel, p.t("action", device=device), boundary=boundary))
     assert_close(module.predict_all(b), ap.grid_predict_all(b, kernel, boundary=boundary))
     assert_close(module.expectation(V), ap.grid_expectation(V, kernel, boundary=boundary))
 
@@ -591,3 +591,154 @@ def test_log_predict_is_exact_over_a_wide_dynamic_range(boundary):
     torch.testing.assert_close(got[finite], expected[finite], rtol=1e-10, atol=1e-9)
     hard = module.log_predict(log_b, torch.tensor([2, 0])).reshape(2, -1)
     torch.testing.assert_close(hard, got[torch.arange(2), torch.tensor([2, 0])])
+
+
+# ----------------------------------------------------------------------------- log space beyond the shift's range
+def _wide_log_belief(gen, shape, dtype, span):
+    """Log beliefs spread over ``span`` nats (beyond one shift's exact range) with some -inf cells."""
+    log_b = -span * torch.rand(shape, dtype=torch.float64, generator=gen)
+    log_b[torch.rand(shape, generator=gen) < 0.2] = -torch.inf
+    log_b[0, 0, 0, 0] = 0.0  # every batch element's max stays finite except where all are -inf
+    return log_b.to(dtype)
+
+
+def _windowed_log_predict_all(log_b, kernel, boundary, log_kernel=False):
+    """The per-target shifted matmul (the compiled path): the reference for the shifted conv."""
+    from algoprior import grid as G
+
+    patches, w = G._log_windows(log_b, kernel, boundary)
+    out = G._log_window_mix(patches, w.reshape(1, -1, w.shape[-1]), log_kernel)
+    return out.reshape(log_b.shape[0], kernel.shape[0], *log_b.shape[1:])
+
+
+@pytest.mark.parametrize("boundary", ["zero", "wrap"])
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_log_predict_beyond_the_underflow_range_matches_dense(boundary, k, dtype):
+    """Beliefs spanning 4x the single-shift range: the exact fallback recomputes the underflowed targets."""
+    gen = torch.Generator().manual_seed(21 + k)
+    A, L, M, N, B = 3, 2, 5, 6, 3
+    kernel = torch.rand(A, L, L, k, k, dtype=torch.float64, generator=gen)
+    kernel[torch.rand(kernel.shape, generator=gen) < 0.4] = 0.0
+    kernel[..., 0, k // 2, k // 2] = 1.0
+    kernel = kernel / kernel.sum((-3, -2, -1), keepdim=True)
+    span = 300.0 if dtype == torch.float32 else 2800.0
+    log_b = _wide_log_belief(gen, (B, L, M, N), dtype, span)
+    log_b[2] = -torch.inf  # a batch element with no mass at all
+    T = torch.as_tensor(batch_grid_matrix(kernel.numpy(), B, (M, N), boundary))
+    with np.errstate(divide="ignore"):
+        expected = torch.logsumexp(torch.log(T) + log_b.double().reshape(B, 1, -1, 1), 2)  # (B, A, S)
+    module = ap.GridTransition.from_kernel(kernel.to(dtype), boundary=boundary)
+    got = module.log_predict_all(log_b).reshape(B, A, -1)
+    finite = torch.isfinite(expected)
+    assert torch.equal(torch.isfinite(got), finite)
+    rtol = 1e-5 if dtype == torch.float32 else 1e-12
+    torch.testing.assert_close(got[finite].double(), expected[finite], rtol=rtol, atol=rtol * span)
+    act = torch.tensor([2, 0, 1])
+    hard = module.log_predict(log_b, act).reshape(B, -1)
+    torch.testing.assert_close(hard, got[torch.arange(B), act])
+
+
+@pytest.mark.parametrize("boundary", ["zero", "wrap"])
+@pytest.mark.parametrize("learned", [False, True])
+def test_log_predict_gradients_beyond_the_underflow_range_equal_the_windowed_path(boundary, learned, dtype):
+    """The shifted conv and its exact fallback give the gradients of the per-target logsumexp."""
+    gen = torch.Generator().manual_seed(5)
+    A, L, M, N, B = 2, 2, 4, 5, 2
+    span = 250.0 if dtype == torch.float32 else 2500.0
+    log_b = _wide_log_belief(gen, (B, L, M, N), dtype, span).requires_grad_()
+    logits = torch.randn(A, L, L, 3, 3, dtype=dtype, generator=gen)
+    if not learned:
+        logits[:, :, :, 0] = -torch.inf  # exact zeros in a fixed kernel
+    logits.requires_grad_()
+    proj = torch.randn(B, A, L, M, N, dtype=dtype, generator=gen)
+    act = torch.tensor([1, 0])
+
+    def run(fast):
+        lk = torch.log_softmax(logits.reshape(A, L, -1), -1).reshape(logits.shape)
+        kern, is_log = (lk, True) if learned else (lk.exp(), False)
+        if fast:
+            from algoprior import grid as G
+            outs = G._log_predict_all_impl(log_b, kern, boundary, log_kernel=is_log)
+            one = G._log_predict_impl(log_b, kern, act, boundary, log_kernel=is_log)
+        else:
+            outs = _windowed_log_predict_all(log_b, kern, boundary, is_log)
+            one = outs[torch.arange(B), act]
+        loss = (torch.where(torch.isfinite(outs), outs, 0) * proj).sum()
+        loss = loss + (torch.where(torch.isfinite(one), one, 0) * proj[:, 0]).sum()
+        gb, gl = torch.autograd.grad(loss, (log_b, logits))
+        return outs, gb, gl
+
+    ref, fast = run(False), run(True)
+    rtol, atol = (1e-4, 1e-4) if dtype == torch.float32 else (1e-10, 1e-10)
+    torch.testing.assert_close(fast[0], ref[0], rtol=rtol, atol=atol * span)
+    for a, b in zip(fast[1:], ref[1:]):
+        assert torch.isfinite(a).all()
+        torch.testing.assert_close(a, b, rtol=rtol, atol=atol)
+
+
+def test_gradcheck_log_predict_beyond_the_underflow_range():
+    """float64 beliefs spanning 2,000 nats, so that the exact fallback runs inside gradcheck."""
+    gen = torch.Generator().manual_seed(3)
+    log_b = _wide_log_belief(gen, (2, 2, 3, 3), torch.float64, 2000.0)
+    log_b = torch.where(torch.isfinite(log_b), log_b, -1500.0).requires_grad_()
+    kernel = torch.rand(2, 2, 2, 3, 3, dtype=torch.float64, generator=gen)
+    kernel[:, :, :, 0] = 0.0
+    kernel = (kernel / kernel.sum((-3, -2, -1), keepdim=True)).requires_grad_()
+
+    def f(lb, ker):
+        ker = ker.abs()  # finite differences step across the zeros
+        return ap.grid_log_predict_all(lb, ker), ap.grid_log_predict(lb, ker, torch.tensor([1, 0]))
+
+    assert torch.autograd.gradcheck(f, (log_b, kernel))
+
+
+# ----------------------------------------------------------------------------- one-row grids (the 1-D fast path)
+@given(
+    seed=seeds,
+    k=st.integers(1, 5),
+    n=st.integers(1, 7),
+    boundary=st.sampled_from(["zero", "wrap"]),
+)
+def test_one_row_grid_matches_dense_matrix(seed, k, n, boundary, assert_close):
+    """M = 1 runs as a conv1d with the row kernel: every operation against the dense T (full k x k kernels)."""
+    gen = torch.Generator().manual_seed(seed)
+    B, A, L = 2, 3, 2
+    kernel = torch.rand(A, L, L, k, k, dtype=torch.float64, generator=gen)
+    kernel = kernel / kernel.sum((-3, -2, -1), keepdim=True)
+    belief = torch.softmax(torch.randn(B, L * n, dtype=torch.float64, generator=gen), -1).view(B, L, 1, n)
+    belief[0, 0, 0, 0] = 0.0
+    values = torch.randn(B, L, 1, n, dtype=torch.float64, generator=gen)
+    T = torch.as_tensor(batch_grid_matrix(kernel.numpy(), B, (1, n), boundary))  # (B, A, S, S)
+    flat = belief.reshape(B, 1, -1, 1)
+    expected_all = (T * flat).sum(2)  # (B, A, S)
+    got_all = ap.grid_predict_all(belief, kernel, boundary=boundary).reshape(B, A, -1)
+    assert_close(got_all, expected_all)
+    act = torch.tensor([2, 1])
+    assert_close(ap.grid_predict(belief, kernel, act, boundary=boundary).reshape(B, -1), expected_all[[0, 1], act])
+    assert_close(
+        ap.grid_expectation(values, kernel, boundary=boundary).reshape(B, A, -1),
+        (T * values.reshape(B, 1, 1, -1)).sum(-1),
+    )
+    with np.errstate(divide="ignore"):
+        log_expected = torch.logsumexp(torch.log(T) + flat.log(), 2)
+    got_log = ap.grid_log_predict_all(belief.log(), kernel, boundary=boundary).reshape(B, A, -1)
+    finite = torch.isfinite(log_expected)
+    assert torch.equal(torch.isfinite(got_log), finite)
+    assert_close(got_log[finite], log_expected[finite])
+
+
+@pytest.mark.parametrize("boundary", ["zero", "wrap"])
+@pytest.mark.parametrize("k", [2, 3])
+def test_gradcheck_one_row_grid(boundary, k):
+    gen = torch.Generator().manual_seed(k)
+    kernel = torch.rand(2, 2, 2, k, k, dtype=torch.float64, generator=gen)
+    kernel = (kernel / kernel.sum((-3, -2, -1), keepdim=True)).requires_grad_()
+    belief = torch.softmax(torch.randn(2, 10, dtype=torch.float64, generator=gen), -1).view(2, 2, 1, 5)
+    belief.requires_grad_()
+    act = torch.tensor([1, 0])
+
+    def f(b, ker):
+        return (ap.grid_predict(b, ker, act, boundary=boundary), ap.grid_predict_all(b, ker, boundary=boundary),
+                ap.grid_expectation(b, ker, boundary=boundary), ap.grid_log_predict(b.log(), ker, act, boundary=boundary))
+
+    assert torch.autograd.gradcheck(f, (belief, kernel))
