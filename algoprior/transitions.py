@@ -217,7 +217,7 @@ class GridTransition(_TransitionModule):
             >>> logits = torch.full((1, 1, 1, 3, 3), -20.0)
             >>> logits[0, 0, 0, 1, 2] = 0.0  # start from "move east"
             >>> model = GridTransition.from_logits(logits)
-            >>> round(float(model.kernel[0, 0, 0, 1, 2]), 6), model.logits.requires_grad
+            >>> round(float(model.kernel.detach()[0, 0, 0, 1, 2]), 6), model.logits.requires_grad
             (1.0, True)
         """
         _grid._check_grid_kernel(logits, "logits", probabilities=False)

@@ -87,7 +87,7 @@ class InvariantQMDP:
 
     def act(self, last_action, observation):
         z = observation_likelihood(self.bits, observation, self.config.p_obs)
-        self.b = histogram_step(self.b, last_action, z, self.transition, zero_mass="uniform")
+        self.b = histogram_step(self.b, self.transition, last_action, z, zero_mass="uniform")
         return belief_readout(self.b, self.q).argmax(1)
 
 

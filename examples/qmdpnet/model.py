@@ -228,7 +228,7 @@ class QMDPNet(nn.Module):
         if transition is None or transition is self.f_t_filter:
             belief = self.filter(belief, action, self.likelihood(z, observation))
         else:
-            belief = histogram_step(belief, action, self.likelihood(z, observation), transition, zero_mass="uniform")
+            belief = histogram_step(belief, transition, action, self.likelihood(z, observation), zero_mass="uniform")
         return belief, self.f_pi(belief_readout(belief, q))
 
     def forward(self, grid: torch.Tensor, goal: torch.Tensor, b0: torch.Tensor, actions: torch.Tensor,
