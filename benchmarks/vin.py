@@ -8,7 +8,8 @@ Both networks are the whole VIN of ``examples/vin`` (``l_h = 150``, ``l_q = 10``
 with the same weights: :class:`examples.vin.model.VIN` (value iteration by
 :func:`algoprior.value_iteration` with a :class:`algoprior.SignedGridKernel`, default
 ``backward="unrolled"``) and :class:`examples.vin.plain.PlainVIN` (the reference PyTorch VIN's
-arithmetic: ``q = conv2d(cat(r, v), cat(w_r, w))``, ``v = q.max(1)``, ``K`` times). Shapes: the
+arithmetic: ``q = conv2d(cat(r, v), cat(w_r, w))``, ``v = torch.max(q, 1)``, ``K`` times), and
+the same with ``v = q.amax(1)`` (values only, faster on CPU; ``ratio_amax``). Shapes: the
 paper's 16x16 K20 and 28x28 K36 at 128 maps, and 64x64 K100 at 16 maps (``--quick``: the first
 two), one agent cell per map.
 
@@ -54,11 +55,14 @@ def measure_shape(bsz: int, size: int, k: int, repeats: int) -> dict:
     torch.manual_seed(0)
     plain, ours = PlainVIN(k=k), VIN(VINConfig(k=k))
     copy_weights(plain, ours)
+    amax = PlainVIN(k=k, values_only_max=True)
+    amax.load_state_dict(plain.state_dict())
     grids, goals, env, positions, labels = _inputs(bsz, size)
     image = network_inputs(grids, goals)
     runs = {
         "algoprior": lambda: ours(grids, goals, env, positions),
         "plain_conv2d": lambda: plain(image, env, positions),
+        "plain_conv2d_amax": lambda: amax(image, env, positions),
     }
     with torch.no_grad():
         diff = float((runs["algoprior"]() - runs["plain_conv2d"]()).abs().max())
@@ -81,6 +85,8 @@ def measure_shape(bsz: int, size: int, k: int, repeats: int) -> dict:
         "max_abs_logit_difference": diff,
         "median_seconds": med,
         "ratio": {mode: med["plain_conv2d"][mode] / med["algoprior"][mode] for mode in ("forward", "forward_backward")},
+        "ratio_amax": {mode: med["plain_conv2d_amax"][mode] / med["algoprior"][mode]
+                       for mode in ("forward", "forward_backward")},
     }
 
 

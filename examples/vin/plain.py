@@ -30,13 +30,18 @@ __all__ = ["PlainVIN", "copy_weights"]
 class PlainVIN(nn.Module):
     """VIN with its VI module as ``K`` plain convolutions of ``cat(r, v)`` and a max over channels.
 
+    The max is ``torch.max(q, dim=1)``, values and indices, as the reference writes it (its
+    gradient goes to one maximising channel, as algoprior's does). With ``values_only_max``
+    it is ``q.amax(1)``, the values alone, faster on CPU (its gradient is split among ties).
+
     Shape:
         image ``(E, 2, M, M)`` -> Q-values ``(E, l_q, M, M)``; logits at cells ``(S, 8)``.
     """
 
-    def __init__(self, k: int = 10, l_h: int = 150, l_q: int = 10) -> None:
+    def __init__(self, k: int = 10, l_h: int = 150, l_q: int = 10, values_only_max: bool = False) -> None:
         super().__init__()
         self.k = k
+        self.values_only_max = values_only_max
         self.h = nn.Conv2d(2, l_h, 3, padding=1, bias=True)
         self.r = nn.Conv2d(l_h, 1, 1, bias=False)
         self.q = nn.Conv2d(1, l_q, 3, padding=1, bias=False)
@@ -46,12 +51,17 @@ class PlainVIN(nn.Module):
     def q_values(self, image: torch.Tensor) -> torch.Tensor:
         r = self.r(self.h(image))
         q = self.q(r)
-        v = q.amax(1, keepdim=True)
+        v = self._max(q)
         weight = torch.cat([self.q.weight, self.w], 1)
         for _ in range(self.k):
             q = F.conv2d(torch.cat([r, v], 1), weight, padding=1)
-            v = q.amax(1, keepdim=True)
+            v = self._max(q)
         return q
+
+    def _max(self, q: torch.Tensor) -> torch.Tensor:
+        if self.values_only_max:
+            return q.amax(1, keepdim=True)
+        return torch.max(q, dim=1, keepdim=True).values  # as the reference: values and indices
 
     def forward(self, image: torch.Tensor, sample_env: torch.Tensor, positions: torch.Tensor) -> torch.Tensor:
         q = self.q_values(image)
