@@ -30,9 +30,12 @@ Example:
 from __future__ import annotations
 
 import json
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from examples.navnet.data.shards import (  # the one implementation of the store
     MANIFEST,
@@ -49,6 +52,8 @@ from examples.common.integrity import DataError, atomic_write, remove_temp_files
 from examples.navnet.data.splits import SPLIT_OFFSETS, SPLIT_SIZE
 
 __all__ = [
+    "generate_in_blocks",
+    "split_seeds",
     "MANIFEST",
     "SHARD_DIR",
     "SPLIT_OFFSETS",
@@ -65,6 +70,45 @@ __all__ = [
 ]
 
 _META_KEYS = ("block", "envs", "attempted", "kept", "dropped", "steps")
+
+
+def split_seeds(split: str, count: int, first: int = 0) -> range:
+    """Seeds ``first .. first + count - 1`` of ``split`` ("train", "val" or "test"); the splits' ranges are disjoint."""
+    if split not in SPLIT_OFFSETS:
+        raise ValueError(f"split must be one of {sorted(SPLIT_OFFSETS)}, got {split!r}")
+    if count < 0 or first < 0 or first + count > SPLIT_SIZE:
+        raise ValueError(f"seeds first={first}, count={count} leave the split's range of {SPLIT_SIZE}")
+    return range(SPLIT_OFFSETS[split] + first, SPLIT_OFFSETS[split] + first + count)
+
+
+def generate_in_blocks(root, settings: dict, seeds: range, per_shard: int, write_block: Callable[[int, range], object],
+                       write_manifest: Callable[..., dict], *, progress: bool = True, desc: str = "shards") -> dict:
+    """Write (or complete) a dataset of ``seeds`` in blocks of ``per_shard``; returns its manifest.
+
+    ``write_block(index, seeds)`` writes one shard; ``write_manifest(complete=..., **extra)`` the
+    manifest, rewritten after every shard so that an interrupted run says what it holds. A rerun
+    skips the complete shards.
+
+    Raises:
+        DataError: ``root`` already holds a dataset (or shards) made with other ``settings``.
+    """
+    root = Path(root)
+    manifest_path = root / MANIFEST
+    if manifest_path.is_file():
+        old = json.loads(manifest_path.read_text())
+        differ = [k for k, v in settings.items() if old.get(k) != v]
+        if differ:
+            raise DataError(f"{root} holds a dataset with other settings ({', '.join(differ)}); use a new directory")
+    blocks = seed_blocks(seeds.start, len(seeds), per_shard)
+    todo = set(resume_plan(root, len(blocks), settings))
+    write_manifest(complete=not todo)
+    start = time.time()
+    for index, lo, hi in tqdm([b for b in blocks if b[0] in todo], desc=desc, disable=not progress,
+                              initial=len(blocks) - len(todo), total=len(blocks)):
+        write_block(index, range(lo, hi))
+        todo.discard(index)
+        write_manifest(complete=not todo)
+    return write_manifest(complete=True, seconds_this_run=round(time.time() - start, 1))
 
 
 def seed_blocks(first: int, count: int, per_shard: int) -> list[tuple[int, int, int]]:

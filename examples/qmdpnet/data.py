@@ -46,6 +46,7 @@ from examples.common.shards import (
     SPLIT_SIZE,
     read_json_manifest,
     shard_path,
+    split_seeds,
     write_arrays_shard,
     write_manifest,
 )
@@ -57,15 +58,6 @@ __all__ = ["KIND", "SPLIT_OFFSETS", "SPLIT_SIZE", "split_seeds", "write_block", 
            "GridDataset", "collate", "episodes_of", "dataset_settings"]
 
 KIND = "qmdpnet-grid"
-
-
-def split_seeds(split: str, count: int, first: int = 0) -> range:
-    """Environment seeds ``first .. first + count - 1`` of ``split`` ("train", "val" or "test")."""
-    if split not in SPLIT_OFFSETS:
-        raise ValueError(f"split must be one of {sorted(SPLIT_OFFSETS)}, got {split!r}")
-    if count < 0 or first < 0 or first + count > SPLIT_SIZE:
-        raise ValueError(f"seeds first={first}, count={count} leave the split's range of {SPLIT_SIZE}")
-    return range(SPLIT_OFFSETS[split] + first, SPLIT_OFFSETS[split] + first + count)
 
 
 def dataset_settings(config: GridConfig, *, split: str, envs: int, trajectories: int, envs_per_shard: int,

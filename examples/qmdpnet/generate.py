@@ -15,14 +15,10 @@ Example::
 from __future__ import annotations
 
 import argparse
-import json
-import time
-from pathlib import Path
 
 import torch
-from tqdm import tqdm
 
-from examples.common.shards import MANIFEST, DataError, resume_plan, seed_blocks
+from examples.common.shards import generate_in_blocks
 from examples.qmdpnet.data import dataset_settings, split_seeds, write_block, write_dataset_manifest
 from examples.qmdpnet.pomdp import GridConfig
 
@@ -36,26 +32,14 @@ def generate(root, config: GridConfig, *, split: str, envs: int, trajectories: i
     Raises:
         DataError: ``root`` already holds a dataset (or shards) made with other settings.
     """
-    root = Path(root)
     seeds = split_seeds(split, envs, first)
     args = {"split": split, "envs": envs, "trajectories": trajectories, "envs_per_shard": envs_per_shard, "first": first}
     settings = dataset_settings(config, **args)
-    manifest_path = root / MANIFEST
-    if manifest_path.is_file():
-        old = json.loads(manifest_path.read_text())
-        differ = [k for k, v in settings.items() if old.get(k) != v]
-        if differ:
-            raise DataError(f"{root} holds a dataset with other settings ({', '.join(differ)}); use a new directory")
-    blocks = seed_blocks(seeds.start, envs, envs_per_shard)
-    todo = set(resume_plan(root, len(blocks), settings))
-    write_dataset_manifest(root, config, **args, complete=not todo)
-    start = time.time()
-    for index, lo, hi in tqdm([b for b in blocks if b[0] in todo], desc=f"{split} shards", disable=not progress,
-                              initial=len(blocks) - len(todo), total=len(blocks)):
-        write_block(root, index, range(lo, hi), config, trajectories, settings)
-        todo.discard(index)
-        write_dataset_manifest(root, config, **args, complete=not todo)
-    return write_dataset_manifest(root, config, **args, complete=True, seconds_this_run=round(time.time() - start, 1))
+    return generate_in_blocks(
+        root, settings, seeds, envs_per_shard,
+        lambda index, block: write_block(root, index, block, config, trajectories, settings),
+        lambda **extra: write_dataset_manifest(root, config, **args, **extra),
+        progress=progress, desc=f"{split} shards")
 
 
 def main(argv=None) -> int:

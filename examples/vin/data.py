@@ -35,10 +35,9 @@ import numpy as np
 import torch
 
 from examples.common.shards import (
-    SPLIT_OFFSETS,
-    SPLIT_SIZE,
     read_json_manifest,
     shard_path,
+    split_seeds,
     write_arrays_shard,
     write_manifest,
 )
@@ -50,15 +49,6 @@ __all__ = ["KIND", "GOAL_VALUE", "split_seeds", "dataset_settings", "environment
 KIND = "vin-gridworld"
 #: The goal image holds this value at the goal (the reference data's reward prior).
 GOAL_VALUE = 10.0
-
-
-def split_seeds(split: str, count: int, first: int = 0) -> range:
-    """Map seeds ``first .. first + count - 1`` of ``split`` ("train", "val" or "test")."""
-    if split not in SPLIT_OFFSETS:
-        raise ValueError(f"split must be one of {sorted(SPLIT_OFFSETS)}, got {split!r}")
-    if count < 1 or first < 0 or first + count > SPLIT_SIZE:
-        raise ValueError(f"seeds first={first}, count={count} leave the split's range of {SPLIT_SIZE}")
-    return range(SPLIT_OFFSETS[split] + first, SPLIT_OFFSETS[split] + first + count)
 
 
 def dataset_settings(config: GridworldConfig, *, split: str, maps: int, maps_per_shard: int, first: int = 0) -> dict:
@@ -216,4 +206,6 @@ def network_inputs(grids: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
 
 def held_out(config: GridworldConfig, maps: int, *, split: str = "test", first: int = 0) -> GridworldDataset:
     """The first ``maps`` maps of ``split`` drawn from their seeds, in memory (what a generated dataset holds)."""
+    if maps < 1:
+        raise ValueError(f"maps must be >= 1, got {maps}")
     return GridworldDataset.from_arrays(environment_arrays(split_seeds(split, maps, first), config), config)

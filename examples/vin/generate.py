@@ -15,13 +15,8 @@ Example::
 from __future__ import annotations
 
 import argparse
-import json
-import time
-from pathlib import Path
 
-from tqdm import tqdm
-
-from examples.common.shards import MANIFEST, DataError, resume_plan, seed_blocks
+from examples.common.shards import generate_in_blocks
 from examples.common.cli import non_negative_int, positive_int, run_cli
 from examples.vin.data import dataset_settings, split_seeds, write_block, write_dataset_manifest
 from examples.vin.gridworld import GridworldConfig
@@ -38,26 +33,16 @@ def generate(root, config: GridworldConfig, *, split: str, maps: int, maps_per_s
     Raises:
         DataError: ``root`` already holds a dataset (or shards) made with other settings.
     """
-    root = Path(root)
+    if maps < 1:
+        raise ValueError(f"maps must be >= 1, got {maps}")
     seeds = split_seeds(split, maps, first)
     args = {"split": split, "maps": maps, "maps_per_shard": maps_per_shard, "first": first}
     settings = dataset_settings(config, **args)
-    manifest_path = root / MANIFEST
-    if manifest_path.is_file():
-        old = json.loads(manifest_path.read_text())
-        differ = [k for k, v in settings.items() if old.get(k) != v]
-        if differ:
-            raise DataError(f"{root} holds a dataset with other settings ({', '.join(differ)}); use a new directory")
-    blocks = seed_blocks(seeds.start, maps, maps_per_shard)
-    todo = set(resume_plan(root, len(blocks), settings))
-    write_dataset_manifest(root, config, **args, complete=not todo)
-    start = time.time()
-    for index, lo, hi in tqdm([b for b in blocks if b[0] in todo], desc=f"{split} shards", disable=not progress,
-                              initial=len(blocks) - len(todo), total=len(blocks)):
-        write_block(root, index, range(lo, hi), config, settings)
-        todo.discard(index)
-        write_dataset_manifest(root, config, **args, complete=not todo)
-    return write_dataset_manifest(root, config, **args, complete=True, seconds_this_run=round(time.time() - start, 1))
+    return generate_in_blocks(
+        root, settings, seeds, maps_per_shard,
+        lambda index, block: write_block(root, index, block, config, settings),
+        lambda **extra: write_dataset_manifest(root, config, **args, **extra),
+        progress=progress, desc=f"{split} shards")
 
 
 def build_parser() -> argparse.ArgumentParser:
