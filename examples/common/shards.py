@@ -5,14 +5,11 @@ function of its seed block, written atomically, so an interrupted generation res
 the complete shards and parallel jobs write disjoint blocks. The manifest lists every shard with
 its size, SHA-256 and generation settings, and says whether the dataset is ``"complete"``.
 
-The implementation is NavNet's, re-exported here unchanged: the shard naming, the scan of
-complete shards, the manifest and :func:`verify_dataset` come from :mod:`examples.navnet.data`,
-atomic writes and checksums from :mod:`examples.common.integrity`. This module adds what a
-dataset of other contents needs: a writer of a shard of arbitrary arrays, the resume plan
-(which shards are missing or unreadable) and the seed block arithmetic.
-
-Every shard carries a ``meta`` member (JSON) with at least "index", "block", "envs",
-"attempted", "kept", "dropped" and "steps", the counts the manifest sums.
+Nothing here knows what a shard holds beyond its ``meta`` member (JSON) with at least "index",
+"block", "envs", "attempted", "kept", "dropped" and "steps", the counts the manifest sums. Each
+example writes its own arrays: NavNet's trajectories (:mod:`examples.navnet.data.shards`), the
+VIN's and QMDP-net's environments through :func:`write_arrays_shard`. Atomic writes and checksums
+are :mod:`examples.common.integrity`'s, the split seeds :mod:`examples.common.splits`'.
 
 Example:
     >>> import tempfile, numpy as np
@@ -30,55 +27,212 @@ Example:
 from __future__ import annotations
 
 import json
+import re
 import time
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 from tqdm import tqdm
 
-from examples.navnet.data.shards import (  # the one implementation of the store
-    MANIFEST,
-    SHARD_DIR,
-    _savez,
-    read_shard_meta,
-    shard_files,
-    shard_path,
-    shard_settings_mismatch,
-    verify_dataset,
-    write_manifest,
-)
-from examples.common.integrity import DataError, atomic_write, remove_temp_files, sha256_file
-from examples.navnet.data.splits import SPLIT_OFFSETS, SPLIT_SIZE
+from examples.common.integrity import (DataError, atomic_write, completeness_warning, remove_temp_files, sha256_file,
+                                       verify_files)
+from examples.common.splits import SPLIT_OFFSETS, SPLIT_SIZE, split_seeds
 
 __all__ = [
     "generate_in_blocks",
     "split_seeds",
     "MANIFEST",
     "SHARD_DIR",
+    "FORMAT_VERSION",
+    "ZIP_LEVEL",
     "SPLIT_OFFSETS",
     "SPLIT_SIZE",
     "DataError",
+    "complete_shards",
     "read_json_manifest",
+    "read_manifest",
     "read_shard_meta",
     "resume_plan",
+    "save_npz",
     "seed_blocks",
+    "shard_files",
     "shard_path",
+    "shard_settings_mismatch",
     "verify_dataset",
     "write_arrays_shard",
     "write_manifest",
 ]
 
+MANIFEST = "manifest.json"
+SHARD_DIR = "shards"
+FORMAT_VERSION = 1
+#: Deflate level of the shards. Measured on rendered frames: level 3 compresses a frame in
+#: 0.17 ms to 3.3 kB, level 6 (numpy's default) in 0.42 ms to 2.8 kB; rendering costs 1-4 ms.
+ZIP_LEVEL = 3
+_SHARD_RE = re.compile(r"^shard-(\d{6})\.npz$")
+
+
+def shard_path(root, index: int) -> Path:
+    """Path of shard ``index`` under ``root``."""
+    return Path(root) / SHARD_DIR / f"shard-{int(index):06d}.npz"
+
+
+def save_npz(fh, arrays: dict) -> None:
+    """``numpy.savez_compressed`` with a chosen deflate level (``np.load`` reads it as usual)."""
+    with zipfile.ZipFile(fh, mode="w", compression=zipfile.ZIP_DEFLATED, compresslevel=ZIP_LEVEL, allowZip64=True) as zf:
+        for name, value in arrays.items():
+            with zf.open(name + ".npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
+
+
+def read_shard_meta(path, *, checksum: bool = True) -> dict:
+    """The metadata of a shard file, with its size ``"bytes"`` and (if ``checksum``) its ``"sha256"``.
+
+    Only the small ``meta`` member is read (and the file hashed): use
+    :func:`~examples.common.integrity.check_zip` to check every member.
+
+    Raises:
+        DataError (a ValueError): the file is not a readable shard.
+    """
+    try:
+        with np.load(path) as z:
+            meta = json.loads(bytes(z["meta"]).decode())
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile, EOFError) as err:
+        raise DataError(f"{path} is not a readable shard ({type(err).__name__}: {err})") from None
+    meta["bytes"] = Path(path).stat().st_size
+    if checksum:
+        meta["sha256"] = sha256_file(path)
+    return meta
+
+
+def shard_files(root) -> dict[int, Path]:
+    """Path of every shard file under ``root`` keyed by index (temporary files ignored)."""
+    folder = Path(root) / SHARD_DIR
+    if not folder.is_dir():
+        return {}
+    return {int(m.group(1)): p for p in sorted(folder.iterdir()) if (m := _SHARD_RE.match(p.name))}
+
+
+def complete_shards(root) -> dict[int, dict]:
+    """Metadata of every shard file under ``root`` keyed by index (temporary files ignored; each file hashed)."""
+    return {k: read_shard_meta(p) for k, p in shard_files(root).items()}
+
+
+def write_manifest(root, config: dict, shards: dict[int, dict] | None = None, *, name: str = MANIFEST) -> dict:
+    """Write ``manifest.json`` (atomically) from ``config`` and the shards present.
+
+    Args:
+        root: dataset directory.
+        config: generation settings (task, seeds, code version, ...), stored verbatim; its
+            ``"complete"`` says whether every shard of the dataset is present (default True:
+            the manifest lists the shards of a dataset written by hand).
+        shards: shard metadata by index (default: scan ``root``); each shard's ``"sha256"`` and
+            ``"settings"`` (when its metadata has them) are listed with it.
+        name: file name (parts of a split generation write their own part manifests).
+
+    Returns:
+        The manifest dict.
+    """
+    shards = complete_shards(root) if shards is None else shards
+    metas = [shards[k] for k in sorted(shards)]
+    manifest = {
+        "format_version": FORMAT_VERSION,
+        "complete": True,
+        **config,
+        "counts": {
+            key: int(sum(m[key] for m in metas)) for key in ("envs", "attempted", "kept", "dropped", "steps", "bytes")
+        },
+        **({"successes": int(sum(m.get("successes", 0) for m in metas))} if any("successes" in m for m in metas) else {}),
+        "shards": [
+            {"file": shard_path("", m["index"]).as_posix(),
+             **{k: m[k] for k in ("index", "block", "envs", "kept", "dropped", "steps", "bytes")},
+             **{k: m[k] for k in ("sha256", "settings") if k in m}}
+            for m in metas
+        ],
+    }
+    with atomic_write(Path(root) / name, "w") as fh:
+        fh.write(json.dumps(manifest, indent=1) + "\n")
+    return manifest
+
+
+def read_manifest(root, *, command: Optional[str] = None) -> dict:
+    """Read ``root/manifest.json`` (FileNotFoundError / DataError with the path if missing or bad).
+
+    ``command`` (a module, e.g. ``examples.navnet.generate``) is named in the error as the way
+    to make the dataset, or to merge its parts.
+    """
+    path = Path(root) / MANIFEST
+    if not path.is_file():
+        if any(Path(root).glob("manifest-part-*.json")):
+            how = f" (python -m {command} --merge {root} [PART_DIR ...])" if command else ""
+            raise FileNotFoundError(f"no {MANIFEST} in {root}, only part manifests: merge the parts first{how}")
+        how = f" (run {command})" if command else ""
+        raise FileNotFoundError(f"no {MANIFEST} in {root}: not a dataset directory{how}")
+    try:
+        manifest = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise DataError(f"{path} is not valid JSON: {err}") from None
+    if not isinstance(manifest, dict) or manifest.get("format_version") != FORMAT_VERSION:
+        version = manifest.get("format_version") if isinstance(manifest, dict) else None
+        raise DataError(f"{path}: format_version {version!r}, expected {FORMAT_VERSION}")
+    return manifest
+
+
+def _claimed(manifest: dict, key: str):
+    """The manifest's value of a shard setting (the code version is compared by its source hash)."""
+    value = manifest.get(key)
+    return (value or {}).get("source_sha256") if key == "code_version" and isinstance(value, dict) else value
+
+
+def shard_settings_mismatch(settings: Optional[dict], expected: dict) -> list[str]:
+    """The keys of ``expected`` on which a shard's recorded ``settings`` differ (all of them if it has none)."""
+    if settings is None:
+        return sorted(expected)
+    return sorted(k for k in expected if settings.get(k) != expected[k])
+
+
+def verify_dataset(root, *, allow_incomplete: bool = False, command: Optional[str] = None) -> tuple[dict, list[str]]:
+    """Check a dataset before reading it: complete, consistent, every shard intact.
+
+    Args:
+        root: dataset directory.
+        allow_incomplete: accept a manifest that is not ``"complete"`` (with a warning).
+        command: the module that makes such datasets, named when there is no manifest.
+
+    Returns:
+        ``(manifest, warnings)``; print the warnings.
+
+    Raises:
+        DataError: naming the bad file: the manifest is incomplete (unless allowed) or unreadable,
+            a shard records other settings than the manifest, or a shard is missing, truncated
+            or corrupted (its SHA-256, or for manifests without checksums its zip CRC-32s).
+        FileNotFoundError: no manifest.
+    """
+    root = Path(root)
+    manifest = read_manifest(root, command=command)
+    warnings = []
+    warning = completeness_warning(manifest, root, allow_incomplete=allow_incomplete)
+    if warning:
+        warnings.append(warning)
+    entries = manifest.get("shards", [])
+    for entry in entries:
+        settings = entry.get("settings")
+        if settings is not None:
+            differ = [k for k in sorted(settings) if k in manifest and settings[k] != _claimed(manifest, k)]
+            if differ:
+                raise DataError(f"{root / entry['file']} was generated with other settings than {root / MANIFEST} "
+                                f"describes (differ in {differ}): regenerate the dataset into a new directory")
+    if any(e.get("sha256") is None for e in entries):
+        warnings.append(f"{root / MANIFEST} records no shard checksums (an older dataset): checked its shards' "
+                        "zip CRC-32s instead")
+    verify_files(root, entries)
+    return manifest, warnings
+
+
 _META_KEYS = ("block", "envs", "attempted", "kept", "dropped", "steps")
-
-
-def split_seeds(split: str, count: int, first: int = 0) -> range:
-    """Seeds ``first .. first + count - 1`` of ``split`` ("train", "val" or "test"); the splits' ranges are disjoint."""
-    if split not in SPLIT_OFFSETS:
-        raise ValueError(f"split must be one of {sorted(SPLIT_OFFSETS)}, got {split!r}")
-    if count < 0 or first < 0 or first + count > SPLIT_SIZE:
-        raise ValueError(f"seeds first={first}, count={count} leave the split's range of {SPLIT_SIZE}")
-    return range(SPLIT_OFFSETS[split] + first, SPLIT_OFFSETS[split] + first + count)
 
 
 def generate_in_blocks(root, settings: dict, seeds: range, per_shard: int, write_block: Callable[[int, range], object],
@@ -168,7 +322,7 @@ def write_arrays_shard(root, index: int, arrays: dict, meta: dict, *, settings: 
     path = shard_path(root, index)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_write(path) as fh:
-        _savez(fh, {**arrays, "meta": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)})
+        save_npz(fh, {**arrays, "meta": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)})
     return {**meta, "bytes": path.stat().st_size, "sha256": sha256_file(path)}
 
 

@@ -22,6 +22,10 @@ into one dataset. A shard is a ``.npz`` zip (deflate, level ``ZIP_LEVEL``) with 
 * ``meta``: JSON with the shard's counts (attempted, kept, dropped), its seed block and the
   generation settings it was made with (``"settings"``; see ``generate.py``).
 
+The store itself (shard names, manifests, checksums, resuming) is the examples' shared one,
+:mod:`examples.common.shards`; this module adds NavNet's shard of trajectories
+(:func:`write_shard`) and names ``examples.navnet.generate`` where a dataset is missing.
+
 The manifest lists every shard with its size, its SHA-256 and its settings. Before reading a
 dataset, the tools call :func:`verify_dataset`: it refuses a dataset whose manifest is not
 ``"complete"`` (unless allowed), shards whose settings disagree with the manifest, and any
@@ -56,20 +60,32 @@ Example:
 from __future__ import annotations
 
 import json
-import os
-import re
-import zipfile
 from pathlib import Path
 from typing import Optional, Sequence
 
 import numpy as np
 
-from examples.common.integrity import DataError, atomic_write, completeness_warning, sha256_file, verify_files
+from examples.common import shards as store
+from examples.common.integrity import DataError, atomic_write, sha256_file
+from examples.common.shards import (
+    FORMAT_VERSION,
+    MANIFEST,
+    SHARD_DIR,
+    ZIP_LEVEL,
+    complete_shards,
+    read_shard_meta,
+    shard_files,
+    shard_path,
+    shard_settings_mismatch,
+    write_manifest,
+)
+from examples.common.shards import save_npz as _savez
 
 __all__ = [
     "MANIFEST",
     "SHARD_DIR",
     "FORMAT_VERSION",
+    "ZIP_LEVEL",
     "shard_path",
     "write_shard",
     "read_shard_meta",
@@ -82,18 +98,8 @@ __all__ = [
     "DataError",
 ]
 
-MANIFEST = "manifest.json"
-SHARD_DIR = "shards"
-FORMAT_VERSION = 1
-#: Deflate level of the shards. Measured on rendered frames: level 3 compresses a frame in
-#: 0.17 ms to 3.3 kB, level 6 (numpy's default) in 0.42 ms to 2.8 kB; rendering costs 1-4 ms.
-ZIP_LEVEL = 3
-_SHARD_RE = re.compile(r"^shard-(\d{6})\.npz$")
-
-
-def shard_path(root, index: int) -> Path:
-    """Path of shard ``index`` under ``root``."""
-    return Path(root) / SHARD_DIR / f"shard-{int(index):06d}.npz"
+#: The command that writes NavNet datasets (named where a dataset is missing or only in parts).
+GENERATE = "examples.navnet.generate"
 
 
 def write_shard(root, index: int, envs: Sequence[dict], *, block: tuple[int, int], images: bool = False,
@@ -158,125 +164,23 @@ def write_shard(root, index: int, envs: Sequence[dict], *, block: tuple[int, int
         meta["settings"] = settings
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
     with atomic_write(path) as fh:  # a shard either exists complete or not at all
-        _savez(fh, arrays)
+        _savez(fh, arrays)  # looked up here, so a test can make the disk full
     meta["bytes"] = path.stat().st_size
     meta["sha256"] = sha256_file(path)
     return meta
 
 
-def _savez(fh, arrays: dict) -> None:
-    """``numpy.savez_compressed`` with a chosen deflate level (``np.load`` reads it as usual)."""
-    with zipfile.ZipFile(fh, mode="w", compression=zipfile.ZIP_DEFLATED, compresslevel=ZIP_LEVEL, allowZip64=True) as zf:
-        for name, value in arrays.items():
-            with zf.open(name + ".npy", "w", force_zip64=True) as member:
-                np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
-
-
-def read_shard_meta(path, *, checksum: bool = True) -> dict:
-    """The metadata of a shard file, with its size ``"bytes"`` and (if ``checksum``) its ``"sha256"``.
-
-    Only the small ``meta`` member is read (and the file hashed): use
-    :func:`~examples.common.integrity.check_zip` to check every member.
-
-    Raises:
-        DataError (a ValueError): the file is not a readable shard.
-    """
-    try:
-        with np.load(path) as z:
-            meta = json.loads(bytes(z["meta"]).decode())
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile, EOFError) as err:
-        raise DataError(f"{path} is not a readable shard ({type(err).__name__}: {err})") from None
-    meta["bytes"] = Path(path).stat().st_size
-    if checksum:
-        meta["sha256"] = sha256_file(path)
-    return meta
-
-
-def shard_files(root) -> dict[int, Path]:
-    """Path of every shard file under ``root`` keyed by index (temporary files ignored)."""
-    folder = Path(root) / SHARD_DIR
-    if not folder.is_dir():
-        return {}
-    return {int(m.group(1)): p for p in sorted(folder.iterdir()) if (m := _SHARD_RE.match(p.name))}
-
-
-def complete_shards(root) -> dict[int, dict]:
-    """Metadata of every shard file under ``root`` keyed by index (temporary files ignored; each file hashed)."""
-    return {k: read_shard_meta(p) for k, p in shard_files(root).items()}
-
-
-def write_manifest(root, config: dict, shards: dict[int, dict] | None = None, *, name: str = MANIFEST) -> dict:
-    """Write ``manifest.json`` (atomically) from ``config`` and the shards present.
-
-    Args:
-        root: dataset directory.
-        config: generation settings (task, seeds, code version, ...), stored verbatim; its
-            ``"complete"`` says whether every shard of the dataset is present (default True:
-            the manifest lists the shards of a dataset written by hand).
-        shards: shard metadata by index (default: scan ``root``); each shard's ``"sha256"`` and
-            ``"settings"`` (when its metadata has them) are listed with it.
-        name: file name (parts of a split generation write their own part manifests).
-
-    Returns:
-        The manifest dict.
-    """
-    shards = complete_shards(root) if shards is None else shards
-    metas = [shards[k] for k in sorted(shards)]
-    manifest = {
-        "format_version": FORMAT_VERSION,
-        "complete": True,
-        **config,
-        "counts": {
-            key: int(sum(m[key] for m in metas)) for key in ("envs", "attempted", "kept", "dropped", "steps", "bytes")
-        },
-        **({"successes": int(sum(m.get("successes", 0) for m in metas))} if any("successes" in m for m in metas) else {}),
-        "shards": [
-            {"file": shard_path("", m["index"]).as_posix(),
-             **{k: m[k] for k in ("index", "block", "envs", "kept", "dropped", "steps", "bytes")},
-             **{k: m[k] for k in ("sha256", "settings") if k in m}}
-            for m in metas
-        ],
-    }
-    with atomic_write(Path(root) / name, "w") as fh:
-        fh.write(json.dumps(manifest, indent=1) + "\n")
-    return manifest
-
 
 def read_manifest(root) -> dict:
     """Read ``root/manifest.json`` (FileNotFoundError / ValueError with the path if missing or bad)."""
-    path = Path(root) / MANIFEST
-    if not path.is_file():
-        if any(Path(root).glob("manifest-part-*.json")):
-            raise FileNotFoundError(
-                f"no {MANIFEST} in {root}, only part manifests: merge the parts first "
-                f"(python -m examples.navnet.generate --merge {root} [PART_DIR ...])"
-            )
-        raise FileNotFoundError(f"no {MANIFEST} in {root}: not a dataset directory (run examples.navnet.generate)")
-    try:
-        manifest = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise DataError(f"{path} is not valid JSON: {err}") from None
-    if not isinstance(manifest, dict) or manifest.get("format_version") != FORMAT_VERSION:
-        version = manifest.get("format_version") if isinstance(manifest, dict) else None
-        raise DataError(f"{path}: format_version {version!r}, expected {FORMAT_VERSION}")
-    return manifest
-
-
-def _claimed(manifest: dict, key: str):
-    """The manifest's value of a shard setting (the code version is compared by its source hash)."""
-    value = manifest.get(key)
-    return (value or {}).get("source_sha256") if key == "code_version" and isinstance(value, dict) else value
-
-
-def shard_settings_mismatch(settings: Optional[dict], expected: dict) -> list[str]:
-    """The keys of ``expected`` on which a shard's recorded ``settings`` differ (all of them if it has none)."""
-    if settings is None:
-        return sorted(expected)
-    return sorted(k for k in expected if settings.get(k) != expected[k])
+    return store.read_manifest(root, command=GENERATE)
 
 
 def verify_dataset(root, *, allow_incomplete: bool = False) -> tuple[dict, list[str]]:
     """Check a dataset before reading it: complete, consistent, every shard intact.
+
+    :func:`examples.common.shards.verify_dataset`, naming ``examples.navnet.generate`` when
+    ``root`` holds no manifest.
 
     Args:
         root: dataset directory.
@@ -291,22 +195,4 @@ def verify_dataset(root, *, allow_incomplete: bool = False) -> tuple[dict, list[
             or corrupted (its SHA-256, or for manifests without checksums its zip CRC-32s).
         FileNotFoundError: no manifest.
     """
-    root = Path(root)
-    manifest = read_manifest(root)
-    warnings = []
-    warning = completeness_warning(manifest, root, allow_incomplete=allow_incomplete)
-    if warning:
-        warnings.append(warning)
-    entries = manifest.get("shards", [])
-    for entry in entries:
-        settings = entry.get("settings")
-        if settings is not None:
-            differ = [k for k in sorted(settings) if k in manifest and settings[k] != _claimed(manifest, k)]
-            if differ:
-                raise DataError(f"{root / entry['file']} was generated with other settings than {root / MANIFEST} "
-                                f"describes (differ in {differ}): regenerate the dataset into a new directory")
-    if any(e.get("sha256") is None for e in entries):
-        warnings.append(f"{root / MANIFEST} records no shard checksums (an older dataset): checked its shards' "
-                        "zip CRC-32s instead")
-    verify_files(root, entries)
-    return manifest, warnings
+    return store.verify_dataset(root, allow_incomplete=allow_incomplete, command=GENERATE)
