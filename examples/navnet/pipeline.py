@@ -217,34 +217,15 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
 def _dataset_complete(args: list[str]) -> bool:
     """True when the generate command ``args`` already finished (same task, split and scale).
 
-    A finished dataset is reused even if the code changed since (the manifest records its
-    code version); an unfinished one is handed back to ``generate``, which resumes it.
+    :func:`examples.navnet.data.stage.dataset_complete` of the command's config: a finished
+    dataset is reused even if the code changed since; an unfinished one is handed back to
+    ``generate``, which resumes it.
     """
-    opt = lambda flag: args[args.index(flag) + 1]  # noqa: E731
-    path = Path(opt("--out")) / "manifest.json"
-    if not path.is_file():
-        return False
-    try:
-        manifest = json.loads(path.read_text())
-    except json.JSONDecodeError:
-        return False
-    want = {"task": opt("--task"), "split": opt("--split"), "envs": int(opt("--envs")),
-            "trajectories": int(opt("--trajectories")), "max_steps": int(opt("--max-steps"))}
-    if not (manifest.get("complete") and all(manifest.get(k) == v for k, v in want.items())):
-        return False
-    from examples.navnet.data import verify_dataset
+    from examples.common.config_cli import parse_config
+    from examples.navnet import generate
 
-    try:  # a corrupted or truncated shard: generate regenerates it
-        verify_dataset(path.parent)
-    except ValueError as err:
-        print(f"[pipeline] {err}: generating again", file=sys.stderr)
-        return False
-    if "--learner" in args:  # rollouts are reused only if the same network drove them
-        from examples.navnet.data.provenance import checkpoint_digest
-
-        learner = Path(opt("--learner"))
-        return learner.is_file() and (manifest.get("learner") or {}).get("sha256") == checkpoint_digest(learner)
-    return "learner" not in manifest or manifest["learner"] is None
+    return generate.dataset_complete(parse_config(generate.build_parser(), generate.GenerateConfig, args),
+                                     prefix="[pipeline]")
 
 
 def _opt(args: list[str], flag: str) -> str:

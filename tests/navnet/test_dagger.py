@@ -10,7 +10,7 @@ import torch
 
 from examples.navnet import data, generate, train
 from examples.navnet.world import sensing
-from examples.navnet.data.dagger import ExpertLabelledPolicy
+from examples.navnet.data.dagger import LEARNER_STREAM, ExpertLabelledPolicy
 from examples.navnet.world.episodes import make_layout, sample_start, task_maps
 from examples.navnet.expert import ClairvoyantExpert
 from examples.navnet.model import NavNet, config_for_task, save_checkpoint
@@ -182,7 +182,7 @@ def test_each_dagger_round_draws_its_own_starts(grid_learner, tmp_path):
 
     first, second = starts(1), starts(2)
     layouts = [make_layout("grid", data.SPLIT_OFFSETS["train"] + i) for i in range(3)]
-    expected = [tuple(sample_start(lay, "grid", np.random.default_rng([data.SPLIT_OFFSETS["train"] + i, a, generate._LEARNER_STREAM])))
+    expected = [tuple(sample_start(lay, "grid", np.random.default_rng([data.SPLIT_OFFSETS["train"] + i, a, LEARNER_STREAM])))
                 for i, lay in enumerate(layouts) for a in range(2)]
     assert first == expected  # round 1 keeps the stream of earlier rollout datasets
     assert first != second

@@ -16,6 +16,7 @@ import pytest
 import torch
 
 from examples.navnet import data, generate, train
+from examples.navnet.data import generation, stage
 from examples.common import cli
 from examples.common import integrity
 from examples.common.integrity import DataError
@@ -30,7 +31,7 @@ def fixed_code_version():
     """One source hash for the whole module (the sources may change while the tests run)."""
     version = generate.code_version()
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(generate, "code_version", lambda: version)
+        mp.setattr(stage, "code_version", lambda: version)
         yield
 
 
@@ -227,7 +228,7 @@ def test_other_settings_without_a_manifest_are_refused(tmp_path, capsys):
 
 
 def test_shards_without_settings_are_not_reused(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(data, "write_shard", lambda *a, settings=None, **k: DATA_WRITE_SHARD(*a, **k))
+    monkeypatch.setattr(generation, "write_shard", lambda *a, settings=None, **k: DATA_WRITE_SHARD(*a, **k))
     assert generate.main([*ARGS, "--out", str(tmp_path)]) == 0
     monkeypatch.undo()
     (tmp_path / data.MANIFEST).unlink()

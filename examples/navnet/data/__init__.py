@@ -1,9 +1,13 @@
 """NavNet's demonstration data: the split seeds, the shard store, the training dataset, DAgger labels.
 
 - :mod:`~examples.navnet.data.splits`: the disjoint seed ranges of train, val and test.
-- :mod:`~examples.navnet.data.shards`: the files (shards, manifests) and their verification.
+- :mod:`~examples.navnet.data.shards`: the files (shards of trajectories, on :mod:`examples.common.shards`' store).
+- :mod:`~examples.navnet.data.stage`: the generation stage, ``GenerateConfig``, ``run(config)`` and
+  ``dataset_complete(config)`` (``python -m examples.navnet.generate`` is its command line).
+- :mod:`~examples.navnet.data.generation`: the workers, one seed block of expert demonstrations each.
+- :mod:`~examples.navnet.data.manifests`: what a rerun may keep, the parts' manifests and their merge.
 - :mod:`~examples.navnet.data.dataset`: ``TrajectoryDataset`` and batching for training.
-- :mod:`~examples.navnet.data.dagger`: a learner drives, the expert labels (``generate --learner``).
+- :mod:`~examples.navnet.data.dagger`: a learner drives, the expert labels (``generate --learner``): the rollout shards.
 - :mod:`~examples.navnet.data.provenance`: what a dataset records about the code and checkpoint that made it.
 """
 

@@ -11,7 +11,8 @@ chooses its action (the label) and the learner chooses its own; with probability
 ``expert_probability`` the expert's is executed, otherwise the learner's. Both policies are then
 told which action was executed, so each filter predicts with the robot's real motion.
 ``python -m examples.navnet.generate --learner CHECKPOINT`` writes these rollouts as a dataset
-whose shards carry the labels next to the executed actions (``data.py``).
+whose shards carry the labels next to the executed actions (:func:`write_learner_block`, one
+shard per seed block; :mod:`examples.navnet.data.shards`).
 
 Example:
     >>> import numpy as np
@@ -33,7 +34,14 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ExpertLabelledPolicy"]
+from examples.navnet.data.shards import write_shard
+from examples.navnet.world.episodes import make_layout, sample_start, sampling_seed, task_maps
+
+__all__ = ["ExpertLabelledPolicy", "write_learner_block", "LEARNER_STREAM"]
+
+#: Seed stream of the learner rollouts' start poses (distinct from the demonstrations' starts);
+#: DAgger round r draws from stream ``LEARNER_STREAM + r - 1``, so every round sees new starts.
+LEARNER_STREAM = 0x646167
 
 
 class ExpertLabelledPolicy:
@@ -74,3 +82,67 @@ class ExpertLabelledPolicy:
         self.expert.executed(action)
         self.labels.append(label)
         return action
+
+
+_LEARNERS: dict = {}
+
+
+def _learner_model(path: str):
+    """The learner network of ``path``, loaded once per worker process."""
+    if path not in _LEARNERS:
+        from examples.navnet.model import load_model
+
+        _LEARNERS[path] = load_model(path)[0].eval()
+    return _LEARNERS[path]
+
+
+def write_learner_block(job: dict, expert) -> dict:
+    """One shard of DAgger rollouts: the learner drives, the expert labels every step.
+
+    Args:
+        job: a job of :func:`examples.navnet.data.generation.generate_block` whose "learner" is a
+            dict with "checkpoint", "expert_probability" and optionally "round" (default 1) and
+            "temperature" (the learner samples its actions; without it, its argmax).
+        expert: the labelling policy (``ClairvoyantExpert``).
+
+    Returns:
+        The shard's metadata. Every episode is kept, failed ones too: their states are the ones
+        the learner needs labels for.
+    """
+    from examples.navnet.data.generation import open_renderer
+    from examples.navnet.evaluation.rollout import run_episode
+    from examples.navnet.model import NavNetPolicy
+
+    task, spec = job["task"], job["learner"]
+    temperature = spec.get("temperature")  # None: the learner takes its argmax
+    learner = NavNetPolicy(_learner_model(spec["checkpoint"]), sample=temperature is not None,
+                           temperature=temperature or 1.0)
+    sees_images = learner.model.config.observation == "image"
+    stream = LEARNER_STREAM + spec.get("round", 1) - 1
+    envs = []
+    for seed in job["seeds"]:
+        layout = make_layout(task, seed)
+        floor, _ = task_maps(layout, task)
+        scene = open_renderer(layout, task) if sees_images else None
+        trajectories = []
+        try:
+            for attempt in range(job["trajectories"]):
+                rng = np.random.default_rng([seed, attempt, stream])
+                driver = ExpertLabelledPolicy(learner, expert, expert_probability=spec["expert_probability"],
+                                              seed=[seed, attempt, stream])
+                learner.reseed(sampling_seed(seed, attempt, stream))
+                result = run_episode(layout, task, driver, sample_start(layout, task, rng), max_steps=job["max_steps"],
+                                     render=scene.render if scene is not None else None)
+                traj = {"observations": result.observations, "actions": result.actions, "poses": result.poses,
+                        "labels": np.asarray(driver.labels, dtype=np.int64), "attempt": attempt,
+                        "success": result.success}
+                if job["images"]:
+                    traj["images"] = result.images
+                trajectories.append(traj)
+        finally:
+            if scene is not None and hasattr(scene, "close"):
+                scene.close()
+        envs.append({"seed": seed, "floor_map": floor, "goal": layout.goal, "trajectories": trajectories,
+                     "attempted": job["trajectories"]})
+    block = (job["seeds"][0], job["seeds"][-1] + 1)
+    return write_shard(job["root"], job["index"], envs, block=block, images=job["images"], settings=job.get("settings"))
