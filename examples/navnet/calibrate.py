@@ -15,81 +15,41 @@ a copy of the checkpoint whose ``map_evidence`` holds the log-likelihood ratios
 
 Use validation (or training) demonstrations, never test environments. The printed JSON
 holds per cone cell the counts, rates and the two limits.
+
+The options are the fields of :class:`~examples.navnet.evaluation.calibration_stage.CalibrateConfig`,
+and the work is :func:`~examples.navnet.evaluation.calibration_stage.run`; this file is the
+command line around them.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
-from pathlib import Path
 from typing import Optional, Sequence
 
-import torch
-
-from examples.navnet import data
-from examples.common.cli import positive_int, run_cli
+from examples.common.cli import run_cli
+from examples.common.config_cli import ConfigError, build_parser as parser_of, parse_config
 from examples.navnet.evaluation.calibration import calibrate, detector_readings
+from examples.navnet.evaluation.calibration_stage import CalibrateConfig, run
 
-__all__ = ["build_parser", "detector_readings", "calibrate", "main"]
+__all__ = ["build_parser", "main", "CalibrateConfig", "run", "detector_readings", "calibrate"]
+
+PROG = "python -m examples.navnet.calibrate"
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The command-line interface."""
-    p = argparse.ArgumentParser(prog="python -m examples.navnet.calibrate", description=__doc__.split("\n\n")[0])
-    p.add_argument("--checkpoint", type=Path, required=True, help="a mapping network (train.py --mapping)")
-    p.add_argument("--data", type=Path, required=True,
-                   help="demonstrations with camera images (generate --split val), not test environments")
-    p.add_argument("--out", type=Path, default=None,
-                   help="the calibrated checkpoint (default: calibrated.pt beside --checkpoint)")
-    p.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
-    p.add_argument("--allow-incomplete", action="store_true",
-                   help="calibrate on a dataset whose generation did not finish, with a warning (refused without it)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    return p
+def build_parser():
+    """The command-line interface: one option per field of :class:`CalibrateConfig`."""
+    return parser_of(CalibrateConfig, prog=PROG, description=CalibrateConfig.__doc__)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> dict:
     """Entry point: writes the calibrated checkpoint, prints and returns the calibration."""
-    from examples.navnet.model import CheckpointError, load_model
-    from examples.navnet.model.checkpoint import save_checkpoint
-
     parser = build_parser()
-    args = parser.parse_args(argv)
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    config = parse_config(parser, CalibrateConfig, argv)
     try:
-        model, checkpoint = load_model(args.checkpoint)
-    except (CheckpointError, FileNotFoundError) as err:
-        parser.error(f"--checkpoint: {err}")
-    if not model.config.mapping:
-        parser.error(f"--checkpoint {args.checkpoint}: not a mapping network (train.py --mapping); "
-                     "it has no obstacle detector to calibrate")
-    try:
-        _, warnings = data.verify_dataset(args.data, allow_incomplete=args.allow_incomplete)  # every shard's checksum
-        dataset = data.TrajectoryDataset(args.data)
-    except (FileNotFoundError, ValueError) as err:
-        parser.error(f"--data: {err}")
-    for warning in warnings:
-        print(f"[calibrate] warning: {warning}", file=sys.stderr)
-    if not dataset.has_images:
-        parser.error(f"--data {args.data}: the dataset stores no camera images (generate it for task A, B or C)")
-    if dataset.manifest.get("split") == "test":
-        parser.error(f"--data {args.data}: a test-split dataset; calibrate on validation or training demonstrations")
-    if len(dataset) == 0:
-        parser.error(f"--data {args.data}: no trajectories")
-    out = args.out or args.checkpoint.with_name("calibrated.pt")
-    if out.resolve() == args.checkpoint.resolve():
-        parser.error(f"--out {out}: the same file as --checkpoint; write the calibrated copy elsewhere")
-    model.eval()
-    result = calibrate(*detector_readings(model, dataset, progress=not args.no_progress))
-    config = model.config.replace(map_evidence=tuple(tuple(v) for v in result["map_evidence"]))
-    result.update(checkpoint=str(args.checkpoint), data=str(args.data), out=str(out))
-    save_checkpoint(out, {k: v for k, v in checkpoint.items() if k not in ("format", "version")}
-                    | {"config": config.to_dict(), "calibration": {"data": str(args.data), "cells": result["cells"]}})
-    print(json.dumps(result, indent=1))
-    return result
+        return run(config)
+    except ConfigError as err:
+        parser.error(str(err))
 
 
 if __name__ == "__main__":
-    sys.exit(run_cli(main, "python -m examples.navnet.calibrate"))
+    sys.exit(run_cli(main, PROG))

@@ -6,6 +6,8 @@
 - :mod:`~examples.navnet.evaluation.pictures`: camera, map and belief of an episode, step by step.
 - :mod:`~examples.navnet.evaluation.ablations`: privileged wrappers (true pose, true cones, true sensor model).
 - :mod:`~examples.navnet.evaluation.calibration`: the obstacle detector's evidence per cone cell.
+- :mod:`~examples.navnet.evaluation.calibration_stage`: its stage, ``CalibrateConfig`` and ``run(config)``.
+- :mod:`~examples.navnet.evaluation.stage`: the evaluation stage, ``EvaluateConfig`` and ``run(config)``.
 - :mod:`~examples.navnet.evaluation.diagnosis`: why episodes fail, from replayed DAgger rollouts.
 
 ``python -m examples.navnet.evaluate`` is the command that puts them together; the success
