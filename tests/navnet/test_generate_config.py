@@ -13,7 +13,6 @@ import types
 import zipfile
 from pathlib import Path
 
-import numpy as np
 import pytest
 import torch
 

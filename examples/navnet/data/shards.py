@@ -2,7 +2,7 @@
 
 Layout of a dataset directory (written by ``python -m examples.navnet.generate``)::
 
-    DIR/manifest.json                 task, seeds, code version, counts, list of shards
+    DIR/manifest.json                 task, seeds, code version, the config, counts, list of shards
     DIR/shards/shard-000042.npz       the environments of seed block 42
 
 Shard ``k`` holds environments ``k * envs_per_shard ... (k + 1) * envs_per_shard - 1``
@@ -20,7 +20,7 @@ into one dataset. A shard is a ``.npz`` zip (deflate, level ``ZIP_LEVEL``) with 
 * ``images_<t> (T, 60, 80, 3) uint8``, one member per trajectory (only when images are stored):
   zip members decompress independently, so reading one trajectory never inflates the shard;
 * ``meta``: JSON with the shard's counts (attempted, kept, dropped), its seed block and the
-  generation settings it was made with (``"settings"``; see ``generate.py``).
+  generation settings it was made with (``"settings"``; see :mod:`examples.navnet.data.manifests`).
 
 The store itself (shard names, manifests, checksums, resuming) is the examples' shared one,
 :mod:`examples.common.shards`; this module adds NavNet's shard of trajectories
@@ -60,7 +60,6 @@ Example:
 from __future__ import annotations
 
 import json
-from pathlib import Path
 from typing import Optional, Sequence
 
 import numpy as np
