@@ -7,6 +7,11 @@ dataclass validates itself once, in ``__post_init__``. :func:`build_parser` turn
 refuses as a usage error (exit status 2), like any bad argument. The pipeline builds the same
 configs in Python and never goes through argv.
 
+A config can also live in a file: :func:`write_config` writes one (JSON, atomically),
+:func:`load_config` reads one back, and every generated parser takes ``--config FILE`` (JSON, or
+TOML where :mod:`tomllib` exists), whose keys are field names; options given on the command line
+override the file's values. That is how a config crosses into other processes (``torchrun``).
+
 Example:
     >>> from dataclasses import dataclass
     >>> @dataclass(frozen=True)
@@ -25,12 +30,22 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import difflib
+import json
+import os
+import tempfile
 from pathlib import Path
-from typing import Any, Optional, Sequence, TypeVar
+from typing import Any, Callable, Mapping, Optional, Sequence, TypeVar
 
-__all__ = ["option", "build_parser", "parse_config", "config_to_dict", "flag_of", "ConfigError"]
+__all__ = ["option", "build_parser", "parse_config", "config_to_dict", "flag_of", "ConfigError", "check_field",
+           "config_from_dict", "read_config_file", "load_config", "write_config", "CONFIG_FLAG"]
 
 Config = TypeVar("Config")
+
+#: The option of every generated parser that reads field values from a file.
+CONFIG_FLAG = "--config"
+_CONFIG_DEST = "config_file"  # the namespace attribute of CONFIG_FLAG (not a field)
+_UNSET = object()  # a field the command line left to the config file
 
 
 class ConfigError(ValueError):
@@ -57,10 +72,14 @@ def flag_of(name: str) -> str:
 
 
 def build_parser(config_class: type, *, prog: str, description: str = "") -> argparse.ArgumentParser:
-    """An ``argparse`` parser with one option per field of ``config_class``, defaults shown in the help."""
+    """An ``argparse`` parser with one option per field of ``config_class``, defaults shown in the help.
+
+    It also takes ``--config FILE`` (see :func:`parse_config`), unless a field is itself named ``config``.
+    """
     parser = argparse.ArgumentParser(prog=prog, description=description,
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    for field in dataclasses.fields(config_class):
+    fields = dataclasses.fields(config_class)
+    for field in fields:
         if "help" not in field.metadata:
             raise TypeError(f"{config_class.__name__}.{field.name} is not declared with option(): it has no help text")
         kwargs = dict(field.metadata["argparse"])
@@ -71,6 +90,10 @@ def build_parser(config_class: type, *, prog: str, description: str = "") -> arg
             default = []  # argparse appends to a list of its own
         parser.add_argument(flag_of(field.name), dest=field.name, default=default, help=field.metadata["help"],
                             **kwargs)
+    if CONFIG_FLAG not in (flag_of(field.name) for field in fields):
+        parser.add_argument(CONFIG_FLAG, dest=_CONFIG_DEST, type=Path, default=None, metavar="FILE",
+                            help="read the options from a JSON (or TOML) file whose keys are the field names "
+                                 "(seed_offset for --seed-offset); options given here override the file's")
     return parser
 
 
@@ -83,14 +106,179 @@ def _frozen(value: Any) -> Any:
 
 def parse_config(parser: argparse.ArgumentParser, config_class: type[Config],
                  argv: Optional[Sequence[str]] = None) -> Config:
-    """The config of a command line; a value the config refuses exits with its message (status 2)."""
-    args = parser.parse_args(argv)
-    values = {field.name: _frozen(getattr(args, field.name)) for field in dataclasses.fields(config_class)}
+    """The config of a command line; a value the config refuses exits with its message (status 2).
+
+    With ``--config FILE`` the fields the file names take its values, unless the command line
+    gives them too (a file's key that is no field, or a file that cannot be read, is a usage
+    error); the file may then supply the options the parser requires.
+    """
+    path = _config_file_in(parser, argv)
+    if path is None:
+        args = parser.parse_args(argv)
+        if getattr(args, _CONFIG_DEST, None) is not None:  # only an unusual spelling gets here
+            parser.error(f"write {CONFIG_FLAG} FILE in full")
+        values = {field.name: _frozen(getattr(args, field.name)) for field in dataclasses.fields(config_class)}
+    else:
+        try:
+            from_file = _known_fields(config_class, read_config_file(path), f"{CONFIG_FLAG} {path}")
+        except ConfigError as err:
+            parser.error(str(err))
+        values = _parse_over_file(parser, config_class, argv, from_file)
     try:
         return config_class(**values)
     except ValueError as err:
         parser.error(str(err))
         raise  # unreachable: parser.error exits
+
+
+def _config_file_in(parser: argparse.ArgumentParser, argv: Optional[Sequence[str]]) -> Optional[Path]:
+    """The ``--config`` of ``argv`` (None without one, or where the parser takes none), before the full parse.
+
+    The full parse needs it first: what the file gives, the command line need not.
+    """
+    if not any(_CONFIG_DEST == action.dest for action in parser._actions):
+        return None
+    first = argparse.ArgumentParser(prog=parser.prog, add_help=False, exit_on_error=False)
+    first.add_argument(CONFIG_FLAG, dest=_CONFIG_DEST, type=Path, default=None)
+    try:
+        known, _ = first.parse_known_args(argv)
+    except argparse.ArgumentError:
+        return None  # the full parse reports it
+    return known.config_file
+
+
+def _parse_over_file(parser: argparse.ArgumentParser, config_class: type, argv: Optional[Sequence[str]],
+                     from_file: dict) -> dict:
+    """The field values of ``argv`` parsed over ``from_file``: an option given on the command line wins.
+
+    The file's fields start as a marker in the namespace (an empty list for ``append`` options),
+    which argparse leaves alone unless the option is given, and are not required meanwhile.
+    """
+    actions = {action.dest: action for action in parser._actions if action.dest in from_file}
+    appends = {dest for dest, action in actions.items() if isinstance(action, argparse._AppendAction)}
+    namespace = argparse.Namespace(**{dest: [] if dest in appends else _UNSET for dest in actions})
+    required = {dest: action.required for dest, action in actions.items()}
+    for action in actions.values():
+        action.required = False
+    try:
+        args = parser.parse_args(argv, namespace)
+    finally:
+        for dest, action in actions.items():
+            action.required = required[dest]
+    values = {}
+    for field in dataclasses.fields(config_class):
+        value = getattr(args, field.name)
+        if field.name in from_file and (value is _UNSET or (field.name in appends and value == [])):
+            value = from_file[field.name]
+        values[field.name] = _frozen(value)
+    return values
+
+
+def check_field(parse: Callable[[str], Any], value: Any, name: str) -> Any:
+    """``value`` checked by the command line's own parser of the field; the parsed value (None stays None).
+
+    For ``__post_init__``: a number passes if its text passes ``parse`` (so ``1`` becomes ``1.0``
+    for a float option); a bool or anything but a number is refused, naming the option.
+
+    Example:
+        >>> from examples.common.cli import positive_int
+        >>> check_field(positive_int, 3, "epochs")
+        3
+        >>> check_field(positive_int, 0, "epochs")
+        Traceback (most recent call last):
+        ...
+        ValueError: --epochs: expected a positive integer, got 0
+    """
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{flag_of(name)}: expected a number, got {value!r}")
+    try:
+        return parse(str(value))
+    except argparse.ArgumentTypeError as err:
+        raise ValueError(f"{flag_of(name)}: {err}") from None
+
+
+def _known_fields(config_class: type, data: Mapping[str, Any], source: str) -> dict:
+    """``data`` with lists as tuples, or a :class:`ConfigError` naming a key that is no field of ``config_class``."""
+    names = [field.name for field in dataclasses.fields(config_class)]
+    for key in data:
+        if key not in names:
+            close = difflib.get_close_matches(str(key).replace("-", "_"), names, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise ConfigError(f"{source}: unknown key {key!r}: {config_class.__name__} has no such field{hint}")
+    return {key: _frozen(value) for key, value in data.items()}
+
+
+def config_from_dict(config_class: type[Config], data: Mapping[str, Any], *, source: str = "") -> Config:
+    """The config of plain data (:func:`config_to_dict`'s, a file's): missing fields take their defaults.
+
+    Raises:
+        ConfigError: a key that is no field (named, from ``source``).
+        ValueError: a value the config refuses.
+    """
+    return config_class(**_known_fields(config_class, data, source or config_class.__name__))
+
+
+def read_config_file(path: Path | str) -> dict:
+    """The table of a JSON file (TOML if its name ends in ``.toml``), unchecked.
+
+    Raises:
+        ConfigError: the file cannot be read, is not valid JSON/TOML, or is not a table.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{CONFIG_FLAG} {path}: cannot be read: {getattr(err, 'strerror', None) or err}") from None
+    if path.suffix == ".toml":
+        try:
+            import tomllib
+        except ImportError:  # Python < 3.11
+            raise ConfigError(f"{CONFIG_FLAG} {path}: reading TOML needs Python 3.11 (tomllib); write JSON") from None
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as err:
+            raise ConfigError(f"{CONFIG_FLAG} {path}: not valid TOML: {err}") from None
+    else:
+        try:
+            data = json.loads(text)
+        except ValueError as err:
+            raise ConfigError(f"{CONFIG_FLAG} {path}: not valid JSON: {err}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{CONFIG_FLAG} {path}: expected a table of field names and values, got "
+                          f"{type(data).__name__}")
+    return data
+
+
+def load_config(path: Path | str, config_class: type[Config]) -> Config:
+    """The config that :func:`write_config` wrote to ``path`` (or any JSON/TOML file of field names).
+
+    Raises:
+        ConfigError: an unreadable file or a key that is no field.
+        ValueError: a value the config refuses.
+    """
+    return config_from_dict(config_class, read_config_file(path), source=f"{CONFIG_FLAG} {path}")
+
+
+def write_config(path: Path | str, config: Any) -> Path:
+    """Write ``config`` as JSON to ``path`` atomically (a crash leaves the old file or the new); the path."""
+    path = Path(path)
+    if path.suffix == ".toml":
+        raise ValueError(f"{path}: write_config writes JSON (the standard library reads TOML but cannot write it)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(json.dumps(config_to_dict(config), indent=1) + "\n")
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
 
 
 def config_to_dict(config: Any) -> dict:

@@ -14,6 +14,7 @@ from examples.navnet.data.dagger import ExpertLabelledPolicy
 from examples.navnet.world.episodes import make_layout, sample_start, task_maps
 from examples.navnet.expert import ClairvoyantExpert
 from examples.navnet.model import NavNet, config_for_task, save_checkpoint
+from examples.navnet.training import epochs
 from examples.navnet.evaluation.rollout import run_episode
 from examples.navnet.world.grid import NUM_ACTIONS, NUM_ORIENTATIONS, step_pose
 
@@ -252,13 +253,13 @@ def test_training_targets_the_labels(tmp_path, monkeypatch):
     grid = make_dataset(tmp_path / "demo", "grid", envs=4)
     rollouts = labelled_dataset(tmp_path / "dagger", label=3)
     targets = []
-    original = train.masked_loss
+    original = epochs.masked_loss
 
     def spy(logits, actions, mask):
         targets.append(actions[mask].clone())
         return original(logits, actions, mask)
 
-    monkeypatch.setattr(train, "masked_loss", spy)
+    monkeypatch.setattr(epochs, "masked_loss", spy)
     summary = train.main(["--task", "grid", "--data", str(grid), str(rollouts), "--val-data", str(rollouts),
                           "--out", str(tmp_path / "run"), "--epochs", "1", *TINY])
     assert summary["train_trajectories"] == len(data.TrajectoryDataset(grid)) + len(data.TrajectoryDataset(rollouts))

@@ -19,6 +19,7 @@ from examples.navnet import data, generate, train
 from examples.common import cli
 from examples.common import integrity
 from examples.common.integrity import DataError
+from examples.navnet.training import stage
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[2]
@@ -185,14 +186,14 @@ def test_incomplete_dataset_is_refused_unless_allowed(dataset, tmp_path, monkeyp
     with pytest.raises(DataError, match=r"incomplete dataset \(2 shards listed.*--allow-incomplete"):
         train.main(train_args(dataset, tmp_path / "run"))
     calls = []
-    monkeypatch.setattr(train, "train", lambda args: calls.append(args) or {})
+    monkeypatch.setattr(stage, "train", lambda config: calls.append(config) or {})
     train.main(train_args(dataset, tmp_path / "run", "--allow-incomplete"))
     assert len(calls) == 1
 
 
 def test_incomplete_dataset_warns_when_allowed(dataset, tmp_path, monkeypatch, capsys):
     incomplete(dataset, 2)
-    monkeypatch.setattr(train, "train", lambda args: {})
+    monkeypatch.setattr(stage, "train", lambda config: {})
     train.main(train_args(dataset, tmp_path / "run", "--allow-incomplete"))
     err = capsys.readouterr().err
     assert "[train] warning:" in err and "is an incomplete dataset (2 shards listed); using it as it is" in err

@@ -12,7 +12,7 @@ from examples.navnet import evaluate, pipeline
 from examples.navnet import calibrate as calibrate_module
 from examples.navnet import train as train_module
 from examples.navnet.data import SPLIT_OFFSETS
-from examples.navnet.model import load_checkpoint
+from examples.navnet.model import load_checkpoint, train_config_of
 from examples.navnet.presets import PRESETS, STAGES, get_preset
 
 
@@ -231,8 +231,8 @@ def test_full_pipeline_tiny(tmp_path, capsys):
     mapped = load_checkpoint(out / "train" / "C-map" / "last.pt")  # the tiny preset maps in Task C
     assert mapped["config"]["mapping"] and mapped["epoch"] == 1
     seen = load_checkpoint(out / "train" / "C-seen" / "last.pt")  # then trains the actor on seen-map plans
-    assert seen["epoch"] == 1 and seen["train_args"]["plan_on_seen_map"] == "final"
-    assert seen["train_args"]["train_only"] == ["actor"]
+    assert seen["epoch"] == 1 and train_config_of(seen)["plan_on_seen_map"] == "final"
+    assert train_config_of(seen)["train_only"] == ["actor"]
     calibrated = load_checkpoint(out / "train" / "C-seen" / "calibrated.pt")
     free, occupied = calibrated["config"]["map_evidence"]
     assert len(free) == len(occupied) == 9 and all(v > 0 for v in free + occupied)

@@ -13,9 +13,10 @@ import pytest
 import torch
 
 from examples.navnet import data, train
-from examples.navnet.training import curriculum
+from examples.navnet.training import curriculum, loop
 from examples.navnet.training.distributed import ProcessGroup
-from examples.navnet.model import CheckpointError, NavNet, config_for_task, load_checkpoint, load_model, save_checkpoint
+from examples.navnet.model import (CheckpointError, NavNet, config_for_task, load_checkpoint, load_model,
+                                   save_checkpoint, train_config_of)
 
 REPO = Path(__file__).resolve().parents[2]
 TINY = ["--planning-steps", "3", "--width", "0.25", "--batch-size", "3", "--threads", "1", "--no-progress",
@@ -90,17 +91,17 @@ def test_resume_is_exact(grid_data, tmp_path, monkeypatch, schedule):
               "--epochs", "2"]
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
     train.main([*common, "--out", str(straight)])
-    write_log = train.write_log
+    write_log = loop.write_log
 
     def interrupted(out, history, fields):
         write_log(out, history, fields)
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(train, "write_log", interrupted)
+    monkeypatch.setattr(loop, "write_log", interrupted)
     with pytest.raises(KeyboardInterrupt):
         train.main([*common, "--out", str(resumed), "--resume"])
     assert load_checkpoint(resumed / "last.pt")["epoch"] == 1
-    monkeypatch.setattr(train, "write_log", write_log)
+    monkeypatch.setattr(loop, "write_log", write_log)
     train.main([*common, "--out", str(resumed), "--resume"])
     a, b = load_checkpoint(straight / "last.pt"), load_checkpoint(resumed / "last.pt")
     assert a["epoch"] == b["epoch"] == 2
@@ -407,9 +408,9 @@ def test_plan_on_seen_map_trains_the_actor_on_mapped_plans(tmp_path):
     summary = train.main(["--task", "C", "--mapping", "--plan-on-seen-map", "--data", str(root), "--out", str(run),
                           "--epochs", "1", "--val-fraction", "0.3", "--train-only", "actor", *TINY])
     assert np.isfinite(summary["final"]["train_loss"])
-    assert load_checkpoint(run / "last.pt")["train_args"]["plan_on_seen_map"] == "final"
+    assert train_config_of(load_checkpoint(run / "last.pt"))["plan_on_seen_map"] == "final"
     summary = train.main(["--task", "C", "--mapping", "--plan-on-seen-map", "per-step", "--data", str(root), "--out",
                           str(tmp_path / "C-step"), "--epochs", "1", "--val-fraction", "0.3", "--train-only", "actor",
                           *TINY])
     assert np.isfinite(summary["final"]["train_loss"])
-    assert load_checkpoint(tmp_path / "C-step" / "last.pt")["train_args"]["plan_on_seen_map"] == "per-step"
+    assert train_config_of(load_checkpoint(tmp_path / "C-step" / "last.pt"))["plan_on_seen_map"] == "per-step"

@@ -10,6 +10,7 @@ from .checkpoint import (
     rng_state,
     save_checkpoint,
     set_rng_state,
+    train_config_of,
 )
 from .config import NavNetConfig, config_for_task, scale_widths
 from .encoders import ConeEncoder, ImageEncoder, MapEncoder, RewardModel, images_to_float
@@ -44,4 +45,5 @@ __all__ = [
     "load_model",
     "rng_state",
     "set_rng_state",
+    "train_config_of",
 ]

@@ -6,7 +6,12 @@ A checkpoint is a plain dict of tensors and Python primitives (so ``torch.load``
     {"format": "navnet-checkpoint", "version": 1, "task": "A", "epoch": 3,
      "config": {...NavNetConfig...}, "model": state_dict, "optimizer": state_dict | None,
      "rng": {"torch": ByteTensor, "numpy": {...}, "python": [...]}, "history": [...rows...],
-     "train_args": {...}, "best_val_loss": float}
+     "train_config": {...TrainConfig...}, "best_val_loss": float}
+
+``train_config`` is the training stage's config as plain data
+(:class:`~examples.navnet.training.stage.TrainConfig`); checkpoints written before it was
+typed hold the same names under ``train_args`` (the parsed command line), and
+:func:`train_config_of` reads either.
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ __all__ = [
     "load_model",
     "rng_state",
     "set_rng_state",
+    "train_config_of",
 ]
 
 CHECKPOINT_FORMAT = "navnet-checkpoint"
@@ -118,6 +124,25 @@ def load_model(path: PathLike, map_location: Union[str, torch.device] = "cpu", *
     except RuntimeError as err:
         raise CheckpointError(f"{str(path)!r}: weights do not fit the network: {err}") from err
     return model, data
+
+
+def train_config_of(checkpoint: dict[str, Any]) -> dict[str, Any]:
+    """The training options a checkpoint records, as plain data keyed by field name (empty if none).
+
+    ``train_config`` in checkpoints of the typed training stage; ``train_args`` (the same
+    names, from the parsed command line) in those written before; shipped weights keep neither.
+
+    Example:
+        >>> train_config_of({"train_args": {"epochs": 2, "lr": 0.001}})
+        {'epochs': 2, 'lr': 0.001}
+        >>> train_config_of({"train_config": {"epochs": 3}, "train_args": {"epochs": 2}})
+        {'epochs': 3}
+    """
+    for key in ("train_config", "train_args"):
+        recorded = checkpoint.get(key)
+        if isinstance(recorded, dict):
+            return dict(recorded)
+    return {}
 
 
 def rng_state() -> dict[str, Any]:

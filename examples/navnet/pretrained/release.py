@@ -32,7 +32,7 @@ from typing import Optional, Sequence
 
 from examples.common.cards import write_card as write_json_card
 from examples.common.cli import non_negative_int, positive_float, positive_int
-from examples.navnet.model.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from examples.navnet.model.checkpoint import CheckpointError, load_checkpoint, save_checkpoint, train_config_of
 from examples.navnet.pretrained import FOLDER, EvaluationSettings, ModelCard, sha256_of
 
 __all__ = ["build_parser", "main", "ship_weights", "dataset_summary", "recipe_steps", "write_card"]
@@ -170,7 +170,7 @@ def main(argv: Optional[Sequence[str]] = None) -> ModelCard:
     except (CheckpointError, FileNotFoundError) as err:
         parser.error(f"--checkpoint: {err}")
     task = data["task"]
-    train_args = data.get("train_args", {})
+    train_args = train_config_of(data)  # the training options, whichever way the checkpoint recorded them
     datasets = [dataset_summary(Path(d)) for d in train_args.get("data", [])]
     val_data = [dataset_summary(Path(train_args["val_data"]))] if train_args.get("val_data") else []
     from examples.navnet.model.checkpoint import load_model

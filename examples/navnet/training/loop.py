@@ -1,0 +1,211 @@
+"""The training loop of one run: the network, optimiser and schedule, the epochs, checkpoints and the log.
+
+:func:`train` runs a checked :class:`~examples.navnet.training.stage.TrainConfig` in this process
+(one of ``torchrun``'s, or the only one). Every epoch writes ``last.pt`` (and ``best.pt`` when the
+monitored loss improved) with the weights, the optimiser, the scheduler, the RNG states, the
+history and the config, so ``resume`` continues exactly: the data order is a function of the
+seed and the epoch.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import os
+import random
+import sys
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+
+from examples.navnet.model import (CheckpointError, NavNet, NavNetConfig, load_checkpoint, rng_state, save_checkpoint,
+                                   set_rng_state, train_config_of)
+from examples.navnet.training.curriculum import freeze_except, initialise_from, param_groups
+from examples.navnet.training.datasets import loaders
+from examples.navnet.training.distributed import ProcessGroup, default_threads
+from examples.navnet.training.epochs import progress_bar, run_detector_epoch, run_epoch
+from examples.navnet.training.log import write_log
+
+if TYPE_CHECKING:
+    from examples.navnet.training.stage import TrainConfig
+
+__all__ = ["train", "seed_everything", "LOG_FIELDS"]
+
+LOG_FIELDS = ("epoch", "train_loss", "train_accuracy", "val_loss", "val_accuracy", "train_belief_nll",
+              "val_belief_nll", "train_cone_bce", "val_cone_bce", "lr", "epoch_seconds", "train_steps_per_second",
+              "skipped_batches")
+
+
+def seed_everything(seed: int) -> None:
+    """Seed Python, numpy and torch."""
+    random.seed(seed)
+    np.random.seed(seed % (2**32))
+    torch.manual_seed(seed)
+
+
+def train(config: "TrainConfig") -> dict:
+    """Train as ``config`` says (its files already checked: :func:`~examples.navnet.training.stage.run`); the summary.
+
+    The summary is also written to ``OUT/summary.json``; it records the config
+    (``train_config``), the network's (``config``), every epoch's row (``history``) and the
+    path of ``best.pt`` (``best_checkpoint``; None if no epoch had a finite monitored loss).
+    """
+    wall = time.perf_counter()
+    dist_ = ProcessGroup(config.device)
+    try:
+        return _train(config, dist_, wall)
+    finally:
+        dist_.close()
+
+
+def _resume_from(last: Path, config: "TrainConfig", network: NavNetConfig, model, optimizer, scheduler,
+                 device) -> tuple[int, list[dict], float]:
+    """Load ``last`` into the model, optimiser, scheduler and the RNGs; ``(epoch, history, best validation loss)``.
+
+    Raises:
+        CheckpointError: the checkpoint is another task's or network's, or its learning-rate schedule differs.
+    """
+    ckpt = load_checkpoint(last, map_location=device)
+    if ckpt["task"] != config.task or NavNetConfig.from_dict(dict(ckpt["config"])) != network:
+        raise CheckpointError(f"{last} was written for another task or network (task {ckpt['task']!r}); "
+                              f"refusing to resume with --task {config.task!r} and these network options")
+    written = train_config_of(ckpt)
+    written_schedule = written.get("lr_schedule", "plateau")
+    if written_schedule != config.lr_schedule:
+        raise CheckpointError(f"{last} was trained with --lr-schedule {written_schedule}; refusing to resume "
+                              f"with --lr-schedule {config.lr_schedule}")
+    if config.lr_schedule == "cosine" and written.get("epochs") != config.epochs:
+        raise CheckpointError(f"{last} anneals its learning rate over --epochs {written.get('epochs')}; "
+                              f"resume with that, not --epochs {config.epochs} (a cosine schedule is fixed at the start)")
+    model.load_state_dict(ckpt["model"])
+    optimizer.load_state_dict(ckpt["optimizer"])
+    scheduler.load_state_dict(ckpt["scheduler"])
+    set_rng_state(ckpt["rng"])
+    return int(ckpt["epoch"]), [dict(r) for r in ckpt.get("history", [])], float(ckpt.get("best_val_loss", float("inf")))
+
+
+def _train(config: "TrainConfig", dist_: ProcessGroup, wall: float) -> dict:
+    threads = config.threads or default_threads(dist_.world)
+    torch.set_num_threads(threads)
+    device = dist_.device
+    out: Path = config.out
+    if dist_.main:
+        out.mkdir(parents=True, exist_ok=True)
+    progress = dist_.main and not config.no_progress
+
+    train_set, val_set, sampler, train_loader, val_loader = loaders(config, dist_)
+
+    # Model, optimiser, scheduler.
+    seed_everything(config.seed)
+    network = config.network_config()
+    model = NavNet(network).to(device)
+    if config.train_only:
+        freeze_except(model, config.train_only)
+    optimizer = torch.optim.Adam(param_groups(model, config.lr, config.transition_lr_scale), lr=config.lr,
+                                 weight_decay=config.weight_decay)
+    if config.lr_schedule == "cosine":
+        scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, T_max=config.epochs)
+    else:
+        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(optimizer, factor=0.5, patience=config.lr_patience)
+    # Only the detector trains: run it alone (the frozen rest cannot change its loss).
+    detector_only = network.mapping and set(config.train_only or ()) == {"obstacle_detector"}
+    history: list[dict] = []
+    start_epoch, best_val, init_report = 0, float("inf"), {}
+    last = out / "last.pt"
+    resumed = False
+    if config.resume and last.is_file():
+        start_epoch, history, best_val = _resume_from(last, config, network, model, optimizer, scheduler, device)
+        resumed = True
+    else:
+        if config.init is not None:
+            init_report["init"] = initialise_from(model, config.init)
+        if config.init_actor_visual is not None:
+            init_report["init_actor_visual"] = initialise_from(model, config.init_actor_visual, actor_visual=True)
+    if dist_.main and init_report:
+        print(f"[train] initialised from checkpoints: {init_report}", file=sys.stderr)
+    if dist_.main and resumed:
+        print(f"[train] resumed {last} at epoch {start_epoch}", file=sys.stderr)
+
+    net = model.obstacle_detector if detector_only else model
+    if dist_.enabled:
+        ids = [device.index] if device.type == "cuda" else None
+        net = torch.nn.parallel.DistributedDataParallel(net, device_ids=ids)
+    if detector_only:
+        one_epoch = functools.partial(run_detector_epoch, grad_clip=config.grad_clip)
+        val_net = model.obstacle_detector
+    else:
+        one_epoch = functools.partial(run_epoch, grad_clip=config.grad_clip, tbptt=config.tbptt,
+                                      belief_loss=config.belief_loss, cone_loss=config.cone_loss,
+                                      plan_on_seen_map=config.plan_on_seen_map)
+        val_net = model
+
+    epochs = progress_bar(range(start_epoch, config.epochs), progress, desc=f"task {config.task}", unit="epoch",
+                          initial=start_epoch, total=config.epochs)
+    for epoch in epochs:
+        sampler.set_epoch(epoch)
+        tr = one_epoch(net, train_loader, network, optimizer=optimizer, device=device, progress=progress,
+                       desc=f"epoch {epoch + 1}", dist_=dist_)
+        nan = float("nan")
+        va = (one_epoch(val_net, val_loader, network, device=device, progress=False, desc="val", dist_=dist_)
+              if val_loader is not None else dict(loss=nan, accuracy=nan, belief_nll=nan, cone_bce=nan))
+        train_loss, val_loss, val_acc, skipped = tr["loss"], va["loss"], va["accuracy"], tr["skipped"]
+        if detector_only:
+            monitored = va["cone_bce"] if val_loader is not None else tr["cone_bce"]
+        else:
+            monitored = val_loss if not math.isnan(val_loss) else train_loss
+            if network.mapping:  # the detector's loss counts too
+                monitored += config.cone_loss * (va["cone_bce"] if not math.isnan(val_loss) else tr["cone_bce"])
+        if config.lr_schedule == "cosine":
+            scheduler.step()
+        else:
+            scheduler.step(monitored)
+        seconds = tr["seconds"]
+        row = {"epoch": epoch + 1, "train_loss": train_loss, "train_accuracy": tr["accuracy"], "val_loss": val_loss,
+               "val_accuracy": val_acc, "train_belief_nll": tr["belief_nll"], "val_belief_nll": va["belief_nll"],
+               "train_cone_bce": tr["cone_bce"], "val_cone_bce": va["cone_bce"],
+               "lr": optimizer.param_groups[0]["lr"], "epoch_seconds": seconds,
+               "train_steps_per_second": tr["steps"] / seconds if seconds > 0 else nan,
+               "skipped_batches": skipped}
+        history.append(row)
+        improved = monitored < best_val
+        best_val = min(best_val, monitored)
+        if dist_.main:
+            payload = {
+                "task": config.task, "epoch": epoch + 1, "config": network.to_dict(), "model": model.state_dict(),
+                "optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict(), "rng": rng_state(),
+                "history": history, "best_val_loss": best_val,
+                "train_config": config.to_dict(),
+            }
+            save_checkpoint(last, payload)
+            if improved:
+                save_checkpoint(out / "best.pt", payload)
+            write_log(out, history, LOG_FIELDS)
+            if progress:
+                epochs.set_postfix(train=f"{train_loss:.3f}", val=f"{val_loss:.3f}", acc=f"{val_acc:.3f}")
+            scores = (f"detector only: train cone bce {tr['cone_bce']:.4f} | val cone bce {va['cone_bce']:.4f}"
+                      if detector_only else
+                      f"train loss {train_loss:.4f} acc {tr['accuracy']:.3f} | val loss {val_loss:.4f} "
+                      f"acc {val_acc:.3f} belief nll {va['belief_nll']:.3f}"
+                      + (f" cone bce {va['cone_bce']:.4f}" if network.mapping else ""))
+            print(f"[train] task {config.task} epoch {epoch + 1}/{config.epochs}: {scores} | "
+                  f"{row['train_steps_per_second']:.0f} steps/s"
+                  + (f" | {skipped} batches skipped (non-finite gradient)" if skipped else ""), file=sys.stderr)
+        dist_.barrier()
+
+    summary = {
+        "task": config.task, "epochs": config.epochs, "train_trajectories": len(train_set),
+        "val_trajectories": len(val_set), "processes": dist_.world, "threads_per_process": threads,
+        "device": str(device), "best_val_loss": best_val, "final": history[-1] if history else None,
+        "wall_seconds": time.perf_counter() - wall, "config": network.to_dict(), "init": init_report,
+        "resumed_from_epoch": start_epoch if resumed else None, "train_config": config.to_dict(), "history": history,
+        "best_checkpoint": str(out / "best.pt") if (out / "best.pt").is_file() else None,
+    }
+    if dist_.main:
+        tmp = out / ".summary.json.tmp"
+        tmp.write_text(json.dumps(summary, indent=1) + "\n")
+        os.replace(tmp, out / "summary.json")
+    return summary
