@@ -32,6 +32,7 @@ import argparse
 import dataclasses
 import difflib
 import json
+import numbers
 import os
 import tempfile
 from pathlib import Path
@@ -178,7 +179,8 @@ def check_field(parse: Callable[[str], Any], value: Any, name: str) -> Any:
     """``value`` checked by the command line's own parser of the field; the parsed value (None stays None).
 
     For ``__post_init__``: a number passes if its text passes ``parse`` (so ``1`` becomes ``1.0``
-    for a float option); a bool or anything but a number is refused, naming the option.
+    for a float option, and a numpy number a Python one); a bool or anything but a number is
+    refused, naming the option.
 
     Example:
         >>> from examples.common.cli import positive_int
@@ -191,7 +193,7 @@ def check_field(parse: Callable[[str], Any], value: Any, name: str) -> Any:
     """
     if value is None:
         return None
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):  # numpy numbers are Real too
         raise ValueError(f"{flag_of(name)}: expected a number, got {value!r}")
     try:
         return parse(str(value))

@@ -53,11 +53,10 @@ from typing import Optional, Sequence
 
 from examples.common.cli import run_cli
 from examples.common.config_cli import ConfigError, build_parser as parser_of, parse_config
-from examples.navnet.model import scale_widths as _scaled  # noqa: F401 - kept for callers of the old module
-from examples.navnet.model import NavNetConfig
+from examples.navnet.model import NavNetConfig, scale_widths
 from examples.navnet.training.batches import batch_inputs
 from examples.navnet.training.datasets import CachedDataset, open_datasets, split_by_seed, trajectory_seeds
-from examples.navnet.training.epochs import run_detector_epoch as _run_detector_epoch, run_epoch as _run_epoch
+from examples.navnet.training.epochs import run_detector_epoch, run_epoch
 from examples.navnet.training.loop import LOG_FIELDS, seed_everything, train
 from examples.navnet.training.stage import RESUME_OPTIONS, SEEN_MAPS, TASKS, TrainConfig, run
 
@@ -66,6 +65,9 @@ __all__ = ["build_parser", "main", "TrainConfig", "run", "train", "split_by_seed
            "LOG_FIELDS", "RESUME_OPTIONS"]
 
 PROG = "python -m examples.navnet.train"
+
+# The names this module had before the training stage moved to training/ (tests and benchmarks use them).
+_run_epoch, _run_detector_epoch, _scaled = run_epoch, run_detector_epoch, scale_widths
 
 
 def build_parser():

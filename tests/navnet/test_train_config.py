@@ -14,7 +14,7 @@ from examples.navnet import train
 from examples.navnet.model import CheckpointError, load_checkpoint, save_checkpoint, train_config_of
 from examples.navnet.training.stage import TrainConfig, run
 
-from test_train import TINY, grid_data, make_dataset  # noqa: F401 - grid_data is a fixture
+from test_train import TINY, grid_data  # noqa: F401 - grid_data is a fixture
 
 #: The ``dest`` of every option of train.py before its options became TrainConfig's fields (the
 #: pipeline builds TrainConfig from these names).
