@@ -59,6 +59,8 @@ BASE = dict(task="grid", data=("d",), out="r")
     (dict(data=None), r"^--data is required$"),
     (dict(out=None), r"^--out is required$"),
     (dict(data=()), r"--data: expected at least one dataset directory"),
+    (dict(data=(3,)), r"--data: expected a path, got \(3,\)"),
+    (dict(init=1.5), r"--init: expected a path, got 1.5"),
     (dict(task="D"), r"--task must be one of \['grid', 'A', 'B', 'C'\], got 'D'"),
     (dict(epochs=0), r"--epochs: expected a positive integer, got 0"),
     (dict(batch_size=True), r"--batch-size: expected a number, got True"),

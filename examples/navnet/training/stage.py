@@ -150,6 +150,10 @@ class TrainConfig:
                 raise ValueError(f"{flag_of(name)} is required")
         if not self.data:
             raise ValueError("--data: expected at least one dataset directory")
+        for name in ("data", "val_data", "out", "init", "init_actor_visual"):
+            value = getattr(self, name)
+            if not all(isinstance(p, Path) for p in (value if name == "data" else (value,)) if p is not None):
+                raise ValueError(f"{flag_of(name)}: expected a path, got {value!r}")
         for name, parse in _NUMBERS:
             object.__setattr__(self, name, check_field(parse, getattr(self, name), name))
         for name, allowed in _CHOICES:
@@ -162,8 +166,8 @@ class TrainConfig:
         if self.train_only is not None and not (self.train_only and all(isinstance(m, str) and m
                                                                         for m in self.train_only)):
             raise ValueError(f"--train-only: expected one or more submodule names, got {list(self.train_only)}")
-        if not (self.device in ("auto", "cpu", "cuda") or (self.device.startswith("cuda:")
-                                                            and self.device[5:].isdigit())):
+        device = self.device if isinstance(self.device, str) else ""
+        if not (device in ("auto", "cpu", "cuda") or (device.startswith("cuda:") and device[5:].isdigit())):
             raise ValueError(f"--device: expected 'auto', 'cpu', 'cuda' or 'cuda:N', got {self.device!r}")
         self._check_combinations()
 
