@@ -29,6 +29,7 @@ Example:
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import difflib
 import json
@@ -116,8 +117,6 @@ def parse_config(parser: argparse.ArgumentParser, config_class: type[Config],
     path = _config_file_in(parser, argv)
     if path is None:
         args = parser.parse_args(argv)
-        if getattr(args, _CONFIG_DEST, None) is not None:  # only an unusual spelling gets here
-            parser.error(f"write {CONFIG_FLAG} FILE in full")
         values = {field.name: _frozen(getattr(args, field.name)) for field in dataclasses.fields(config_class)}
     else:
         try:
@@ -132,20 +131,34 @@ def parse_config(parser: argparse.ArgumentParser, config_class: type[Config],
         raise  # unreachable: parser.error exits
 
 
+class _Lenient(argparse.ArgumentParser):
+    """A parser that raises instead of exiting, for the first look at a command line."""
+
+    def error(self, message: str):
+        raise argparse.ArgumentError(None, message)
+
+
 def _config_file_in(parser: argparse.ArgumentParser, argv: Optional[Sequence[str]]) -> Optional[Path]:
     """The ``--config`` of ``argv`` (None without one, or where the parser takes none), before the full parse.
 
-    The full parse needs it first: what the file gives, the command line need not.
+    The full parse needs it first: what the file gives, the command line need not. The first
+    look reads ``argv`` with copies of the parser's options, unchecked and none required, so
+    an abbreviation or an option's values are taken exactly as the full parse takes them.
     """
     if not any(_CONFIG_DEST == action.dest for action in parser._actions):
         return None
-    first = argparse.ArgumentParser(prog=parser.prog, add_help=False, exit_on_error=False)
-    first.add_argument(CONFIG_FLAG, dest=_CONFIG_DEST, type=Path, default=None)
+    first = _Lenient(prog=parser.prog, add_help=False, allow_abbrev=parser.allow_abbrev, exit_on_error=False)
+    for action in parser._actions:
+        if action.option_strings and not isinstance(action, argparse._HelpAction):
+            lenient = copy.copy(action)
+            lenient.required, lenient.type, lenient.choices, lenient.default = False, None, None, None
+            first._add_action(lenient)
     try:
         known, _ = first.parse_known_args(argv)
     except argparse.ArgumentError:
         return None  # the full parse reports it
-    return known.config_file
+    path = getattr(known, _CONFIG_DEST)
+    return None if path is None else Path(path)
 
 
 def _parse_over_file(parser: argparse.ArgumentParser, config_class: type, argv: Optional[Sequence[str]],

@@ -50,6 +50,16 @@ def test_a_file_gives_the_fields_and_the_command_line_overrides_them(tmp_path):
     assert greet(["--config", str(tmp_path / "part.json"), "--name", "x"]) == Greeting("x", 4)
 
 
+def test_the_option_is_read_as_argparse_reads_it(tmp_path, capsys):
+    path = tmp_path / "greeting.json"
+    path.write_text(json.dumps({"name": "file"}))
+    assert greet([f"--config={path}"]) == greet(["--conf", str(path)]) == Greeting("file")  # an abbreviation
+    assert greet(["--words=--config", "--config", str(path)]) == Greeting("file", words=("--config",))
+    with pytest.raises(SystemExit):  # --cone-loss or --config: argparse says so, nothing is read
+        train.main(["--con", "0.5"])
+    assert "ambiguous option: --con could match --cone-loss, --config" in capsys.readouterr().err
+
+
 def test_toml_files_are_read(tmp_path):
     pytest.importorskip("tomllib")
     path = tmp_path / "greeting.toml"
