@@ -39,7 +39,7 @@ import tempfile
 from pathlib import Path
 from typing import Any, Callable, Mapping, Optional, Sequence, TypeVar
 
-__all__ = ["option", "build_parser", "parse_config", "config_to_dict", "flag_of", "ConfigError", "check_field",
+__all__ = ["option", "build_parser", "parse_config", "config_to_dict", "flag_of", "ConfigError", "check_field", "check_choice",
            "config_from_dict", "read_config_file", "load_config", "write_config", "CONFIG_FLAG"]
 
 Config = TypeVar("Config")
@@ -212,6 +212,18 @@ def check_field(parse: Callable[[str], Any], value: Any, name: str) -> Any:
         return parse(str(value))
     except argparse.ArgumentTypeError as err:
         raise ValueError(f"{flag_of(name)}: {err}") from None
+
+
+def check_choice(value: Any, choices: Sequence, name: str) -> Any:
+    """``value`` if it is one of ``choices`` (None stays None), else a ValueError naming the option.
+
+    Example:
+        >>> check_choice("val", ("train", "val"), "split")
+        'val'
+    """
+    if value is not None and value not in choices:
+        raise ValueError(f"{flag_of(name)} must be one of {', '.join(map(repr, choices))}, got {value!r}")
+    return value
 
 
 def _known_fields(config_class: type, data: Mapping[str, Any], source: str) -> dict:

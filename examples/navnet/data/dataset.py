@@ -5,7 +5,6 @@ The files are those of :mod:`examples.navnet.data.shards` (``generate`` writes t
 
 from __future__ import annotations
 
-import json
 import os
 import zipfile
 from pathlib import Path

@@ -32,8 +32,7 @@ from pathlib import Path
 from typing import Optional
 
 from examples.common.cli import non_negative_int, positive_float, positive_int, probability
-from examples.common.config_checks import checked, checked_choice
-from examples.common.config_cli import ConfigError, config_to_dict, flag_of, option
+from examples.common.config_cli import ConfigError, check_choice, check_field, config_to_dict, flag_of, option
 from examples.common.integrity import remove_temp_files
 from examples.navnet.data.generation import generate_block, worker_init
 from examples.navnet.data.manifests import check_existing, merge, settings_of, write_part_manifest
@@ -114,10 +113,10 @@ class GenerateConfig:
                             ("seed_offset", non_negative_int), ("envs_per_shard", positive_int),
                             ("max_steps", positive_int), ("expert_probability", probability),
                             ("dagger_round", positive_int), ("learner_temperature", positive_float)):
-            set_(name, checked(parse, getattr(self, name), name))
+            set_(name, check_field(parse, getattr(self, name), name))
         for name, choices in (("task", ALL_TASKS), ("split", tuple(SPLIT_OFFSETS)), ("images", IMAGES),
                               ("expert_sensing", EXPERT_SENSING)):
-            checked_choice(getattr(self, name), choices, name)
+            check_choice(getattr(self, name), choices, name)
         part = self.shard
         if (not isinstance(part, (tuple, list)) or len(part) != 2
                 or any(isinstance(v, bool) or not isinstance(v, int) for v in part)):

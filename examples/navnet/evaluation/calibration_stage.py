@@ -28,7 +28,7 @@ from typing import Optional
 import torch
 
 from examples.common.cli import positive_int
-from examples.common.config_checks import checked
+from examples.common.config_cli import check_field
 from examples.common.config_cli import ConfigError, config_to_dict, flag_of, option
 from examples.navnet import data
 from examples.navnet.evaluation.calibration import calibrate, detector_readings
@@ -57,7 +57,7 @@ class CalibrateConfig:
         for name in ("checkpoint", "data"):
             if getattr(self, name) is None:
                 raise ValueError(f"{flag_of(name)} is required")
-        object.__setattr__(self, "threads", checked(positive_int, self.threads, "threads"))
+        object.__setattr__(self, "threads", check_field(positive_int, self.threads, "threads"))
         for name in ("allow_incomplete", "no_progress"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{flag_of(name)}: expected True or False, got {getattr(self, name)!r}")

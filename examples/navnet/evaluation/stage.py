@@ -28,7 +28,7 @@ from typing import Optional
 import torch
 
 from examples.common.cli import device as checked_device, non_negative_int, positive_float, positive_int, resolve_device
-from examples.common.config_cli import ConfigError, config_to_dict, flag_of, option
+from examples.common.config_cli import ConfigError, check_field, config_to_dict, flag_of, option
 from examples.common.stats import paired_comparison
 from examples.navnet import pretrained
 from examples.navnet.data.splits import SPLIT_OFFSETS, SPLIT_SIZE
@@ -56,18 +56,6 @@ def checkpoint_spec(text: str) -> tuple[str, Path]:
     if task and task not in ALL_TASKS:
         raise argparse.ArgumentTypeError(f"task must be one of {ALL_TASKS}, got {task!r} in {text!r}")
     return task, Path(path)
-
-
-def _check(parse, value, name: str) -> None:
-    """``value`` passes the command line's own parser for the field (None means unset)."""
-    if value is None:
-        return
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{flag_of(name)}: expected a number, got {value!r}")
-    try:
-        parse(str(value))
-    except argparse.ArgumentTypeError as err:
-        raise ValueError(f"{flag_of(name)}: {err}") from None
 
 
 @dataclass(frozen=True)
@@ -144,7 +132,7 @@ class EvaluateConfig:
                             ("max_steps", positive_int), ("pictures", non_negative_int), ("temperature", positive_float),
                             ("sample_seed", non_negative_int), ("planning_steps", positive_int),
                             ("threads", positive_int), ("workers", positive_int)):
-            _check(parse, getattr(self, name), name)
+            check_field(parse, getattr(self, name), name)
         for task, _ in self.checkpoint:
             if task and task not in ALL_TASKS:
                 raise ValueError(f"--checkpoint: task must be one of {ALL_TASKS}, got {task!r}")
