@@ -40,10 +40,14 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from examples.common.cli import non_negative_float, non_negative_int, positive_float, positive_int, run_cli
+from examples.common.config_cli import config_to_dict, write_config
+from examples.navnet.data.stage import GenerateConfig, dataset_complete, run as run_generate
+from examples.navnet.evaluation.calibration_stage import CalibrateConfig, run as run_calibration
 from examples.navnet.evaluation.stage import EvaluateConfig, run as run_evaluation
 from examples.navnet.presets import PRESETS, STAGES, Preset, get_preset
+from examples.navnet.training.stage import TrainConfig, run as run_train
 
-__all__ = ["build_parser", "main", "preset_of", "run_pipeline", "stage_commands"]
+__all__ = ["build_parser", "main", "preset_of", "run_pipeline", "stage_configs", "StepLog"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -111,99 +115,94 @@ def _data_dir(out: Path, task: str, split: str) -> Path:
     return out / "data" / f"{task}-{split}"
 
 
-def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, nproc: int = 1,
-                   threads: Optional[int] = None, seed: int = 0, device: str = "auto", workers: Optional[int] = None,
-                   progress: bool = True) -> dict[str, list[list[str]]]:
-    """The argument lists of every step (the evaluation: its config).
+def stage_configs(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, threads: Optional[int] = None,
+                  seed: int = 0, device: str = "auto", workers: Optional[int] = None,
+                  progress: bool = True) -> dict[str, list]:
+    """The typed config of every step, grouped by kind.
 
     Returns:
-        ``{"generate": [...], "train": [...], "dagger": {task: [{"generate": [...], "train": [...]}, ...]},
-        "mapping": [...], "seen_map": [...], "calibrate": [...], "evaluate": [...]}``: demonstrations,
-        one training run per stage, the DAgger rounds of the stages that have them (rollouts of the
-        previous network, then fine-tuning), Task C's detector, its actor on seen-map plans (empty
-        without ``seen_map_epochs``) and the calibration (all three empty without
-        ``mapping_epochs``), and the evaluation's :class:`~examples.navnet.evaluation.stage.EvaluateConfig`.
+        ``{"generate": [GenerateConfig, ...], "train": [TrainConfig, ...], "dagger": {task: [{"generate":
+        GenerateConfig, "train": TrainConfig}, ...]}, "mapping": [...], "seen_map": [...], "calibrate":
+        [CalibrateConfig], "evaluate": [EvaluateConfig]}``: demonstrations, one training run per
+        stage, the DAgger rounds of the stages that have them (rollouts of the previous network,
+        then fine-tuning), Task C's detector, its actor on seen-map plans (empty without
+        ``seen_map_epochs``) and the calibration (all three empty without ``mapping_epochs``), and
+        the evaluation.
 
     Example:
-        >>> cmds = stage_commands(get_preset("tiny"), Path("runs/t"), stages=("grid", "A", "B"))
-        >>> cmds["train"][1][cmds["train"][1].index("--init") + 1]
+        >>> configs = stage_configs(get_preset("tiny"), Path("runs/t"), stages=("grid", "A", "B"))
+        >>> str(configs["train"][1].init)
         'runs/t/train/grid/best.pt'
-        >>> cmds["train"][2][cmds["train"][2].index("--init") + 1]  # B starts from A after its DAgger round
+        >>> str(configs["train"][2].init)  # B starts from A after its DAgger round
         'runs/t/train/A-dagger/best.pt'
     """
     gen, train, evaluate, dagger, mapping, seen_map, calibrate = [], [], [], {}, [], [], []
     calibrated = None  # Task C's evaluated checkpoint when it maps
     workers = workers or preset.generate_workers
-    quiet = [] if progress else ["--no-progress"]
 
-    def generate_args(task: str, split: str, envs: int, trajectories: int, data: Path) -> list[str]:
-        return ["--task", task, "--envs", str(envs), "--trajectories", str(trajectories), "--split", split,
-                "--out", str(data), "--workers", str(workers), "--max-steps", str(preset.max_steps),
-                "--envs-per-shard", str(max(1, min(50, envs)))] + quiet
+    def generate_config(task: str, split: str, envs: int, trajectories: int, data: Path, **more) -> GenerateConfig:
+        return GenerateConfig(task=task, envs=envs, trajectories=trajectories, split=split, out=data,
+                              workers=workers, max_steps=preset.max_steps, envs_per_shard=max(1, min(50, envs)),
+                              no_progress=not progress, **more)
 
-    def train_args(task: str, data: list[Path], run: str, epochs: int, lr: float) -> list[str]:
-        args = ["--task", task, "--data", *map(str, data), "--val-data", str(_data_dir(out, task, "val")),
-                "--out", str(out / "train" / run), "--epochs", str(epochs), "--batch-size", str(preset.batch_size),
-                "--lr", str(lr), "--planning-steps", str(preset.planning_steps), "--width", str(preset.width),
-                "--seed", str(seed), "--belief-loss", str(preset.belief_loss), "--device", device, "--resume"] + quiet
-        if preset.tbptt:
-            args += ["--tbptt", str(preset.tbptt)]
-        if threads:
-            args += ["--threads", str(threads)]
-        return args
+    def train_config(task: str, data: list[Path], run: str, epochs: int, lr: float, **more) -> TrainConfig:
+        return TrainConfig(task=task, data=tuple(data), val_data=_data_dir(out, task, "val"), out=out / "train" / run,
+                           epochs=epochs, batch_size=preset.batch_size, lr=lr, planning_steps=preset.planning_steps,
+                           width=preset.width, seed=seed, belief_loss=preset.belief_loss, device=device, resume=True,
+                           no_progress=not progress, tbptt=preset.tbptt or None, threads=threads or None, **more)
 
     for task in stages:
         for split, envs in (("train", preset.envs_for(task)), ("val", preset.val_envs)):
-            gen.append(generate_args(task, split, envs, preset.trajectories, _data_dir(out, task, split)))
+            gen.append(generate_config(task, split, envs, preset.trajectories, _data_dir(out, task, split)))
     rounds = {t: preset.dagger_rounds.get(t, 0) if preset.dagger_rollouts > 0 else 0 for t in stages}
     round_name = lambda task, r: f"{task}-dagger" if r == 1 else f"{task}-dagger{r}"  # noqa: E731
     # The result of a stage: its network after the last DAgger round, if it has any.
-    ckpt = lambda task: str(out / "train" / (round_name(task, rounds[task]) if rounds[task] else task) / "best.pt")  # noqa: E731
+    ckpt = lambda task: out / "train" / (round_name(task, rounds[task]) if rounds[task] else task) / "best.pt"  # noqa: E731
     for task in stages:
         demos = _data_dir(out, task, "train")
-        args = train_args(task, [demos], task, preset.epochs[task], preset.lr)
+        starts = {}
         if task == "A" and "grid" in stages:
-            args += ["--init", ckpt("grid")]
+            starts["init"] = ckpt("grid")
         elif task == "B" and "A" in stages:
-            args += ["--init", ckpt("A")]
+            starts["init"] = ckpt("A")
         elif task == "C":
             if "A" in stages:
-                args += ["--init", ckpt("A")]
+                starts["init"] = ckpt("A")
             if "B" in stages:
-                args += ["--init-actor-visual", ckpt("B")]
-        train.append(args)
+                starts["init_actor_visual"] = ckpt("B")
+        train.append(train_config(task, [demos], task, preset.epochs[task], preset.lr, **starts))
         if rounds[task]:
             # Each round: the previous network drives from new starts; fine-tuning starts from it,
             # on the demonstrations + the rollouts of every round so far (DAgger's aggregation).
-            learner, data, dagger[task] = str(out / "train" / task / "best.pt"), [demos], []
+            learner, data, dagger[task] = out / "train" / task / "best.pt", [demos], []
             for r in range(1, rounds[task] + 1):
                 rollouts = out / "data" / round_name(task, r)
                 data = [*data, rollouts]
                 dagger[task].append({
-                    "generate": generate_args(task, "train", preset.envs_for(task), preset.dagger_rollouts, rollouts)
-                    + ["--learner", learner, "--dagger-round", str(r)],
-                    "train": train_args(task, data, round_name(task, r), preset.dagger_epochs,
-                                        preset.lr * preset.dagger_lr_scale) + ["--init", learner],
+                    "generate": generate_config(task, "train", preset.envs_for(task), preset.dagger_rollouts, rollouts,
+                                                learner=learner, dagger_round=r),
+                    "train": train_config(task, data, round_name(task, r), preset.dagger_epochs,
+                                          preset.lr * preset.dagger_lr_scale, init=learner),
                 })
-                learner = str(out / "train" / round_name(task, r) / "best.pt")
+                learner = out / "train" / round_name(task, r) / "best.pt"
         if task == "C" and preset.mapping_epochs:
             data = [demos, *(out / "data" / round_name(task, r) for r in range(1, rounds[task] + 1))]
-            mapping.append(train_args(task, data, "C-map", preset.mapping_epochs, preset.lr)
-                           + ["--mapping", "--init", ckpt(task), "--train-only", "obstacle_detector"])
+            mapping.append(train_config(task, data, "C-map", preset.mapping_epochs, preset.lr, mapping=True,
+                                        init=ckpt(task), train_only=("obstacle_detector",)))
             last = out / "train" / "C-map"
             if preset.seen_map_epochs:
-                seen_map.append(train_args(task, data, "C-seen", preset.seen_map_epochs,
-                                           preset.lr * preset.seen_map_lr_scale)
-                                + ["--mapping", "--plan-on-seen-map", "--init", str(last / "best.pt"),
-                                   "--train-only", "actor", "--lr-schedule", "cosine"])
+                seen_map.append(train_config(task, data, "C-seen", preset.seen_map_epochs,
+                                             preset.lr * preset.seen_map_lr_scale, mapping=True,
+                                             plan_on_seen_map="final", init=last / "best.pt",
+                                             train_only=("actor",), lr_schedule="cosine"))
                 last = out / "train" / "C-seen"
-            calibrated = str(last / "calibrated.pt")
-            calibrate.append(["--checkpoint", str(last / "best.pt"), "--data", str(_data_dir(out, task, "val")),
-                              "--out", calibrated] + quiet + (["--threads", str(threads)] if threads else []))
+            calibrated = last / "calibrated.pt"
+            calibrate.append(CalibrateConfig(checkpoint=last / "best.pt", data=_data_dir(out, task, "val"),
+                                             out=calibrated, threads=threads or None, no_progress=not progress))
     evaluated = [t for t in stages if t != "grid"]
     if evaluated:
         evaluate.append(EvaluateConfig(
-            checkpoint=tuple((task, Path(calibrated if task == "C" and calibrated else ckpt(task))) for task in evaluated),
+            checkpoint=tuple((task, calibrated if task == "C" and calibrated else ckpt(task)) for task in evaluated),
             envs=preset.test_envs, episodes_per_env=preset.episodes_per_env,
             max_steps=preset.eval_max_steps or preset.max_steps, pictures=preset.pictures, paper=True,
             out=out / "eval", no_progress=not progress,
@@ -214,32 +213,14 @@ def stage_commands(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES,
             "calibrate": calibrate, "evaluate": evaluate}
 
 
-def _dataset_complete(args: list[str]) -> bool:
-    """True when the generate command ``args`` already finished (same task, split and scale).
-
-    :func:`examples.navnet.data.stage.dataset_complete` of the command's config: a finished
-    dataset is reused even if the code changed since; an unfinished one is handed back to
-    ``generate``, which resumes it.
-    """
-    from examples.common.config_cli import parse_config
-    from examples.navnet import generate
-
-    return generate.dataset_complete(parse_config(generate.build_parser(), generate.GenerateConfig, args),
-                                     prefix="[pipeline]")
-
-
-def _opt(args: list[str], flag: str) -> str:
-    """The value after ``flag`` in an argument list."""
-    return args[args.index(flag) + 1]
-
-
 class StepLog:
     """The wall clock of every pipeline step, kept in ``steps.json`` as the steps run.
 
-    Each entry: ``{"kind", "command", "output", "seconds", "runs"}``. A step rerun later (a resumed
-    or reused one) adds its time to the entry's, so ``seconds`` is what the step cost in all;
-    the file is rewritten atomically after every step, so an interrupted pipeline keeps the
-    times of the steps it finished. Model cards read it (``pretrained.release --recipe``).
+    Each entry: ``{"kind", "config", "output", "seconds", "runs"}``, the config as plain data
+    (:func:`~examples.common.config_cli.config_to_dict`). A step rerun later (a resumed or reused
+    one) adds its time to the entry's, so ``seconds`` is what the step cost in all; the file is
+    rewritten atomically after every step, so an interrupted pipeline keeps the times of the
+    steps it finished. Model cards read it (``pretrained.release --recipe``).
     """
 
     def __init__(self, path: Path) -> None:
@@ -252,33 +233,43 @@ class StepLog:
                 self.steps = []
 
     @contextlib.contextmanager
-    def step(self, kind: str, command: list[str], output: str):
+    def step(self, kind: str, config):
         start = time.perf_counter()
         try:
             yield
         finally:  # an interrupted step keeps the time it took too
-            self._add(kind, command, output, time.perf_counter() - start)
+            self._add(kind, config_to_dict(config), str(config.out), time.perf_counter() - start)
 
-    def _add(self, kind: str, command: list[str], output: str, seconds: float) -> None:
+    def _add(self, kind: str, config: dict, output: str, seconds: float) -> None:
         entry = next((s for s in self.steps if s["kind"] == kind and s["output"] == output), None)
         if entry is None:
-            entry = {"kind": kind, "command": list(command), "output": output, "seconds": 0.0, "runs": 0}
+            entry = {"kind": kind, "config": config, "output": output, "seconds": 0.0, "runs": 0}
             self.steps.append(entry)
-        entry.update(command=list(command), seconds=entry["seconds"] + seconds, runs=entry["runs"] + 1)
+        entry.pop("command", None)  # written by an older pipeline
+        entry.update(config=config, seconds=entry["seconds"] + seconds, runs=entry["runs"] + 1)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         tmp = self.path.with_name(f".{self.path.name}.tmp")
         tmp.write_text(json.dumps({"steps": self.steps}, indent=1) + "\n")
         os.replace(tmp, self.path)
 
 
-def _run_train(args: list[str], nproc: int) -> None:
-    if nproc == 1:
-        from examples.navnet import train
-
-        train.main(args)
+def _generate(config: GenerateConfig, what: str) -> None:
+    """Generate a dataset unless the same one already finished."""
+    if dataset_complete(config, prefix="[pipeline]"):
+        print(f"[pipeline] reuse the finished {what} {config.out}", file=sys.stderr)
         return
+    print(f"[pipeline] generate {what} {config.out}", file=sys.stderr)
+    run_generate(config)
+
+
+def _train(config: TrainConfig, nproc: int) -> None:
+    """One training run, in this process or in ``nproc`` torchrun workers reading the config from a file."""
+    if nproc == 1:
+        run_train(config)
+        return
+    config_file = write_config(config.out / "train_config.json", config)
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", str(nproc),
-           "-m", "examples.navnet.train", *args]
+           "-m", "examples.navnet.train", "--config", str(config_file)]
     root = str(Path(__file__).resolve().parents[2])  # so the workers import this checkout's examples package
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])))
     subprocess.run(cmd, check=True, env=env)
@@ -288,72 +279,62 @@ def run_pipeline(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, n
                  threads: Optional[int] = None, seed: int = 0, device: str = "auto", workers: Optional[int] = None,
                  progress: bool = True, evaluate: bool = True) -> dict:
     """Run every step; returns ``{"seconds": {...}, "results": evaluate's dict or None}``."""
-    from examples.navnet import calibrate as calibrate_mod
-    from examples.navnet import generate
-
-    cmds = stage_commands(preset, out, stages=stages, nproc=nproc, threads=threads, seed=seed, device=device,
-                          workers=workers, progress=progress)
+    configs = stage_configs(preset, out, stages=stages, threads=threads, seed=seed, device=device, workers=workers,
+                            progress=progress)
     steps = StepLog(out / "steps.json")
     seconds: dict[str, float] = {}
     start = time.perf_counter()
-    for args in cmds["generate"]:
-        with steps.step("generate", args, _opt(args, "--out")):
-            if _dataset_complete(args):
-                print(f"[pipeline] reuse the finished dataset {_opt(args, '--out')}", file=sys.stderr)
-                continue
-            print(f"[pipeline] generate {' '.join(args)}", file=sys.stderr)
-            rc = generate.main(args)
-            if rc not in (0, None):
-                raise RuntimeError(f"generate failed with exit status {rc}: {' '.join(args)}")
+    for config in configs["generate"]:
+        with steps.step("generate", config):
+            _generate(config, "dataset")
     seconds["generate"] = time.perf_counter() - start
     start = time.perf_counter()
-    for task, args in zip(stages, cmds["train"]):
-        print(f"[pipeline] train {' '.join(args)}", file=sys.stderr)
-        with steps.step("train", args, _opt(args, "--out")):
-            _run_train(args, nproc)
-        for rollouts in cmds["dagger"].get(task, []):
-            gen_args = rollouts["generate"]
-            with steps.step("dagger-generate", gen_args, _opt(gen_args, "--out")):
-                if _dataset_complete(gen_args):
-                    print(f"[pipeline] reuse the finished rollouts {_opt(gen_args, '--out')}", file=sys.stderr)
-                else:
-                    print(f"[pipeline] DAgger rollouts: generate {' '.join(gen_args)}", file=sys.stderr)
-                    rc = generate.main(gen_args)
-                    if rc not in (0, None):
-                        raise RuntimeError(f"generate failed with exit status {rc}: {' '.join(gen_args)}")
-            print(f"[pipeline] DAgger fine-tuning: train {' '.join(rollouts['train'])}", file=sys.stderr)
-            with steps.step("dagger-train", rollouts["train"], _opt(rollouts["train"], "--out")):
-                _run_train(rollouts["train"], nproc)
+    for task, config in zip(stages, configs["train"]):
+        print(f"[pipeline] train {task} into {config.out}", file=sys.stderr)
+        with steps.step("train", config):
+            _train(config, nproc)
+        for rollouts in configs["dagger"].get(task, []):
+            with steps.step("dagger-generate", rollouts["generate"]):
+                _generate(rollouts["generate"], "DAgger rollouts")
+            print(f"[pipeline] DAgger fine-tuning into {rollouts['train'].out}", file=sys.stderr)
+            with steps.step("dagger-train", rollouts["train"]):
+                _train(rollouts["train"], nproc)
         if task == "C":
-            for args in cmds["mapping"]:
-                print(f"[pipeline] Task C mapping: train {' '.join(args)}", file=sys.stderr)
-                with steps.step("mapping", args, _opt(args, "--out")):
-                    _run_train(args, nproc)
-            for args in cmds["seen_map"]:
-                print(f"[pipeline] Task C's actor on seen-map plans: train {' '.join(args)}", file=sys.stderr)
-                with steps.step("seen-map", args, _opt(args, "--out")):
-                    _run_train(args, nproc)
-            for args in cmds["calibrate"]:
-                print(f"[pipeline] Task C mapping: calibrate {' '.join(args)}", file=sys.stderr)
-                with steps.step("calibrate", args, _opt(args, "--out")):
-                    calibrate_mod.main(args)
+            for kind, what in (("mapping", "Task C mapping"), ("seen_map", "Task C's actor on seen-map plans")):
+                for config in configs[kind]:
+                    print(f"[pipeline] {what}: train into {config.out}", file=sys.stderr)
+                    with steps.step(kind.replace("_", "-"), config):
+                        _train(config, nproc)
+            for config in configs["calibrate"]:
+                print(f"[pipeline] Task C mapping: calibrate into {config.out}", file=sys.stderr)
+                with steps.step("calibrate", config):
+                    run_calibration(config)
     seconds["train"] = time.perf_counter() - start
     results = None
-    if evaluate and cmds["evaluate"]:
+    if evaluate and configs["evaluate"]:
         start = time.perf_counter()
-        for config in cmds["evaluate"]:
+        for config in configs["evaluate"]:
             print(f"[pipeline] evaluate {json.dumps(config.to_dict())}", file=sys.stderr)
             results = run_evaluation(config)
         seconds["evaluate"] = time.perf_counter() - start
     seconds["total"] = sum(seconds.values())
     summary = {"preset": preset.name, "stages": list(stages), "nproc": nproc, "seconds": seconds,
-               "commands": {**cmds, "evaluate": [config.to_dict() for config in cmds["evaluate"]]}}
+               "configs": _plain(configs)}
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / ".pipeline.json.tmp"
     tmp.write_text(json.dumps(summary, indent=1) + "\n")
     os.replace(tmp, out / "pipeline.json")
     summary["results"] = results
     return summary
+
+
+def _plain(configs):
+    """:func:`stage_configs`'s result as plain JSON data."""
+    if isinstance(configs, dict):
+        return {key: _plain(value) for key, value in configs.items()}
+    if isinstance(configs, list):
+        return [_plain(value) for value in configs]
+    return config_to_dict(configs)
 
 
 def preset_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Preset:

@@ -16,11 +16,12 @@ import pytest
 import torch
 
 from examples.navnet import data, generate, train
-from examples.navnet.data import generation, stage
+from examples.navnet.data import generation
+from examples.navnet.data import stage as data_stage
 from examples.common import cli
 from examples.common import integrity
 from examples.common.integrity import DataError
-from examples.navnet.training import stage
+from examples.navnet.training import stage as train_stage
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[2]
@@ -32,7 +33,7 @@ def fixed_code_version():
     """One source hash for the whole module (the sources may change while the tests run)."""
     version = generate.code_version()
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(stage, "code_version", lambda: version)
+        mp.setattr(data_stage, "code_version", lambda: version)
         yield
 
 
@@ -187,14 +188,14 @@ def test_incomplete_dataset_is_refused_unless_allowed(dataset, tmp_path, monkeyp
     with pytest.raises(DataError, match=r"incomplete dataset \(2 shards listed.*--allow-incomplete"):
         train.main(train_args(dataset, tmp_path / "run"))
     calls = []
-    monkeypatch.setattr(stage, "train", lambda config: calls.append(config) or {})
+    monkeypatch.setattr(train_stage, "train", lambda config: calls.append(config) or {})
     train.main(train_args(dataset, tmp_path / "run", "--allow-incomplete"))
     assert len(calls) == 1
 
 
 def test_incomplete_dataset_warns_when_allowed(dataset, tmp_path, monkeypatch, capsys):
     incomplete(dataset, 2)
-    monkeypatch.setattr(stage, "train", lambda config: {})
+    monkeypatch.setattr(train_stage, "train", lambda config: {})
     train.main(train_args(dataset, tmp_path / "run", "--allow-incomplete"))
     err = capsys.readouterr().err
     assert "[train] warning:" in err and "is an incomplete dataset (2 shards listed); using it as it is" in err
@@ -323,14 +324,16 @@ def test_run_cli_turns_expected_failures_into_exit_statuses(capsys):
 
 
 def test_pipeline_generates_again_over_a_corrupt_shard(dataset, capsys):
-    from examples.navnet import pipeline
+    from examples.common.config_cli import build_parser, parse_config
+    from examples.navnet.data.stage import GenerateConfig, dataset_complete
 
     args = [*ARGS, "--split", "train", "--max-steps", "100", "--out", str(dataset)]
-    assert pipeline._dataset_complete(args)
+    config = parse_config(build_parser(GenerateConfig, prog="generate"), GenerateConfig, args)
+    assert dataset_complete(config)
     flip_bytes(data.shard_path(dataset, 0))
-    assert not pipeline._dataset_complete(args)
+    assert not dataset_complete(config)
     assert "shard-000000.npz is corrupted" in capsys.readouterr().err
-    assert generate.main(args) == 0 and pipeline._dataset_complete(args)
+    assert generate.main(args) == 0 and dataset_complete(config)
 
 
 def test_a_shard_of_another_block_is_refused(dataset, capsys):

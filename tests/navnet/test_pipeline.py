@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -9,8 +10,6 @@ import numpy as np
 import pytest
 
 from examples.navnet import evaluate, pipeline
-from examples.navnet import calibrate as calibrate_module
-from examples.navnet import train as train_module
 from examples.navnet.data import SPLIT_OFFSETS
 from examples.navnet.model import load_checkpoint, train_config_of
 from examples.navnet.presets import PRESETS, STAGES, get_preset
@@ -26,33 +25,47 @@ def test_presets_are_consistent():
         get_preset("huge")
 
 
-def test_curriculum_commands_follow_the_paper(tmp_path):
-    cmds = pipeline.stage_commands(get_preset("small"), tmp_path)
-    train = {args[args.index("--task") + 1]: args for args in cmds["train"]}
-    init = lambda task, flag: train[task][train[task].index(flag) + 1] if flag in train[task] else None  # noqa: E731
-    assert init("grid", "--init") is None
-    assert init("A", "--init").endswith("grid/best.pt")
-    assert init("B", "--init").endswith("A-dagger/best.pt")  # each image stage ends with a DAgger round
-    assert init("C", "--init").endswith("A-dagger/best.pt")  # planner and filter from A
-    assert init("C", "--init-actor-visual").endswith("B-dagger/best.pt")  # actor visual block from B
-    splits = {(a[a.index("--task") + 1], a[a.index("--split") + 1]) for a in cmds["generate"]}
-    assert splits == {(t, s) for t in STAGES for s in ("train", "val")}
-    assert sorted(cmds["dagger"]) == ["A", "B", "C"]
-    for task, rounds in cmds["dagger"].items():
+def test_curriculum_configs_follow_the_paper(tmp_path):
+    configs = pipeline.stage_configs(get_preset("small"), tmp_path)
+    train = {config.task: config for config in configs["train"]}
+    assert train["grid"].init is None
+    assert str(train["A"].init).endswith("grid/best.pt")
+    assert str(train["B"].init).endswith("A-dagger/best.pt")  # each image stage ends with a DAgger round
+    assert str(train["C"].init).endswith("A-dagger/best.pt")  # planner and filter from A
+    assert str(train["C"].init_actor_visual).endswith("B-dagger/best.pt")  # actor visual block from B
+    assert {(c.task, c.split) for c in configs["generate"]} == {(t, s) for t in STAGES for s in ("train", "val")}
+    assert sorted(configs["dagger"]) == ["A", "B", "C"]
+    for task, rounds in configs["dagger"].items():
         assert len(rounds) == 1
         gen, fine = rounds[0]["generate"], rounds[0]["train"]
-        learner = gen[gen.index("--learner") + 1]
-        assert learner == str(tmp_path / "train" / task / "best.pt")
-        assert fine[fine.index("--init") + 1] == learner and "--init-actor-visual" not in fine
-        data = fine[fine.index("--data") + 1 : fine.index("--data") + 3]
-        assert data == [train[task][train[task].index("--data") + 1], gen[gen.index("--out") + 1]]
-    for off in (pipeline.stage_commands(get_preset("small").replace(dagger_rollouts=0), tmp_path),
-                pipeline.stage_commands(get_preset("small").replace(dagger_rounds={}), tmp_path)):
+        assert gen.learner == tmp_path / "train" / task / "best.pt"
+        assert fine.init == gen.learner and fine.init_actor_visual is None
+        assert fine.data == (train[task].data[0], gen.out)
+    for off in (pipeline.stage_configs(get_preset("small").replace(dagger_rollouts=0), tmp_path),
+                pipeline.stage_configs(get_preset("small").replace(dagger_rounds={}), tmp_path)):
         assert off["dagger"] == {}
-    off = pipeline.stage_commands(get_preset("small").replace(dagger_rollouts=0), tmp_path)
-    assert off["dagger"] == {}
-    b = {a[a.index("--task") + 1]: a for a in off["train"]}["B"]
-    assert b[b.index("--init") + 1].endswith("train/A/best.pt")
+        b = {c.task: c for c in off["train"]}["B"]
+        assert str(b.init).endswith("train/A/best.pt")
+
+
+def test_stage_configs_are_what_the_stage_commands_parse_to(tmp_path):
+    """The pipeline's configs are the ones each stage's command line makes of the same options."""
+    from examples.common.config_cli import build_parser, config_to_dict, parse_config
+
+    preset = get_preset("small").replace(mapping_epochs=2, seen_map_epochs=1, tbptt=7)
+    configs = pipeline.stage_configs(preset, tmp_path, threads=2, seed=3, progress=False)
+    everything = [*configs["generate"], *configs["train"], *configs["mapping"], *configs["seen_map"],
+                  *configs["calibrate"], *(c for rounds in configs["dagger"].values() for r in rounds for c in r.values())]
+    assert len(everything) == 8 + 4 + 1 + 1 + 1 + 6
+    for config in everything:
+        cls, argv = type(config), []
+        defaults = {f.name: f.default for f in dataclasses.fields(cls)}
+        for name, value in config_to_dict(config).items():
+            if getattr(config, name) == defaults[name]:
+                continue  # a command line leaves out what it does not change
+            flag = "--" + name.replace("_", "-")
+            argv += [flag] if value is True else [flag, *map(str, value if isinstance(value, list) else [value])]
+        assert parse_config(build_parser(cls, prog="stage"), cls, argv) == config
 
 
 def test_test_seeds_are_held_out():
@@ -84,30 +97,28 @@ def test_cli_help():
 
 
 def test_dagger_rounds_chain_and_aggregate(tmp_path):
-    cmds = pipeline.stage_commands(get_preset("small").replace(dagger_rounds={"A": 3, "B": 0}), tmp_path, stages=("A", "B"))
-    assert "B" not in cmds["dagger"]
-    opt = lambda args, flag: args[args.index(flag) + 1]  # noqa: E731
-    rounds = cmds["dagger"]["A"]
-    assert [opt(r["generate"], "--dagger-round") for r in rounds] == ["1", "2", "3"]
-    assert [opt(r["generate"], "--learner") for r in rounds] == [
-        str(tmp_path / "train" / run / "best.pt") for run in ("A", "A-dagger", "A-dagger2")]
+    configs = pipeline.stage_configs(get_preset("small").replace(dagger_rounds={"A": 3, "B": 0}), tmp_path,
+                                     stages=("A", "B"))
+    assert "B" not in configs["dagger"]
+    rounds = configs["dagger"]["A"]
+    assert [r["generate"].dagger_round for r in rounds] == [1, 2, 3]
+    assert [r["generate"].learner for r in rounds] == [tmp_path / "train" / run / "best.pt"
+                                                       for run in ("A", "A-dagger", "A-dagger2")]
     for r in rounds:
-        assert opt(r["train"], "--init") == opt(r["generate"], "--learner")
+        assert r["train"].init == r["generate"].learner
     fine = rounds[-1]["train"]
-    data = fine[fine.index("--data") + 1 : fine.index("--val-data")]
-    assert data == [opt(cmds["train"][0], "--data")] + [opt(r["generate"], "--out") for r in rounds]  # all rounds
-    assert opt(fine, "--out") == str(tmp_path / "train" / "A-dagger3")
-    assert opt(cmds["train"][1], "--init") == str(tmp_path / "train" / "A-dagger3" / "best.pt")
+    assert fine.data == (configs["train"][0].data[0], *(r["generate"].out for r in rounds))  # all rounds
+    assert fine.out == tmp_path / "train" / "A-dagger3"
+    assert configs["train"][1].init == tmp_path / "train" / "A-dagger3" / "best.pt"
 
 
 def test_task_envs_override_one_stage(tmp_path, monkeypatch):
     preset = get_preset("small").replace(envs=12, task_envs={"C": 30})
-    cmds = pipeline.stage_commands(preset, tmp_path)
-    opt = lambda args, flag: args[args.index(flag) + 1]  # noqa: E731
-    train_envs = {opt(a, "--task"): int(opt(a, "--envs")) for a in cmds["generate"] if opt(a, "--split") == "train"}
+    configs = pipeline.stage_configs(preset, tmp_path)
+    train_envs = {c.task: c.envs for c in configs["generate"] if c.split == "train"}
     assert train_envs == {"grid": 12, "A": 12, "B": 12, "C": 30}
-    assert {t: int(opt(r[0]["generate"], "--envs")) for t, r in cmds["dagger"].items()} == {"A": 12, "B": 12, "C": 30}
-    val_envs = {int(opt(a, "--envs")) for a in cmds["generate"] if opt(a, "--split") == "val"}
+    assert {t: r[0]["generate"].envs for t, r in configs["dagger"].items()} == {"A": 12, "B": 12, "C": 30}
+    val_envs = {c.envs for c in configs["generate"] if c.split == "val"}
     assert val_envs == {preset.val_envs}
     monkeypatch.setitem(PRESETS, "small", preset)
     parser = pipeline.build_parser()
@@ -118,10 +129,10 @@ def test_task_envs_override_one_stage(tmp_path, monkeypatch):
 
 def test_temperature_reaches_the_evaluation(tmp_path, capsys):
     parser = pipeline.build_parser()
-    greedy = pipeline.stage_commands(pipeline.preset_of(parser, parser.parse_args([])), tmp_path)["evaluate"][0]
+    greedy = pipeline.stage_configs(pipeline.preset_of(parser, parser.parse_args([])), tmp_path)["evaluate"][0]
     assert isinstance(greedy, evaluate.EvaluateConfig) and not greedy.sample
     preset = pipeline.preset_of(parser, parser.parse_args(["--temperature", "0.5"]))
-    sampled = pipeline.stage_commands(preset, tmp_path)["evaluate"][0]
+    sampled = pipeline.stage_configs(preset, tmp_path)["evaluate"][0]
     assert sampled.sample and sampled.temperature == 0.5
     with pytest.raises(SystemExit):
         parser.parse_args(["--temperature", "0"])
@@ -130,15 +141,14 @@ def test_temperature_reaches_the_evaluation(tmp_path, capsys):
 
 def test_eval_planning_steps_reach_the_evaluation(tmp_path, capsys):
     parser = pipeline.build_parser()
-    plain = pipeline.stage_commands(pipeline.preset_of(parser, parser.parse_args([])), tmp_path)["evaluate"][0]
+    plain = pipeline.stage_configs(pipeline.preset_of(parser, parser.parse_args([])), tmp_path)["evaluate"][0]
     assert plain.planning_steps is None
     preset = pipeline.preset_of(parser, parser.parse_args(["--eval-planning-steps", "90"]))
     assert preset.eval_planning_steps == 90 and preset.planning_steps == PRESETS["small"].planning_steps
-    longer = pipeline.stage_commands(preset, tmp_path)["evaluate"][0]
+    longer = pipeline.stage_configs(preset, tmp_path)["evaluate"][0]
     assert longer.planning_steps == 90
-    opt = lambda args, flag: args[args.index(flag) + 1]  # noqa: E731
-    trains = pipeline.stage_commands(preset, tmp_path)["train"]
-    assert trains and all(int(opt(cmd, "--planning-steps")) == preset.planning_steps for cmd in trains)  # training keeps its K
+    trains = pipeline.stage_configs(preset, tmp_path)["train"]
+    assert trains and all(c.planning_steps == preset.planning_steps for c in trains)  # training keeps its K
     with pytest.raises(SystemExit):
         parser.parse_args(["--eval-planning-steps", "0"])
     assert "--eval-planning-steps" in capsys.readouterr().err
@@ -151,48 +161,41 @@ def test_evaluation_options_reach_the_evaluation_only(tmp_path, flag, field):
     for argv, flagged in (([], False), ([flag], True)):
         preset = pipeline.preset_of(parser, parser.parse_args(argv))
         assert getattr(preset, field) is flagged
-        cmds = pipeline.stage_commands(preset, tmp_path)
-        assert getattr(cmds["evaluate"][0], flag[2:].replace("-", "_")) is flagged
-        assert not any(flag in args for args in cmds["train"])
+        configs = pipeline.stage_configs(preset, tmp_path)
+        assert getattr(configs["evaluate"][0], flag[2:].replace("-", "_")) is flagged
+        assert not any(hasattr(c, flag[2:].replace("-", "_")) for c in configs["train"])  # not a training option
 
 
 def test_mapping_stage_trains_the_detector_of_task_c(tmp_path, capsys):
-    opt = lambda args, flag: args[args.index(flag) + 1]  # noqa: E731
     preset = get_preset("small").replace(dagger_rounds={"A": 1, "B": 1, "C": 2}, mapping_epochs=3)
-    cmds = pipeline.stage_commands(preset, tmp_path)
-    (args,) = cmds["mapping"]
-    assert opt(args, "--task") == "C" and "--mapping" in args and opt(args, "--epochs") == "3"
-    assert opt(args, "--init") == str(tmp_path / "train" / "C-dagger2" / "best.pt")  # C's result
-    assert opt(args, "--train-only") == "obstacle_detector"
-    data = args[args.index("--data") + 1: args.index("--val-data")]
-    assert data == [str(tmp_path / "data" / n) for n in ("C-train", "C-dagger", "C-dagger2")]
-    (seen,) = cmds["seen_map"]  # then the actor, on plans made on what the demonstrations saw
-    assert opt(seen, "--init") == str(tmp_path / "train" / "C-map" / "best.pt")
-    assert opt(seen, "--train-only") == "actor" and opt(seen, "--epochs") == str(preset.seen_map_epochs)
-    assert float(opt(seen, "--lr")) == preset.lr * preset.seen_map_lr_scale
-    assert seen[seen.index("--data") + 1: seen.index("--val-data")] == data
-    seen_args = train_module.build_parser().parse_args(seen)
-    assert seen_args.mapping and seen_args.plan_on_seen_map == "final" and seen_args.lr_schedule == "cosine"
+    configs = pipeline.stage_configs(preset, tmp_path)
+    (mapping,) = configs["mapping"]
+    assert mapping.task == "C" and mapping.mapping and mapping.epochs == 3
+    assert mapping.init == tmp_path / "train" / "C-dagger2" / "best.pt"  # C's result
+    assert mapping.train_only == ("obstacle_detector",)
+    assert mapping.data == tuple(tmp_path / "data" / n for n in ("C-train", "C-dagger", "C-dagger2"))
+    (seen,) = configs["seen_map"]  # then the actor, on plans made on what the demonstrations saw
+    assert seen.init == tmp_path / "train" / "C-map" / "best.pt"
+    assert seen.train_only == ("actor",) and seen.epochs == preset.seen_map_epochs
+    assert seen.lr == preset.lr * preset.seen_map_lr_scale and seen.data == mapping.data
+    assert seen.mapping and seen.plan_on_seen_map == "final" and seen.lr_schedule == "cosine"
     for stage, p in ((preset, "C-seen"), (preset.replace(seen_map_epochs=0), "C-map")):
-        cmds = pipeline.stage_commands(stage, tmp_path)
-        assert len(cmds["seen_map"]) == (0 if p == "C-map" else 1)
-        evaluated = cmds["evaluate"][0]
-        checkpoints = [f"{task}={path}" for task, path in evaluated.checkpoint]
-        (calibration,) = cmds["calibrate"]  # the detector's evidence, measured on C's validation demonstrations
-        assert opt(calibration, "--checkpoint") == str(tmp_path / "train" / p / "best.pt")
-        assert opt(calibration, "--data") == str(tmp_path / "data" / "C-val")
-        assert checkpoints[-1] == f"C={opt(calibration, '--out')}" == f"C={tmp_path / 'train' / p / 'calibrated.pt'}"
-        assert calibrate_module.build_parser().parse_args(calibration).data.name == "C-val"
-    assert train_module.build_parser().parse_args(args).mapping  # train understands them
+        configs = pipeline.stage_configs(stage, tmp_path)
+        assert len(configs["seen_map"]) == (0 if p == "C-map" else 1)
+        evaluated = configs["evaluate"][0]
+        (calibration,) = configs["calibrate"]  # the detector's evidence, measured on C's validation demonstrations
+        assert calibration.checkpoint == tmp_path / "train" / p / "best.pt"
+        assert calibration.data == tmp_path / "data" / "C-val"
+        assert evaluated.checkpoint[-1] == ("C", calibration.out) == ("C", tmp_path / "train" / p / "calibrated.pt")
     parser = pipeline.build_parser()
-    off = pipeline.stage_commands(pipeline.preset_of(parser, parser.parse_args(["--mapping-epochs", "0"])), tmp_path)
+    off = pipeline.stage_configs(pipeline.preset_of(parser, parser.parse_args(["--mapping-epochs", "0"])), tmp_path)
     assert off["mapping"] == [] and off["seen_map"] == [] and off["calibrate"] == []
     with pytest.raises(SystemExit):
         pipeline.preset_of(parser, parser.parse_args(["--mapping-epochs", "0", "--seen-map-epochs", "1"]))
     assert "--seen-map-epochs needs Task C's mapping" in capsys.readouterr().err
     assert pipeline.preset_of(parser, parser.parse_args(["--seen-map-epochs", "2"])).seen_map_epochs == 2
     assert str(off["evaluate"][0].checkpoint[-1][1]).endswith("train/C-dagger/best.pt")
-    assert pipeline.stage_commands(preset, tmp_path, stages=("grid", "A", "B"))["mapping"] == []
+    assert pipeline.stage_configs(preset, tmp_path, stages=("grid", "A", "B"))["mapping"] == []
 
 
 def test_dagger_rounds_argument(capsys):
@@ -259,6 +262,8 @@ def test_full_pipeline_tiny(tmp_path, capsys):
     assert kinds.count("generate") == 8 and kinds.count("train") == 4 and kinds.count("dagger-train") == 3
     assert kinds[-3:] == ["mapping", "seen-map", "calibrate"] and all(s["seconds"] > 0 and s["runs"] == 1 for s in steps)
     assert steps[-1]["output"].endswith("train/C-seen/calibrated.pt")
+    first_train = steps[kinds.index("train")]["config"]  # each step's config, not argv
+    assert first_train["task"] == "grid" and first_train["resume"] and "command" not in steps[0]
     # Rerunning resumes: every stage is complete, so training does no further epochs.
     pipeline.main(["--preset", "tiny", "--out", str(out), "--no-progress", "--threads", "1", "--device", "cpu",
                    "--skip-eval"])

@@ -11,7 +11,7 @@ Steps:
    training history, without optimiser or RNG state (atomically; ``weights_only``-loadable);
 2. read the datasets the run trained and validated on (their manifests: task, split, seed range,
    counts) and the recipe steps that led to the checkpoint (``--recipe``, the pipeline's
-   ``steps.json``: each step's command and measured wall clock);
+   ``steps.json``: each step's config and measured wall clock);
 3. evaluate the shipped file with the given test-time settings on ``--val-envs`` validation
    environments and ``--test-envs`` test environments, the clairvoyant expert beside it on the
    same episodes; the first ``--regression-envs`` validation episodes become the card's
@@ -63,8 +63,8 @@ def recipe_steps(recipe: Path, checkpoint: Path) -> list[dict]:
     """The recipe's steps that led to ``checkpoint``, in the order they ran.
 
     That is the step that wrote it (its run directory, or the file itself for a calibration) and,
-    recursively, every step that wrote a path the step's command reads: datasets (``--data``,
-    ``--val-data``), the checkpoints it starts from (``--init``, ``--learner``, ...).
+    recursively, every step that wrote a path the step's config reads: datasets (``data``,
+    ``val_data``), the checkpoints it starts from (``init``, ``learner``, ...).
     """
     steps = json.loads(Path(recipe).read_text())["steps"]
     outputs = {Path(step["output"]).resolve(): k for k, step in enumerate(steps) if step.get("output")}
@@ -84,12 +84,24 @@ def recipe_steps(recipe: Path, checkpoint: Path) -> list[dict]:
         if k in needed:
             continue
         needed.add(k)
-        for arg in steps[k]["command"]:
-            if "/" in arg:
-                source = writer(Path(arg).resolve(), k)
-                if source is not None:
-                    todo.append(source)
+        for arg in _paths_read(steps[k]):
+            source = writer(Path(arg).resolve(), k)
+            if source is not None:
+                todo.append(source)
     return [steps[k] for k in sorted(needed)]
+
+
+def _paths_read(step: dict) -> list[str]:
+    """The paths a step's config names (every field but ``out``), or its command's for an older ``steps.json``."""
+    if "config" not in step:
+        return [arg for arg in step["command"] if "/" in arg]
+
+    def strings(value):
+        if isinstance(value, list):
+            return [s for v in value for s in strings(v)]
+        return [value] if isinstance(value, str) else []
+
+    return [s for name, v in step["config"].items() if name != "out" for s in strings(v) if "/" in s]
 
 
 def _evaluate(weights: Path, task: str, settings: EvaluationSettings, split: str, envs: int, workers: int,
@@ -129,7 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--name", required=True, help="the shipped policy's name (pretrained.load(NAME))")
     p.add_argument("--checkpoint", type=Path, required=True, help="the selected checkpoint (a train.py best.pt/last.pt)")
     p.add_argument("--recipe", type=Path, required=True,
-                   help="the pipeline's steps.json (each step's command and wall clock)")
+                   help="the pipeline's steps.json (each step's config and wall clock)")
     p.add_argument("--description", default="", help="one line on what this policy is")
     p.add_argument("--planning-steps", type=positive_int, default=None, metavar="K",
                    help="test-time value-iteration steps (default: the K it trained with)")
