@@ -5,6 +5,7 @@
     python -m examples.navnet.pipeline                      # small preset, minutes on 2 CPU cores
     python -m examples.navnet.pipeline --preset paper --out runs/paper   # the paper's data scale
     python -m examples.navnet.pipeline --nproc 2            # training in 2 processes (torchrun + DDP, gloo on CPU)
+    python -m examples.navnet.pipeline --preset-file mine.toml   # a preset of your own (presets.load_preset)
 
 Steps (each resumable: rerunning the same command skips finished work):
 
@@ -40,11 +41,11 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 from examples.common.cli import non_negative_float, non_negative_int, positive_float, positive_int, run_cli
-from examples.common.config_cli import config_to_dict, write_config
+from examples.common.config_cli import ConfigError, config_to_dict, write_config
 from examples.navnet.data.stage import GenerateConfig, dataset_complete, run as run_generate
 from examples.navnet.evaluation.calibration_stage import CalibrateConfig, run as run_calibration
 from examples.navnet.evaluation.stage import EvaluateConfig, run as run_evaluation
-from examples.navnet.presets import PRESETS, STAGES, Preset, get_preset
+from examples.navnet.presets import PRESETS, STAGES, Preset, get_preset, load_preset
 from examples.navnet.training.stage import TrainConfig, run as run_train
 
 __all__ = ["build_parser", "main", "preset_of", "run_pipeline", "stage_configs", "StepLog"]
@@ -58,6 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--preset", choices=tuple(PRESETS), default="small", help="scale (see examples/navnet/presets.py)")
+    p.add_argument("--preset-file", type=Path, default=None, metavar="FILE",
+                   help="a JSON or TOML table of preset fields that changes --preset (examples/navnet/presets.py); "
+                        "the options below override it")
     p.add_argument("--out", type=Path, default=None, help="run directory (default runs/navnet-<preset>)")
     p.add_argument("--stages", nargs="+", choices=STAGES, default=list(STAGES),
                    help="curriculum stages to run (later stages need the earlier checkpoints)")
@@ -340,6 +344,11 @@ def _plain(configs):
 def preset_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Preset:
     """The named preset with the command line's overrides applied."""
     preset = get_preset(args.preset)
+    if args.preset_file is not None:
+        try:
+            preset = load_preset(args.preset_file, preset)
+        except ConfigError as err:
+            parser.error(str(err))
     changes = {}
     if args.envs is not None:  # one count for every stage
         changes["envs"], changes["task_envs"] = args.envs, {}

@@ -20,14 +20,27 @@ the obstacle detector and occupancy mapping (``train.py --mapping --train-only
 obstacle_detector``, on C's demonstrations and rollouts); with ``seen_map_epochs`` its actor
 then learns from plans made on the furniture the demonstrations saw (``train.py
 --plan-on-seen-map --train-only actor``), and that network is evaluated.
+
+A preset can also live in a file (``pipeline --preset-file my.toml``): a JSON or TOML table of
+:class:`Preset` fields that changes the named preset (:func:`load_preset`)::
+
+    name = "mine"
+    envs = 200
+    epochs = {grid = 6, A = 5, B = 5, C = 4}
+    dagger_rounds = {A = 1}
 """
 
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import numbers
 from dataclasses import dataclass, field
+from pathlib import Path
 
-__all__ = ["Preset", "PRESETS", "get_preset", "STAGES"]
+from examples.common.config_cli import ConfigError, read_config_file
+
+__all__ = ["Preset", "PRESETS", "get_preset", "load_preset", "STAGES"]
 
 #: Curriculum order (paper Sec. V): synthetic grids, then Tasks A, B, C.
 STAGES = ("grid", "A", "B", "C")
@@ -155,3 +168,53 @@ def get_preset(name: str) -> Preset:
     if name not in PRESETS:
         raise ValueError(f"preset must be one of {tuple(PRESETS)}, got {name!r}")
     return PRESETS[name]
+
+
+#: Preset fields that map curriculum stages to values.
+_PER_STAGE = ("epochs", "task_envs", "dagger_rounds")
+
+
+def load_preset(path: Path | str, base: Preset) -> Preset:
+    """``base`` with the fields of a JSON or TOML file changed (per-stage tables replace the base's).
+
+    Raises:
+        ConfigError: the file is unreadable, or names a field or stage that does not exist, or
+            gives a field a value of another type; the message names the field.
+    """
+    data = read_config_file(path)
+    fields = {f.name: f for f in dataclasses.fields(Preset)}
+    changes = {}
+    for key, value in data.items():
+        where = f"--preset-file {path}: {key!r}"
+        if key not in fields:
+            close = difflib.get_close_matches(str(key), list(fields), n=1)
+            raise ConfigError(f"{where} is no preset field" + (f" (did you mean {close[0]!r}?)" if close else ""))
+        if key in _PER_STAGE:
+            if not isinstance(value, dict) or not set(value) <= set(STAGES):
+                raise ConfigError(f"{where}: expected a table of stages {STAGES}, got {value!r}")
+            if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in value.values()):
+                raise ConfigError(f"{where}: expected non-negative integers, got {value!r}")
+        elif not _same_kind(value, getattr(base, key), fields[key].type):
+            raise ConfigError(f"{where}: expected a value like {getattr(base, key)!r} ({fields[key].type}), "
+                              f"got {value!r}")
+        changes[key] = value
+    if "epochs" in changes:
+        changes["epochs"] = {**base.epochs, **changes["epochs"]}  # every stage keeps a count
+    return base.replace(**changes)
+
+
+def _same_kind(value, default, annotation: str) -> bool:
+    """Whether a file's ``value`` fits a field annotated ``annotation`` whose base value is ``default``."""
+    if value is None:
+        return "None" in annotation
+    if "bool" in annotation:
+        return isinstance(value, bool)
+    if isinstance(value, bool):
+        return False
+    if "float" in annotation:
+        return isinstance(value, numbers.Real)
+    if "int" in annotation:
+        return isinstance(value, int)
+    if "str" in annotation:
+        return isinstance(value, str)
+    return isinstance(value, type(default))

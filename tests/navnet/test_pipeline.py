@@ -284,3 +284,25 @@ def test_second_dagger_round_runs_from_the_first(tmp_path):
     summary = json.loads((out / "train" / "A-dagger2" / "summary.json").read_text())
     assert summary["init"]["init"]["loaded"] > 0
     assert load_checkpoint(out / "train" / "A-dagger2" / "last.pt")["epoch"] == 1
+
+
+def test_a_preset_file_changes_the_named_preset(tmp_path, capsys):
+    path = tmp_path / "mine.toml"
+    path.write_text('name = "mine"\nenvs = 7\nepochs = {A = 3}\ndagger_rounds = {C = 2}\nbelief_loss = 0\n')
+    parser = pipeline.build_parser()
+    preset = pipeline.preset_of(parser, parser.parse_args(["--preset-file", str(path)]))
+    small = get_preset("small")
+    assert (preset.name, preset.envs, preset.belief_loss, preset.dagger_rounds) == ("mine", 7, 0, {"C": 2})
+    assert preset.epochs == {**small.epochs, "A": 3} and preset.batch_size == small.batch_size
+    override = pipeline.preset_of(parser, parser.parse_args(["--preset-file", str(path), "--envs", "9"]))
+    assert override.envs == 9  # the command line wins over the file
+    assert {c.task: c.epochs for c in pipeline.stage_configs(preset, tmp_path)["train"]}["A"] == 3
+    for text, message in (("envz = 3", "'envz' is no preset field (did you mean 'envs'?)"),
+                          ('envs = "many"', "'envs': expected a value like"),
+                          ("epochs = {D = 1}", "expected a table of stages"),
+                          ("dagger_rounds = {A = -1}", "non-negative integers"),
+                          ("envs = [", "not valid TOML")):
+        path.write_text(text + "\n")
+        with pytest.raises(SystemExit):
+            pipeline.preset_of(parser, parser.parse_args(["--preset-file", str(path)]))
+        assert message in capsys.readouterr().err
