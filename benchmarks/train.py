@@ -43,7 +43,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from examples.navnet.model import NavNet, NavNetPolicy, config_for_task  # noqa: E402
-from examples.navnet import train as train_cli  # noqa: E402
+from examples.navnet.training.epochs import run_detector_epoch, run_epoch  # noqa: E402
 from examples.navnet.training.curriculum import freeze_except  # noqa: E402
 from examples.navnet.training.distributed import ProcessGroup  # noqa: E402
 from examples.navnet.training.losses import belief_nll, cone_bce, masked_loss  # noqa: E402
@@ -153,10 +153,10 @@ def bench_detector(args: argparse.Namespace, device: torch.device) -> list[dict]
              "poses": poses, "observations": cones}
     common = dict(grad_clip=10.0, device=device, progress=False, desc="bench", dist_=ProcessGroup(str(device)))
     runs = {
-        "whole network forward": lambda batches: train_cli._run_epoch(
+        "whole network forward": lambda batches: run_epoch(
             model, batches, config, optimizer=torch.optim.Adam(model.obstacle_detector.parameters(), 1e-3),
             belief_loss=1.0, cone_loss=1.0, **common),
-        "detector alone": lambda batches: train_cli._run_detector_epoch(
+        "detector alone": lambda batches: run_detector_epoch(
             model.obstacle_detector, batches, config, optimizer=torch.optim.Adam(model.obstacle_detector.parameters(), 1e-3),
             **common),
     }
@@ -195,7 +195,7 @@ def bench_seen_map(args: argparse.Namespace, device: torch.device) -> list[dict]
     rows = []
     for when, plan_count in plans.items():
         optimizer = torch.optim.Adam(model.actor.parameters(), 1e-3)
-        seconds = _median_seconds(lambda batches: train_cli._run_epoch(
+        seconds = _median_seconds(lambda batches: run_epoch(
             model, batches, config, optimizer=optimizer, belief_loss=1.0, cone_loss=1.0, plan_on_seen_map=when,
             **common), batch, args)
         rows.append({"task": "C-map", "trains": "actor", "plan_on_seen_map": when or "off (floor map)",

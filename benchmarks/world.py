@@ -54,7 +54,8 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     torch.set_num_threads(1)
 
-    from examples.navnet import data, generate
+    from examples.navnet import data
+    from examples.navnet.data.generation import generate_block
     from examples.navnet.world.episodes import make_layout, sample_start, task_maps
     from examples.navnet.expert import ClairvoyantExpert, ExpertConfig
     from examples.navnet.evaluation.rollout import run_episode
@@ -123,7 +124,7 @@ def main(argv=None) -> int:
                 "expert": asdict(ExpertConfig()),
             }
             t0 = _clock()
-            meta = generate.generate_block(job)
+            meta = generate_block(job)
             sizes[images] = (meta, _clock() - t0)
             data.write_manifest(root, {"task": args.task, "images": images, "envs_per_shard": args.envs})
         meta_img, t_img = sizes[True]

@@ -38,13 +38,9 @@ from typing import Optional, Sequence
 
 from examples.common.cli import run_cli
 from examples.common.config_cli import ConfigError, build_parser as parser_of, parse_config
-from examples.navnet.data.generation import generate_block
-from examples.navnet.data.manifests import merge
-from examples.navnet.data.provenance import checkpoint_digest, code_version
-from examples.navnet.data.stage import GenerateConfig, dataset_complete, run
+from examples.navnet.data.stage import GenerateConfig, run
 
-__all__ = ["main", "build_parser", "GenerateConfig", "run", "dataset_complete", "generate_block", "code_version",
-           "checkpoint_digest", "merge"]
+__all__ = ["main", "build_parser"]
 
 PROG = "python -m examples.navnet.generate"
 

@@ -53,31 +53,16 @@ from typing import Optional, Sequence
 
 from examples.common.cli import run_cli
 from examples.common.config_cli import ConfigError, build_parser as parser_of, parse_config
-from examples.navnet.model import NavNetConfig, scale_widths
-from examples.navnet.training.batches import batch_inputs
-from examples.navnet.training.datasets import CachedDataset, open_datasets, split_by_seed, trajectory_seeds
-from examples.navnet.training.epochs import run_detector_epoch, run_epoch
-from examples.navnet.training.loop import LOG_FIELDS, seed_everything, train
-from examples.navnet.training.stage import RESUME_OPTIONS, SEEN_MAPS, TASKS, TrainConfig, run
+from examples.navnet.training.stage import TrainConfig, run
 
-__all__ = ["build_parser", "main", "TrainConfig", "run", "train", "split_by_seed", "trajectory_seeds",
-           "open_datasets", "batch_inputs", "model_config", "seed_everything", "CachedDataset", "TASKS", "SEEN_MAPS",
-           "LOG_FIELDS", "RESUME_OPTIONS"]
+__all__ = ["build_parser", "main"]
 
 PROG = "python -m examples.navnet.train"
-
-# The names this module had before the training stage moved to training/ (tests and benchmarks use them).
-_run_epoch, _run_detector_epoch, _scaled = run_epoch, run_detector_epoch, scale_widths
 
 
 def build_parser():
     """The command-line interface: one option per field of :class:`TrainConfig` (``--help`` lists them)."""
     return parser_of(TrainConfig, prog=PROG, description=TrainConfig.__doc__)
-
-
-def model_config(config: TrainConfig) -> NavNetConfig:
-    """The network config the options describe (:meth:`TrainConfig.network_config`)."""
-    return config.network_config()
 
 
 def main(argv: Optional[Sequence[str]] = None) -> dict:

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from examples.navnet import data, generate, train
+from examples.navnet.data.provenance import checkpoint_digest
 from examples.navnet.world import sensing
 from examples.navnet.data.dagger import LEARNER_STREAM, ExpertLabelledPolicy
 from examples.navnet.world.episodes import make_layout, sample_start, task_maps
@@ -152,7 +153,7 @@ def test_learner_rollouts_are_labelled_and_resume_exactly(grid_learner, tmp_path
     out = tmp_path / "dagger"
     assert generate.main([*LEARNER_ARGS, "--learner", str(grid_learner), "--out", str(out)]) == 0
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["learner"]["sha256"] == generate.checkpoint_digest(grid_learner)
+    assert manifest["learner"]["sha256"] == checkpoint_digest(grid_learner)
     assert manifest["counts"]["kept"] == manifest["counts"]["attempted"] == 6  # failures are kept too
     ds = data.TrajectoryDataset(out)
     for i in range(len(ds)):

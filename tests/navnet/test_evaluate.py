@@ -23,7 +23,7 @@ def checkpoints(tmp_path_factory):
         torch.manual_seed(1)
         config = config_for_task(task, planning_steps=4)
         if overrides:
-            from examples.navnet.train import _scaled
+            from examples.navnet.model import scale_widths as _scaled
 
             config = _scaled(config, overrides["width"])
         save_checkpoint(root / f"{task}.pt", {"task": task, "config": config.to_dict(), "model": NavNet(config).state_dict()})

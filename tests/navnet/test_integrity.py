@@ -16,7 +16,7 @@ import pytest
 import torch
 
 from examples.navnet import data, generate, train
-from examples.navnet.data import generation
+from examples.navnet.data import generation, provenance
 from examples.navnet.data import stage as data_stage
 from examples.common import cli
 from examples.common import integrity
@@ -31,7 +31,7 @@ ARGS = ["--task", "grid", "--envs", "4", "--trajectories", "2", "--envs-per-shar
 @pytest.fixture(scope="module", autouse=True)
 def fixed_code_version():
     """One source hash for the whole module (the sources may change while the tests run)."""
-    version = generate.code_version()
+    version = provenance.code_version()
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(data_stage, "code_version", lambda: version)
         yield

@@ -9,9 +9,7 @@ re-measure their cards), not delete this test.
 from __future__ import annotations
 
 import json
-import shutil
 
-import numpy as np
 import pytest
 import torch
 
@@ -24,7 +22,7 @@ SHIPPED = pretrained.list()
 
 def _tiny_release(folder, name="A", task="A", evaluation=None):
     """A card + weights pair like release writes, for an untrained tiny network."""
-    from examples.navnet.train import _scaled
+    from examples.navnet.model import scale_widths as _scaled
 
     torch.manual_seed(0)
     config = _scaled(config_for_task(task, planning_steps=3), 0.25) if task != "grid" else config_for_task(task, planning_steps=3)
@@ -118,7 +116,7 @@ def test_release_ships_weights_only_and_measures(tmp_path, monkeypatch):
     """release: a weights-only file, its sha256, the recipe steps that led to it, measured results."""
     run = tmp_path / "run" / "A"
     torch.manual_seed(0)
-    from examples.navnet.train import _scaled
+    from examples.navnet.model import scale_widths as _scaled
 
     config = _scaled(config_for_task("A", planning_steps=3), 0.25)
     net = NavNet(config)

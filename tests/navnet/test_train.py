@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from examples.navnet import data, train
-from examples.navnet.training import curriculum, loop
+from examples.navnet.training import curriculum, datasets, epochs, loop
 from examples.navnet.training.distributed import ProcessGroup
 from examples.navnet.model import (CheckpointError, NavNet, config_for_task, load_checkpoint, load_model,
                                    save_checkpoint, train_config_of)
@@ -76,9 +76,9 @@ def test_train_writes_outputs(grid_data, tmp_path):
 
 def test_validation_split_is_by_environment(grid_data):
     ds = data.TrajectoryDataset(grid_data)
-    seeds = train.trajectory_seeds(ds)
+    seeds = datasets.trajectory_seeds(ds)
     assert seeds.tolist() == [ds[i]["seed"] for i in range(len(ds))]
-    tr, va = train.split_by_seed(seeds, 0.4, seed=3)
+    tr, va = datasets.split_by_seed(seeds, 0.4, seed=3)
     assert len(va) > 0 and not set(seeds[tr]) & set(seeds[va])
     assert sorted(tr.tolist() + va.tolist()) == list(range(len(ds)))
 
@@ -293,7 +293,7 @@ def test_non_finite_gradient_skips_the_step(grid_data):
     loader = torch.utils.data.DataLoader(data.TrajectoryDataset(grid_data), batch_size=3,
                                          collate_fn=data.collate_trajectories)
     batches = list(loader)[:2]
-    result = train._run_epoch(model, batches, config_for_task("grid"), optimizer=optimizer, grad_clip=10.0,
+    result = epochs.run_epoch(model, batches, config_for_task("grid"), optimizer=optimizer, grad_clip=10.0,
                               device=torch.device("cpu"), progress=False, desc="t", dist_=ProcessGroup("cpu"))
     assert result["skipped"] == 1
     assert torch.isfinite(model.weight).all() and model.weight.abs().sum() > 0  # first step taken, second not
@@ -345,9 +345,9 @@ def test_detector_epoch_equals_the_whole_network_epoch(tmp_path):
     loader = torch.utils.data.DataLoader(data.TrajectoryDataset(root), batch_size=2, collate_fn=data.collate_trajectories)
     batches = list(loader)
     common = dict(grad_clip=0.05, device=torch.device("cpu"), progress=False, desc="t", dist_=ProcessGroup("cpu"))
-    full = train._run_epoch(whole, batches, config, optimizer=torch.optim.Adam(whole.obstacle_detector.parameters(), 0.01),
+    full = epochs.run_epoch(whole, batches, config, optimizer=torch.optim.Adam(whole.obstacle_detector.parameters(), 0.01),
                             belief_loss=1.0, cone_loss=1.0, **common)
-    fast = train._run_detector_epoch(alone.obstacle_detector, batches, config,
+    fast = epochs.run_detector_epoch(alone.obstacle_detector, batches, config,
                                      optimizer=torch.optim.Adam(alone.obstacle_detector.parameters(), 0.01), **common)
     assert fast["cone_bce"] == pytest.approx(full["cone_bce"], rel=1e-6)
     assert fast["steps"] == full["steps"] and np.isnan(fast["loss"])
@@ -397,9 +397,9 @@ def test_plan_on_seen_map_trains_the_actor_on_mapped_plans(tmp_path):
                                                collate_fn=data.collate_trajectories))
     assert any(float(b["observations"].sum()) > 0 for b in batches)  # some cone saw something
     common = dict(device=torch.device("cpu"), progress=False, desc="t", dist_=ProcessGroup("cpu"))
-    floor_plans = train._run_epoch(net, batches, config, **common)
-    seen_plans = train._run_epoch(net, batches, config, plan_on_seen_map="final", **common)
-    step_plans = train._run_epoch(net, batches, config, plan_on_seen_map="per-step", **common)
+    floor_plans = epochs.run_epoch(net, batches, config, **common)
+    seen_plans = epochs.run_epoch(net, batches, config, plan_on_seen_map="final", **common)
+    step_plans = epochs.run_epoch(net, batches, config, plan_on_seen_map="per-step", **common)
     assert seen_plans["loss"] != floor_plans["loss"]
     assert step_plans["loss"] not in (floor_plans["loss"], seen_plans["loss"])
     for run in (seen_plans, step_plans):  # f_Z reads the floor map either way

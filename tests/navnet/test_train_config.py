@@ -44,7 +44,7 @@ def test_the_command_line_and_python_give_one_config():
     assert parsed == made and hash(parsed) == hash(made)
     assert made.data == (Path("d/C"), Path("d/C-dagger")) and made.init == Path("runs/C/best.pt")
     assert isinstance(made.lr, float) and isinstance(made.map_threshold, float)  # 1 is read as the option's 1.0
-    assert made.network_config() == train.model_config(parsed)
+    assert made.network_config() == parsed.network_config()
     assert made.network_config().mapping and made.network_config().map_threshold == 2.0
     assert TrainConfig.from_dict(json.loads(json.dumps(made.to_dict()))) == made
     with pytest.raises(dataclasses.FrozenInstanceError):
