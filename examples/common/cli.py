@@ -105,19 +105,15 @@ def run_cli(main: Callable, prog: str, argv: Optional[Sequence[str]] = None) -> 
     :data:`EXIT_INTERRUPTED`. Anything else is a bug and keeps its traceback. A ``main`` that
     returns an int returns its status; one that returns anything else succeeded.
     """
-    from examples.common.integrity import DataError
+    from examples.common.integrity import CheckpointError, DataError
 
-    expected: tuple = (DataError, OSError)
     try:
         status = main(argv)
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except Exception as err:  # noqa: BLE001 - re-raised unless expected
-        checkpoint = sys.modules.get("examples.navnet.model.checkpoint")  # imported if a checkpoint was read
-        if checkpoint is not None:
-            expected += (checkpoint.CheckpointError,)
-        if not isinstance(err, expected):
+        if not isinstance(err, (DataError, CheckpointError, OSError)):
             raise
         print(f"{prog}: error: {err}", file=sys.stderr)
         return EXIT_FAILURE

@@ -32,7 +32,7 @@ import zipfile
 from pathlib import Path
 from typing import IO, Iterable, Iterator, Optional, Union
 
-__all__ = ["DataError", "sha256_file", "check_zip", "verify_file", "verify_files", "atomic_write",
+__all__ = ["DataError", "CheckpointError", "sha256_file", "check_zip", "verify_file", "verify_files", "atomic_write",
            "temp_name", "remove_temp_files", "completeness_warning"]
 
 _CHUNK = 1 << 20
@@ -40,6 +40,10 @@ _CHUNK = 1 << 20
 
 class DataError(ValueError):
     """A dataset file is missing, truncated, corrupted or disagrees with its manifest (the message names it)."""
+
+
+class CheckpointError(ValueError):
+    """A file that is not a readable checkpoint of a supported format and version (the message names it)."""
 
 
 def sha256_file(path, *, chunk_size: int = _CHUNK) -> str:

@@ -25,6 +25,8 @@ from typing import Any, Optional, Union
 import numpy as np
 import torch
 
+from examples.common.integrity import CheckpointError
+
 from .config import NavNetConfig
 from .navnet import NavNet
 
@@ -43,10 +45,6 @@ __all__ = [
 CHECKPOINT_FORMAT = "navnet-checkpoint"
 CHECKPOINT_VERSION = 1
 PathLike = Union[str, os.PathLike]
-
-
-class CheckpointError(ValueError):
-    """A file that is not a readable NavNet checkpoint of a supported version."""
 
 
 def save_checkpoint(path: PathLike, payload: dict[str, Any]) -> Path:
