@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import argparse
 import math
+import numbers
 import sys
 from pathlib import Path
 from typing import Callable, Optional, Sequence
 
 __all__ = ["positive_int", "non_negative_int", "positive_float", "non_negative_float", "finite_float", "fraction",
-           "probability", "device", "resolve_device", "check_output_dir", "run_cli", "EXIT_FAILURE", "EXIT_INTERRUPTED"]
+           "probability", "discount", "check_discount", "device", "resolve_device", "check_output_dir", "run_cli",
+           "EXIT_FAILURE", "EXIT_INTERRUPTED"]
 
 #: Exit status of an expected failure (bad data or checkpoint, an OS error such as a full disk).
 EXIT_FAILURE = 1
@@ -51,6 +53,35 @@ fraction = _number(float, "a number in [0, 1)", lambda v: 0.0 <= v < 1.0)
 probability = _number(float, "a probability in [0, 1]", lambda v: 0.0 <= v <= 1.0)
 #: Any finite number.
 finite_float = _number(float, "a finite number", math.isfinite)
+
+
+def _is_discount(value: float) -> bool:
+    return 0.0 <= value < 1.0  # NaN is refused too
+
+
+#: A planning discount (``gamma``): a number in [0, 1).
+discount = _number(float, "a number in [0, 1)", _is_discount)
+
+
+def check_discount(value, name: str = "gamma"):
+    """``value`` if it is a planning discount, a number in [0, 1); else a ValueError naming ``name``.
+
+    The one check of ``gamma`` in the configs that hold one (a network's, the expert's, a training
+    run's, which names its flag); a command line's ``--gamma`` option parses with :data:`discount`.
+
+    Example:
+        >>> check_discount(0.99)
+        0.99
+        >>> check_discount(1.5)
+        Traceback (most recent call last):
+        ...
+        ValueError: gamma must be in [0, 1), got 1.5
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):  # numpy numbers are Real too
+        raise ValueError(f"{name} must be a number in [0, 1), got {value!r}")
+    if not _is_discount(float(value)):
+        raise ValueError(f"{name} must be in [0, 1), got {value}")
+    return value
 
 
 def device(text: str) -> str:

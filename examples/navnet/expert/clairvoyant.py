@@ -42,6 +42,7 @@ import torch
 
 from algoprior import GridTransition, HistogramFilter, QMDPLayer, belief_readout, histogram_update
 
+from examples.common.cli import check_discount
 from examples.navnet.world import sensing
 from examples.navnet.world.episodes import task_maps
 from examples.navnet.world.grid import FORWARD, HEADINGS, NUM_ACTIONS, NUM_ORIENTATIONS, STAY, TURN_LEFT, TURN_RIGHT
@@ -80,8 +81,7 @@ class ExpertConfig:
     def __post_init__(self) -> None:
         if not 0.0 < self.noise < 0.5:
             raise ValueError(f"noise must be in (0, 0.5), got {self.noise}")
-        if not 0.0 <= self.gamma < 1.0:
-            raise ValueError(f"gamma must be in [0, 1), got {self.gamma}")
+        check_discount(self.gamma, "gamma")
         if self.num_iterations < 1:
             raise ValueError(f"num_iterations must be >= 1, got {self.num_iterations}")
         if self.sensing_map not in ("collision", "floor"):

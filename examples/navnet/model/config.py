@@ -18,6 +18,8 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any, Optional
 
+from examples.common.cli import check_discount
+
 from .mapping import LOG_ODDS_LIMIT, MIN_CONFIDENCE
 
 __all__ = ["NavNetConfig", "OBSERVATIONS", "ACTORS", "config_for_task", "scale_widths"]
@@ -113,8 +115,7 @@ class NavNetConfig:
             raise ValueError("actor='history' needs observation='image' (its F_o reads camera images)")
         if self.backward not in _BACKWARDS:
             raise ValueError(f"backward must be one of {_BACKWARDS}, got {self.backward!r}")
-        if not 0.0 <= float(self.gamma) < 1.0:
-            raise ValueError(f"gamma must be in [0, 1), got {self.gamma}")
+        check_discount(self.gamma, "gamma")
         for name in ("grid_size", "num_orientations", "num_actions", "cone_bits", "match_channels",
                      "map_channels", "image_features", "reward_channels", "planning_steps",
                      "history", "actor_hidden"):

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Optional
 
-from examples.common.cli import (check_output_dir, device as checked_device, fraction,
+from examples.common.cli import (check_discount, check_output_dir, device as checked_device, fraction,
                                  non_negative_float, non_negative_int, positive_float, positive_int)
 from examples.common.config_cli import ConfigError, check_field, config_from_dict, config_to_dict, flag_of, option
 from examples.navnet.data import DataError, verify_dataset
@@ -156,6 +156,8 @@ class TrainConfig:
                 raise ValueError(f"{flag_of(name)}: expected a path, got {value!r}")
         for name, parse in _NUMBERS:
             object.__setattr__(self, name, check_field(parse, getattr(self, name), name))
+        if self.gamma is not None:  # the discount check of NavNetConfig and the expert, naming the flag
+            check_discount(self.gamma, flag_of("gamma"))
         for name, allowed in _CHOICES:
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{flag_of(name)} must be one of {[a for a in allowed if a is not None]}, "
@@ -209,8 +211,6 @@ class TrainConfig:
                              "learn from")
         if self.plan_window and self.plan_window % 2 == 0:
             raise ValueError(f"--plan-window must be odd (the robot in the centre), got {self.plan_window}")
-        if self.gamma is not None and not 0.0 <= self.gamma < 1.0:
-            raise ValueError(f"--gamma must be in [0, 1), got {self.gamma}")
 
     def network_config(self) -> NavNetConfig:
         """The network the options describe: the task's variant with the given changes, scaled by ``width``."""
