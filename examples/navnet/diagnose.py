@@ -13,60 +13,44 @@ prints, per outcome, the mean belief on the true pose over the last ``--tail`` s
 the share of steps whose action equals the expert's label (``agrees_with_expert``) and the
 share of revisited poses (``revisited_poses``). A mislocalised failure has a low belief on
 the true pose; an actor failure has a sharp, correct belief and low agreement.
+
+The options are the fields of :class:`~examples.navnet.evaluation.diagnosis.DiagnoseConfig`,
+and the work is :func:`~examples.navnet.evaluation.diagnosis.run`; this file is the command
+line around them.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
-from pathlib import Path
 from typing import Optional, Sequence
 
+from examples.common.cli import run_cli
+from examples.common.config_cli import ConfigError, build_parser as parser_of, parse_config
+from examples.navnet.evaluation.diagnosis import DiagnoseConfig, run
 
-from examples.navnet import data
-from examples.common.cli import positive_int, run_cli
-from examples.navnet.evaluation.diagnosis import diagnose
+__all__ = ["build_parser", "main"]
 
-__all__ = ["build_parser", "diagnose", "main"]
+PROG = "python -m examples.navnet.diagnose"
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The command-line interface."""
-    p = argparse.ArgumentParser(prog="python -m examples.navnet.diagnose", description=__doc__.split("\n\n")[0])
-    p.add_argument("--checkpoint", type=Path, required=True, help="the network (ideally the one that drove --data)")
-    p.add_argument("--data", type=Path, required=True, help="a rollout dataset of generate --learner")
-    p.add_argument("--episodes", type=positive_int, default=25, help="episodes per outcome (default 25)")
-    p.add_argument("--tail", type=positive_int, default=20, help="last steps averaged for the belief (default 20)")
-    p.add_argument("--allow-incomplete", action="store_true",
-                   help="read a dataset whose generation did not finish, with a warning (refused without it)")
-    return p
+def build_parser():
+    """The command-line interface: one option per field of :class:`DiagnoseConfig`."""
+    return parser_of(DiagnoseConfig, prog=PROG, description=DiagnoseConfig.__doc__)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> dict:
-    """Entry point: prints and returns the statistics."""
-    from examples.navnet.model import CheckpointError, load_model
+    """Entry point: prints and returns the statistics.
 
+    A config the dataclass refuses, or one that cannot run here (an unreadable checkpoint, a
+    dataset without expert labels), is a usage error (exit status 2).
+    """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    config = parse_config(parser, DiagnoseConfig, argv)
     try:
-        model, _ = load_model(args.checkpoint)
-    except (CheckpointError, FileNotFoundError) as err:
-        parser.error(f"--checkpoint: {err}")
-    try:
-        manifest, warnings = data.verify_dataset(args.data, allow_incomplete=args.allow_incomplete)
-    except (FileNotFoundError, ValueError) as err:
-        parser.error(f"--data: {err}")
-    for warning in warnings:
-        print(f"[diagnose] warning: {warning}", file=sys.stderr)
-    if not manifest.get("learner"):
-        parser.error(f"--data {args.data}: expert demonstrations carry no labels to compare with; "
-                     "give a rollout dataset of generate --learner")
-    model.eval()
-    result = diagnose(model, args.data, episodes=args.episodes, tail=args.tail)
-    print(json.dumps(result, indent=1))
-    return result
+        return run(config)
+    except ConfigError as err:
+        parser.error(str(err))
 
 
 if __name__ == "__main__":
-    sys.exit(run_cli(main, "python -m examples.navnet.diagnose"))
+    sys.exit(run_cli(main, PROG))

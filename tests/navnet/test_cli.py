@@ -16,6 +16,7 @@ import torch
 
 from examples.navnet import data, evaluate, evaluate_expert, train
 from examples.common import cli
+from examples.navnet.evaluation import expert_evaluation
 from examples.navnet.model import NavNet, config_for_task, save_checkpoint
 
 torch.set_num_threads(1)
@@ -75,7 +76,7 @@ def test_every_flag_has_help(module):
     (["--allow-stay", "maybe"], "argument --allow-stay: expected true or false, got 'maybe'"),
 ])
 def test_evaluate_expert_checks_every_range(argv, message, capsys, monkeypatch):
-    monkeypatch.setattr(evaluate_expert, "evaluate", lambda *a, **k: pytest.fail("ran despite a bad argument"))
+    monkeypatch.setattr(expert_evaluation, "evaluate", lambda *a, **k: pytest.fail("ran despite a bad argument"))
     with pytest.raises(SystemExit) as info:
         evaluate_expert.main(["--task", "A", "--split", "val", *argv])
     assert info.value.code == 2
@@ -83,7 +84,7 @@ def test_evaluate_expert_checks_every_range(argv, message, capsys, monkeypatch):
 
 
 def test_evaluate_expert_reports_the_seeds_it_ran(capsys, monkeypatch):
-    monkeypatch.setattr(evaluate_expert, "evaluate", lambda task, seeds, config, **k: {"seeds_run": list(seeds)})
+    monkeypatch.setattr(expert_evaluation, "evaluate", lambda task, seeds, config, **k: {"seeds_run": list(seeds)})
     evaluate_expert.main(["--task", "A", "--split", "val", "--seed-offset", "5", "--envs", "2",
                           "--allow-stay", "false"])
     out = capsys.readouterr().out

@@ -46,3 +46,26 @@ def test_bad_arguments(rollouts, tmp_path, capsys):
         with pytest.raises(SystemExit):
             diagnose.main(argv)
         assert message in capsys.readouterr().err
+
+
+def test_main_and_run_give_the_same_statistics(rollouts, capsys):
+    from examples.navnet.evaluation.diagnosis import DiagnoseConfig, run
+
+    ckpt, root = rollouts
+    by_argv = diagnose.main(["--checkpoint", str(ckpt), "--data", str(root / "rollouts"), "--episodes", "3",
+                             "--tail", "4"])
+    by_config = run(DiagnoseConfig(checkpoint=ckpt, data=root / "rollouts", episodes=3, tail=4))
+    assert by_argv == by_config
+    printed = capsys.readouterr().out
+    assert printed.count('"replay_agreement"') == 2 * len(by_config)  # both printed the statistics
+
+
+def test_run_reports_what_the_files_lack_as_config_errors(rollouts, tmp_path):
+    from examples.common.config_cli import ConfigError
+    from examples.navnet.evaluation.diagnosis import DiagnoseConfig, run
+
+    ckpt, root = rollouts
+    with pytest.raises(ConfigError, match=r"--data .*demos: expert demonstrations carry no labels"):
+        run(DiagnoseConfig(checkpoint=ckpt, data=root / "demos"))
+    with pytest.raises(ConfigError, match=r"^--checkpoint: "):
+        run(DiagnoseConfig(checkpoint=tmp_path / "none.pt", data=root / "rollouts"))

@@ -8,7 +8,8 @@
 - :mod:`~examples.navnet.evaluation.calibration`: the obstacle detector's evidence per cone cell.
 - :mod:`~examples.navnet.evaluation.calibration_stage`: its stage, ``CalibrateConfig`` and ``run(config)``.
 - :mod:`~examples.navnet.evaluation.stage`: the evaluation stage, ``EvaluateConfig`` and ``run(config)``.
-- :mod:`~examples.navnet.evaluation.diagnosis`: why episodes fail, from replayed DAgger rollouts.
+- :mod:`~examples.navnet.evaluation.diagnosis`: why episodes fail, from replayed DAgger rollouts (``DiagnoseConfig``).
+- :mod:`~examples.navnet.evaluation.expert_evaluation`: the clairvoyant expert alone (``EvaluateExpertConfig``).
 
 ``python -m examples.navnet.evaluate`` is the command that puts them together; the success
 rates' intervals and paired tests are :mod:`examples.common.stats`'.

@@ -10,17 +10,38 @@ Per rollout: the mean belief on the true pose over the last ``tail`` steps
 the share of steps whose action equals the expert's label (``agrees_with_expert``) and the
 share of revisited poses (``revisited_poses``). A mislocalised failure has a low belief on
 the true pose; an actor failure has a sharp, correct belief and low agreement.
+
+:class:`DiagnoseConfig` describes one diagnosis: ``python -m examples.navnet.diagnose``
+generates its command line from it (:mod:`examples.common.config_cli`). It checks itself once,
+when made; what needs the files (a readable checkpoint, a rollout dataset of ``generate
+--learner``) :func:`run` checks and reports as a :class:`~examples.common.config_cli.ConfigError`.
+
+Example:
+    >>> DiagnoseConfig(checkpoint="runs/C/best.pt", data="runs/data/C-dagger").episodes
+    25
+    >>> DiagnoseConfig(checkpoint="runs/C/best.pt", data="runs/data/C-dagger", tail=0)
+    Traceback (most recent call last):
+    ...
+    ValueError: --tail: expected a positive integer, got 0
 """
 
 from __future__ import annotations
 
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
 import numpy as np
 import torch
 
+from examples.common.cli import positive_int
+from examples.common.config_cli import ConfigError, check_field, config_to_dict, flag_of, option
 from examples.navnet import data
 from examples.navnet.training.batches import batch_inputs
 
-__all__ = ["diagnose"]
+__all__ = ["diagnose", "DiagnoseConfig", "run"]
 
 
 def _episode_stats(model, item: dict, tail: int) -> dict:
@@ -62,3 +83,63 @@ def diagnose(model, root, *, episodes: int = 25, tail: int = 20, seed: int = 0) 
             rows[kind].append(_episode_stats(model, item, tail))
     return {kind: {"episodes": len(r), **{k: float(np.mean([x[k] for x in r])) for k in r[0]}}
             for kind, r in rows.items() if r}
+
+
+@dataclass(frozen=True)
+class DiagnoseConfig:
+    """Why do a network's episodes fail? Replay its DAgger rollouts offline and read its belief."""
+
+    checkpoint: Optional[Path] = option(None, "the network (ideally the one that drove --data)", type=Path,
+                                        required=True)
+    data: Optional[Path] = option(None, "a rollout dataset of generate --learner", type=Path, required=True)
+    episodes: int = option(25, "episodes per outcome", type=positive_int)
+    tail: int = option(20, "last steps averaged for the belief", type=positive_int)
+    allow_incomplete: bool = option(False, "read a dataset whose generation did not finish, with a warning "
+                                           "(refused without it)")
+
+    def __post_init__(self) -> None:
+        for name in ("checkpoint", "data"):
+            value = getattr(self, name)
+            if value is None:
+                raise ValueError(f"{flag_of(name)} is required")
+            if not isinstance(value, (str, Path)):
+                raise ValueError(f"{flag_of(name)}: expected a path, got {value!r}")
+            object.__setattr__(self, name, Path(value))
+        for name in ("episodes", "tail"):
+            object.__setattr__(self, name, check_field(positive_int, getattr(self, name), name))
+            if getattr(self, name) is None:
+                raise ValueError(f"{flag_of(name)}: expected a positive integer, got None")
+        if not isinstance(self.allow_incomplete, bool):
+            raise ValueError(f"--allow-incomplete: expected True or False, got {self.allow_incomplete!r}")
+
+    def to_dict(self) -> dict:
+        """Plain JSON data."""
+        return config_to_dict(self)
+
+
+def run(config: DiagnoseConfig) -> dict:
+    """Replay the rollouts of ``config.data`` through ``config.checkpoint``; the statistics (also printed as JSON).
+
+    Raises:
+        ConfigError: the checkpoint is unreadable; the dataset is missing, damaged, unfinished
+            (without ``allow_incomplete``) or holds expert demonstrations (no labels to compare with).
+    """
+    from examples.navnet.model import CheckpointError, load_model
+
+    try:
+        model, _ = load_model(config.checkpoint)
+    except (CheckpointError, FileNotFoundError) as err:
+        raise ConfigError(f"--checkpoint: {err}") from None
+    try:
+        manifest, warnings = data.verify_dataset(config.data, allow_incomplete=config.allow_incomplete)
+    except (FileNotFoundError, ValueError) as err:
+        raise ConfigError(f"--data: {err}") from None
+    for warning in warnings:
+        print(f"[diagnose] warning: {warning}", file=sys.stderr)
+    if not manifest.get("learner"):
+        raise ConfigError(f"--data {config.data}: expert demonstrations carry no labels to compare with; "
+                          "give a rollout dataset of generate --learner")
+    model.eval()
+    result = diagnose(model, config.data, episodes=config.episodes, tail=config.tail)
+    print(json.dumps(result, indent=1))
+    return result
