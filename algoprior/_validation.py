@@ -16,6 +16,7 @@ import math
 import numbers
 import operator
 import threading
+import weakref
 from collections.abc import Sequence
 
 import torch
@@ -169,23 +170,64 @@ def check_shape(
     The message shows the symbolic shape, the sizes that are pinned and the actual
     shape, e.g. ``belief must have shape (B, L, M, N) = (2, 4, M, N), got (2, 3, 5, 5)``.
     """
-    actual = tuple(x.shape)
-    ok = len(actual) == len(expected) and all(
-        e is None or e == a for e, a in zip(expected, actual)
-    )
-    if not ok:
-        pinned = tuple(s if e is None else e for s, e in zip(symbols, expected))
-        detail = _fmt(symbols)
-        if any(e is not None for e in expected):
-            detail += f" = {_fmt(pinned)}"
-        raise ValueError(f"{name} must have shape {detail}, got {_fmt(actual)}")
+    actual = x.shape
+    if len(actual) == len(expected):
+        for e, a in zip(expected, actual):
+            if e is not None and e != a:
+                break
+        else:
+            return
+    _raise_shape(x, name, symbols, expected)
+
+
+def _raise_shape(x: torch.Tensor, name: str, symbols: Sequence[str], expected: Sequence[int | None]) -> None:
+    pinned = tuple(s if e is None else e for s, e in zip(symbols, expected))
+    detail = _fmt(symbols)
+    if any(e is not None for e in expected):
+        detail += f" = {_fmt(pinned)}"
+    raise ValueError(f"{name} must have shape {detail}, got {_fmt(tuple(x.shape))}")
+
+
+# Value ranges already read, per tensor and version counter: id(x) -> (weak ref, version, lo, hi).
+# A tensor passed again unchanged (a fixed likelihood, a belief this library returned) is not
+# read again; any in-place write bumps ``x._version`` and forces a new read. Writes that bypass
+# the version counter (through a NumPy array sharing the memory, or ``x.data``) are not seen.
+_RANGES: dict[int, tuple[weakref.ref, int, float, float]] = {}
+
+
+def _forget(key: int) -> None:
+    _RANGES.pop(key, None)
 
 
 def _range(x: torch.Tensor) -> tuple[float, float]:
+    """``(min, max)`` of ``x`` (NaN in both if ``x`` holds one): one host read per tensor version."""
+    key = id(x)
+    hit = _RANGES.get(key)
+    try:
+        version = x._version
+    except RuntimeError:  # inference tensors have no version counter: read every time
+        version = None
+    if hit is not None and version is not None and hit[1] == version and hit[0]() is x:
+        return hit[2], hit[3]
     # One fused min/max pass (NaN propagates into both) is several times cheaper than
     # isfinite(x).all() and costs a single host synchronisation.
     lo, hi = torch.aminmax(x.detach())
-    return float(lo), float(hi)
+    lo, hi = lo.item(), hi.item()
+    if version is not None:
+        note_range(x, lo, hi, version)
+    return lo, hi
+
+
+def note_range(x: torch.Tensor, lo: float, hi: float, version: int | None = None) -> None:
+    """Record that every entry of ``x`` lies in ``[lo, hi]`` (an output whose range is known).
+
+    Only bounds that are no check's failure belong here (e.g. ``[0, 1]`` for a normalised
+    belief): the checks read them as the tensor's range.
+    """
+    key = id(x)
+    hit = _RANGES.get(key)
+    ref = hit[0] if hit is not None and hit[0]() is x else weakref.ref(x, lambda _, k=key: _forget(k))
+    _RANGES[key] = (ref, x._version if version is None else version, lo, hi)
 
 
 def check_finite(x: torch.Tensor, name: str) -> float | None:
@@ -229,6 +271,8 @@ def check_normalized(x: torch.Tensor, name: str, num_dims: int, what: str) -> No
 
 def check_choice(value: object, name: str, choices: Sequence[str]) -> str:
     """Raise unless ``value`` is one of ``choices`` (str or str Enum)."""
+    if value.__class__ is str and value in choices:  # the common case, without the Enum lookup
+        return value
     v = getattr(value, "value", value)
     if not isinstance(v, str) or v not in choices:
         raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
@@ -274,7 +318,8 @@ def check_action(
         check_index_range(action, name, num_actions)
     elif action.is_floating_point():
         check_shape(action, name, ("B", "A"), (batch, num_actions))
-        check_same_dtype(action, name, torch.empty((), dtype=dtype), "the belief")
+        if action.dtype != dtype:
+            check_same_dtype(action, name, torch.empty((), dtype=dtype), "the belief")
         check_nonnegative(action, name)
     else:
         raise InputTypeError(
@@ -297,7 +342,7 @@ def check_index_range(index: torch.Tensor, name: str, size: int) -> None:
     """Raise unless every entry of the integer tensor ``index`` lies in ``[0, size)``."""
     if not values_checked() or index.numel() == 0:
         return
-    lo, hi = (int(v) for v in torch.aminmax(index))
+    lo, hi = (int(v) for v in _range(index))
     if lo < 0 or hi >= size:
         raise ValueError(f"{name} must hold indices in [0, {size}), got values in [{lo}, {hi}]")
 

@@ -51,13 +51,15 @@ def _check_pair(
     V.check_floating(lik, lname)
     if belief.ndim < 2:
         raise ValueError(f"{bname} must have shape (B, *state), got {tuple(belief.shape)}")
-    V.check_same_dtype(lik, lname, belief, bname)
+    if lik.dtype != belief.dtype:
+        V.check_same_dtype(lik, lname, belief, bname)
     if lik.shape != belief.shape:
         symbols = ("B",) + tuple(f"s{i}" for i in range(belief.ndim - 1))
         V.check_shape(lik, lname, symbols, tuple(belief.shape))
-    pairs = ((belief, bname), (lik, lname)) if belief_values else ((lik, lname),)
-    for x, name in pairs:
-        V.check_values_of_kind(x, name, "log" if log else "probabilities")
+    kind = "log" if log else "probabilities"
+    if belief_values:
+        V.check_values_of_kind(belief, bname, kind)
+    V.check_values_of_kind(lik, lname, kind)
 
 
 def _model_second(fn: str, second: object, third: object, fourth: object, names: tuple[str, str, str, str]
@@ -91,36 +93,65 @@ def _rescaled_product(belief: torch.Tensor, likelihood: torch.Tensor) -> torch.T
     def unit(x: torch.Tensor) -> torch.Tensor:
         top = x.flatten(1).amax(1).clamp_min(torch.finfo(x.dtype).tiny)
         return x / top.view((-1,) + (1,) * (x.ndim - 1))
-    return (unit(belief) * unit(likelihood)).flatten(1)
+    return unit(belief) * unit(likelihood)
+
+
+def _state_dims(x: torch.Tensor) -> tuple[int, ...]:
+    return _STATE_DIMS[x.ndim] if x.ndim < len(_STATE_DIMS) else tuple(range(1, x.ndim))
+
+
+_STATE_DIMS = tuple(tuple(range(1, n)) for n in range(8))  # every dim but the batch dim, by rank
+
+
+def _mass_range(mass: torch.Tensor) -> tuple[float, float]:
+    if mass.numel() == 1:  # one batch element: one read instead of a min/max pass
+        v = mass.item()
+        return v, v
+    lo, hi = torch.aminmax(mass.detach())
+    return lo.item(), hi.item()
 
 
 def _update_impl(belief: torch.Tensor, likelihood: torch.Tensor, zero_mass: str) -> torch.Tensor:
-    post = (belief * likelihood).flatten(1)
-    mass = post.sum(1, keepdim=True)
-    checked = V.values_checked() and mass.numel() > 0
+    """Bayes update without input checks; ``zero_mass="error"`` still raises when values are checked.
+
+    With values checked, a result computed from finite positive masses is recorded as lying
+    in ``[0, 1]`` (:func:`~algoprior._validation.note_range`), so that the next step's
+    check of it as a belief costs no second read.
+    """
+    dims = _state_dims(belief)
+    post = belief * likelihood
+    mass = post.sum(dims, keepdim=True)
+    checked = mass.numel() > 0 and V.values_checked()
     if checked:
-        lo, hi = (float(v) for v in torch.aminmax(mass.detach()))  # one pass for both checks below
+        lo, hi = _mass_range(mass)  # one read for both checks below
         if not math.isfinite(hi):
             # The products or their sum overflowed (e.g. likelihoods near the dtype's max): the
             # update is scale-free, so normalise both factors first. Skipped with validation off.
             post = _rescaled_product(belief, likelihood)
-            mass = post.sum(1, keepdim=True)
-            lo = float(mass.detach().min())
+            mass = post.sum(dims, keepdim=True)
+            lo, hi = _mass_range(mass)
     if zero_mass == "error":
         if checked and lo <= 0:
             _raise_zero_mass((mass <= 0).flatten(), "histogram_update")
-        return (post / mass).view(belief.shape)
+        out = post / mass
+    else:
+        out = _zero_mass_fallback(belief, post, mass, zero_mass)
+    if checked and lo >= 0 and hi < math.inf:  # NaN fails both
+        V.note_range(out, 0.0, 1.0)
+    return out
+
+
+def _zero_mass_fallback(belief: torch.Tensor, post: torch.Tensor, mass: torch.Tensor, zero_mass: str) -> torch.Tensor:
+    """``post / mass``, with the ``"uniform"`` or ``"prior"`` belief where the mass is zero."""
     zero = mass <= 0
     post = post / torch.where(zero, torch.ones_like(mass), mass)
-    uniform = torch.full_like(post, 1.0 / post.shape[1])
+    uniform = torch.full_like(post, 1.0 / math.prod(post.shape[1:]))
     if zero_mass == "uniform":
-        fallback = uniform
-    else:
-        prior = belief.flatten(1)
-        pmass = prior.sum(1, keepdim=True)
-        pzero = pmass <= 0
-        fallback = torch.where(pzero, uniform, prior / torch.where(pzero, torch.ones_like(pmass), pmass))
-    return torch.where(zero, fallback, post).reshape(belief.shape)
+        return torch.where(zero, uniform, post)
+    pmass = belief.sum(_state_dims(belief), keepdim=True)
+    pzero = pmass <= 0
+    fallback = torch.where(pzero, uniform, belief / torch.where(pzero, torch.ones_like(pmass), pmass))
+    return torch.where(zero, fallback, post)
 
 
 def _log_update_impl(log_belief: torch.Tensor, log_likelihood: torch.Tensor, zero_mass: str) -> torch.Tensor:
@@ -227,7 +258,12 @@ def histogram_step(
     """
     transition, action, likelihood = _model_second(  # type: ignore[assignment]
         "histogram_step", transition, action, likelihood, ("belief", "action", "likelihood", "transition"))
-    zero_mass = V.check_choice(zero_mass, "zero_mass", ZERO_MASS)
+    return _step(belief, transition, action, likelihood, V.check_choice(zero_mass, "zero_mass", ZERO_MASS))
+
+
+def _step(belief: torch.Tensor, transition: Transition, action: torch.Tensor, likelihood: torch.Tensor,
+          zero_mass: str) -> torch.Tensor:
+    """:func:`histogram_step` after its argument-order and ``zero_mass`` checks."""
     predicted = transition.predict(belief, action)
     # The transition checked the belief; a prediction from it needs no value check.
     _check_pair(predicted, "belief", likelihood, "likelihood", log=False, belief_values=False)
@@ -265,7 +301,12 @@ def log_histogram_step(
     transition, action, log_likelihood = _model_second(  # type: ignore[assignment]
         "log_histogram_step", transition, action, log_likelihood,
         ("log_belief", "action", "log_likelihood", "transition"))
-    zero_mass = V.check_choice(zero_mass, "zero_mass", ZERO_MASS)
+    return _log_step(log_belief, transition, action, log_likelihood, V.check_choice(zero_mass, "zero_mass", ZERO_MASS))
+
+
+def _log_step(log_belief: torch.Tensor, transition: Transition, action: torch.Tensor, log_likelihood: torch.Tensor,
+              zero_mass: str) -> torch.Tensor:
+    """:func:`log_histogram_step` after its argument-order and ``zero_mass`` checks."""
     predicted = transition.log_predict(log_belief, action)
     _check_pair(predicted, "log_belief", log_likelihood, "log_likelihood", log=True, belief_values=False)
     return _log_update_impl(predicted, log_likelihood, zero_mass)
@@ -443,8 +484,8 @@ class HistogramFilter(nn.Module):
         Shapes: ``belief (B, *state)``, ``action`` int64 ``(B,)`` or float ``(B, A)``,
         ``likelihood (B, *state)`` -> ``(B, *state)``.
         """
-        step = log_histogram_step if self.log_space else histogram_step
-        return step(belief, self.transition, action, likelihood, zero_mass=self.zero_mass)
+        step = _log_step if self.log_space else _step
+        return step(belief, self.transition, action, likelihood, V.check_choice(self.zero_mass, "zero_mass", ZERO_MASS))
 
     def forward_sequence(
         self, initial_belief: torch.Tensor, actions: torch.Tensor, likelihoods: torch.Tensor

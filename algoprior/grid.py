@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import weakref
+from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F
@@ -81,20 +82,21 @@ def _check_boundary(boundary: object) -> str:
 
 # --------------------------------------------------------------------------- kernels
 def _row_kernel(kernel: torch.Tensor, boundary: str, centre: int | None = None) -> torch.Tensor:
-    """A shared kernel ``(..., k, k)`` acting on a grid of one row (``M = 1``), as ``(..., k)``.
+    """A shared kernel ``(..., k, k)`` acting on a grid of one row (``M = 1``), as ``(..., 1, k)``.
 
     On one row a move by ``i - c`` rows either leaves the grid (``"zero"``: only the centre
     row ``i = c`` stays) or comes back to the same row (``"wrap"``: the rows add up), so the
-    1-D problem needs only a ``conv1d`` with ``k`` taps instead of a ``conv2d`` with ``k * k``.
+    1-D problem needs only ``k`` taps instead of ``k * k``.
     ``centre``: the row that stays (``k // 2``; ``k - 1 - k // 2`` in a flipped kernel).
     """
     if boundary == "wrap":
-        return kernel.sum(-2)
-    return kernel[..., kernel.shape[-1] // 2 if centre is None else centre, :]
+        return kernel.sum(-2, keepdim=True)
+    i = kernel.shape[-1] // 2 if centre is None else centre
+    return kernel[..., i : i + 1, :]
 
 
 def _pad_row(x: torch.Tensor, lo: int, hi: int, boundary: str) -> torch.Tensor:
-    """Pad the last dim of ``(B, C, N)`` by ``lo`` before and ``hi`` after (zeros or torus)."""
+    """Pad the last dim by ``lo`` before and ``hi`` after (zeros or torus)."""
     if lo == 0 and hi == 0:
         return x
     n = x.shape[-1]
@@ -106,14 +108,13 @@ def _pad_row(x: torch.Tensor, lo: int, hi: int, boundary: str) -> torch.Tensor:
 
 
 def _row_conv(x: torch.Tensor, weight: torch.Tensor, lo: int, hi: int, boundary: str, groups: int = 1) -> torch.Tensor:
-    """``conv1d`` of ``(B, C, 1, N)`` with ``(C2, C / groups, k)`` on the row padded by ``(lo, hi)``."""
-    bsz, ch, _, n = x.shape
-    row = x.reshape(bsz, ch, n)
+    """Convolution of ``(B, C, 1, N)`` with a row weight ``(C2, C / groups, 1, k)`` on the row padded by ``(lo, hi)``.
+
+    A ``conv2d`` with a ``1 x k`` weight: ``conv1d`` runs as one after two reshapes.
+    """
     if boundary == "zero" and lo == hi:
-        out = F.conv1d(row, weight, padding=lo, groups=groups)
-    else:
-        out = F.conv1d(_pad_row(row, lo, hi, boundary), weight, groups=groups)
-    return out.unsqueeze(-2)
+        return F.conv2d(x, weight, padding=(0, lo), groups=groups)
+    return F.conv2d(_pad_row(x, lo, hi, boundary), weight, groups=groups)
 
 
 def _expectation_impl(values: torch.Tensor, kernel: torch.Tensor, boundary: str) -> torch.Tensor:
@@ -124,7 +125,7 @@ def _expectation_impl(values: torch.Tensor, kernel: torch.Tensor, boundary: str)
     if kernel.ndim == 5:
         a = kernel.shape[0]
         if m == 1:  # one row: a 1-D cross-correlation
-            w1 = _row_kernel(kernel, boundary).reshape(a * l, l, k)
+            w1 = _row_kernel(kernel, boundary).reshape(a * l, l, 1, k)
             return _row_conv(values, w1, c, k - 1 - c, boundary).view(bsz, a, l, m, n)
         w = kernel.reshape(a * l, l, k, k)
         if boundary == "zero" and k % 2 == 1:
@@ -165,56 +166,69 @@ def _pushforward_weight(kernel: torch.Tensor) -> torch.Tensor:
 
 def _pushforward_conv(belief: torch.Tensor, weight: torch.Tensor, boundary: str, groups: int = 1) -> torch.Tensor:
     """``conv2d`` of the belief padded by ``(k-1-c, c)`` with a push-forward weight
-    ``(C2, L, k, k)``, or ``conv1d`` with a row weight ``(C2, L, k)`` (a one-row grid)."""
+    ``(C2, L, k, k)``, or with a row weight ``(C2, L, 1, k)`` on a one-row grid."""
     k = weight.shape[-1]
     c = k // 2
-    if weight.ndim == 3:
+    if weight.shape[-2] == 1:
         return _row_conv(belief, weight, k - 1 - c, c, boundary, groups)
     if boundary == "zero" and k % 2 == 1:
         return F.conv2d(belief, weight, padding=c, groups=groups)
     return F.conv2d(pad_grid(belief, k - 1 - c, c, boundary), weight, groups=groups)
 
 
-_DERIVED: dict[int, tuple[weakref.ref, dict]] = {}  # id(kernel) -> (weak ref, {key: (version, weights)})
+# id(source) -> (weak ref, {key: (version, derived tensors)})
+_DERIVED: dict[int, tuple[weakref.ref, dict]] = {}
 
 
-def _pushforward_weights(kernel: torch.Tensor, boundary: str, one_row: bool) -> torch.Tensor:
-    """A shared kernel as push-forward weights, ``(A, L2, L, k, k)`` (``(A, L2, L, k)`` on one row).
+def _derived(source: torch.Tensor, key: object, make: Callable[[], tuple[torch.Tensor, ...]]) -> tuple[torch.Tensor, ...]:
+    """``make()``, kept per ``source`` tensor and its version counter while no gradient needs it.
 
-    Kept per kernel tensor (and its version counter) when nothing needs its gradient, so a
-    fixed kernel is flipped once rather than at every step.
+    A fixed kernel (or, under ``no_grad``, a learned one) is then flipped or normalised once
+    rather than at every step; an in-place write to ``source`` bumps its version and
+    rebuilds. Writes that bypass the version counter (``source.data``, a NumPy array sharing
+    its memory) are not seen.
     """
-    def make() -> torch.Tensor:
-        w = _pushforward_weight(kernel)
-        if one_row:  # flipped, the centre row c of the kernel is row k - 1 - c
-            k = kernel.shape[-1]
-            w = _row_kernel(w, boundary, k - 1 - k // 2)
-        return w.contiguous()
-
-    if kernel.requires_grad or kernel.is_inference() or torch.compiler.is_compiling():
+    if (source.requires_grad and torch.is_grad_enabled()) or source.is_inference() or torch.compiler.is_compiling():
         return make()
-    key = (boundary, one_row)
-    slot = _DERIVED.get(id(kernel))
-    if slot is None or slot[0]() is not kernel:
+    slot = _DERIVED.get(id(source))
+    if slot is None or slot[0]() is not source:
         # the callback runs before the id can be reused by another tensor
-        ref = weakref.ref(kernel, lambda _, i=id(kernel): _DERIVED.pop(i, None))
-        slot = _DERIVED[id(kernel)] = (ref, {})
+        ref = weakref.ref(source, lambda _, i=id(source): _DERIVED.pop(i, None))
+        slot = _DERIVED[id(source)] = (ref, {})
     entries = slot[1]
     hit = entries.get(key)
-    if hit is None or hit[0] != kernel._version:
-        hit = entries[key] = (kernel._version, make())
+    if hit is None or hit[0] != source._version:
+        hit = entries[key] = (source._version, make())
     return hit[1]
 
 
-def _pushforward(belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tensor | None,
-                 boundary: str) -> torch.Tensor:
+def _make_pushforward_weights(kernel: torch.Tensor, boundary: str, one_row: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    """A shared kernel as push-forward weights: per action ``(A, L2, L, k, k)`` (``(A, L2, L, 1, k)``
+    on one row) and all actions stacked as one ``conv2d`` weight ``(A*L2, L, k, k)``."""
+    w = _pushforward_weight(kernel)
+    if one_row:  # flipped, the centre row c of the kernel is row k - 1 - c
+        k = kernel.shape[-1]
+        w = _row_kernel(w, boundary, k - 1 - k // 2)
+    w = w.contiguous()
+    return w, w.view((-1,) + w.shape[2:])
+
+
+def _pushforward_weights(kernel: torch.Tensor, boundary: str, one_row: bool) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`_make_pushforward_weights`, kept per kernel tensor (:func:`_derived`)."""
+    return _derived(kernel, ("push", boundary, one_row), lambda: _make_pushforward_weights(kernel, boundary, one_row))
+
+
+def _pushforward(belief: torch.Tensor, kernel: torch.Tensor | tuple[torch.Tensor, torch.Tensor],
+                 action: torch.Tensor | None, boundary: str) -> torch.Tensor:
     """Linear shared-kernel push-forward: ``(B, A*L2, M, N)`` (``action`` None, every action)
-    or ``(B, L2, M, N)`` (int64 ``action (B,)``: each element's kernel, a grouped convolution)."""
-    bsz, l = belief.shape[:2]
-    w = _pushforward_weights(kernel, boundary, belief.shape[-2] == 1)
+    or ``(B, L2, M, N)`` (int64 ``action (B,)``: each element's kernel, a grouped convolution).
+
+    ``kernel``: the kernel ``(A, L, L, k, k)`` or its :func:`_pushforward_weights`.
+    """
+    w, stacked = kernel if isinstance(kernel, tuple) else _pushforward_weights(kernel, boundary, belief.shape[-2] == 1)
     if action is None or w.shape[0] == 1:
-        out = _pushforward_conv(belief, w.reshape((-1,) + w.shape[2:]), boundary)
-        return out if action is None else out.view(bsz, -1, *belief.shape[2:])
+        return _pushforward_conv(belief, stacked, boundary)
+    bsz, l = belief.shape[:2]
     if bsz == 0:  # convolutions have no zero groups
         return belief * 0
     w = w[action].reshape((-1,) + w.shape[2:])

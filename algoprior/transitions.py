@@ -264,13 +264,31 @@ class GridTransition(_TransitionModule):
             return (self.num_orientations, None, None)
         return (self.num_orientations, self._spatial[1], self._spatial[2])
 
+    def _source(self) -> torch.Tensor:
+        """The stored tensor: the learned logits or the fixed kernel."""
+        # the module's dicts directly: each nn.Module.__getattr__ costs most of a microsecond,
+        # which counts on the small shapes of a filter step
+        logits = self._parameters["logits"]
+        return self._buffers["fixed_kernel"] if logits is None else logits
+
     @property
     def kernel(self) -> torch.Tensor:
         """Transition probabilities ``(A, L, L, k, k)`` or ``(B, A, L, M, N, L, k, k)``."""
-        if self.logits is None:
-            return self.fixed_kernel
-        a, l, _, k, _ = self.logits.shape
-        return torch.softmax(self.logits.reshape(a, l, -1), -1).reshape(self.logits.shape)
+        logits = self._parameters["logits"]
+        if logits is None:
+            return self._buffers["fixed_kernel"]
+        a, l = logits.shape[:2]
+        return torch.softmax(logits.reshape(a, l, -1), -1).reshape(logits.shape)
+
+    def _derived(self, key: str, make: Callable[[], tuple[torch.Tensor, ...]]) -> tuple[torch.Tensor, ...]:
+        """``make()`` kept per version of the stored tensor while no gradient needs it
+        (:func:`algoprior.grid._derived`): a learned kernel's softmax is then computed once
+        per optimiser step under ``no_grad`` rather than once per call."""
+        return _grid._derived(self._source(), (key, self.boundary), make)
+
+    def _pushforward_weights(self, one_row: bool) -> tuple[torch.Tensor, torch.Tensor]:
+        return self._derived("push1" if one_row else "push",
+                             lambda: _grid._make_pushforward_weights(self.kernel, self.boundary, one_row))
 
     def log_kernel(self) -> torch.Tensor:
         """``log(kernel)``, via ``log_softmax`` for learned logits (exact in the tails)."""
@@ -280,18 +298,26 @@ class GridTransition(_TransitionModule):
         return torch.log_softmax(self.logits.reshape(a, l, -1), -1).reshape(self.logits.shape)
 
     def _check(self, x: torch.Tensor, name: str, kind: str) -> None:
-        ref = self.kernel if self.logits is None else self.logits
         V.check_floating(x, name)
-        V.check_same_dtype(x, name, ref, "the transition kernel")
-        b, m, n = self._spatial if self._spatial is not None else (None, None, None)
-        V.check_shape(x, name, ("B", "L", "M", "N"), (b, self.num_orientations, m, n))
+        V.check_same_dtype(x, name, self._source(), "the transition kernel")
+        if self._spatial is None:
+            if x.ndim != 4 or x.shape[1] != self.num_orientations:
+                V.check_shape(x, name, ("B", "L", "M", "N"), (None, self.num_orientations, None, None))
+        else:
+            b, m, n = self._spatial
+            V.check_shape(x, name, ("B", "L", "M", "N"), (b, self.num_orientations, m, n))
         V.check_values_of_kind(x, name, kind)
 
     def _predict_all(self, belief: torch.Tensor) -> torch.Tensor:
-        return _grid._predict_all_impl(belief, self.kernel, self.boundary)
+        if self._spatial is not None:
+            return _grid._predict_all_impl(belief, self.kernel, self.boundary)
+        out = _grid._pushforward(belief, self._pushforward_weights(belief.shape[-2] == 1), None, self.boundary)
+        return out.view(belief.shape[0], self.num_actions, *belief.shape[1:])
 
     def _predict(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return _grid._predict_impl(belief, self.kernel, action, self.boundary)
+        if self._spatial is not None or action.is_floating_point():
+            return _grid._predict_impl(belief, self.kernel, action, self.boundary)
+        return _grid._pushforward(belief, self._pushforward_weights(belief.shape[-2] == 1), action, self.boundary)
 
     def _expectation(self, values: torch.Tensor) -> torch.Tensor:
         return _grid._expectation_impl(values, self.kernel, self.boundary)
