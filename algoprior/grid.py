@@ -180,6 +180,13 @@ def _pushforward_conv(belief: torch.Tensor, weight: torch.Tensor, boundary: str,
 _DERIVED: dict[int, tuple[weakref.ref, dict]] = {}
 
 
+def _cacheable(source: torch.Tensor) -> bool:
+    """Whether what is derived from ``source`` may be kept (:func:`_derived`): no gradient
+    needs it, it has a version counter, and no graph is being traced."""
+    return not ((source.requires_grad and torch.is_grad_enabled()) or source.is_inference()
+                or torch.compiler.is_compiling())
+
+
 def _derived(source: torch.Tensor, key: object, make: Callable[[], tuple[torch.Tensor, ...]]) -> tuple[torch.Tensor, ...]:
     """``make()``, kept per ``source`` tensor and its version counter while no gradient needs it.
 
@@ -188,8 +195,11 @@ def _derived(source: torch.Tensor, key: object, make: Callable[[], tuple[torch.T
     rebuilds. Writes that bypass the version counter (``source.data``, a NumPy array sharing
     its memory) are not seen.
     """
-    if (source.requires_grad and torch.is_grad_enabled()) or source.is_inference() or torch.compiler.is_compiling():
-        return make()
+    return _kept(source, key, make) if _cacheable(source) else make()
+
+
+def _kept(source: torch.Tensor, key: object, make: Callable[[], tuple[torch.Tensor, ...]]) -> tuple[torch.Tensor, ...]:
+    """:func:`_derived` for a ``source`` known to be :func:`_cacheable`."""
     slot = _DERIVED.get(id(source))
     if slot is None or slot[0]() is not source:
         # the callback runs before the id can be reused by another tensor
@@ -211,6 +221,39 @@ def _make_pushforward_weights(kernel: torch.Tensor, boundary: str, one_row: bool
         w = _row_kernel(w, boundary, k - 1 - k // 2)
     w = w.contiguous()
     return w, w.view((-1,) + w.shape[2:])
+
+
+DENSE_ROW_STATES = 256  # a one-row grid of at most this many states (L * N) may use the dense matrix
+
+
+def _make_dense_pushforward(kernel: torch.Tensor, boundary: str, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The push-forward on a one-row grid of ``n`` cells as matrices ``(A, L*n, L*n)`` (and the
+    first of them): ``belief.flatten(1) @ dense[a]`` is action ``a``'s push-forward. Built by pushing every
+    basis vector forward with the ``conv2d`` path, so both give the same numbers up to the
+    order of summation."""
+    l = kernel.shape[1]
+    eye = torch.eye(l * n, dtype=kernel.dtype, device=kernel.device).view(l * n, l, 1, n)
+    out = _pushforward(eye, _make_pushforward_weights(kernel, boundary, True), None, boundary)  # (L*n, A*L, 1, n)
+    dense = out.reshape(l * n, -1, l * n).transpose(0, 1).contiguous()
+    return dense, dense[0]
+
+
+def _dense_pushforward(belief: torch.Tensor, dense: tuple[torch.Tensor, torch.Tensor], action: torch.Tensor | None
+                       ) -> torch.Tensor:
+    """Push-forward with :func:`_make_dense_pushforward`'s matrices ``(all, first)``: one matrix
+    product instead of a padded ``conv2d`` (at a few hundred states the per-operation cost is
+    what counts). Returns ``(B, L, 1, N)`` (int64 ``action``) or ``(B, A*L, 1, N)`` (``action`` None).
+    """
+    stacked, first = dense
+    bsz, l, _, n = belief.shape
+    if stacked.shape[0] == 1:
+        if l == 1:  # (B, 1, 1, N) @ (N, N), no reshape
+            return torch.matmul(belief, first)
+        return torch.matmul(belief.reshape(bsz, 1, l * n), first).view(bsz, l, 1, n)
+    flat = belief.reshape(bsz, 1, l * n)
+    if action is None:
+        return torch.matmul(flat.unsqueeze(1), stacked).view(bsz, -1, 1, n)
+    return torch.bmm(flat, stacked[action]).view(belief.shape)
 
 
 def _pushforward_weights(kernel: torch.Tensor, boundary: str, one_row: bool) -> tuple[torch.Tensor, torch.Tensor]:

@@ -280,26 +280,27 @@ class GridTransition(_TransitionModule):
         a, l = logits.shape[:2]
         return torch.softmax(logits.reshape(a, l, -1), -1).reshape(logits.shape)
 
-    def _derived(self, key: str, make: Callable[[], tuple[torch.Tensor, ...]]) -> tuple[torch.Tensor, ...]:
-        """``make()`` kept per version of the stored tensor while no gradient needs it
-        (:func:`algoprior.grid._derived`): a learned kernel's softmax is then computed once
-        per optimiser step under ``no_grad`` rather than once per call."""
-        return _grid._derived(self._source(), (key, self.boundary), make)
-
-    def _pushforward_weights(self, one_row: bool) -> tuple[torch.Tensor, torch.Tensor]:
-        return self._derived("push1" if one_row else "push",
-                             lambda: _grid._make_pushforward_weights(self.kernel, self.boundary, one_row))
-
-    def log_kernel(self) -> torch.Tensor:
-        """``log(kernel)``, via ``log_softmax`` for learned logits (exact in the tails)."""
-        if self.logits is None:
-            return torch.log(self.fixed_kernel)
-        a, l, _, k, _ = self.logits.shape
-        return torch.log_softmax(self.logits.reshape(a, l, -1), -1).reshape(self.logits.shape)
+    def _pushforward_weights(self, belief: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """What a shared kernel's push-forward of ``belief`` needs, kept per version of the stored
+        tensor while no gradient needs it (:func:`algoprior.grid._derived`; a learned kernel's
+        softmax is then computed once per optimiser step under ``no_grad``, not once per call):
+        the dense matrices for a small one-row grid, else the ``conv2d`` weights."""
+        source = self._source()
+        l, m, n = belief.shape[1:]
+        one_row = m == 1
+        if not _grid._cacheable(source):
+            return _grid._make_pushforward_weights(self.kernel, self.boundary, one_row)
+        learned = source is not self._buffers.get("fixed_kernel")
+        if one_row and l * n <= _grid.DENSE_ROW_STATES and belief.shape[0] > 0:
+            key = ("dense", self.boundary, n, learned)
+            return _grid._kept(source, key, lambda: _grid._make_dense_pushforward(self.kernel, self.boundary, n))
+        key = ("push", self.boundary, one_row, learned)
+        return _grid._kept(source, key, lambda: _grid._make_pushforward_weights(self.kernel, self.boundary, one_row))
 
     def _check(self, x: torch.Tensor, name: str, kind: str) -> None:
         V.check_floating(x, name)
-        V.check_same_dtype(x, name, self._source(), "the transition kernel")
+        if x.dtype != self._source().dtype:
+            V.check_same_dtype(x, name, self._source(), "the transition kernel")
         if self._spatial is None:
             if x.ndim != 4 or x.shape[1] != self.num_orientations:
                 V.check_shape(x, name, ("B", "L", "M", "N"), (None, self.num_orientations, None, None))
@@ -311,13 +312,19 @@ class GridTransition(_TransitionModule):
     def _predict_all(self, belief: torch.Tensor) -> torch.Tensor:
         if self._spatial is not None:
             return _grid._predict_all_impl(belief, self.kernel, self.boundary)
-        out = _grid._pushforward(belief, self._pushforward_weights(belief.shape[-2] == 1), None, self.boundary)
-        return out.view(belief.shape[0], self.num_actions, *belief.shape[1:])
+        return self._shared_pushforward(belief, None).view(belief.shape[0], self.num_actions, *belief.shape[1:])
 
     def _predict(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         if self._spatial is not None or action.is_floating_point():
             return _grid._predict_impl(belief, self.kernel, action, self.boundary)
-        return _grid._pushforward(belief, self._pushforward_weights(belief.shape[-2] == 1), action, self.boundary)
+        return self._shared_pushforward(belief, action)
+
+    def _shared_pushforward(self, belief: torch.Tensor, action: torch.Tensor | None) -> torch.Tensor:
+        """:func:`algoprior.grid._pushforward` with the kept weights (or dense matrices on a small row)."""
+        weights = self._pushforward_weights(belief)
+        if weights[0].ndim == 3:  # (A, L*N, L*N)
+            return _grid._dense_pushforward(belief, weights, action)
+        return _grid._pushforward(belief, weights, action, self.boundary)
 
     def _expectation(self, values: torch.Tensor) -> torch.Tensor:
         return _grid._expectation_impl(values, self.kernel, self.boundary)
