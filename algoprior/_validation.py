@@ -124,9 +124,12 @@ class validation:  # noqa: N801 (a context manager named like torch.no_grad)
             _STATE.enabled = prev
 
 
+_is_compiling = torch.compiler.is_compiling  # one lookup less on every call (dynamo knows the function)
+
+
 def values_checked() -> bool:
     """Whether value checks run: validation on and not inside ``torch.compile``."""
-    return getattr(_STATE, "enabled", _DEFAULT[0]) and not torch.compiler.is_compiling()
+    return getattr(_STATE, "enabled", _DEFAULT[0]) and not _is_compiling()
 
 
 def _fmt(shape: Sequence[object]) -> str:
@@ -170,14 +173,19 @@ def check_shape(
     The message shows the symbolic shape, the sizes that are pinned and the actual
     shape, e.g. ``belief must have shape (B, L, M, N) = (2, 4, M, N), got (2, 3, 5, 5)``.
     """
+    if not shape_matches(x, expected):
+        _raise_shape(x, name, symbols, expected)
+
+
+def shape_matches(x: torch.Tensor, expected: Sequence[int | None]) -> bool:
+    """Whether ``x.shape`` matches ``expected`` (``None`` = any size); builds nothing."""
     actual = x.shape
-    if len(actual) == len(expected):
-        for e, a in zip(expected, actual):
-            if e is not None and e != a:
-                break
-        else:
-            return
-    _raise_shape(x, name, symbols, expected)
+    if len(actual) != len(expected):
+        return False
+    for e, a in zip(expected, actual):
+        if e is not None and e != a:
+            return False
+    return True
 
 
 def _raise_shape(x: torch.Tensor, name: str, symbols: Sequence[str], expected: Sequence[int | None]) -> None:
@@ -224,10 +232,15 @@ def note_range(x: torch.Tensor, lo: float, hi: float, version: int | None = None
     Only bounds that are no check's failure belong here (e.g. ``[0, 1]`` for a normalised
     belief): the checks read them as the tensor's range.
     """
+    if version is None:
+        try:
+            version = x._version
+        except RuntimeError:  # an inference tensor: nothing to record
+            return
     key = id(x)
     hit = _RANGES.get(key)
     ref = hit[0] if hit is not None and hit[0]() is x else weakref.ref(x, lambda _, k=key: _forget(k))
-    _RANGES[key] = (ref, x._version if version is None else version, lo, hi)
+    _RANGES[key] = (ref, version, lo, hi)
 
 
 def check_finite(x: torch.Tensor, name: str) -> float | None:
@@ -271,8 +284,11 @@ def check_normalized(x: torch.Tensor, name: str, num_dims: int, what: str) -> No
 
 def check_choice(value: object, name: str, choices: Sequence[str]) -> str:
     """Raise unless ``value`` is one of ``choices`` (str or str Enum)."""
-    if value.__class__ is str and value in choices:  # the common case, without the Enum lookup
-        return value
+    if value in choices:  # the common case: a str (or str Enum) that is one of them
+        if value.__class__ is str:
+            return value
+        if isinstance(value, str):
+            return getattr(value, "value", str.__str__(value))
     v = getattr(value, "value", value)
     if not isinstance(v, str) or v not in choices:
         raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
@@ -281,6 +297,8 @@ def check_choice(value: object, name: str, choices: Sequence[str]) -> str:
 
 def check_gamma(gamma: object) -> float:
     """Raise unless ``gamma`` is a real number in [0, 1] (1: undiscounted, over the finite ``K`` steps)."""
+    if gamma.__class__ is float and 0.0 <= gamma <= 1.0:  # the common case, checked at once
+        return gamma
     if isinstance(gamma, torch.Tensor):
         if gamma.numel() != 1:
             raise ValueError(f"gamma must be a scalar in [0, 1], got a tensor of shape {tuple(gamma.shape)}")
@@ -294,6 +312,8 @@ def check_gamma(gamma: object) -> float:
 
 def check_num_iterations(num_iterations: object) -> int:
     """Raise unless ``num_iterations`` is an int >= 1."""
+    if num_iterations.__class__ is int and num_iterations >= 1:  # the common case
+        return num_iterations
     if isinstance(num_iterations, bool) or not isinstance(num_iterations, numbers.Integral):
         raise InputTypeError(
             f"num_iterations must be an int >= 1, got {type(num_iterations).__name__}"

@@ -117,22 +117,33 @@ def _row_conv(x: torch.Tensor, weight: torch.Tensor, lo: int, hi: int, boundary:
     return F.conv2d(_pad_row(x, lo, hi, boundary), weight, groups=groups)
 
 
+def _pullback_weight(kernel: torch.Tensor, boundary: str, one_row: bool) -> torch.Tensor:
+    """A shared kernel ``(A, L, L, k, k)`` as the pull-back's ``conv2d`` weight ``(A*L, L, k, k)``
+    (``(A*L, L, 1, k)`` for a one-row grid)."""
+    a, l, _, k, _ = kernel.shape
+    if one_row:
+        return _row_kernel(kernel, boundary).reshape(a * l, l, 1, k)
+    return kernel.reshape(a * l, l, k, k)
+
+
+def _pullback(values: torch.Tensor, weight: torch.Tensor, boundary: str) -> torch.Tensor:
+    """Cross-correlation of ``values (B, L, M, N)`` with a :func:`_pullback_weight`: ``(B, A*L, M, N)``."""
+    k = weight.shape[-1]
+    c = k // 2
+    if weight.shape[-2] == 1:  # one row: a 1-D cross-correlation
+        return _row_conv(values, weight, c, k - 1 - c, boundary)
+    if boundary == "zero" and k % 2 == 1:
+        return F.conv2d(values, weight, padding=c)
+    return F.conv2d(pad_grid(values, c, k - 1 - c, boundary), weight)
+
+
 def _expectation_impl(values: torch.Tensor, kernel: torch.Tensor, boundary: str) -> torch.Tensor:
     """Pull-back without checks: ``(B, L, M, N) -> (B, A, L, M, N)``."""
     bsz, l, m, n = values.shape
     k = kernel.shape[-1]
-    c = k // 2
     if kernel.ndim == 5:
-        a = kernel.shape[0]
-        if m == 1:  # one row: a 1-D cross-correlation
-            w1 = _row_kernel(kernel, boundary).reshape(a * l, l, 1, k)
-            return _row_conv(values, w1, c, k - 1 - c, boundary).view(bsz, a, l, m, n)
-        w = kernel.reshape(a * l, l, k, k)
-        if boundary == "zero" and k % 2 == 1:
-            out = F.conv2d(values, w, padding=c)
-        else:
-            out = F.conv2d(pad_grid(values, c, k - 1 - c, boundary), w)
-        return out.view(bsz, a, l, m, n)
+        out = _pullback(values, _pullback_weight(kernel, boundary, m == 1), boundary)
+        return out.view(bsz, kernel.shape[0], l, m, n)
     return _spatial_expectation(values, _spatial_pullback_layout(kernel), kernel.shape[1], k, boundary)
 
 

@@ -87,7 +87,7 @@ def _check_inputs(
         return ("B", "A") + (("L", "M", "N") if len(state) == 3 else tuple(f"s{i}" for i in range(len(state))))
 
     expected = (None, transition.num_actions) + state
-    if reward.ndim != len(expected) or any(e is not None and e != s for e, s in zip(expected, reward.shape)):
+    if not V.shape_matches(reward, expected):
         V.check_shape(reward, "reward", symbols(), expected)
     r_max = V.check_finite(reward, "reward")
     v_max = 0.0
@@ -487,11 +487,10 @@ def value_iteration(
             return _conv_value_iteration(reward, initial_values, weight, num_iterations, boundary)
     # The first pull-back goes through the public, checked method (state shape, dtype,
     # batch of spatial models); later ones use the unchecked operator when there is one.
-    if zeros and V.values_checked():  # V_0 = 0 needs no value check: only the shapes of the public method
-        with V.validation(False):
-            first = transition.expectation(hold(initial_values))
-    else:
-        first = transition.expectation(hold(initial_values))
+    held = hold(initial_values)
+    if zeros:  # V_0 = 0 needs no value check, only the shapes of the public method
+        V.note_range(held, 0.0, 0.0)
+    first = transition.expectation(held)
     if first.shape != reward.shape:
         syms = ("B", "A") + tuple(f"s{i}" for i in range(reward.ndim - 2))
         V.check_shape(first, "transition.expectation(values)", syms, tuple(reward.shape))

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import math
-
 import torch
 from torch import nn
 
@@ -33,24 +31,21 @@ def belief_readout(belief: torch.Tensor, q_values: torch.Tensor) -> torch.Tensor
     """
     V.check_floating(belief, "belief")
     V.check_floating(q_values, "q_values")
-    V.check_same_dtype(q_values, "q_values", belief, "belief")
+    if q_values.dtype != belief.dtype:
+        V.check_same_dtype(q_values, "q_values", belief, "belief")
     if belief.ndim < 2:
         raise ValueError(f"belief must have shape (B, *state), got {tuple(belief.shape)}")
-    state = tuple(belief.shape[1:])
-    if q_values.ndim != belief.ndim + 1 or q_values.shape[0] != belief.shape[0] or tuple(q_values.shape[2:]) != state:
+    if q_values.ndim != belief.ndim + 1 or q_values.shape[0] != belief.shape[0] or q_values.shape[2:] != belief.shape[1:]:
+        state = tuple(belief.shape[1:])
         syms = tuple(f"s{i}" for i in range(len(state)))
         V.check_shape(q_values, "q_values", ("B", "A") + syms, (belief.shape[0], None) + state)
-    if V.values_checked() and belief.numel() and q_values.numel():
-        # both ranges in one host synchronisation
-        b_lo, b_hi, q_lo, q_hi = torch.stack([*torch.aminmax(belief.detach()), *torch.aminmax(q_values.detach())]).tolist()
-        if not (math.isfinite(b_lo) and math.isfinite(b_hi)):
-            raise ValueError("belief must be finite (probabilities), got NaN or infinite entries")
-        if b_lo < 0:
-            raise ValueError(f"belief must be non-negative (probabilities), got minimum {b_lo:.3g}")
-        if not (math.isfinite(q_lo) and math.isfinite(q_hi)):
-            raise ValueError("q_values must be finite, got NaN or infinite entries")
+    if q_values.numel():  # the belief's check reads nothing when there is nothing to read out
+        V.check_nonnegative(belief, "belief")
+        V.check_finite(q_values, "q_values")
     # a batched matrix-vector product: faster than einsum, a product-sum or a loop over actions on CPU
-    return torch.bmm(q_values.flatten(2), belief.flatten(1).unsqueeze(-1)).squeeze(-1)
+    bsz = belief.shape[0]
+    column = belief.reshape(bsz, -1, 1) if bsz else belief.flatten(1).unsqueeze(-1)  # -1 needs a non-empty batch
+    return torch.bmm(q_values.flatten(2), column).squeeze(-1)
 
 
 class QMDPLayer(nn.Module):

@@ -280,22 +280,22 @@ class GridTransition(_TransitionModule):
         a, l = logits.shape[:2]
         return torch.softmax(logits.reshape(a, l, -1), -1).reshape(logits.shape)
 
-    def _pushforward_weights(self, belief: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """What a shared kernel's push-forward of ``belief`` needs, kept per version of the stored
-        tensor while no gradient needs it (:func:`algoprior.grid._derived`; a learned kernel's
-        softmax is then computed once per optimiser step under ``no_grad``, not once per call):
-        the dense matrices for a small one-row grid, else the ``conv2d`` weights."""
+    def _weights(self, key: tuple, make: Callable[[], tuple[torch.Tensor, ...]]) -> tuple[torch.Tensor, ...]:
+        """``make()`` (a shared kernel's conv weights), kept per version of the stored tensor while
+        no gradient needs it (:func:`algoprior.grid._derived`): a learned kernel's softmax is then
+        computed once per optimiser step under ``no_grad``, not once per call."""
         source = self._source()
+        if not _grid._cacheable(source):
+            return make()
+        return _grid._kept(source, key + (self.boundary, self._parameters["logits"] is None), make)
+
+    def _pushforward_weights(self, belief: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """The dense matrices for a small one-row grid when they can be kept, else the ``conv2d`` weights."""
         l, m, n = belief.shape[1:]
         one_row = m == 1
-        if not _grid._cacheable(source):
-            return _grid._make_pushforward_weights(self.kernel, self.boundary, one_row)
-        learned = source is not self._buffers.get("fixed_kernel")
-        if one_row and l * n <= _grid.DENSE_ROW_STATES and belief.shape[0] > 0:
-            key = ("dense", self.boundary, n, learned)
-            return _grid._kept(source, key, lambda: _grid._make_dense_pushforward(self.kernel, self.boundary, n))
-        key = ("push", self.boundary, one_row, learned)
-        return _grid._kept(source, key, lambda: _grid._make_pushforward_weights(self.kernel, self.boundary, one_row))
+        if one_row and l * n <= _grid.DENSE_ROW_STATES and belief.shape[0] > 0 and _grid._cacheable(self._source()):
+            return self._weights(("dense", n), lambda: _grid._make_dense_pushforward(self.kernel, self.boundary, n))
+        return self._weights(("push", one_row), lambda: _grid._make_pushforward_weights(self.kernel, self.boundary, one_row))
 
     def _check(self, x: torch.Tensor, name: str, kind: str) -> None:
         V.check_floating(x, name)
@@ -327,7 +327,11 @@ class GridTransition(_TransitionModule):
         return _grid._pushforward(belief, weights, action, self.boundary)
 
     def _expectation(self, values: torch.Tensor) -> torch.Tensor:
-        return _grid._expectation_impl(values, self.kernel, self.boundary)
+        if self._spatial is not None:
+            return _grid._expectation_impl(values, self.kernel, self.boundary)
+        one_row = values.shape[-2] == 1
+        (w,) = self._weights(("pull", one_row), lambda: (_grid._pullback_weight(self.kernel, self.boundary, one_row),))
+        return _grid._pullback(values, w, self.boundary).view(values.shape[0], self.num_actions, *values.shape[1:])
 
     def _log_kernel_arg(self) -> tuple[torch.Tensor, bool]:
         # A fixed kernel enters as probabilities (its zeros get finite gradients), a learned
