@@ -48,7 +48,7 @@ class InputTypeError(TypeError, ValueError):
     """Wrong type or dtype of an argument (catchable as TypeError or ValueError)."""
 
 
-_STATE = threading.local()
+_STATE = threading.local()  # "enabled" while a validation context is open in this thread
 _DEFAULT = [True]  # process-wide default, set by set_validation
 
 
@@ -63,7 +63,7 @@ def validation_enabled() -> bool:
         ...     ap.validation_enabled()
         False
     """
-    return getattr(_STATE, "enabled", _DEFAULT[0])
+    return _STATE.__dict__.get("enabled", _DEFAULT[0])
 
 
 def set_validation(enabled: bool) -> None:
@@ -112,7 +112,7 @@ class validation:  # noqa: N801 (a context manager named like torch.no_grad)
         self._saved: list[object] = []
 
     def __enter__(self) -> validation:
-        self._saved.append(getattr(_STATE, "enabled", None))
+        self._saved.append(_STATE.__dict__.get("enabled"))
         _STATE.enabled = self.enabled
         return self
 
@@ -129,7 +129,8 @@ _is_compiling = torch.compiler.is_compiling  # one lookup less on every call (dy
 
 def values_checked() -> bool:
     """Whether value checks run: validation on and not inside ``torch.compile``."""
-    return getattr(_STATE, "enabled", _DEFAULT[0]) and not _is_compiling()
+    # the thread's dict, not getattr with a default: a missing attribute costs an exception
+    return _STATE.__dict__.get("enabled", _DEFAULT[0]) and not _is_compiling()
 
 
 def _fmt(shape: Sequence[object]) -> str:
@@ -145,6 +146,8 @@ def check_tensor(x: object, name: str) -> torch.Tensor:
 
 def check_floating(x: object, name: str) -> torch.Tensor:
     """Raise unless ``x`` is a floating point tensor."""
+    if isinstance(x, torch.Tensor) and x.is_floating_point():
+        return x
     x = check_tensor(x, name)
     if not x.is_floating_point():
         raise InputTypeError(
@@ -209,44 +212,40 @@ def _forget(key: int) -> None:
 
 def _range(x: torch.Tensor) -> tuple[float, float]:
     """``(min, max)`` of ``x`` (NaN in both if ``x`` holds one): one host read per tensor version."""
-    key = id(x)
-    hit = _RANGES.get(key)
-    try:
-        version = x._version
-    except RuntimeError:  # inference tensors have no version counter: read every time
-        version = None
-    if hit is not None and version is not None and hit[1] == version and hit[0]() is x:
+    hit = _RANGES.get(id(x))
+    if hit is not None and hit[1] == x._version and hit[0]() is x:  # inference tensors are never recorded
         return hit[2], hit[3]
     # One fused min/max pass (NaN propagates into both) is several times cheaper than
     # isfinite(x).all() and costs a single host synchronisation.
     lo, hi = torch.aminmax(x.detach())
     lo, hi = lo.item(), hi.item()
-    if version is not None:
-        note_range(x, lo, hi, version)
+    note_range(x, lo, hi)
     return lo, hi
 
 
-def note_range(x: torch.Tensor, lo: float, hi: float, version: int | None = None) -> None:
+def note_range(x: torch.Tensor, lo: float, hi: float) -> None:
     """Record that every entry of ``x`` lies in ``[lo, hi]`` (an output whose range is known).
 
     Only bounds that are no check's failure belong here (e.g. ``[0, 1]`` for a normalised
     belief): the checks read them as the tensor's range.
     """
-    if version is None:
-        try:
-            version = x._version
-        except RuntimeError:  # an inference tensor: nothing to record
-            return
+    if x.is_inference():  # no version counter to key on
+        return
     key = id(x)
     hit = _RANGES.get(key)
     ref = hit[0] if hit is not None and hit[0]() is x else weakref.ref(x, lambda _, k=key: _forget(k))
-    _RANGES[key] = (ref, version, lo, hi)
+    _RANGES[key] = (ref, x._version, lo, hi)
 
 
 def check_finite(x: torch.Tensor, name: str) -> float | None:
     """Raise if ``x`` holds NaN or infinite entries; return ``max |x|`` (None when not checked)."""
     if not values_checked() or x.numel() == 0:
         return None
+    return finite_unguarded(x, name)
+
+
+def finite_unguarded(x: torch.Tensor, name: str) -> float:
+    """:func:`check_finite` for a caller that has seen :func:`values_checked` and ``x.numel() > 0``."""
     lo, hi = _range(x)
     if not (math.isfinite(lo) and math.isfinite(hi)):
         raise ValueError(f"{name} must be finite, got NaN or infinite entries")
@@ -257,7 +256,14 @@ def check_nonnegative(x: torch.Tensor, name: str) -> None:
     """Raise unless every entry of ``x`` is finite and >= 0 (a probability or mass)."""
     if not values_checked() or x.numel() == 0:
         return
+    nonnegative_unguarded(x, name)
+
+
+def nonnegative_unguarded(x: torch.Tensor, name: str) -> None:
+    """:func:`check_nonnegative` for a caller that has seen :func:`values_checked` and ``x.numel() > 0``."""
     lo, hi = _range(x)
+    if 0.0 <= lo and hi < math.inf:  # NaN fails both
+        return
     if not (math.isfinite(lo) and math.isfinite(hi)):
         raise ValueError(f"{name} must be finite (probabilities), got NaN or infinite entries")
     if lo < 0:
@@ -334,7 +340,8 @@ def check_action(
     """
     action = check_tensor(action, name)
     if action.dtype == torch.int64:
-        check_shape(action, name, ("B",), (batch,))
+        if action.ndim != 1 or action.shape[0] != batch:
+            check_shape(action, name, ("B",), (batch,))
         check_index_range(action, name, num_actions)
     elif action.is_floating_point():
         check_shape(action, name, ("B", "A"), (batch, num_actions))
@@ -362,7 +369,7 @@ def check_index_range(index: torch.Tensor, name: str, size: int) -> None:
     """Raise unless every entry of the integer tensor ``index`` lies in ``[0, size)``."""
     if not values_checked() or index.numel() == 0:
         return
-    lo, hi = (int(v) for v in _range(index))
+    lo, hi = _range(index)  # ints for an integer tensor
     if lo < 0 or hi >= size:
         raise ValueError(f"{name} must hold indices in [0, {size}), got values in [{lo}, {hi}]")
 

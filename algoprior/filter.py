@@ -133,7 +133,7 @@ def _update_impl(belief: torch.Tensor, likelihood: torch.Tensor, zero_mass: str)
     if zero_mass == "error":
         if checked and lo <= 0:
             _raise_zero_mass((mass <= 0).flatten(), "histogram_update")
-        out = post / mass
+        out = post / mass if post.requires_grad else post.div_(mass)  # post is a fresh temporary
     else:
         out = _zero_mass_fallback(belief, post, mass, zero_mass)
     if checked and lo >= 0 and hi < math.inf:  # NaN fails both
@@ -485,7 +485,9 @@ class HistogramFilter(nn.Module):
         ``likelihood (B, *state)`` -> ``(B, *state)``.
         """
         step = _log_step if self.log_space else _step
-        return step(belief, self.transition, action, likelihood, V.check_choice(self.zero_mass, "zero_mass", ZERO_MASS))
+        # the submodule from its dict: nn.Module.__getattr__ costs most of a microsecond
+        transition = self._modules["transition"]
+        return step(belief, transition, action, likelihood, V.check_choice(self.zero_mass, "zero_mass", ZERO_MASS))
 
     def forward_sequence(
         self, initial_belief: torch.Tensor, actions: torch.Tensor, likelihoods: torch.Tensor

@@ -39,6 +39,7 @@ Backward modes (:class:`BackwardMode`):
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from collections.abc import Callable
@@ -79,7 +80,8 @@ def _check_inputs(
     reward: torch.Tensor, transition: PlanningModel, initial_values: torch.Tensor | None, gamma: float, steps: int
 ) -> None:
     V.check_floating(reward, "reward")
-    state = tuple(transition.state_shape)
+    state = transition.state_shape
+    state = state if state.__class__ is tuple else tuple(state)
 
     def symbols() -> tuple[str, ...]:  # built only for an error message
         if len(state) == 1:
@@ -103,13 +105,18 @@ def _check_inputs(
         # before the iteration overflows to inf (and inf * 0 = NaN in the pull-back).
         horizon = float(steps) if gamma == 1.0 else (1 - gamma**steps) / (1 - gamma)  # sum_{j<K} gamma^j
         bound = v_max + r_max * max(1.0, horizon)
-        limit = torch.finfo(reward.dtype).max / 4
+        limit = _max_value(reward.dtype) / 4
         if bound > limit:
             raise ValueError(
                 f"reward is too large for {reward.dtype}: value iteration could reach {bound:.3g} "
                 f"(max |reward| {r_max:.3g} over a horizon of {horizon:.3g} steps), beyond {limit:.3g}; "
                 f"scale the reward down (value iteration is linear in it)"
             )
+
+
+@functools.lru_cache(maxsize=None)
+def _max_value(dtype: torch.dtype) -> float:
+    return torch.finfo(dtype).max
 
 
 def _requires_grad(transition: object) -> bool:
@@ -460,7 +467,7 @@ def value_iteration(
     """
     gamma = V.check_gamma(gamma)
     num_iterations = V.check_num_iterations(num_iterations)
-    mode = V.check_choice(backward, "backward", _MODES)
+    mode = backward.value if backward.__class__ is BackwardMode else V.check_choice(backward, "backward", _MODES)
     V.check_tensor(reward, "reward")
     if isinstance(initial_values, str):
         V.check_choice(initial_values, "initial_values", ("max_reward",))

@@ -29,23 +29,36 @@ def belief_readout(belief: torch.Tensor, q_values: torch.Tensor) -> torch.Tensor
         >>> belief_readout(torch.tensor([[0.5, 0.5]]), q)
         tensor([[2., 1.]])
     """
-    V.check_floating(belief, "belief")
-    V.check_floating(q_values, "q_values")
-    if q_values.dtype != belief.dtype:
-        V.check_same_dtype(q_values, "q_values", belief, "belief")
-    if belief.ndim < 2:
-        raise ValueError(f"belief must have shape (B, *state), got {tuple(belief.shape)}")
-    if q_values.ndim != belief.ndim + 1 or q_values.shape[0] != belief.shape[0] or q_values.shape[2:] != belief.shape[1:]:
-        state = tuple(belief.shape[1:])
-        syms = tuple(f"s{i}" for i in range(len(state)))
-        V.check_shape(q_values, "q_values", ("B", "A") + syms, (belief.shape[0], None) + state)
-    if q_values.numel():  # the belief's check reads nothing when there is nothing to read out
-        V.check_nonnegative(belief, "belief")
-        V.check_finite(q_values, "q_values")
+    if not _readout_args_ok(belief, q_values):
+        _check_readout_args(belief, q_values)
+    if q_values.numel() and V.values_checked():  # nothing to read out: nothing to check
+        V.nonnegative_unguarded(belief, "belief")
+        V.finite_unguarded(q_values, "q_values")
     # a batched matrix-vector product: faster than einsum, a product-sum or a loop over actions on CPU
     bsz = belief.shape[0]
     column = belief.reshape(bsz, -1, 1) if bsz else belief.flatten(1).unsqueeze(-1)  # -1 needs a non-empty batch
     return torch.bmm(q_values.flatten(2), column).squeeze(-1)
+
+
+def _readout_args_ok(belief: object, q_values: object) -> bool:
+    """The common case of :func:`_check_readout_args` in one expression (it builds nothing)."""
+    if not (isinstance(belief, torch.Tensor) and isinstance(q_values, torch.Tensor)):
+        return False
+    b, q = belief.shape, q_values.shape
+    return (belief.is_floating_point() and q_values.dtype == belief.dtype and len(b) >= 2
+            and len(q) == len(b) + 1 and q[0] == b[0] and q[2:] == b[1:])
+
+
+def _check_readout_args(belief: torch.Tensor, q_values: torch.Tensor) -> None:
+    """Types, dtypes and shapes of :func:`belief_readout`'s arguments, with the messages."""
+    V.check_floating(belief, "belief")
+    V.check_floating(q_values, "q_values")
+    V.check_same_dtype(q_values, "q_values", belief, "belief")
+    if belief.ndim < 2:
+        raise ValueError(f"belief must have shape (B, *state), got {tuple(belief.shape)}")
+    state = tuple(belief.shape[1:])
+    syms = tuple(f"s{i}" for i in range(len(state)))
+    V.check_shape(q_values, "q_values", ("B", "A") + syms, (belief.shape[0], None) + state)
 
 
 class QMDPLayer(nn.Module):

@@ -291,11 +291,12 @@ class GridTransition(_TransitionModule):
 
     def _pushforward_weights(self, belief: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """The dense matrices for a small one-row grid when they can be kept, else the ``conv2d`` weights."""
-        l, m, n = belief.shape[1:]
-        one_row = m == 1
-        if one_row and l * n <= _grid.DENSE_ROW_STATES and belief.shape[0] > 0 and _grid._cacheable(self._source()):
-            return self._weights(("dense", n), lambda: _grid._make_dense_pushforward(self.kernel, self.boundary, n))
-        return self._weights(("push", one_row), lambda: _grid._make_pushforward_weights(self.kernel, self.boundary, one_row))
+        source = self._source()
+        _, l, m, n = belief.shape
+        if m == 1 and l * n <= _grid.DENSE_ROW_STATES and belief.shape[0] > 0 and _grid._cacheable(source):
+            key = ("dense", n, self.boundary, self._parameters["logits"] is None)
+            return _grid._kept(source, key, lambda: _grid._make_dense_pushforward(self.kernel, self.boundary, n))
+        return self._weights(("push", m == 1), lambda: _grid._make_pushforward_weights(self.kernel, self.boundary, m == 1))
 
     def _check(self, x: torch.Tensor, name: str, kind: str) -> None:
         V.check_floating(x, name)
