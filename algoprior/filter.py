@@ -47,6 +47,18 @@ ZERO_MASS = ("error", "uniform", "prior")
 def _check_pair(
     belief: torch.Tensor, bname: str, lik: torch.Tensor, lname: str, log: bool, belief_values: bool = True
 ) -> None:
+    if not (isinstance(lik, torch.Tensor) and isinstance(belief, torch.Tensor) and belief.is_floating_point()
+            and lik.dtype == belief.dtype and belief.ndim >= 2 and lik.shape == belief.shape):
+        _check_pair_metadata(belief, bname, lik, lname)
+    if V.values_checked():
+        kind = "log" if log else "probabilities"
+        if belief_values:
+            V.check_values_of_kind(belief, bname, kind)
+        V.check_values_of_kind(lik, lname, kind)
+
+
+def _check_pair_metadata(belief: torch.Tensor, bname: str, lik: torch.Tensor, lname: str) -> None:
+    """Types, dtypes and shapes of a belief and a likelihood, with the messages."""
     V.check_floating(belief, bname)
     V.check_floating(lik, lname)
     if belief.ndim < 2:
@@ -56,10 +68,6 @@ def _check_pair(
     if lik.shape != belief.shape:
         symbols = ("B",) + tuple(f"s{i}" for i in range(belief.ndim - 1))
         V.check_shape(lik, lname, symbols, tuple(belief.shape))
-    kind = "log" if log else "probabilities"
-    if belief_values:
-        V.check_values_of_kind(belief, bname, kind)
-    V.check_values_of_kind(lik, lname, kind)
 
 
 def _model_second(fn: str, second: object, third: object, fourth: object, names: tuple[str, str, str, str]

@@ -501,7 +501,11 @@ def value_iteration(
     if first.shape != reward.shape:
         syms = ("B", "A") + tuple(f"s{i}" for i in range(reward.ndim - 2))
         V.check_shape(first, "transition.expectation(values)", syms, tuple(reward.shape))
-    q = reward + gamma * first
+    if getattr(transition, "_fresh_expectation", False) and not (
+            torch.is_grad_enabled() and (first.requires_grad or reward.requires_grad)):
+        q = first.mul_(gamma).add_(reward)  # a convolution's fresh output: no allocations, the same numbers
+    else:
+        q = reward + gamma * first
     values = _max_over_actions(q)
     steps = num_iterations - 1
     if steps == 0:
@@ -571,7 +575,7 @@ class ValueIteration(nn.Module):
         """``(Q_K, V_K)`` for ``reward (B, A, *state)``; see :func:`value_iteration`."""
         return value_iteration(
             reward,
-            self.transition,
+            self._modules["transition"],  # from the dict: nn.Module.__getattr__ costs most of a microsecond
             gamma=self.gamma,
             num_iterations=self.num_iterations,
             initial_values=initial_values,

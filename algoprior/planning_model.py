@@ -140,6 +140,8 @@ class SignedGridKernel(nn.Module):
         """``(L, None, None)``: any grid size."""
         return (self.num_orientations, None, None)
 
+    _fresh_expectation = True  # expectation returns a new tensor (value iteration may write to it)
+
     def expectation(self, values: torch.Tensor) -> torch.Tensor:
         """Pull ``values (B, L, M, N)`` back to ``(B, A, L, M, N)``."""
         _grid._check_grid_state(values, "values", self.weight, kind="values")

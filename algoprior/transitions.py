@@ -181,6 +181,8 @@ class GridTransition(_TransitionModule):
         tensor([2., 3., 1.])
     """
 
+    _fresh_expectation = True  # expectation returns a new tensor (value iteration may write to it)
+
     def __init__(
         self, num_actions: int, num_orientations: int, kernel_size: int = 3, boundary: str = "zero"
     ) -> None:
