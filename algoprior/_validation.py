@@ -376,9 +376,11 @@ def check_index_range(index: torch.Tensor, name: str, size: int) -> None:
 
 def check_values_of_kind(x: torch.Tensor, name: str, kind: str) -> None:
     """``kind``: ``"probabilities"`` (finite, >= 0), ``"values"`` (finite) or ``"log"`` (finite or -inf)."""
+    if not values_checked() or x.numel() == 0:
+        return
     if kind == "probabilities":
-        check_nonnegative(x, name)
+        nonnegative_unguarded(x, name)
     elif kind == "values":
-        check_finite(x, name)
+        finite_unguarded(x, name)
     else:
         check_log_probabilities(x, name)

@@ -301,6 +301,13 @@ class GridTransition(_TransitionModule):
         return self._weights(("push", m == 1), lambda: _grid._make_pushforward_weights(self.kernel, self.boundary, m == 1))
 
     def _check(self, x: torch.Tensor, name: str, kind: str) -> None:
+        if not (isinstance(x, torch.Tensor) and x.dtype == self._source().dtype and x.is_floating_point()
+                and x.ndim == 4 and x.shape[1] == self.num_orientations and self._spatial is None):
+            self._check_metadata(x, name)
+        V.check_values_of_kind(x, name, kind)
+
+    def _check_metadata(self, x: torch.Tensor, name: str) -> None:
+        """Type, dtype and shape of a belief or values, with the messages."""
         V.check_floating(x, name)
         if x.dtype != self._source().dtype:
             V.check_same_dtype(x, name, self._source(), "the transition kernel")
@@ -310,7 +317,6 @@ class GridTransition(_TransitionModule):
         else:
             b, m, n = self._spatial
             V.check_shape(x, name, ("B", "L", "M", "N"), (b, self.num_orientations, m, n))
-        V.check_values_of_kind(x, name, kind)
 
     def _predict_all(self, belief: torch.Tensor) -> torch.Tensor:
         if self._spatial is not None:
