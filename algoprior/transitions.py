@@ -282,6 +282,14 @@ class GridTransition(_TransitionModule):
         a, l = logits.shape[:2]
         return torch.softmax(logits.reshape(a, l, -1), -1).reshape(logits.shape)
 
+    def log_kernel(self) -> torch.Tensor:
+        """``log(kernel)``, via ``log_softmax`` for learned logits (exact in the tails)."""
+        logits = self._parameters["logits"]
+        if logits is None:
+            return torch.log(self._buffers["fixed_kernel"])
+        a, l = logits.shape[:2]
+        return torch.log_softmax(logits.reshape(a, l, -1), -1).reshape(logits.shape)
+
     def _weights(self, key: tuple, make: Callable[[], tuple[torch.Tensor, ...]]) -> tuple[torch.Tensor, ...]:
         """``make()`` (a shared kernel's conv weights), kept per version of the stored tensor while
         no gradient needs it (:func:`algoprior.grid._derived`): a learned kernel's softmax is then

@@ -510,3 +510,21 @@ def test_old_argument_order_warns_and_gives_the_same_result():
     # keywords work in either order
     keywords = ap.histogram_step(b, action=a, likelihood=z, transition=transition)
     assert torch.equal(keywords, ap.histogram_step(b, transition, a, z))
+
+
+def test_value_checks_see_in_place_writes():
+    """Value ranges are read once per tensor version: an unchanged tensor is not read again, and
+    an in-place write (which bumps the version) is checked anew, also on a belief the filter returned."""
+    move = ap.TabularTransition.from_matrix(torch.eye(3).unsqueeze(0))
+    belief, z, action = torch.full((1, 3), 1 / 3), torch.ones(1, 3), torch.zeros(1, dtype=torch.int64)
+    out = ap.histogram_step(belief, move, action, z)
+    ap.histogram_step(out, move, action, z)  # the output passes as a belief
+    z[0, 1] = -1.0
+    with pytest.raises(ValueError, match="likelihood must be non-negative"):
+        ap.histogram_step(belief, move, action, z)
+    out[0, 2] = float("nan")
+    with pytest.raises(ValueError, match="belief must be finite"):
+        ap.histogram_step(out, move, action, torch.ones(1, 3))
+    action[0] = 3
+    with pytest.raises(ValueError, match=r"action must hold indices in \[0, 1\)"):
+        ap.histogram_step(belief, move, action, torch.ones(1, 3))

@@ -339,6 +339,55 @@ def test_learned_module_equals_functional_with_its_kernel(assert_close):
     assert all(q.grad is not None and torch.isfinite(q.grad).all() for q in module.parameters())
 
 
+def test_learned_module_log_space_equals_functional(assert_close):
+    module = ap.GridTransition(num_actions=2, num_orientations=2, kernel_size=3).double()
+    with torch.no_grad():
+        module.logits.normal_()
+    p = _problem(3, A=2, L=2, boundary="zero")
+    log_b = p.t("belief").log()
+    assert_close(module.log_kernel(), module.kernel.log())
+    assert_close(module.log_predict(log_b, p.t("action")),
+                 ap.grid_log_predict(log_b, module.kernel, p.t("action")), rtol=1e-10, atol=1e-12)
+
+
+def test_kept_weights_follow_in_place_updates(assert_close):
+    """Under no_grad the derived weights are kept per version of the logits (or fixed kernel):
+    an optimiser step or any in-place write must be seen by the next call."""
+    module = ap.GridTransition(num_actions=2, num_orientations=2, kernel_size=3).double()
+    p = _problem(5, A=2, L=2, boundary="zero")
+    b, action = p.t("belief"), p.t("action")
+    with torch.no_grad():
+        before = module.predict(b, action)
+        module.logits.add_(torch.randn_like(module.logits))
+        after = module.predict(b, action)
+        expected = ap.grid_predict(b, module.kernel, action)
+    assert not torch.allclose(before, after)
+    assert_close(after, expected)
+    assert_close(module.expectation(p.t("values")), ap.grid_expectation(p.t("values"), module.kernel.detach()))
+    fixed = ap.GridTransition.from_kernel(p.t("kernel").clone())
+    with torch.no_grad():
+        fixed.predict(b, action)
+        fixed.fixed_kernel.copy_(fixed.fixed_kernel.flip(-1))
+    assert_close(fixed.predict(b, action), ap.grid_predict(b, fixed.fixed_kernel, action))
+
+
+@pytest.mark.parametrize("boundary", ["zero", "wrap"])
+def test_dense_one_row_path_equals_the_convolution(boundary, assert_close):
+    """A small one-row grid without gradients uses the dense matrices; with a gradient, the conv1d-like path."""
+    module = ap.GridTransition(num_actions=3, num_orientations=2, kernel_size=5, boundary=boundary).double()
+    with torch.no_grad():
+        module.logits.normal_()
+    g = torch.Generator().manual_seed(0)
+    b = torch.softmax(torch.randn(4, 2 * 7, dtype=torch.float64, generator=g), -1).view(4, 2, 1, 7)
+    action = torch.tensor([0, 2, 1, 2])
+    with torch.no_grad():
+        dense_one, dense_all = module.predict(b, action), module.predict_all(b)
+    conv_one, conv_all = module.predict(b, action), module.predict_all(b)  # logits need a gradient here
+    assert conv_one.requires_grad
+    assert_close(dense_one, conv_one.detach(), rtol=1e-12, atol=1e-14)
+    assert_close(dense_all, conv_all.detach(), rtol=1e-12, atol=1e-14)
+
+
 @pytest.mark.parametrize("spatial", [False, True], ids=["shared", "spatial"])
 def test_float32_matches_float64(spatial):
     p = _problem(4, spatial=spatial, boundary="zero")
