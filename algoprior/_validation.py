@@ -124,6 +124,29 @@ class validation:  # noqa: N801 (a context manager named like torch.no_grad)
             _STATE.enabled = prev
 
 
+_UNSET = object()
+
+
+def suspend_checks() -> object:
+    """Turn value checks off in this thread for an internal call; returns what :func:`resume_checks` restores.
+
+    :class:`validation` ``(False)`` without its argument check and stack, for a call whose
+    inputs this library made (a zero start of value iteration).
+    """
+    state = _STATE.__dict__
+    prev = state.get("enabled", _UNSET)
+    state["enabled"] = False
+    return prev
+
+
+def resume_checks(prev: object) -> None:
+    """Undo :func:`suspend_checks`."""
+    if prev is _UNSET:
+        del _STATE.__dict__["enabled"]
+    else:
+        _STATE.__dict__["enabled"] = prev
+
+
 _is_compiling = torch.compiler.is_compiling  # one lookup less on every call (dynamo knows the function)
 
 
@@ -229,7 +252,7 @@ def note_range(x: torch.Tensor, lo: float, hi: float) -> None:
     Only bounds that are no check's failure belong here (e.g. ``[0, 1]`` for a normalised
     belief): the checks read them as the tensor's range.
     """
-    if x.is_inference():  # no version counter to key on
+    if x.is_inference() or _is_compiling():  # no version counter to key on; nothing to keep in a graph
         return
     key = id(x)
     hit = _RANGES.get(key)

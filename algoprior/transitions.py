@@ -346,9 +346,9 @@ class GridTransition(_TransitionModule):
     def _expectation(self, values: torch.Tensor) -> torch.Tensor:
         if self._spatial is not None:
             return _grid._expectation_impl(values, self.kernel, self.boundary)
-        one_row = values.shape[-2] == 1
-        (w,) = self._weights(("pull", one_row), lambda: (_grid._pullback_weight(self.kernel, self.boundary, one_row),))
-        return _grid._pullback(values, w, self.boundary).view(values.shape[0], self.num_actions, *values.shape[1:])
+        bsz, l, m, n = values.shape
+        (w,) = self._weights(("pull", m == 1), lambda: (_grid._pullback_weight(self.kernel, self.boundary, m == 1),))
+        return _grid._pullback(values, w, self.boundary).view(bsz, self.num_actions, l, m, n)
 
     def _log_kernel_arg(self) -> tuple[torch.Tensor, bool]:
         # A fixed kernel enters as probabilities (its zeros get finite gradients), a learned
