@@ -238,10 +238,13 @@ def _range(x: torch.Tensor) -> tuple[float, float]:
     hit = _RANGES.get(id(x))
     if hit is not None and hit[1] == x._version and hit[0]() is x:  # inference tensors are never recorded
         return hit[2], hit[3]
-    # One fused min/max pass (NaN propagates into both) is several times cheaper than
-    # isfinite(x).all() and costs a single host synchronisation.
-    lo, hi = torch.aminmax(x.detach())
-    lo, hi = lo.item(), hi.item()
+    if x.numel() == 1:  # one entry (an action, a mass): a single read, no reduction
+        lo = hi = x.item()
+    else:
+        # One fused min/max pass (NaN propagates into both) is several times cheaper than
+        # isfinite(x).all() and costs a single host synchronisation.
+        lo, hi = torch.aminmax(x.detach() if x.requires_grad else x)
+        lo, hi = lo.item(), hi.item()
     note_range(x, lo, hi)
     return lo, hi
 
