@@ -222,11 +222,13 @@ def _raise_shape(x: torch.Tensor, name: str, symbols: Sequence[str], expected: S
     raise ValueError(f"{name} must have shape {detail}, got {_fmt(tuple(x.shape))}")
 
 
-# Value ranges already read, per tensor and version counter: id(x) -> (weak ref, version, lo, hi).
+# Value ranges already read, per tensor, version counter and memory: id(x) -> (weak ref, version,
+# data_ptr, lo, hi).
 # A tensor passed again unchanged (a fixed likelihood, a belief this library returned) is not
-# read again; any in-place write bumps ``x._version`` and forces a new read. Writes that bypass
-# the version counter (through a NumPy array sharing the memory, or ``x.data``) are not seen.
-_RANGES: dict[int, tuple[weakref.ref, int, float, float]] = {}
+# read again; any in-place write bumps ``x._version`` and forces a new read, and ``x.data = y``
+# changes the memory. Writes that bypass the version counter (through a NumPy array sharing the
+# memory, or ``x.data.copy_(y)``) are not seen.
+_RANGES: dict[int, tuple[weakref.ref, int, int, float, float]] = {}
 
 
 def _forget(key: int) -> None:
@@ -236,8 +238,9 @@ def _forget(key: int) -> None:
 def _range(x: torch.Tensor) -> tuple[float, float]:
     """``(min, max)`` of ``x`` (NaN in both if ``x`` holds one): one host read per tensor version."""
     hit = _RANGES.get(id(x))
-    if hit is not None and hit[1] == x._version and hit[0]() is x:  # inference tensors are never recorded
-        return hit[2], hit[3]
+    # inference tensors are never recorded; ``x.data = y`` keeps the version but not the memory
+    if hit is not None and hit[1] == x._version and hit[2] == x.data_ptr() and hit[0]() is x:
+        return hit[3], hit[4]
     if x.numel() == 1:  # one entry (an action, a mass): a single read, no reduction
         lo = hi = x.item()
     else:
@@ -260,7 +263,7 @@ def note_range(x: torch.Tensor, lo: float, hi: float) -> None:
     key = id(x)
     hit = _RANGES.get(key)
     ref = hit[0] if hit is not None and hit[0]() is x else weakref.ref(x, lambda _, k=key: _forget(k))
-    _RANGES[key] = (ref, x._version, lo, hi)
+    _RANGES[key] = (ref, x._version, x.data_ptr(), lo, hi)
 
 
 def check_finite(x: torch.Tensor, name: str) -> float | None:
@@ -402,8 +405,12 @@ def check_index_range(index: torch.Tensor, name: str, size: int) -> None:
 
 def check_values_of_kind(x: torch.Tensor, name: str, kind: str) -> None:
     """``kind``: ``"probabilities"`` (finite, >= 0), ``"values"`` (finite) or ``"log"`` (finite or -inf)."""
-    if not values_checked() or x.numel() == 0:
-        return
+    if values_checked() and x.numel():
+        values_of_kind_unguarded(x, name, kind)
+
+
+def values_of_kind_unguarded(x: torch.Tensor, name: str, kind: str) -> None:
+    """:func:`check_values_of_kind` for a caller that has seen :func:`values_checked` and ``x.numel() > 0``."""
     if kind == "probabilities":
         nonnegative_unguarded(x, name)
     elif kind == "values":

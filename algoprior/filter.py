@@ -50,11 +50,11 @@ def _check_pair(
     if not (isinstance(lik, torch.Tensor) and isinstance(belief, torch.Tensor) and belief.is_floating_point()
             and lik.dtype == belief.dtype and belief.ndim >= 2 and lik.shape == belief.shape):
         _check_pair_metadata(belief, bname, lik, lname)
-    if V.values_checked():
+    if V.values_checked() and lik.numel():
         kind = "log" if log else "probabilities"
         if belief_values:
-            V.check_values_of_kind(belief, bname, kind)
-        V.check_values_of_kind(lik, lname, kind)
+            V.values_of_kind_unguarded(belief, bname, kind)
+        V.values_of_kind_unguarded(lik, lname, kind)
 
 
 def _check_pair_metadata(belief: torch.Tensor, bname: str, lik: torch.Tensor, lname: str) -> None:

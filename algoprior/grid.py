@@ -203,8 +203,8 @@ def _derived(source: torch.Tensor, key: object, make: Callable[[], tuple[torch.T
 
     A fixed kernel (or, under ``no_grad``, a learned one) is then flipped or normalised once
     rather than at every step; an in-place write to ``source`` bumps its version and
-    rebuilds. Writes that bypass the version counter (``source.data``, a NumPy array sharing
-    its memory) are not seen.
+    rebuilds, and so does ``source.data = x`` (new memory). Writes that bypass the version
+    counter (``source.data.copy_(x)``, a NumPy array sharing its memory) are not seen.
     """
     return _kept(source, key, make) if _cacheable(source) else make()
 
@@ -218,8 +218,9 @@ def _kept(source: torch.Tensor, key: object, make: Callable[[], tuple[torch.Tens
         slot = _DERIVED[id(source)] = (ref, {})
     entries = slot[1]
     hit = entries.get(key)
-    if hit is None or hit[0] != source._version:
-        hit = entries[key] = (source._version, make())
+    stamp = (source._version, source.data_ptr())  # ``source.data = x`` keeps the version, not the memory
+    if hit is None or hit[0] != stamp:
+        hit = entries[key] = (stamp, make())
     return hit[1]
 
 

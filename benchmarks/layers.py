@@ -369,11 +369,18 @@ def log_space_impls() -> dict[str, Impl]:
 
 
 def _time_forward(fns: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
+    """Median time of each call, interleaved call by call in an order that rotates every round.
+
+    At microseconds per call the order matters: whichever call follows filterpy's finds its
+    caches evicted by NumPy / SciPy and took about 6 us longer at n = 100; rotating spreads
+    that cost evenly.
+    """
     samples: dict[str, list[float]] = {name: [] for name in fns}
     for fn in fns.values():
         fn()
-    for _ in range(repeats):
-        for name, fn in fns.items():
+    items = list(fns.items())
+    for r in range(repeats):
+        for name, fn in items[r % len(items):] + items[: r % len(items)]:
             t0 = time.perf_counter()
             fn()
             samples[name].append(time.perf_counter() - t0)

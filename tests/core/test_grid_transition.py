@@ -791,3 +791,14 @@ def test_gradcheck_one_row_grid(boundary, k):
                 ap.grid_expectation(b, ker, boundary=boundary), ap.grid_log_predict(b.log(), ker, act, boundary=boundary))
 
     assert torch.autograd.gradcheck(f, (belief, kernel))
+
+
+def test_kept_weights_follow_data_assignment(assert_close):
+    """``logits.data = x`` keeps the version counter but not the memory: the weights are rebuilt."""
+    module = ap.GridTransition(num_actions=2, num_orientations=2, kernel_size=3).double()
+    p = _problem(6, A=2, L=2, boundary="zero")
+    b, action = p.t("belief"), p.t("action")
+    with torch.no_grad():
+        module.predict(b, action)
+        module.logits.data = torch.randn_like(module.logits)
+        assert_close(module.predict(b, action), ap.grid_predict(b, module.kernel, action))
