@@ -479,15 +479,14 @@ def value_iteration(
     _check_inputs(reward, transition, initial_values, gamma, num_iterations)
     zeros = initial_values is None
     if zeros:
-        initial_values = reward.new_zeros((reward.shape[0],) + tuple(reward.shape[2:]))
+        initial_values = reward.new_zeros(reward.shape[:1] + reward.shape[2:])
     if blocked is not None:
         blocked = _check_blocked(blocked, (reward.shape[0],) + tuple(reward.shape[2:]), "the values (B, *state)")
-    hold = (lambda v: v) if blocked is None else (lambda v: _hold_blocked(v, blocked))
     grad_needed = torch.is_grad_enabled() and (
         reward.requires_grad or initial_values.requires_grad or _requires_grad(transition)
     )
-    conv_weight = getattr(transition, "_conv_weight", None)
-    if mode == "unrolled" and grad_needed and blocked is None and conv_weight is not None:
+    conv_weight = getattr(transition, "_conv_weight", None) if grad_needed else None
+    if mode == "unrolled" and blocked is None and conv_weight is not None:
         fast = conv_weight(gamma)  # (weight, boundary) for a shared grid kernel, else None
         if fast is not None and reward.ndim == 5 and initial_values.shape[1] == reward.shape[2]:
             weight, boundary = fast
@@ -497,7 +496,7 @@ def value_iteration(
             return _conv_value_iteration(reward, initial_values, weight, num_iterations, boundary)
     # The first pull-back goes through the public, checked method (state shape, dtype,
     # batch of spatial models); later ones use the unchecked operator when there is one.
-    held = hold(initial_values)
+    held = initial_values if blocked is None else _hold_blocked(initial_values, blocked)
     if zeros and V.values_checked():  # V_0 = 0 needs no value check, only the shapes of the public method
         prev = V.suspend_checks()
         try:
@@ -520,7 +519,7 @@ def value_iteration(
         return q, values
     factory = getattr(transition, "_expectation_op", None)
     pull_back: Op = factory(gamma) if factory is not None else (lambda v: gamma * transition.expectation(v))
-    op: Op = pull_back if blocked is None else (lambda v: pull_back(hold(v)))
+    op: Op = pull_back if blocked is None else (lambda v: pull_back(_hold_blocked(v, blocked)))
     if mode == "unrolled" or not grad_needed or (mode == "implicit" and steps == 1):
         q, values = _unrolled(reward, op, values, steps)
     elif mode == "checkpoint":
