@@ -76,29 +76,31 @@ _MODES = tuple(m.value for m in BackwardMode)
 Op = Callable[[torch.Tensor], torch.Tensor]
 
 
+def _state_symbols(state: tuple[int | None, ...]) -> tuple[str, ...]:
+    """Symbols of ``(B, A, *state)`` for an error message."""
+    if len(state) == 1:
+        return ("B", "A", "S")
+    return ("B", "A") + (("L", "M", "N") if len(state) == 3 else tuple(f"s{i}" for i in range(len(state))))
+
+
 def _check_inputs(
     reward: torch.Tensor, transition: PlanningModel, initial_values: torch.Tensor | None, gamma: float, steps: int
 ) -> None:
     V.check_floating(reward, "reward")
-    state = transition.state_shape
-    state = state if state.__class__ is tuple else tuple(state)
-
-    def symbols() -> tuple[str, ...]:  # built only for an error message
-        if len(state) == 1:
-            return ("B", "A", "S")
-        return ("B", "A") + (("L", "M", "N") if len(state) == 3 else tuple(f"s{i}" for i in range(len(state))))
-
+    state = tuple(transition.state_shape)
     expected = (None, transition.num_actions) + state
     if not V.shape_matches(reward, expected):
-        V.check_shape(reward, "reward", symbols(), expected)
-    r_max = V.check_finite(reward, "reward")
+        V.check_shape(reward, "reward", _state_symbols(state), expected)
+    checked = V.values_checked() and reward.numel() > 0
+    r_max = V.finite_unguarded(reward, "reward") if checked else None
     v_max = 0.0
     if initial_values is not None:
         V.check_floating(initial_values, "initial_values")
         V.check_same_dtype(initial_values, "initial_values", reward, "reward")
         expected = (reward.shape[0],) + tuple(reward.shape[2:])
         if tuple(initial_values.shape) != expected:
-            V.check_shape(initial_values, "initial_values", symbols()[:1] + symbols()[2:], expected)
+            syms = _state_symbols(state)
+            V.check_shape(initial_values, "initial_values", syms[:1] + syms[2:], expected)
         v_max = V.check_finite(initial_values, "initial_values") or 0.0
     if r_max is not None:
         # |V_k| <= max|V_0| + max|R| * sum_{j<k} gamma^j for a stochastic transition: raise
