@@ -436,7 +436,8 @@ def _shifted_exp(log_belief: torch.Tensor, shift: torch.Tensor, clamp: bool = Fa
 
 
 def _log_pushforward_shared(log_belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tensor | None,
-                            boundary: str, log_kernel: bool) -> torch.Tensor:
+                            boundary: str, log_kernel: bool,
+                            weights: tuple[torch.Tensor, torch.Tensor] | None = None) -> torch.Tensor:
     """Exact log-space push-forward with a shared kernel through shifted linear ``conv2d`` s.
 
     ``out = m + log(conv(exp(log_b - m), K))``: one exponential per cell instead of one per
@@ -458,6 +459,9 @@ def _log_pushforward_shared(log_belief: torch.Tensor, kernel: torch.Tensor, acti
     whose every source is ``-inf`` are ``-inf`` with a zero gradient. Shifts are constants
     (detached): the gradient is that of the exact logsumexp, finite at zero kernel entries.
 
+    ``weights``: the push-forward weights of the probabilities (:func:`_make_pushforward_weights`)
+    when the caller keeps them, for the first ``conv2d``.
+
     Returns ``(B, L2, M, N)`` (``action`` int64 ``(B,)``, only the executed action) or
     ``(B, A*L2, M, N)`` (``action`` None).
     """
@@ -467,7 +471,7 @@ def _log_pushforward_shared(log_belief: torch.Tensor, kernel: torch.Tensor, acti
         shift = log_belief.reshape(bsz, -1).amax(1)
         shift = torch.where(torch.isfinite(shift), shift, torch.zeros_like(shift)).view(bsz, 1, 1, 1)
     probs = torch.exp(kernel) if log_kernel else kernel
-    s = _pushforward(_shifted_exp(log_belief, shift), probs, action, boundary)
+    s = _pushforward(_shifted_exp(log_belief, shift), probs if weights is None else weights, action, boundary)
     floor = _exact_floor(s.dtype, l * k * k)
     if s.numel() == 0 or bool(s.amin() >= floor):  # one reduction: the common case
         return torch.log(s) + shift

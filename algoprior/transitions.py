@@ -353,16 +353,36 @@ class GridTransition(_TransitionModule):
     def _log_kernel_arg(self) -> tuple[torch.Tensor, bool]:
         # A fixed kernel enters as probabilities (its zeros get finite gradients), a learned
         # one as log_softmax of its logits (exact in the tails).
-        if self.logits is None:
-            return self.fixed_kernel, False
-        return self.log_kernel(), True
+        logits = self._parameters["logits"]
+        if logits is None:
+            return self._buffers["fixed_kernel"], False
+        return self._weights(("log",), lambda: (self.log_kernel(),))[0], True
+
+    def _log_push_weights(self, log_belief: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """The first ``conv2d``'s weights of a shared kernel's log push-forward when they can be
+        kept (:meth:`_weights`; those of ``exp(log_kernel)`` for learned logits), else None."""
+        if self._spatial is not None or log_belief.shape[0] == 0 or not _grid._cacheable(self._source()):
+            return None
+        one_row = log_belief.shape[-2] == 1
+        if self._parameters["logits"] is None:
+            return self._weights(("push", one_row),
+                                 lambda: _grid._make_pushforward_weights(self.kernel, self.boundary, one_row))
+        return self._weights(("logpush", one_row), lambda: _grid._make_pushforward_weights(
+            torch.exp(self._log_kernel_arg()[0]), self.boundary, one_row))
 
     def _log_predict_all(self, log_belief: torch.Tensor) -> torch.Tensor:
         kernel, is_log = self._log_kernel_arg()
+        weights = self._log_push_weights(log_belief)
+        if weights is not None:
+            out = _grid._log_pushforward_shared(log_belief, kernel, None, self.boundary, is_log, weights)
+            return out.view(log_belief.shape[0], self.num_actions, *log_belief.shape[1:])
         return _grid._log_predict_all_impl(log_belief, kernel, self.boundary, log_kernel=is_log)
 
     def _log_predict(self, log_belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         kernel, is_log = self._log_kernel_arg()
+        weights = None if action.is_floating_point() else self._log_push_weights(log_belief)
+        if weights is not None:
+            return _grid._log_pushforward_shared(log_belief, kernel, action, self.boundary, is_log, weights)
         return _grid._log_predict_impl(log_belief, kernel, action, self.boundary, log_kernel=is_log)
 
     def _conv_weight(self, scale: float) -> tuple[torch.Tensor, str] | None:

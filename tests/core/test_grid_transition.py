@@ -363,6 +363,13 @@ def test_kept_weights_follow_in_place_updates(assert_close):
         expected = ap.grid_predict(b, module.kernel, action)
     assert not torch.allclose(before, after)
     assert_close(after, expected)
+    with torch.no_grad():
+        log_before = module.log_predict(b.log(), action)
+        module.logits.mul_(2.0)
+        log_after = module.log_predict(b.log(), action)
+        log_expected = ap.grid_log_predict(b.log(), module.kernel, action)
+    assert not torch.allclose(log_before, log_after)
+    assert_close(log_after, log_expected, rtol=1e-10, atol=1e-12)
     assert_close(module.expectation(p.t("values")), ap.grid_expectation(p.t("values"), module.kernel.detach()))
     fixed = ap.GridTransition.from_kernel(p.t("kernel").clone())
     with torch.no_grad():
