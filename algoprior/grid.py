@@ -209,8 +209,9 @@ def _derived(source: torch.Tensor, key: object, make: Callable[[], tuple[torch.T
     return _kept(source, key, make) if _cacheable(source) else make()
 
 
-def _kept(source: torch.Tensor, key: object, make: Callable[[], tuple[torch.Tensor, ...]]) -> tuple[torch.Tensor, ...]:
-    """:func:`_derived` for a ``source`` known to be :func:`_cacheable`."""
+def _kept(source: torch.Tensor, key: object, make: Callable[[], tuple[torch.Tensor, ...]],
+          rebuild: bool = False) -> tuple[torch.Tensor, ...]:
+    """:func:`_derived` for a ``source`` known to be :func:`_cacheable` (``rebuild``: replace what is kept)."""
     slot = _DERIVED.get(id(source))
     if slot is None or slot[0]() is not source:
         # the callback runs before the id can be reused by another tensor
@@ -219,7 +220,7 @@ def _kept(source: torch.Tensor, key: object, make: Callable[[], tuple[torch.Tens
     entries = slot[1]
     hit = entries.get(key)
     stamp = (source._version, source.data_ptr())  # ``source.data = x`` keeps the version, not the memory
-    if hit is None or hit[0] != stamp:
+    if rebuild or hit is None or hit[0] != stamp:
         hit = entries[key] = (stamp, make())
     return hit[1]
 

@@ -304,8 +304,12 @@ class GridTransition(_TransitionModule):
         source = self._source()
         _, l, m, n = belief.shape
         if m == 1 and l * n <= _grid.DENSE_ROW_STATES and belief.shape[0] > 0 and _grid._cacheable(source):
-            key = ("dense", n, self.boundary, self._parameters["logits"] is None)
-            return _grid._kept(source, key, lambda: _grid._make_dense_pushforward(self.kernel, self.boundary, n))
+            key = ("dense", self.boundary, self._parameters["logits"] is None)
+            dense = _grid._kept(source, key, lambda: _grid._make_dense_pushforward(self.kernel, self.boundary, n))
+            if dense[1].shape[-1] != l * n:  # kept for another grid: one dense matrix per kernel at a time
+                dense = _grid._kept(source, key, lambda: _grid._make_dense_pushforward(self.kernel, self.boundary, n),
+                                    rebuild=True)
+            return dense
         return self._weights(("push", m == 1), lambda: _grid._make_pushforward_weights(self.kernel, self.boundary, m == 1))
 
     def _check(self, x: torch.Tensor, name: str, kind: str) -> None:

@@ -809,3 +809,14 @@ def test_kept_weights_follow_data_assignment(assert_close):
         module.predict(b, action)
         module.logits.data = torch.randn_like(module.logits)
         assert_close(module.predict(b, action), ap.grid_predict(b, module.kernel, action))
+
+
+def test_dense_one_row_path_follows_the_grid_size(assert_close):
+    """One dense matrix is kept per kernel; another row length rebuilds it."""
+    module = ap.GridTransition.from_kernel(torch.full((1, 1, 1, 3, 3), 1 / 9, dtype=torch.float64), boundary="wrap")
+    for n in (5, 9, 5):
+        b = torch.softmax(torch.randn(2, n, dtype=torch.float64, generator=torch.Generator().manual_seed(n)), -1)
+        b = b.view(2, 1, 1, n)
+        with torch.no_grad():
+            out = module.predict(b, torch.zeros(2, dtype=torch.int64))
+        assert_close(out, ap.grid_predict(b, module.kernel.clone(), torch.zeros(2, dtype=torch.int64), boundary="wrap"))
