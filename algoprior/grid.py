@@ -239,25 +239,25 @@ def _make_pushforward_weights(kernel: torch.Tensor, boundary: str, one_row: bool
 DENSE_ROW_STATES = 256  # a one-row grid of at most this many states (L * N) may use the dense matrix
 
 
-def _make_dense_pushforward(kernel: torch.Tensor, boundary: str, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+def _make_dense_pushforward(kernel: torch.Tensor, boundary: str, n: int) -> tuple[torch.Tensor, torch.Tensor, int]:
     """The push-forward on a one-row grid of ``n`` cells as matrices ``(A, L*n, L*n)`` (and the
-    first of them): ``belief.flatten(1) @ dense[a]`` is action ``a``'s push-forward. Built by pushing every
+    first of them, and ``L*n``): ``belief.flatten(1) @ dense[a]`` is action ``a``'s push-forward. Built by pushing every
     basis vector forward with the ``conv2d`` path, so both give the same numbers up to the
     order of summation."""
     l = kernel.shape[1]
     eye = torch.eye(l * n, dtype=kernel.dtype, device=kernel.device).view(l * n, l, 1, n)
     out = _pushforward(eye, _make_pushforward_weights(kernel, boundary, True), None, boundary)  # (L*n, A*L, 1, n)
     dense = out.reshape(l * n, -1, l * n).transpose(0, 1).contiguous()
-    return dense, dense[0]
+    return dense, dense[0], l * n
 
 
-def _dense_pushforward(belief: torch.Tensor, dense: tuple[torch.Tensor, torch.Tensor], action: torch.Tensor | None
+def _dense_pushforward(belief: torch.Tensor, dense: tuple[torch.Tensor, torch.Tensor, int], action: torch.Tensor | None
                        ) -> torch.Tensor:
-    """Push-forward with :func:`_make_dense_pushforward`'s matrices ``(all, first)``: one matrix
+    """Push-forward with :func:`_make_dense_pushforward`'s matrices ``(all, first, size)``: one matrix
     product instead of a padded ``conv2d`` (at a few hundred states the per-operation cost is
     what counts). Returns ``(B, L, 1, N)`` (int64 ``action``) or ``(B, A*L, 1, N)`` (``action`` None).
     """
-    stacked, first = dense
+    stacked, first, _ = dense
     bsz, l, _, n = belief.shape
     if stacked.shape[0] == 1:
         if l == 1:  # (B, 1, 1, N) @ (N, N), no reshape

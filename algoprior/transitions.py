@@ -306,7 +306,7 @@ class GridTransition(_TransitionModule):
         if m == 1 and l * n <= _grid.DENSE_ROW_STATES and belief.shape[0] > 0 and _grid._cacheable(source):
             key = ("dense", self.boundary, self._parameters["logits"] is None)
             dense = _grid._kept(source, key, lambda: _grid._make_dense_pushforward(self.kernel, self.boundary, n))
-            if dense[1].shape[-1] != l * n:  # kept for another grid: one dense matrix per kernel at a time
+            if dense[2] != l * n:  # kept for another grid: one dense matrix per kernel at a time
                 dense = _grid._kept(source, key, lambda: _grid._make_dense_pushforward(self.kernel, self.boundary, n),
                                     rebuild=True)
             return dense
@@ -343,7 +343,7 @@ class GridTransition(_TransitionModule):
     def _shared_pushforward(self, belief: torch.Tensor, action: torch.Tensor | None) -> torch.Tensor:
         """:func:`algoprior.grid._pushforward` with the kept weights (or dense matrices on a small row)."""
         weights = self._pushforward_weights(belief)
-        if weights[0].ndim == 3:  # (A, L*N, L*N)
+        if len(weights) == 3:  # dense: (A, L*N, L*N), its first matrix and L*N
             return _grid._dense_pushforward(belief, weights, action)
         return _grid._pushforward(belief, weights, action, self.boundary)
 
