@@ -497,9 +497,13 @@ def value_iteration(
                 V.check_finite(initial_values, "initial_values")
             return _conv_value_iteration(reward, initial_values, weight, num_iterations, boundary)
     # The first pull-back goes through the public, checked method (state shape, dtype,
-    # batch of spatial models); later ones use the unchecked operator when there is one.
+    # batch of spatial models), or for a zero start straight to the model's unchecked one when
+    # the model accepts the values' metadata; later ones use the unchecked operator when there is one.
     held = initial_values if blocked is None else _hold_blocked(initial_values, blocked)
-    if zeros and V.values_checked():  # V_0 = 0 needs no value check, only the shapes of the public method
+    accepts = getattr(transition, "_accepts", None) if zeros else None
+    if accepts is not None and accepts(held):
+        first = transition._expectation(held)  # V_0 = 0: no value check, and the model took its metadata
+    elif zeros and V.values_checked():  # V_0 = 0 needs no value check, only the shapes of the public method
         prev = V.suspend_checks()
         try:
             first = transition.expectation(held)

@@ -97,6 +97,10 @@ class _TransitionModule(nn.Module, abc.ABC):
     def _predict(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return _soft_index(self._predict_all(belief), action, 1)
 
+    def _accepts(self, x: object) -> bool:
+        """Whether ``x`` certainly passes the metadata part of :meth:`_check` (False: run it)."""
+        return False
+
     def _log_predict(self, log_belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return log_soft_index(self._log_predict_all(log_belief), action)
 
@@ -312,9 +316,13 @@ class GridTransition(_TransitionModule):
             return dense
         return self._weights(("push", m == 1), lambda: _grid._make_pushforward_weights(self.kernel, self.boundary, m == 1))
 
+    def _accepts(self, x: object) -> bool:
+        """Whether ``x`` passes :meth:`_check_metadata` (the common case in one expression)."""
+        return (isinstance(x, torch.Tensor) and x.dtype == self._source().dtype and x.is_floating_point()
+                and x.ndim == 4 and x.shape[1] == self.num_orientations and self._spatial is None)
+
     def _check(self, x: torch.Tensor, name: str, kind: str) -> None:
-        if not (isinstance(x, torch.Tensor) and x.dtype == self._source().dtype and x.is_floating_point()
-                and x.ndim == 4 and x.shape[1] == self.num_orientations and self._spatial is None):
+        if not self._accepts(x):
             self._check_metadata(x, name)
         V.check_values_of_kind(x, name, kind)
 
