@@ -16,6 +16,7 @@ import math
 import numbers
 import operator
 import threading
+import weakref
 from collections.abc import Sequence
 
 import torch
@@ -47,7 +48,7 @@ class InputTypeError(TypeError, ValueError):
     """Wrong type or dtype of an argument (catchable as TypeError or ValueError)."""
 
 
-_STATE = threading.local()
+_STATE = threading.local()  # "enabled" while a validation context is open in this thread
 _DEFAULT = [True]  # process-wide default, set by set_validation
 
 
@@ -62,7 +63,7 @@ def validation_enabled() -> bool:
         ...     ap.validation_enabled()
         False
     """
-    return getattr(_STATE, "enabled", _DEFAULT[0])
+    return _STATE.__dict__.get("enabled", _DEFAULT[0])
 
 
 def set_validation(enabled: bool) -> None:
@@ -111,7 +112,7 @@ class validation:  # noqa: N801 (a context manager named like torch.no_grad)
         self._saved: list[object] = []
 
     def __enter__(self) -> validation:
-        self._saved.append(getattr(_STATE, "enabled", None))
+        self._saved.append(_STATE.__dict__.get("enabled"))
         _STATE.enabled = self.enabled
         return self
 
@@ -123,9 +124,36 @@ class validation:  # noqa: N801 (a context manager named like torch.no_grad)
             _STATE.enabled = prev
 
 
+_UNSET = object()
+
+
+def suspend_checks() -> object:
+    """Turn value checks off in this thread for an internal call; returns what :func:`resume_checks` restores.
+
+    :class:`validation` ``(False)`` without its argument check and stack, for a call whose
+    inputs this library made (a zero start of value iteration).
+    """
+    state = _STATE.__dict__
+    prev = state.get("enabled", _UNSET)
+    state["enabled"] = False
+    return prev
+
+
+def resume_checks(prev: object) -> None:
+    """Undo :func:`suspend_checks`."""
+    if prev is _UNSET:
+        del _STATE.__dict__["enabled"]
+    else:
+        _STATE.__dict__["enabled"] = prev
+
+
+_is_compiling = torch.compiler.is_compiling  # one lookup less on every call (dynamo knows the function)
+
+
 def values_checked() -> bool:
     """Whether value checks run: validation on and not inside ``torch.compile``."""
-    return getattr(_STATE, "enabled", _DEFAULT[0]) and not torch.compiler.is_compiling()
+    # the thread's dict, not getattr with a default: a missing attribute costs an exception
+    return _STATE.__dict__.get("enabled", _DEFAULT[0]) and not _is_compiling()
 
 
 def _fmt(shape: Sequence[object]) -> str:
@@ -141,6 +169,8 @@ def check_tensor(x: object, name: str) -> torch.Tensor:
 
 def check_floating(x: object, name: str) -> torch.Tensor:
     """Raise unless ``x`` is a floating point tensor."""
+    if isinstance(x, torch.Tensor) and x.is_floating_point():
+        return x
     x = check_tensor(x, name)
     if not x.is_floating_point():
         raise InputTypeError(
@@ -169,29 +199,82 @@ def check_shape(
     The message shows the symbolic shape, the sizes that are pinned and the actual
     shape, e.g. ``belief must have shape (B, L, M, N) = (2, 4, M, N), got (2, 3, 5, 5)``.
     """
-    actual = tuple(x.shape)
-    ok = len(actual) == len(expected) and all(
-        e is None or e == a for e, a in zip(expected, actual)
-    )
-    if not ok:
-        pinned = tuple(s if e is None else e for s, e in zip(symbols, expected))
-        detail = _fmt(symbols)
-        if any(e is not None for e in expected):
-            detail += f" = {_fmt(pinned)}"
-        raise ValueError(f"{name} must have shape {detail}, got {_fmt(actual)}")
+    if not shape_matches(x, expected):
+        _raise_shape(x, name, symbols, expected)
+
+
+def shape_matches(x: torch.Tensor, expected: Sequence[int | None]) -> bool:
+    """Whether ``x.shape`` matches ``expected`` (``None`` = any size); builds nothing."""
+    actual = x.shape
+    if len(actual) != len(expected):
+        return False
+    for e, a in zip(expected, actual):
+        if e is not None and e != a:
+            return False
+    return True
+
+
+def _raise_shape(x: torch.Tensor, name: str, symbols: Sequence[str], expected: Sequence[int | None]) -> None:
+    pinned = tuple(s if e is None else e for s, e in zip(symbols, expected))
+    detail = _fmt(symbols)
+    if any(e is not None for e in expected):
+        detail += f" = {_fmt(pinned)}"
+    raise ValueError(f"{name} must have shape {detail}, got {_fmt(tuple(x.shape))}")
+
+
+# Value ranges already read, per tensor, version counter and memory: id(x) -> (weak ref, version,
+# data_ptr, lo, hi).
+# A tensor passed again unchanged (a fixed likelihood, a belief this library returned) is not
+# read again; any in-place write bumps ``x._version`` and forces a new read, and ``x.data = y``
+# changes the memory. Writes that bypass the version counter (through a NumPy array sharing the
+# memory, or ``x.data.copy_(y)``) are not seen.
+_RANGES: dict[int, tuple[weakref.ref, int, int, float, float]] = {}
+
+
+def _forget(key: int) -> None:
+    _RANGES.pop(key, None)
 
 
 def _range(x: torch.Tensor) -> tuple[float, float]:
-    # One fused min/max pass (NaN propagates into both) is several times cheaper than
-    # isfinite(x).all() and costs a single host synchronisation.
-    lo, hi = torch.aminmax(x.detach())
-    return float(lo), float(hi)
+    """``(min, max)`` of ``x`` (NaN in both if ``x`` holds one): one host read per tensor version."""
+    hit = _RANGES.get(id(x))
+    # inference tensors are never recorded; ``x.data = y`` keeps the version but not the memory
+    if hit is not None and hit[1] == x._version and hit[2] == x.data_ptr() and hit[0]() is x:
+        return hit[3], hit[4]
+    if x.numel() == 1:  # one entry (an action, a mass): a single read, no reduction
+        lo = hi = x.item()
+    else:
+        # One fused min/max pass (NaN propagates into both) is several times cheaper than
+        # isfinite(x).all() and costs a single host synchronisation.
+        lo, hi = torch.aminmax(x.detach() if x.requires_grad else x)
+        lo, hi = lo.item(), hi.item()
+    note_range(x, lo, hi)
+    return lo, hi
+
+
+def note_range(x: torch.Tensor, lo: float, hi: float) -> None:
+    """Record that every entry of ``x`` lies in ``[lo, hi]`` (an output whose range is known).
+
+    Only bounds that are no check's failure belong here (e.g. ``[0, 1]`` for a normalised
+    belief): the checks read them as the tensor's range.
+    """
+    if x.is_inference() or _is_compiling():  # no version counter to key on; nothing to keep in a graph
+        return
+    key = id(x)
+    hit = _RANGES.get(key)
+    ref = hit[0] if hit is not None and hit[0]() is x else weakref.ref(x, lambda _, k=key: _forget(k))
+    _RANGES[key] = (ref, x._version, x.data_ptr(), lo, hi)
 
 
 def check_finite(x: torch.Tensor, name: str) -> float | None:
     """Raise if ``x`` holds NaN or infinite entries; return ``max |x|`` (None when not checked)."""
     if not values_checked() or x.numel() == 0:
         return None
+    return finite_unguarded(x, name)
+
+
+def finite_unguarded(x: torch.Tensor, name: str) -> float:
+    """:func:`check_finite` for a caller that has seen :func:`values_checked` and ``x.numel() > 0``."""
     lo, hi = _range(x)
     if not (math.isfinite(lo) and math.isfinite(hi)):
         raise ValueError(f"{name} must be finite, got NaN or infinite entries")
@@ -202,7 +285,14 @@ def check_nonnegative(x: torch.Tensor, name: str) -> None:
     """Raise unless every entry of ``x`` is finite and >= 0 (a probability or mass)."""
     if not values_checked() or x.numel() == 0:
         return
+    nonnegative_unguarded(x, name)
+
+
+def nonnegative_unguarded(x: torch.Tensor, name: str) -> None:
+    """:func:`check_nonnegative` for a caller that has seen :func:`values_checked` and ``x.numel() > 0``."""
     lo, hi = _range(x)
+    if 0.0 <= lo and hi < math.inf:  # NaN fails both
+        return
     if not (math.isfinite(lo) and math.isfinite(hi)):
         raise ValueError(f"{name} must be finite (probabilities), got NaN or infinite entries")
     if lo < 0:
@@ -229,6 +319,11 @@ def check_normalized(x: torch.Tensor, name: str, num_dims: int, what: str) -> No
 
 def check_choice(value: object, name: str, choices: Sequence[str]) -> str:
     """Raise unless ``value`` is one of ``choices`` (str or str Enum)."""
+    if value in choices:  # the common case: a str (or str Enum) that is one of them
+        if value.__class__ is str:
+            return value
+        if isinstance(value, str):
+            return getattr(value, "value", str.__str__(value))
     v = getattr(value, "value", value)
     if not isinstance(v, str) or v not in choices:
         raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}, got {value!r}")
@@ -237,6 +332,8 @@ def check_choice(value: object, name: str, choices: Sequence[str]) -> str:
 
 def check_gamma(gamma: object) -> float:
     """Raise unless ``gamma`` is a real number in [0, 1] (1: undiscounted, over the finite ``K`` steps)."""
+    if gamma.__class__ is float and 0.0 <= gamma <= 1.0:  # the common case, checked at once
+        return gamma
     if isinstance(gamma, torch.Tensor):
         if gamma.numel() != 1:
             raise ValueError(f"gamma must be a scalar in [0, 1], got a tensor of shape {tuple(gamma.shape)}")
@@ -250,6 +347,8 @@ def check_gamma(gamma: object) -> float:
 
 def check_num_iterations(num_iterations: object) -> int:
     """Raise unless ``num_iterations`` is an int >= 1."""
+    if num_iterations.__class__ is int and num_iterations >= 1:  # the common case
+        return num_iterations
     if isinstance(num_iterations, bool) or not isinstance(num_iterations, numbers.Integral):
         raise InputTypeError(
             f"num_iterations must be an int >= 1, got {type(num_iterations).__name__}"
@@ -270,11 +369,13 @@ def check_action(
     """
     action = check_tensor(action, name)
     if action.dtype == torch.int64:
-        check_shape(action, name, ("B",), (batch,))
+        if action.ndim != 1 or action.shape[0] != batch:
+            check_shape(action, name, ("B",), (batch,))
         check_index_range(action, name, num_actions)
     elif action.is_floating_point():
         check_shape(action, name, ("B", "A"), (batch, num_actions))
-        check_same_dtype(action, name, torch.empty((), dtype=dtype), "the belief")
+        if action.dtype != dtype:
+            check_same_dtype(action, name, torch.empty((), dtype=dtype), "the belief")
         check_nonnegative(action, name)
     else:
         raise InputTypeError(
@@ -297,16 +398,22 @@ def check_index_range(index: torch.Tensor, name: str, size: int) -> None:
     """Raise unless every entry of the integer tensor ``index`` lies in ``[0, size)``."""
     if not values_checked() or index.numel() == 0:
         return
-    lo, hi = (int(v) for v in torch.aminmax(index))
+    lo, hi = _range(index)  # ints for an integer tensor
     if lo < 0 or hi >= size:
         raise ValueError(f"{name} must hold indices in [0, {size}), got values in [{lo}, {hi}]")
 
 
 def check_values_of_kind(x: torch.Tensor, name: str, kind: str) -> None:
     """``kind``: ``"probabilities"`` (finite, >= 0), ``"values"`` (finite) or ``"log"`` (finite or -inf)."""
+    if values_checked() and x.numel():
+        values_of_kind_unguarded(x, name, kind)
+
+
+def values_of_kind_unguarded(x: torch.Tensor, name: str, kind: str) -> None:
+    """:func:`check_values_of_kind` for a caller that has seen :func:`values_checked` and ``x.numel() > 0``."""
     if kind == "probabilities":
-        check_nonnegative(x, name)
+        nonnegative_unguarded(x, name)
     elif kind == "values":
-        check_finite(x, name)
+        finite_unguarded(x, name)
     else:
         check_log_probabilities(x, name)

@@ -39,6 +39,7 @@ Backward modes (:class:`BackwardMode`):
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from collections.abc import Callable
@@ -75,41 +76,49 @@ _MODES = tuple(m.value for m in BackwardMode)
 Op = Callable[[torch.Tensor], torch.Tensor]
 
 
+def _state_symbols(state: tuple[int | None, ...]) -> tuple[str, ...]:
+    """Symbols of ``(B, A, *state)`` for an error message."""
+    if len(state) == 1:
+        return ("B", "A", "S")
+    return ("B", "A") + (("L", "M", "N") if len(state) == 3 else tuple(f"s{i}" for i in range(len(state))))
+
+
 def _check_inputs(
     reward: torch.Tensor, transition: PlanningModel, initial_values: torch.Tensor | None, gamma: float, steps: int
 ) -> None:
     V.check_floating(reward, "reward")
     state = tuple(transition.state_shape)
-
-    def symbols() -> tuple[str, ...]:  # built only for an error message
-        if len(state) == 1:
-            return ("B", "A", "S")
-        return ("B", "A") + (("L", "M", "N") if len(state) == 3 else tuple(f"s{i}" for i in range(len(state))))
-
     expected = (None, transition.num_actions) + state
-    if reward.ndim != len(expected) or any(e is not None and e != s for e, s in zip(expected, reward.shape)):
-        V.check_shape(reward, "reward", symbols(), expected)
-    r_max = V.check_finite(reward, "reward")
+    if not V.shape_matches(reward, expected):
+        V.check_shape(reward, "reward", _state_symbols(state), expected)
+    checked = V.values_checked() and reward.numel() > 0
+    r_max = V.finite_unguarded(reward, "reward") if checked else None
     v_max = 0.0
     if initial_values is not None:
         V.check_floating(initial_values, "initial_values")
         V.check_same_dtype(initial_values, "initial_values", reward, "reward")
         expected = (reward.shape[0],) + tuple(reward.shape[2:])
         if tuple(initial_values.shape) != expected:
-            V.check_shape(initial_values, "initial_values", symbols()[:1] + symbols()[2:], expected)
+            syms = _state_symbols(state)
+            V.check_shape(initial_values, "initial_values", syms[:1] + syms[2:], expected)
         v_max = V.check_finite(initial_values, "initial_values") or 0.0
     if r_max is not None:
         # |V_k| <= max|V_0| + max|R| * sum_{j<k} gamma^j for a stochastic transition: raise
         # before the iteration overflows to inf (and inf * 0 = NaN in the pull-back).
         horizon = float(steps) if gamma == 1.0 else (1 - gamma**steps) / (1 - gamma)  # sum_{j<K} gamma^j
         bound = v_max + r_max * max(1.0, horizon)
-        limit = torch.finfo(reward.dtype).max / 4
+        limit = _max_value(reward.dtype) / 4
         if bound > limit:
             raise ValueError(
                 f"reward is too large for {reward.dtype}: value iteration could reach {bound:.3g} "
                 f"(max |reward| {r_max:.3g} over a horizon of {horizon:.3g} steps), beyond {limit:.3g}; "
                 f"scale the reward down (value iteration is linear in it)"
             )
+
+
+@functools.lru_cache(maxsize=None)
+def _max_value(dtype: torch.dtype) -> float:
+    return torch.finfo(dtype).max
 
 
 def _requires_grad(transition: object) -> bool:
@@ -458,9 +467,12 @@ def value_iteration(
         >>> v  # 1 + 0.5 + 0.25 in state 0
         tensor([[1.7500, 0.0000]])
     """
+    if torch.compiler.is_compiling() and _eager_under_compile(transition, backward):
+        return _value_iteration_eagerly(reward, transition, gamma=gamma, num_iterations=num_iterations,
+                                        initial_values=initial_values, backward=backward, blocked=blocked)
     gamma = V.check_gamma(gamma)
     num_iterations = V.check_num_iterations(num_iterations)
-    mode = V.check_choice(backward, "backward", _MODES)
+    mode = backward.value if backward.__class__ is BackwardMode else V.check_choice(backward, "backward", _MODES)
     V.check_tensor(reward, "reward")
     if isinstance(initial_values, str):
         V.check_choice(initial_values, "initial_values", ("max_reward",))
@@ -469,15 +481,14 @@ def value_iteration(
     _check_inputs(reward, transition, initial_values, gamma, num_iterations)
     zeros = initial_values is None
     if zeros:
-        initial_values = reward.new_zeros((reward.shape[0],) + tuple(reward.shape[2:]))
+        initial_values = reward.new_zeros(reward.shape[:1] + reward.shape[2:])
     if blocked is not None:
         blocked = _check_blocked(blocked, (reward.shape[0],) + tuple(reward.shape[2:]), "the values (B, *state)")
-    hold = (lambda v: v) if blocked is None else (lambda v: _hold_blocked(v, blocked))
     grad_needed = torch.is_grad_enabled() and (
         reward.requires_grad or initial_values.requires_grad or _requires_grad(transition)
     )
-    conv_weight = getattr(transition, "_conv_weight", None)
-    if mode == "unrolled" and grad_needed and blocked is None and conv_weight is not None:
+    conv_weight = getattr(transition, "_conv_weight", None) if grad_needed else None
+    if mode == "unrolled" and blocked is None and conv_weight is not None:
         fast = conv_weight(gamma)  # (weight, boundary) for a shared grid kernel, else None
         if fast is not None and reward.ndim == 5 and initial_values.shape[1] == reward.shape[2]:
             weight, boundary = fast
@@ -486,23 +497,35 @@ def value_iteration(
                 V.check_finite(initial_values, "initial_values")
             return _conv_value_iteration(reward, initial_values, weight, num_iterations, boundary)
     # The first pull-back goes through the public, checked method (state shape, dtype,
-    # batch of spatial models); later ones use the unchecked operator when there is one.
-    if zeros and V.values_checked():  # V_0 = 0 needs no value check: only the shapes of the public method
-        with V.validation(False):
-            first = transition.expectation(hold(initial_values))
+    # batch of spatial models), or for a zero start straight to the model's unchecked one when
+    # the model accepts the values' metadata; later ones use the unchecked operator when there is one.
+    held = initial_values if blocked is None else _hold_blocked(initial_values, blocked)
+    accepts = getattr(transition, "_accepts", None) if zeros else None
+    if accepts is not None and accepts(held):
+        first = transition._expectation(held)  # V_0 = 0: no value check, and the model took its metadata
+    elif zeros and V.values_checked():  # V_0 = 0 needs no value check, only the shapes of the public method
+        prev = V.suspend_checks()
+        try:
+            first = transition.expectation(held)
+        finally:
+            V.resume_checks(prev)
     else:
-        first = transition.expectation(hold(initial_values))
+        first = transition.expectation(held)
     if first.shape != reward.shape:
         syms = ("B", "A") + tuple(f"s{i}" for i in range(reward.ndim - 2))
         V.check_shape(first, "transition.expectation(values)", syms, tuple(reward.shape))
-    q = reward + gamma * first
+    if getattr(transition, "_fresh_expectation", False) and not (
+            torch.is_grad_enabled() and (first.requires_grad or reward.requires_grad)):
+        q = first.mul_(gamma).add_(reward)  # a convolution's fresh output: no allocations, the same numbers
+    else:
+        q = reward + gamma * first
     values = _max_over_actions(q)
     steps = num_iterations - 1
     if steps == 0:
         return q, values
     factory = getattr(transition, "_expectation_op", None)
     pull_back: Op = factory(gamma) if factory is not None else (lambda v: gamma * transition.expectation(v))
-    op: Op = pull_back if blocked is None else (lambda v: pull_back(hold(v)))
+    op: Op = pull_back if blocked is None else (lambda v: pull_back(_hold_blocked(v, blocked)))
     if mode == "unrolled" or not grad_needed or (mode == "implicit" and steps == 1):
         q, values = _unrolled(reward, op, values, steps)
     elif mode == "checkpoint":
@@ -511,6 +534,23 @@ def value_iteration(
         q, values = _implicit(reward, op, values, steps, gamma)
     # Some pull-backs (spatial kernels) return strided views; hand back dense tensors.
     return q.contiguous(), values
+
+
+def _eager_under_compile(transition: PlanningModel, backward: object) -> bool:
+    """Whether a compiled caller should run the whole of :func:`value_iteration` eagerly.
+
+    The implicit solver and the fused unrolled solver run eagerly anyway
+    (``torch.compiler.disable``), and a shared grid kernel's pull-back is one large
+    ``conv2d`` per step, which compiling does not speed up: compiled, these ran 2 to 8 %
+    slower than eager, the cost of the graph breaks around the eager parts. One break at the
+    call is cheaper.
+    """
+    if getattr(backward, "value", backward) == "implicit":
+        return True
+    return getattr(transition, "_conv_weight", None) is not None and getattr(transition, "_spatial", None) is None
+
+
+_value_iteration_eagerly = torch.compiler.disable(value_iteration)
 
 
 def _planner_settings(gamma: float, num_iterations: int, backward: BackwardMode | str
@@ -565,7 +605,7 @@ class ValueIteration(nn.Module):
         """``(Q_K, V_K)`` for ``reward (B, A, *state)``; see :func:`value_iteration`."""
         return value_iteration(
             reward,
-            self.transition,
+            self._modules["transition"],  # from the dict: nn.Module.__getattr__ costs most of a microsecond
             gamma=self.gamma,
             num_iterations=self.num_iterations,
             initial_values=initial_values,

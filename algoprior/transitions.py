@@ -97,6 +97,10 @@ class _TransitionModule(nn.Module, abc.ABC):
     def _predict(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return _soft_index(self._predict_all(belief), action, 1)
 
+    def _accepts(self, x: object) -> bool:
+        """Whether ``x`` certainly passes the metadata part of :meth:`_check` (False: run it)."""
+        return False
+
     def _log_predict(self, log_belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return log_soft_index(self._log_predict_all(log_belief), action)
 
@@ -181,6 +185,8 @@ class GridTransition(_TransitionModule):
         tensor([2., 3., 1.])
     """
 
+    _fresh_expectation = True  # expectation returns a new tensor (value iteration may write to it)
+
     def __init__(
         self, num_actions: int, num_orientations: int, kernel_size: int = 3, boundary: str = "zero"
     ) -> None:
@@ -264,51 +270,131 @@ class GridTransition(_TransitionModule):
             return (self.num_orientations, None, None)
         return (self.num_orientations, self._spatial[1], self._spatial[2])
 
+    def _source(self) -> torch.Tensor:
+        """The stored tensor: the learned logits or the fixed kernel."""
+        # the module's dicts directly: each nn.Module.__getattr__ costs most of a microsecond,
+        # which counts on the small shapes of a filter step
+        logits = self._parameters["logits"]
+        return self._buffers["fixed_kernel"] if logits is None else logits
+
     @property
     def kernel(self) -> torch.Tensor:
         """Transition probabilities ``(A, L, L, k, k)`` or ``(B, A, L, M, N, L, k, k)``."""
-        if self.logits is None:
-            return self.fixed_kernel
-        a, l, _, k, _ = self.logits.shape
-        return torch.softmax(self.logits.reshape(a, l, -1), -1).reshape(self.logits.shape)
+        logits = self._parameters["logits"]
+        if logits is None:
+            return self._buffers["fixed_kernel"]
+        a, l = logits.shape[:2]
+        return torch.softmax(logits.reshape(a, l, -1), -1).reshape(logits.shape)
 
     def log_kernel(self) -> torch.Tensor:
         """``log(kernel)``, via ``log_softmax`` for learned logits (exact in the tails)."""
-        if self.logits is None:
-            return torch.log(self.fixed_kernel)
-        a, l, _, k, _ = self.logits.shape
-        return torch.log_softmax(self.logits.reshape(a, l, -1), -1).reshape(self.logits.shape)
+        logits = self._parameters["logits"]
+        if logits is None:
+            return torch.log(self._buffers["fixed_kernel"])
+        a, l = logits.shape[:2]
+        return torch.log_softmax(logits.reshape(a, l, -1), -1).reshape(logits.shape)
+
+    def _weights(self, key: tuple, make: Callable[[], tuple[torch.Tensor, ...]]) -> tuple[torch.Tensor, ...]:
+        """``make()`` (a shared kernel's conv weights), kept per version of the stored tensor while
+        no gradient needs it (:func:`algoprior.grid._derived`): a learned kernel's softmax is then
+        computed once per optimiser step under ``no_grad``, not once per call."""
+        source = self._source()
+        if not _grid._cacheable(source):
+            return make()
+        return _grid._kept(source, key + (self.boundary, self._parameters["logits"] is None), make)
+
+    def _pushforward_weights(self, belief: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """The dense matrices for a small one-row grid when they can be kept, else the ``conv2d`` weights."""
+        source = self._source()
+        _, l, m, n = belief.shape
+        if m == 1 and l * n <= _grid.DENSE_ROW_STATES and belief.shape[0] > 0 and _grid._cacheable(source):
+            key = ("dense", self.boundary, self._parameters["logits"] is None)
+            dense = _grid._kept(source, key, lambda: _grid._make_dense_pushforward(self.kernel, self.boundary, n))
+            if dense[2] != l * n:  # kept for another grid: one dense matrix per kernel at a time
+                dense = _grid._kept(source, key, lambda: _grid._make_dense_pushforward(self.kernel, self.boundary, n),
+                                    rebuild=True)
+            return dense
+        return self._weights(("push", m == 1), lambda: _grid._make_pushforward_weights(self.kernel, self.boundary, m == 1))
+
+    def _accepts(self, x: object) -> bool:
+        """Whether ``x`` passes :meth:`_check_metadata` (the common case in one expression)."""
+        return (isinstance(x, torch.Tensor) and x.dtype == self._source().dtype and x.is_floating_point()
+                and x.ndim == 4 and x.shape[1] == self.num_orientations and self._spatial is None)
 
     def _check(self, x: torch.Tensor, name: str, kind: str) -> None:
-        ref = self.kernel if self.logits is None else self.logits
-        V.check_floating(x, name)
-        V.check_same_dtype(x, name, ref, "the transition kernel")
-        b, m, n = self._spatial if self._spatial is not None else (None, None, None)
-        V.check_shape(x, name, ("B", "L", "M", "N"), (b, self.num_orientations, m, n))
+        if not self._accepts(x):
+            self._check_metadata(x, name)
         V.check_values_of_kind(x, name, kind)
 
+    def _check_metadata(self, x: torch.Tensor, name: str) -> None:
+        """Type, dtype and shape of a belief or values, with the messages."""
+        V.check_floating(x, name)
+        if x.dtype != self._source().dtype:
+            V.check_same_dtype(x, name, self._source(), "the transition kernel")
+        if self._spatial is None:
+            if x.ndim != 4 or x.shape[1] != self.num_orientations:
+                V.check_shape(x, name, ("B", "L", "M", "N"), (None, self.num_orientations, None, None))
+        else:
+            b, m, n = self._spatial
+            V.check_shape(x, name, ("B", "L", "M", "N"), (b, self.num_orientations, m, n))
+
     def _predict_all(self, belief: torch.Tensor) -> torch.Tensor:
-        return _grid._predict_all_impl(belief, self.kernel, self.boundary)
+        if self._spatial is not None:
+            return _grid._predict_all_impl(belief, self.kernel, self.boundary)
+        return self._shared_pushforward(belief, None).view(belief.shape[0], self.num_actions, *belief.shape[1:])
 
     def _predict(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return _grid._predict_impl(belief, self.kernel, action, self.boundary)
+        if self._spatial is not None or action.is_floating_point():
+            return _grid._predict_impl(belief, self.kernel, action, self.boundary)
+        return self._shared_pushforward(belief, action)
+
+    def _shared_pushforward(self, belief: torch.Tensor, action: torch.Tensor | None) -> torch.Tensor:
+        """:func:`algoprior.grid._pushforward` with the kept weights (or dense matrices on a small row)."""
+        weights = self._pushforward_weights(belief)
+        if len(weights) == 3:  # dense: (A, L*N, L*N), its first matrix and L*N
+            return _grid._dense_pushforward(belief, weights, action)
+        return _grid._pushforward(belief, weights, action, self.boundary)
 
     def _expectation(self, values: torch.Tensor) -> torch.Tensor:
-        return _grid._expectation_impl(values, self.kernel, self.boundary)
+        if self._spatial is not None:
+            return _grid._expectation_impl(values, self.kernel, self.boundary)
+        bsz, l, m, n = values.shape
+        (w,) = self._weights(("pull", m == 1), lambda: (_grid._pullback_weight(self.kernel, self.boundary, m == 1),))
+        return _grid._pullback(values, w, self.boundary).view(bsz, self.num_actions, l, m, n)
 
     def _log_kernel_arg(self) -> tuple[torch.Tensor, bool]:
         # A fixed kernel enters as probabilities (its zeros get finite gradients), a learned
         # one as log_softmax of its logits (exact in the tails).
-        if self.logits is None:
-            return self.fixed_kernel, False
-        return self.log_kernel(), True
+        logits = self._parameters["logits"]
+        if logits is None:
+            return self._buffers["fixed_kernel"], False
+        return self._weights(("log",), lambda: (self.log_kernel(),))[0], True
+
+    def _log_push_weights(self, log_belief: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor] | None:
+        """The first ``conv2d``'s weights of a shared kernel's log push-forward when they can be
+        kept (:meth:`_weights`; those of ``exp(log_kernel)`` for learned logits), else None."""
+        if self._spatial is not None or log_belief.shape[0] == 0 or not _grid._cacheable(self._source()):
+            return None
+        one_row = log_belief.shape[-2] == 1
+        if self._parameters["logits"] is None:
+            return self._weights(("push", one_row),
+                                 lambda: _grid._make_pushforward_weights(self.kernel, self.boundary, one_row))
+        return self._weights(("logpush", one_row), lambda: _grid._make_pushforward_weights(
+            torch.exp(self._log_kernel_arg()[0]), self.boundary, one_row))
 
     def _log_predict_all(self, log_belief: torch.Tensor) -> torch.Tensor:
         kernel, is_log = self._log_kernel_arg()
+        weights = self._log_push_weights(log_belief)
+        if weights is not None:
+            out = _grid._log_pushforward_shared(log_belief, kernel, None, self.boundary, is_log, weights)
+            return out.view(log_belief.shape[0], self.num_actions, *log_belief.shape[1:])
         return _grid._log_predict_all_impl(log_belief, kernel, self.boundary, log_kernel=is_log)
 
     def _log_predict(self, log_belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         kernel, is_log = self._log_kernel_arg()
+        weights = None if action.is_floating_point() else self._log_push_weights(log_belief)
+        if weights is not None:
+            return _grid._log_pushforward_shared(log_belief, kernel, action, self.boundary, is_log, weights)
         return _grid._log_predict_impl(log_belief, kernel, action, self.boundary, log_kernel=is_log)
 
     def _conv_weight(self, scale: float) -> tuple[torch.Tensor, str] | None:

@@ -339,6 +339,62 @@ def test_learned_module_equals_functional_with_its_kernel(assert_close):
     assert all(q.grad is not None and torch.isfinite(q.grad).all() for q in module.parameters())
 
 
+def test_learned_module_log_space_equals_functional(assert_close):
+    module = ap.GridTransition(num_actions=2, num_orientations=2, kernel_size=3).double()
+    with torch.no_grad():
+        module.logits.normal_()
+    p = _problem(3, A=2, L=2, boundary="zero")
+    log_b = p.t("belief").log()
+    assert_close(module.log_kernel(), module.kernel.log())
+    assert_close(module.log_predict(log_b, p.t("action")),
+                 ap.grid_log_predict(log_b, module.kernel, p.t("action")), rtol=1e-10, atol=1e-12)
+
+
+def test_kept_weights_follow_in_place_updates(assert_close):
+    """Under no_grad the derived weights are kept per version of the logits (or fixed kernel):
+    an optimiser step or any in-place write must be seen by the next call."""
+    module = ap.GridTransition(num_actions=2, num_orientations=2, kernel_size=3).double()
+    p = _problem(5, A=2, L=2, boundary="zero")
+    b, action = p.t("belief"), p.t("action")
+    with torch.no_grad():
+        before = module.predict(b, action)
+        module.logits.add_(torch.randn_like(module.logits))
+        after = module.predict(b, action)
+        expected = ap.grid_predict(b, module.kernel, action)
+    assert not torch.allclose(before, after)
+    assert_close(after, expected)
+    with torch.no_grad():
+        log_before = module.log_predict(b.log(), action)
+        module.logits.mul_(2.0)
+        log_after = module.log_predict(b.log(), action)
+        log_expected = ap.grid_log_predict(b.log(), module.kernel, action)
+    assert not torch.allclose(log_before, log_after)
+    assert_close(log_after, log_expected, rtol=1e-10, atol=1e-12)
+    assert_close(module.expectation(p.t("values")), ap.grid_expectation(p.t("values"), module.kernel.detach()))
+    fixed = ap.GridTransition.from_kernel(p.t("kernel").clone())
+    with torch.no_grad():
+        fixed.predict(b, action)
+        fixed.fixed_kernel.copy_(fixed.fixed_kernel.flip(-1))
+    assert_close(fixed.predict(b, action), ap.grid_predict(b, fixed.fixed_kernel, action))
+
+
+@pytest.mark.parametrize("boundary", ["zero", "wrap"])
+def test_dense_one_row_path_equals_the_convolution(boundary, assert_close):
+    """A small one-row grid without gradients uses the dense matrices; with a gradient, the conv1d-like path."""
+    module = ap.GridTransition(num_actions=3, num_orientations=2, kernel_size=5, boundary=boundary).double()
+    with torch.no_grad():
+        module.logits.normal_()
+    g = torch.Generator().manual_seed(0)
+    b = torch.softmax(torch.randn(4, 2 * 7, dtype=torch.float64, generator=g), -1).view(4, 2, 1, 7)
+    action = torch.tensor([0, 2, 1, 2])
+    with torch.no_grad():
+        dense_one, dense_all = module.predict(b, action), module.predict_all(b)
+    conv_one, conv_all = module.predict(b, action), module.predict_all(b)  # logits need a gradient here
+    assert conv_one.requires_grad
+    assert_close(dense_one, conv_one.detach(), rtol=1e-12, atol=1e-14)
+    assert_close(dense_all, conv_all.detach(), rtol=1e-12, atol=1e-14)
+
+
 @pytest.mark.parametrize("spatial", [False, True], ids=["shared", "spatial"])
 def test_float32_matches_float64(spatial):
     p = _problem(4, spatial=spatial, boundary="zero")
@@ -742,3 +798,25 @@ def test_gradcheck_one_row_grid(boundary, k):
                 ap.grid_expectation(b, ker, boundary=boundary), ap.grid_log_predict(b.log(), ker, act, boundary=boundary))
 
     assert torch.autograd.gradcheck(f, (belief, kernel))
+
+
+def test_kept_weights_follow_data_assignment(assert_close):
+    """``logits.data = x`` keeps the version counter but not the memory: the weights are rebuilt."""
+    module = ap.GridTransition(num_actions=2, num_orientations=2, kernel_size=3).double()
+    p = _problem(6, A=2, L=2, boundary="zero")
+    b, action = p.t("belief"), p.t("action")
+    with torch.no_grad():
+        module.predict(b, action)
+        module.logits.data = torch.randn_like(module.logits)
+        assert_close(module.predict(b, action), ap.grid_predict(b, module.kernel, action))
+
+
+def test_dense_one_row_path_follows_the_grid_size(assert_close):
+    """One dense matrix is kept per kernel; another row length rebuilds it."""
+    module = ap.GridTransition.from_kernel(torch.full((1, 1, 1, 3, 3), 1 / 9, dtype=torch.float64), boundary="wrap")
+    for n in (5, 9, 5):
+        b = torch.softmax(torch.randn(2, n, dtype=torch.float64, generator=torch.Generator().manual_seed(n)), -1)
+        b = b.view(2, 1, 1, n)
+        with torch.no_grad():
+            out = module.predict(b, torch.zeros(2, dtype=torch.int64))
+        assert_close(out, ap.grid_predict(b, module.kernel.clone(), torch.zeros(2, dtype=torch.int64), boundary="wrap"))
