@@ -69,7 +69,10 @@ def logsumexp(x: torch.Tensor, dim: int | tuple[int, ...]) -> torch.Tensor:
     live = m != -torch.inf
     m = torch.where(torch.isfinite(m), m, torch.zeros_like(m))
     floor = math.log(torch.finfo(x.dtype).tiny) + 10
-    s = torch.exp(torch.clamp_min(x - m, floor)).sum(dim=dim, keepdim=True)
+    if x.requires_grad and torch.is_grad_enabled():
+        s = torch.exp(torch.clamp_min(x - m, floor)).sum(dim=dim, keepdim=True)
+    else:  # the same values, in place on the fresh difference
+        s = (x - m).clamp_min_(floor).exp_().sum(dim=dim, keepdim=True)
     out = torch.where(live, torch.log(s) + m, -torch.inf)
     dims = (dim,) if isinstance(dim, int) else dim
     return out.squeeze(dims)

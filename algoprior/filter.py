@@ -169,7 +169,9 @@ def _log_update_impl(log_belief: torch.Tensor, log_likelihood: torch.Tensor, zer
     zero = lse == -torch.inf
     if zero_mass == "error" and V.values_checked() and bool(zero.any()):
         _raise_zero_mass(zero.flatten(), "log_histogram_update")
-    post = post - torch.where(zero, torch.zeros_like(lse), lse)
+    norm = torch.where(zero, torch.zeros_like(lse), lse)
+    # in place on the fresh sum when autograd records nothing: the same values, one allocation less
+    post = post - norm if post.requires_grad and torch.is_grad_enabled() else post.sub_(norm)
     if zero_mass == "error":
         return post.reshape(log_belief.shape)
     uniform = torch.full_like(post, -math.log(post.shape[1]))

@@ -433,7 +433,14 @@ def _shifted_exp(log_belief: torch.Tensor, shift: torch.Tensor, clamp: bool = Fa
     # exp of an argument that underflows (or of -inf) takes a slow path: raise those to the
     # cutoff. Each such term then errs by at most exp(cut), as it would flushed to 0; a target
     # reached by nothing else stays below the exactness floor and is recomputed.
+    if not _needs_graph(z):  # the same values without two more allocations
+        return (z.clamp_(cut, 0.0) if clamp else z.clamp_min_(cut)).exp_()
     return torch.exp(torch.clamp(z, cut, 0.0) if clamp else torch.clamp_min(z, cut))
+
+
+def _needs_graph(x: torch.Tensor) -> bool:
+    """Whether autograd records operations on ``x`` (else in-place arithmetic on a fresh ``x`` is safe)."""
+    return x.requires_grad and torch.is_grad_enabled()
 
 
 def _log_pushforward_shared(log_belief: torch.Tensor, kernel: torch.Tensor, action: torch.Tensor | None,
