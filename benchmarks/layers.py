@@ -31,7 +31,9 @@ algoprior in the same process, ``ratio`` = peer time / algoprior time (above 1: 
 * ``filterpy``: ``filterpy.discrete_bayes.predict`` (wrap) + ``update`` on a 1-D belief of
   n = 100, 10^4, 10^6 cells against the same step in algoprior (a ``(1, 1, 1, n)`` grid with a
   ``5 x 5`` kernel whose centre row holds the 1-D kernel, which the one-row path runs as a
-  ``conv1d``; float64), with validation on (default) and off;
+  ``conv1d``; float64), with validation on (default) and off; at n = 100 also in loops of
+  consecutive steps (``loop``: the same inputs every call, and a real filter loop that feeds
+  its output back with a new likelihood and action tensor at every step);
 * ``overhead``: at small shapes (B1, 8 x 8), ``ValueIteration`` (K = 1), a filter step and
   ``belief_readout`` against the bare tensor ops they run (``overhead`` = algoprior time / bare
   time, with validation on and off);
@@ -387,6 +389,26 @@ def _time_forward(fns: dict[str, Callable[[], object]], repeats: int) -> dict[st
     return {name: statistics.median(ts) for name, ts in samples.items()}
 
 
+def _time_blocks(fns: dict[str, Callable[[], object]], blocks: int, calls: int) -> dict[str, float]:
+    """Median time per call over ``blocks`` blocks of ``calls`` consecutive calls of each function.
+
+    The blocks of the functions alternate (in an order that rotates every round), so they share
+    the machine's load; within a block a function runs back to back, as in a user's loop, with
+    its own code and data in the caches (call-by-call interleaving charges each call for the
+    previous one's evictions, filterpy's NumPy and SciPy paths more than torch's).
+    """
+    samples: dict[str, list[float]] = {name: [] for name in fns}
+    items = list(fns.items())
+    for r in range(blocks + 1):
+        for name, fn in items[r % len(items):] + items[: r % len(items)]:
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                fn()
+            if r:  # the first round warms up
+                samples[name].append((time.perf_counter() - t0) / calls)
+    return {name: statistics.median(ts) for name, ts in samples.items()}
+
+
 def filterpy_rows(repeats: int, sizes: tuple[int, ...]) -> dict[str, dict] | None:
     try:
         from filterpy import discrete_bayes as db
@@ -424,12 +446,45 @@ def filterpy_rows(repeats: int, sizes: tuple[int, ...]) -> dict[str, dict] | Non
         np.testing.assert_allclose(ours().numpy().ravel(), fp(), rtol=1e-10, atol=1e-14)
         reps = repeats if n >= 10**6 else 20 * repeats
         t = _time_forward({"filterpy": fp, "algoprior": ours, "algoprior_validation_off": ours_unchecked}, reps)
-        rows[f"n={n}"] = {
+        row = {
             **{f"{name}_us": round(1e6 * v, 1) for name, v in t.items()},
             "ratio": round(t["filterpy"] / t["algoprior"], 2),
             "ratio_validation_off": round(t["filterpy"] / t["algoprior_validation_off"], 2),
         }
+        if n <= 1000:  # microseconds per step: also as a loop, where the caches favour no one
+            row["loop"] = _filter_loop_row(fp, filt, belief, lik, ours, repeats)
+        rows[f"n={n}"] = row
     return rows
+
+
+def _filter_loop_row(fp, filt, belief, lik, ours, repeats: int) -> dict:  # type: ignore[no-untyped-def]
+    """filterpy against algoprior in loops of consecutive steps (:func:`_time_blocks`).
+
+    ``fresh_inputs`` is a filter loop as a user writes it: its own output as the next belief and
+    a likelihood and action tensor it has never seen at every step, so no value check is
+    remembered (``ours`` passes the same tensors every call, whose ranges are read once).
+    """
+    blocks, calls = 2 * repeats + 1, 400
+    n = lik.shape[0]
+    fresh = iter([(torch.from_numpy(lik.copy()).view(1, 1, 1, n), torch.zeros(1, dtype=torch.int64))
+                  for _ in range(2 * (blocks + 1) * calls)])  # two functions draw from it
+    state = {"belief": belief}
+
+    def ours_fresh():  # type: ignore[no-untyped-def]
+        z_t, a_t = next(fresh)
+        with torch.no_grad():
+            state["belief"] = filt(state["belief"], a_t, z_t)
+
+    def ours_fresh_unchecked():  # type: ignore[no-untyped-def]
+        with ap.validation(False):
+            ours_fresh()
+
+    t = _time_blocks({"filterpy": fp, "algoprior": ours, "algoprior_fresh_inputs": ours_fresh,
+                      "algoprior_fresh_inputs_validation_off": ours_fresh_unchecked}, blocks, calls)
+    ratios = {"ratio_same_inputs": "algoprior", "ratio_fresh_inputs": "algoprior_fresh_inputs",
+              "ratio_fresh_inputs_validation_off": "algoprior_fresh_inputs_validation_off"}
+    return {**{f"{name}_us": round(1e6 * v, 1) for name, v in t.items()},
+            **{key: round(t["filterpy"] / t[name], 2) for key, name in ratios.items()}}
 
 
 def overhead_rows(repeats: int) -> dict[str, dict]:
