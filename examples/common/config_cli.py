@@ -34,10 +34,10 @@ import dataclasses
 import difflib
 import json
 import numbers
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Callable, Mapping, Optional, Sequence, TypeVar
+
+from examples.common.integrity import atomic_write
 
 __all__ = ["option", "build_parser", "parse_config", "config_to_dict", "flag_of", "ConfigError", "check_field", "check_choice",
            "config_from_dict", "read_config_file", "load_config", "write_config", "CONFIG_FLAG"]
@@ -294,17 +294,8 @@ def write_config(path: Path | str, config: Any) -> Path:
     if path.suffix == ".toml":
         raise ValueError(f"{path}: write_config writes JSON (the standard library reads TOML but cannot write it)")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(json.dumps(config_to_dict(config), indent=1) + "\n")
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_write(path, "w") as handle:
+        handle.write(json.dumps(config_to_dict(config), indent=1) + "\n")
     return path
 
 
