@@ -228,26 +228,33 @@ def _raise_shape(x: torch.Tensor, name: str, symbols: Sequence[str], expected: S
 # read again; any in-place write bumps ``x._version`` and forces a new read, and ``x.data = y``
 # changes the memory. Writes that bypass the version counter (through a NumPy array sharing the
 # memory, or ``x.data.copy_(y)``) are not seen.
+# The weak references carry no callback (a closure per entry and a call at every tensor's
+# release cost more than the read they save on a small tensor); entries of released tensors are
+# swept once the table has doubled since the last sweep, and a dead entry never matches, since
+# its reference no longer returns the tensor.
 _RANGES: dict[int, tuple[weakref.ref, int, int, float, float]] = {}
+_SWEEP_AT = [1024]  # table size that triggers the next sweep
 
 
-def _forget(key: int) -> None:
-    _RANGES.pop(key, None)
+def _sweep() -> None:
+    for key in [k for k, hit in _RANGES.items() if hit[0]() is None]:
+        del _RANGES[key]
+    _SWEEP_AT[0] = max(1024, 2 * len(_RANGES))
 
 
 def _range(x: torch.Tensor) -> tuple[float, float]:
     """``(min, max)`` of ``x`` (NaN in both if ``x`` holds one): one host read per tensor version."""
+    if x.numel() == 1:  # one entry (an action, a mass): one read costs less than remembering it
+        lo = x.item()
+        return lo, lo
     hit = _RANGES.get(id(x))
     # inference tensors are never recorded; ``x.data = y`` keeps the version but not the memory
     if hit is not None and hit[1] == x._version and hit[2] == x.data_ptr() and hit[0]() is x:
         return hit[3], hit[4]
-    if x.numel() == 1:  # one entry (an action, a mass): a single read, no reduction
-        lo = hi = x.item()
-    else:
-        # One fused min/max pass (NaN propagates into both) is several times cheaper than
-        # isfinite(x).all() and costs a single host synchronisation.
-        lo, hi = torch.aminmax(x.detach() if x.requires_grad else x)
-        lo, hi = lo.item(), hi.item()
+    # One fused min/max pass (NaN propagates into both) is several times cheaper than
+    # isfinite(x).all() and costs a single host synchronisation.
+    lo, hi = torch.aminmax(x.detach() if x.requires_grad else x)
+    lo, hi = lo.item(), hi.item()
     note_range(x, lo, hi)
     return lo, hi
 
@@ -256,14 +263,14 @@ def note_range(x: torch.Tensor, lo: float, hi: float) -> None:
     """Record that every entry of ``x`` lies in ``[lo, hi]`` (an output whose range is known).
 
     Only bounds that are no check's failure belong here (e.g. ``[0, 1]`` for a normalised
-    belief): the checks read them as the tensor's range.
+    belief): the checks read them as the tensor's range. Call it only while values are
+    checked (:func:`values_checked`), which also rules out a graph being compiled.
     """
-    if x.is_inference() or _is_compiling():  # no version counter to key on; nothing to keep in a graph
+    if x.is_inference():  # no version counter to key on
         return
-    key = id(x)
-    hit = _RANGES.get(key)
-    ref = hit[0] if hit is not None and hit[0]() is x else weakref.ref(x, lambda _, k=key: _forget(k))
-    _RANGES[key] = (ref, x._version, x.data_ptr(), lo, hi)
+    if len(_RANGES) >= _SWEEP_AT[0]:
+        _sweep()
+    _RANGES[id(x)] = (weakref.ref(x), x._version, x.data_ptr(), lo, hi)
 
 
 def check_finite(x: torch.Tensor, name: str) -> float | None:

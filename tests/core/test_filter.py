@@ -528,3 +528,23 @@ def test_value_checks_see_in_place_writes():
     action[0] = 3
     with pytest.raises(ValueError, match=r"action must hold indices in \[0, 1\)"):
         ap.histogram_step(belief, move, action, torch.ones(1, 3))
+
+
+def test_value_range_table_forgets_released_tensors():
+    """Ranges of released tensors are swept (the table stays bounded over a long filter loop), and
+    a new tensor that reuses a released one's id is read afresh, never given the old range."""
+    from algoprior import _validation as V
+
+    move = ap.TabularTransition.from_matrix(torch.eye(3).unsqueeze(0))
+    belief, action = torch.full((1, 3), 1 / 3), torch.zeros(1, dtype=torch.int64)
+    for _ in range(5000):  # a fresh likelihood and a fresh belief every step
+        belief = ap.histogram_step(belief, move, action, torch.rand(1, 3) + 0.5)
+    assert len(V._RANGES) <= 2 * 1024 + 8
+    for _ in range(200):  # ids are reused at once by CPython: a stale entry must not match
+        ok = torch.rand(1, 3)
+        assert V._range(ok) == (ok.min().item(), ok.max().item())
+        del ok
+        bad = -torch.ones(1, 3)
+        with pytest.raises(ValueError, match="likelihood must be non-negative"):
+            ap.histogram_step(belief, move, action, bad)
+        del bad
