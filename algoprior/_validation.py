@@ -374,6 +374,10 @@ def check_action(
     Float weights must have the dtype of the belief; they mix transition probabilities, so
     a negative weight (which would make negative "probabilities") is an error.
     """
+    if isinstance(action, torch.Tensor) and action.dtype == torch.int64 and action.ndim == 1 and action.shape[0] == batch:
+        if batch and values_checked():  # the common case: indices of the right shape
+            _index_range_unguarded(action, name, num_actions)
+        return action
     action = check_tensor(action, name)
     if action.dtype == torch.int64:
         if action.ndim != 1 or action.shape[0] != batch:
@@ -403,8 +407,12 @@ def check_log_probabilities(x: torch.Tensor, name: str) -> None:
 
 def check_index_range(index: torch.Tensor, name: str, size: int) -> None:
     """Raise unless every entry of the integer tensor ``index`` lies in ``[0, size)``."""
-    if not values_checked() or index.numel() == 0:
-        return
+    if values_checked() and index.numel():
+        _index_range_unguarded(index, name, size)
+
+
+def _index_range_unguarded(index: torch.Tensor, name: str, size: int) -> None:
+    """:func:`check_index_range` for a caller that has seen :func:`values_checked` and ``index.numel() > 0``."""
     lo, hi = _range(index)  # ints for an integer tensor
     if lo < 0 or hi >= size:
         raise ValueError(f"{name} must hold indices in [0, {size}), got values in [{lo}, {hi}]")

@@ -21,6 +21,7 @@ graph break.
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 
@@ -119,12 +120,12 @@ def _mass_range(mass: torch.Tensor) -> tuple[float, float]:
     return lo.item(), hi.item()
 
 
-def _update_impl(belief: torch.Tensor, likelihood: torch.Tensor, zero_mass: str) -> torch.Tensor:
+def _update_impl(belief: torch.Tensor, likelihood: torch.Tensor, zero_mass: str, note: bool = True) -> torch.Tensor:
     """Bayes update without input checks; ``zero_mass="error"`` still raises when values are checked.
 
-    With values checked, a result computed from finite positive masses is recorded as lying
-    in ``[0, 1]`` (:func:`~algoprior._validation.note_range`), so that the next step's
-    check of it as a belief costs no second read.
+    With values checked and ``note``, a result computed from finite positive masses is recorded
+    as lying in ``[0, 1]`` (:func:`~algoprior._validation.note_range`), so that the next step's
+    check of it as a belief costs no second read (a sequence, which checks no belief, skips it).
     """
     dims = _state_dims(belief)
     post = belief * likelihood
@@ -144,7 +145,7 @@ def _update_impl(belief: torch.Tensor, likelihood: torch.Tensor, zero_mass: str)
         out = post / mass if post.requires_grad else post.div_(mass)  # post is a fresh temporary
     else:
         out = _zero_mass_fallback(belief, post, mass, zero_mass)
-    if checked and lo >= 0 and hi < math.inf:  # NaN fails both
+    if note and checked and lo >= 0 and hi < math.inf:  # NaN fails both
         V.note_range(out, 0.0, 1.0)
     return out
 
@@ -367,17 +368,21 @@ def _run(initial, actions, likelihoods, transition, zero_mass, log):  # type: ig
     _check_sequence(initial, actions, likelihoods, transition, names, log)
     zero_mass = V.check_choice(zero_mass, "zero_mass", ZERO_MASS)
     step = log_histogram_step if log else histogram_step
-    fast = getattr(transition, "_log_predict" if log else "_predict", None)
-    update = _log_update_impl if log else _update_impl
+    update = _log_update_impl if log else functools.partial(_update_impl, note=False)
+    predictor = getattr(transition, "_predictor", None)
+    predict = None
     beliefs = []
     belief = initial
-    for t in range(likelihoods.shape[0]):
+    for t, (action, likelihood) in enumerate(zip(actions.unbind(0), likelihoods.unbind(0))):
         try:
-            if t == 0 or fast is None:
-                # The first step runs the public, checked path (shapes, dtypes, values).
-                belief = step(belief, transition, actions[t], likelihoods[t], zero_mass=zero_mass)
+            if predict is None:
+                # The first step runs the public, checked path (shapes, dtypes, values); a
+                # transition of this library then gives its unchecked predict for the rest.
+                belief = step(belief, transition, action, likelihood, zero_mass=zero_mass)
+                if predictor is not None:
+                    predict = predictor(belief, log)
             else:
-                belief = update(fast(belief, actions[t]), likelihoods[t], zero_mass)
+                belief = update(predict(belief, action), likelihood, zero_mass)
         except ValueError as err:
             raise type(err)(f"at time step t={t}: {err}") from err
         beliefs.append(belief)

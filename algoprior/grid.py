@@ -187,15 +187,17 @@ def _pushforward_conv(belief: torch.Tensor, weight: torch.Tensor, boundary: str,
     return F.conv2d(pad_grid(belief, k - 1 - c, c, boundary), weight, groups=groups)
 
 
-# id(source) -> (weak ref, {key: (version, derived tensors)})
+# id(source) -> (weak ref, {key: (version, data_ptr, derived tensors)})
 _DERIVED: dict[int, tuple[weakref.ref, dict]] = {}
 
 
 def _cacheable(source: torch.Tensor) -> bool:
     """Whether what is derived from ``source`` may be kept (:func:`_derived`): no gradient
     needs it, it has a version counter, and no graph is being traced."""
-    return not ((source.requires_grad and torch.is_grad_enabled()) or source.is_inference()
-                or torch.compiler.is_compiling())
+    return not ((source.requires_grad and torch.is_grad_enabled()) or source.is_inference() or _is_compiling())
+
+
+_is_compiling = torch.compiler.is_compiling  # two attribute lookups less per call (dynamo knows the function)
 
 
 def _derived(source: torch.Tensor, key: object, make: Callable[[], tuple[torch.Tensor, ...]]) -> tuple[torch.Tensor, ...]:
@@ -219,10 +221,10 @@ def _kept(source: torch.Tensor, key: object, make: Callable[[], tuple[torch.Tens
         slot = _DERIVED[id(source)] = (ref, {})
     entries = slot[1]
     hit = entries.get(key)
-    stamp = (source._version, source.data_ptr())  # ``source.data = x`` keeps the version, not the memory
-    if rebuild or hit is None or hit[0] != stamp:
-        hit = entries[key] = (stamp, make())
-    return hit[1]
+    # ``source.data = x`` keeps the version, not the memory
+    if rebuild or hit is None or hit[0] != source._version or hit[1] != source.data_ptr():
+        hit = entries[key] = (source._version, source.data_ptr(), make())
+    return hit[2]
 
 
 def _make_pushforward_weights(kernel: torch.Tensor, boundary: str, one_row: bool) -> tuple[torch.Tensor, torch.Tensor]:

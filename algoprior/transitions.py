@@ -14,6 +14,7 @@ Convention:
 from __future__ import annotations
 
 import abc
+import functools
 from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
@@ -103,6 +104,11 @@ class _TransitionModule(nn.Module, abc.ABC):
 
     def _log_predict(self, log_belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return log_soft_index(self._log_predict_all(log_belief), action)
+
+    def _predictor(self, belief: torch.Tensor, log: bool) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+        """``(belief, action) -> prediction`` without checks, for a whole sequence of beliefs shaped
+        like ``belief`` (the filters call it once per sequence; logs if ``log``)."""
+        return self._log_predict if log else self._predict
 
     def _expectation_op(self, scale: float) -> Callable[[torch.Tensor], torch.Tensor]:
         """``V -> scale * T V`` without checks, with the parameters materialised once.
@@ -306,14 +312,13 @@ class GridTransition(_TransitionModule):
     def _pushforward_weights(self, belief: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """The dense matrices for a small one-row grid when they can be kept, else the ``conv2d`` weights."""
         source = self._source()
-        _, l, m, n = belief.shape
-        if m == 1 and l * n <= _grid.DENSE_ROW_STATES and belief.shape[0] > 0 and _grid._cacheable(source):
+        bsz, l, m, n = belief.shape
+        if m == 1 and bsz and l * n <= _grid.DENSE_ROW_STATES and _grid._cacheable(source):
             key = ("dense", self.boundary, self._parameters["logits"] is None)
-            dense = _grid._kept(source, key, lambda: _grid._make_dense_pushforward(self.kernel, self.boundary, n))
-            if dense[2] != l * n:  # kept for another grid: one dense matrix per kernel at a time
-                dense = _grid._kept(source, key, lambda: _grid._make_dense_pushforward(self.kernel, self.boundary, n),
-                                    rebuild=True)
-            return dense
+            make = lambda: _grid._make_dense_pushforward(self.kernel, self.boundary, n)  # noqa: E731
+            dense = _grid._kept(source, key, make)
+            # kept for another grid size: one dense matrix per kernel at a time
+            return dense if dense[2] == l * n else _grid._kept(source, key, make, rebuild=True)
         return self._weights(("push", m == 1), lambda: _grid._make_pushforward_weights(self.kernel, self.boundary, m == 1))
 
     def _accepts(self, x: object) -> bool:
@@ -347,6 +352,19 @@ class GridTransition(_TransitionModule):
         if self._spatial is not None or action.is_floating_point():
             return _grid._predict_impl(belief, self.kernel, action, self.boundary)
         return self._shared_pushforward(belief, action)
+
+    def _predictor(self, belief: torch.Tensor, log: bool) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+        if log or self._spatial is not None:
+            return super()._predictor(belief, log)
+        weights = self._pushforward_weights(belief)  # once per sequence, not once per step
+        push = _grid._dense_pushforward if len(weights) == 3 else functools.partial(
+            _grid._pushforward, boundary=self.boundary)
+
+        def predict(belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+            if action.is_floating_point():
+                return _grid._predict_impl(belief, self.kernel, action, self.boundary)
+            return push(belief, weights, action)
+        return predict
 
     def _shared_pushforward(self, belief: torch.Tensor, action: torch.Tensor | None) -> torch.Tensor:
         """:func:`algoprior.grid._pushforward` with the kept weights (or dense matrices on a small row)."""

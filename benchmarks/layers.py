@@ -61,6 +61,7 @@ Method:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import ctypes
 import gc
 import json
@@ -389,23 +390,30 @@ def _time_forward(fns: dict[str, Callable[[], object]], repeats: int) -> dict[st
     return {name: statistics.median(ts) for name, ts in samples.items()}
 
 
-def _time_blocks(fns: dict[str, Callable[[], object]], blocks: int, calls: int) -> dict[str, float]:
+def _time_blocks(fns: dict[str, Callable[[], object]], blocks: int, calls: int,
+                 contexts: dict[str, Callable[[], contextlib.AbstractContextManager]] | None = None
+                 ) -> dict[str, float]:
     """Median time per call over ``blocks`` blocks of ``calls`` consecutive calls of each function.
 
     The blocks of the functions alternate (in an order that rotates every round), so they share
     the machine's load; within a block a function runs back to back, as in a user's loop, with
     its own code and data in the caches (call-by-call interleaving charges each call for the
     previous one's evictions, filterpy's NumPy and SciPy paths more than torch's).
+    ``contexts[name]()`` is entered around each of that function's blocks, the way a user puts
+    ``torch.no_grad()`` around a loop rather than inside it.
     """
+    contexts = contexts or {}
     samples: dict[str, list[float]] = {name: [] for name in fns}
     items = list(fns.items())
     for r in range(blocks + 1):
         for name, fn in items[r % len(items):] + items[: r % len(items)]:
-            t0 = time.perf_counter()
-            for _ in range(calls):
-                fn()
+            with contexts.get(name, contextlib.nullcontext)():
+                t0 = time.perf_counter()
+                for _ in range(calls):
+                    fn()
+                elapsed = time.perf_counter() - t0
             if r:  # the first round warms up
-                samples[name].append((time.perf_counter() - t0) / calls)
+                samples[name].append(elapsed / calls)
     return {name: statistics.median(ts) for name, ts in samples.items()}
 
 
@@ -452,12 +460,13 @@ def filterpy_rows(repeats: int, sizes: tuple[int, ...]) -> dict[str, dict] | Non
             "ratio_validation_off": round(t["filterpy"] / t["algoprior_validation_off"], 2),
         }
         if n <= 1000:  # microseconds per step: also as a loop, where the caches favour no one
-            row["loop"] = _filter_loop_row(fp, filt, belief, lik, ours, repeats)
+            row["loop"] = _filter_loop_row(fp, filt, belief, lik, repeats)
+            row["sequence"] = _filter_sequence_row(db, kernel1d, filt, pdf, repeats)
         rows[f"n={n}"] = row
     return rows
 
 
-def _filter_loop_row(fp, filt, belief, lik, ours, repeats: int) -> dict:  # type: ignore[no-untyped-def]
+def _filter_loop_row(fp, filt, belief, lik, repeats: int) -> dict:  # type: ignore[no-untyped-def]
     """filterpy against algoprior in loops of consecutive steps (:func:`_time_blocks`).
 
     ``fresh_inputs`` is a filter loop as a user writes it: its own output as the next belief and
@@ -469,22 +478,68 @@ def _filter_loop_row(fp, filt, belief, lik, ours, repeats: int) -> dict:  # type
     fresh = iter([(torch.from_numpy(lik.copy()).view(1, 1, 1, n), torch.zeros(1, dtype=torch.int64))
                   for _ in range(2 * (blocks + 1) * calls)])  # two functions draw from it
     state = {"belief": belief}
+    action = torch.zeros(1, dtype=torch.int64)
+    z = torch.from_numpy(lik).view(1, 1, 1, n)
+
+    def ours_same():  # type: ignore[no-untyped-def]
+        return filt(belief, action, z)
 
     def ours_fresh():  # type: ignore[no-untyped-def]
         z_t, a_t = next(fresh)
-        with torch.no_grad():
-            state["belief"] = filt(state["belief"], a_t, z_t)
+        state["belief"] = filt(state["belief"], a_t, z_t)
 
-    def ours_fresh_unchecked():  # type: ignore[no-untyped-def]
-        with ap.validation(False):
-            ours_fresh()
+    def unchecked():  # type: ignore[no-untyped-def]
+        stack = contextlib.ExitStack()
+        stack.enter_context(torch.no_grad())
+        stack.enter_context(ap.validation(False))
+        return stack
 
-    t = _time_blocks({"filterpy": fp, "algoprior": ours, "algoprior_fresh_inputs": ours_fresh,
-                      "algoprior_fresh_inputs_validation_off": ours_fresh_unchecked}, blocks, calls)
+    t = _time_blocks({"filterpy": fp, "algoprior": ours_same, "algoprior_fresh_inputs": ours_fresh,
+                      "algoprior_fresh_inputs_validation_off": ours_fresh}, blocks, calls,
+                     contexts={"algoprior": torch.no_grad, "algoprior_fresh_inputs": torch.no_grad,
+                               "algoprior_fresh_inputs_validation_off": unchecked})
     ratios = {"ratio_same_inputs": "algoprior", "ratio_fresh_inputs": "algoprior_fresh_inputs",
               "ratio_fresh_inputs_validation_off": "algoprior_fresh_inputs_validation_off"}
     return {**{f"{name}_us": round(1e6 * v, 1) for name, v in t.items()},
             **{key: round(t["filterpy"] / t[name], 2) for key, name in ratios.items()}}
+
+
+def _filter_sequence_row(db, kernel1d, filt, pdf, repeats: int, steps: int = 400) -> dict:  # type: ignore[no-untyped-def]
+    """A whole filtering run of ``steps`` steps, a new likelihood at each: filterpy's predict /
+    update loop against one :meth:`~algoprior.HistogramFilter.forward_sequence` call (which
+    checks the sequence's inputs once and then steps without checks).
+
+    Both return every belief; the times are per step, medians of interleaved runs.
+    """
+    import numpy as np
+
+    n = pdf.shape[0]
+    liks = np.random.default_rng(n + 1).random((steps, n))
+    initial = torch.from_numpy(pdf).view(1, 1, 1, n)
+    actions = torch.zeros(steps, 1, dtype=torch.int64)
+
+    def fp_run():  # type: ignore[no-untyped-def]
+        posterior, out = pdf, []
+        for z in liks:
+            posterior = db.update(z, db.predict(posterior, 0, kernel1d, mode="wrap"))
+            out.append(posterior)
+        return np.stack(out)
+
+    def ours_run():  # type: ignore[no-untyped-def]
+        z = torch.from_numpy(liks).view(steps, 1, 1, 1, n)  # as a user hands a NumPy array over
+        with torch.no_grad():
+            return filt.forward_sequence(initial, actions, z)
+
+    def ours_run_unchecked():  # type: ignore[no-untyped-def]
+        with ap.validation(False):
+            return ours_run()
+
+    np.testing.assert_allclose(ours_run().numpy().reshape(steps, n), fp_run(), rtol=1e-9)
+    t = _time_forward({"filterpy": fp_run, "algoprior": ours_run, "algoprior_validation_off": ours_run_unchecked},
+                      max(5, 2 * repeats + 1))
+    return {"steps": steps, **{f"{name}_us_per_step": round(1e6 * v / steps, 1) for name, v in t.items()},
+            "ratio": round(t["filterpy"] / t["algoprior"], 2),
+            "ratio_validation_off": round(t["filterpy"] / t["algoprior_validation_off"], 2)}
 
 
 def overhead_rows(repeats: int) -> dict[str, dict]:

@@ -548,3 +548,28 @@ def test_value_range_table_forgets_released_tensors():
         with pytest.raises(ValueError, match="likelihood must be non-negative"):
             ap.histogram_step(belief, move, action, bad)
         del bad
+
+
+@pytest.mark.parametrize("grid", [(1, 7), (4, 5)])  # one row (dense push-forward when kept) and a 2-D grid
+@pytest.mark.parametrize("grad", [False, True])
+def test_sequence_of_a_shared_kernel_is_the_loop_of_steps(grid, grad):
+    """A sequence looks the shared kernel's push-forward weights up once: the beliefs and the
+    gradients are those of stepping, for a learned kernel with and without autograd."""
+    torch.manual_seed(0)
+    m, n = grid
+    transition = ap.GridTransition(3, 2, 3, boundary="wrap").double()
+    belief = torch.softmax(torch.randn(2, 2 * m * n, dtype=torch.float64), -1).view(2, 2, m, n)
+    actions = torch.randint(0, 3, (5, 2))
+    likelihoods = torch.rand(5, 2, 2, m, n, dtype=torch.float64) + 0.1
+    with torch.set_grad_enabled(grad):
+        beliefs = ap.histogram_filter(belief, transition, actions, likelihoods)
+        b, stepped = belief, []
+        for t in range(5):
+            b = ap.histogram_step(b, transition, actions[t], likelihoods[t])
+            stepped.append(b)
+        torch.testing.assert_close(beliefs, torch.stack(stepped), rtol=1e-12, atol=1e-14)
+    if grad:
+        weights = torch.rand_like(beliefs)
+        (g_seq,) = torch.autograd.grad((beliefs * weights).sum(), transition.logits)
+        (g_loop,) = torch.autograd.grad((torch.stack(stepped) * weights).sum(), transition.logits)
+        torch.testing.assert_close(g_seq, g_loop, rtol=1e-10, atol=1e-12)
