@@ -484,7 +484,8 @@ def _log_pushforward_shared(log_belief: torch.Tensor, kernel: torch.Tensor, acti
     s = _pushforward(_shifted_exp(log_belief, shift), probs if weights is None else weights, action, boundary)
     floor = _exact_floor(s.dtype, l * k * k)
     if s.numel() == 0 or bool(s.amin() >= floor):  # one reduction: the common case
-        return torch.log(s) + shift
+        # in place on the fresh sum when autograd records nothing: the same values, two allocations less
+        return torch.log(s) + shift if _needs_graph(s) else s.log_().add_(shift)
     ok = s >= floor
     out = torch.log(torch.where(ok, s, torch.ones_like(s))) + shift
     with torch.no_grad():
