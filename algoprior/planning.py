@@ -501,8 +501,12 @@ def value_iteration(
     # the model accepts the values' metadata; later ones use the unchecked operator when there is one.
     held = initial_values if blocked is None else _hold_blocked(initial_values, blocked)
     accepts = getattr(transition, "_accepts", None) if zeros else None
+    scaled = False  # whether first is already gamma * T V_0
     if accepts is not None and accepts(held):
         first = transition._expectation(held)  # V_0 = 0: no value check, and the model took its metadata
+        # a transition's pull-back is linear: T V_0 holds only zeros (NaN where the kernel has
+        # one), which gamma * leaves bit for bit as they are
+        scaled = True
     elif zeros and V.values_checked():  # V_0 = 0 needs no value check, only the shapes of the public method
         prev = V.suspend_checks()
         try:
@@ -516,7 +520,8 @@ def value_iteration(
         V.check_shape(first, "transition.expectation(values)", syms, tuple(reward.shape))
     if getattr(transition, "_fresh_expectation", False) and not (
             torch.is_grad_enabled() and (first.requires_grad or reward.requires_grad)):
-        q = first.mul_(gamma).add_(reward)  # a convolution's fresh output: no allocations, the same numbers
+        # a convolution's fresh output: no allocations, the same numbers
+        q = (first if scaled else first.mul_(gamma)).add_(reward)
     else:
         q = reward + gamma * first
     values = _max_over_actions(q)
