@@ -73,6 +73,7 @@ class BackwardMode(str, Enum):
 
 
 _MODES = tuple(m.value for m in BackwardMode)
+_is_compiling = torch.compiler.is_compiling  # one lookup less per call (dynamo knows the function)
 Op = Callable[[torch.Tensor], torch.Tensor]
 
 
@@ -87,10 +88,9 @@ def _check_inputs(
     reward: torch.Tensor, transition: PlanningModel, initial_values: torch.Tensor | None, gamma: float, steps: int
 ) -> None:
     V.check_floating(reward, "reward")
-    state = tuple(transition.state_shape)
-    expected = (None, transition.num_actions) + state
+    expected = (None, transition.num_actions, *transition.state_shape)
     if not V.shape_matches(reward, expected):
-        V.check_shape(reward, "reward", _state_symbols(state), expected)
+        V.check_shape(reward, "reward", _state_symbols(expected[2:]), expected)
     checked = V.values_checked() and reward.numel() > 0
     r_max = V.finite_unguarded(reward, "reward") if checked else None
     v_max = 0.0
@@ -99,7 +99,7 @@ def _check_inputs(
         V.check_same_dtype(initial_values, "initial_values", reward, "reward")
         expected = (reward.shape[0],) + tuple(reward.shape[2:])
         if tuple(initial_values.shape) != expected:
-            syms = _state_symbols(state)
+            syms = _state_symbols(tuple(transition.state_shape))
             V.check_shape(initial_values, "initial_values", syms[:1] + syms[2:], expected)
         v_max = V.check_finite(initial_values, "initial_values") or 0.0
     if r_max is not None:
@@ -467,7 +467,7 @@ def value_iteration(
         >>> v  # 1 + 0.5 + 0.25 in state 0
         tensor([[1.7500, 0.0000]])
     """
-    if torch.compiler.is_compiling() and _eager_under_compile(transition, backward):
+    if _is_compiling() and _eager_under_compile(transition, backward):
         return _value_iteration_eagerly(reward, transition, gamma=gamma, num_iterations=num_iterations,
                                         initial_values=initial_values, backward=backward, blocked=blocked)
     gamma = V.check_gamma(gamma)
@@ -479,12 +479,14 @@ def value_iteration(
         V.check_floating(reward, "reward")
         initial_values = _max_over_actions(reward)
     _check_inputs(reward, transition, initial_values, gamma, num_iterations)
+    shape = reward.shape
     zeros = initial_values is None
     if zeros:
-        initial_values = reward.new_zeros(reward.shape[:1] + reward.shape[2:])
+        initial_values = reward.new_zeros((shape[0], *shape[2:]))
     if blocked is not None:
-        blocked = _check_blocked(blocked, (reward.shape[0],) + tuple(reward.shape[2:]), "the values (B, *state)")
-    grad_needed = torch.is_grad_enabled() and (
+        blocked = _check_blocked(blocked, (shape[0], *shape[2:]), "the values (B, *state)")
+    graph = torch.is_grad_enabled()
+    grad_needed = graph and (
         reward.requires_grad or initial_values.requires_grad or _requires_grad(transition)
     )
     conv_weight = getattr(transition, "_conv_weight", None) if grad_needed else None
@@ -515,11 +517,11 @@ def value_iteration(
             V.resume_checks(prev)
     else:
         first = transition.expectation(held)
-    if first.shape != reward.shape:
+    if first.shape != shape:
         syms = ("B", "A") + tuple(f"s{i}" for i in range(reward.ndim - 2))
-        V.check_shape(first, "transition.expectation(values)", syms, tuple(reward.shape))
+        V.check_shape(first, "transition.expectation(values)", syms, tuple(shape))
     if getattr(transition, "_fresh_expectation", False) and not (
-            torch.is_grad_enabled() and (first.requires_grad or reward.requires_grad)):
+            graph and (first.requires_grad or reward.requires_grad)):
         # a convolution's fresh output: no allocations, the same numbers
         q = (first if scaled else first.mul_(gamma)).add_(reward)
     else:

@@ -304,10 +304,11 @@ class GridTransition(_TransitionModule):
         """``make()`` (a shared kernel's conv weights), kept per version of the stored tensor while
         no gradient needs it (:func:`algoprior.grid._derived`): a learned kernel's softmax is then
         computed once per optimiser step under ``no_grad``, not once per call."""
-        source = self._source()
+        logits = self._parameters["logits"]  # self._source(), without a call: this runs per pull-back
+        source = self._buffers["fixed_kernel"] if logits is None else logits
         if not _grid._cacheable(source):
             return make()
-        return _grid._kept(source, key + (self.boundary, self._parameters["logits"] is None), make)
+        return _grid._kept(source, key + (self.boundary, logits is None), make)
 
     def _pushforward_weights(self, belief: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """The dense matrices for a small one-row grid when they can be kept, else the ``conv2d`` weights."""
@@ -323,8 +324,11 @@ class GridTransition(_TransitionModule):
 
     def _accepts(self, x: object) -> bool:
         """Whether ``x`` passes :meth:`_check_metadata` (the common case in one expression)."""
-        return (isinstance(x, torch.Tensor) and x.dtype == self._source().dtype and x.is_floating_point()
-                and x.ndim == 4 and x.shape[1] == self.num_orientations and self._spatial is None)
+        if not isinstance(x, torch.Tensor) or self._spatial is not None:
+            return False
+        logits = self._parameters["logits"]  # self._source(), without a call: this runs per step
+        source = self._buffers["fixed_kernel"] if logits is None else logits
+        return x.dtype == source.dtype and x.is_floating_point() and x.ndim == 4 and x.shape[1] == self.num_orientations
 
     def _check(self, x: torch.Tensor, name: str, kind: str) -> None:
         if not self._accepts(x):
