@@ -99,7 +99,11 @@ class _TransitionModule(nn.Module, abc.ABC):
         return _soft_index(self._predict_all(belief), action, 1)
 
     def _accepts(self, x: object) -> bool:
-        """Whether ``x`` certainly passes the metadata part of :meth:`_check` (False: run it)."""
+        """Whether ``x`` certainly passes the metadata part of :meth:`_check` (False: run it).
+
+        Value iteration then pulls its zero start back with :meth:`_expectation` and takes the
+        result as already scaled by ``gamma``, which holds for a linear pull-back (every transition's).
+        """
         return False
 
     def _log_predict(self, log_belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
