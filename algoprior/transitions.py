@@ -327,7 +327,7 @@ class GridTransition(_TransitionModule):
         return self._weights(("push", m == 1), lambda: _grid._make_pushforward_weights(self.kernel, self.boundary, m == 1))
 
     def _accepts(self, x: object) -> bool:
-        """Whether ``x`` passes :meth:`_check_metadata` (the common case in one expression)."""
+        """Whether ``x`` passes :meth:`_check_metadata` (the common case, without its calls)."""
         if not isinstance(x, torch.Tensor) or self._spatial is not None:
             return False
         logits = self._parameters["logits"]  # self._source(), without a call: this runs per step
