@@ -4,13 +4,33 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
+from typing import ParamSpec, TypeVar
 
 import torch
 import torch.nn.functional as F
 
 from .indexing import _soft_index
 
+P = ParamSpec("P")
+R = TypeVar("R")
+
 BOUNDARIES = ("zero", "wrap")
+
+try:  # torch's own lazy form of torch.compiler.disable (torch uses it where dynamo must not be imported yet)
+    from torch._compile import _disable_dynamo as _lazy_disable
+except ImportError:  # pragma: no cover - older or newer torch without it
+    _lazy_disable = torch.compiler.disable
+
+
+def eager(fn: Callable[P, R]) -> Callable[P, R]:
+    """``torch.compiler.disable(fn)``, set up at the first call instead of at import.
+
+    ``torch.compiler.disable`` imports ``torch._dynamo`` at once, which took 1.3 s of
+    ``import algoprior``'s 2.8 s: a program that only filters, or only asks a command line
+    for ``--help``, should not pay for it. The first call of ``fn`` pays it instead.
+    """
+    return _lazy_disable(fn)
 
 
 @functools.lru_cache(maxsize=64)

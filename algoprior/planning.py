@@ -52,7 +52,7 @@ from torch.utils.checkpoint import checkpoint
 
 from . import _validation as V
 from ._deprecation import deprecated_aliases
-from ._ops import pad_grid, pad_grid_adjoint
+from ._ops import eager, pad_grid, pad_grid_adjoint
 from .planning_model import PlanningModel
 
 __all__ = ["BackwardMode", "ValueIteration", "hold_blocked", "value_iteration"]
@@ -287,7 +287,7 @@ class _ConvValueIteration(torch.autograd.Function):
         return d_reward, d_values, d_weight, None, None
 
 
-@torch.compiler.disable
+@eager
 def _conv_value_iteration(reward: torch.Tensor, values: torch.Tensor, weight: torch.Tensor, steps: int,
                           boundary: str) -> tuple[torch.Tensor, torch.Tensor]:
     """:class:`_ConvValueIteration` on a reward ``(B, A, L, M, N)``.
@@ -331,7 +331,7 @@ def _check_contraction(v_prev: torch.Tensor, v_far: torch.Tensor, v_last: torch.
         )
 
 
-@torch.compiler.disable
+@eager
 def _implicit(reward: torch.Tensor, op: Op, values: torch.Tensor, steps: int,
               gamma: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
     with torch.no_grad():
@@ -342,7 +342,7 @@ def _implicit(reward: torch.Tensor, op: Op, values: torch.Tensor, steps: int,
     return _implicit_tail(reward, op, v_prev, v_far, steps, gamma)
 
 
-@torch.compiler.disable
+@eager
 def _implicit_tail(reward: torch.Tensor, op: Op, v_prev: torch.Tensor, v_far: torch.Tensor, steps: int,
                    gamma: float) -> tuple[torch.Tensor, torch.Tensor]:
     """The last two Bellman steps of :func:`_implicit` and the hook with the adjoint solve.
@@ -557,7 +557,7 @@ def _eager_under_compile(transition: PlanningModel, backward: object) -> bool:
     return getattr(transition, "_conv_weight", None) is not None and getattr(transition, "_spatial", None) is None
 
 
-_value_iteration_eagerly = torch.compiler.disable(value_iteration)
+_value_iteration_eagerly = eager(value_iteration)
 
 
 def _planner_settings(gamma: float, num_iterations: int, backward: BackwardMode | str
