@@ -74,7 +74,7 @@ def pad_grid_adjoint(y: torch.Tensor, lo: int, hi: int, boundary: str) -> torch.
     return res.index_add(-1, wrap_index(n, lo, hi, y.device), out)
 
 
-def logsumexp(x: torch.Tensor, dim: int | tuple[int, ...]) -> torch.Tensor:
+def logsumexp(x: torch.Tensor, dim: int | tuple[int, ...], keepdim: bool = False) -> torch.Tensor:
     """``log(sum(exp(x)))`` over ``dim`` that also differentiates where all terms are -inf.
 
     ``torch.logsumexp`` returns -inf there but a NaN gradient; here the gradient is 0,
@@ -86,16 +86,18 @@ def logsumexp(x: torch.Tensor, dim: int | tuple[int, ...]) -> torch.Tensor:
     ``n * tiny * e^10`` relative to its largest term, far below ``eps``.
     """
     m = x.detach().amax(dim=dim, keepdim=True)
-    live = m != -torch.inf
-    m = torch.where(torch.isfinite(m), m, torch.zeros_like(m))
+    dead = m == -torch.inf
+    m = m.nan_to_num_(0.0, 0.0, 0.0)  # where(isfinite(m), m, 0) in one op on the fresh maximum
     floor = math.log(torch.finfo(x.dtype).tiny) + 10
     if x.requires_grad and torch.is_grad_enabled():
         s = torch.exp(torch.clamp_min(x - m, floor)).sum(dim=dim, keepdim=True)
-    else:  # the same values, in place on the fresh difference
+        out = torch.where(dead, -torch.inf, torch.log(s) + m)
+    else:  # the same values, in place on the fresh difference and sum
         s = (x - m).clamp_min_(floor).exp_().sum(dim=dim, keepdim=True)
-    out = torch.where(live, torch.log(s) + m, -torch.inf)
-    dims = (dim,) if isinstance(dim, int) else dim
-    return out.squeeze(dims)
+        out = s.log_().add_(m).masked_fill_(dead, -torch.inf)
+    if keepdim:
+        return out
+    return out.squeeze((dim,) if isinstance(dim, int) else dim)
 
 
 class _LogMix(torch.autograd.Function):

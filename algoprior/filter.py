@@ -166,11 +166,11 @@ def _zero_mass_fallback(belief: torch.Tensor, post: torch.Tensor, mass: torch.Te
 def _log_update_impl(log_belief: torch.Tensor, log_likelihood: torch.Tensor, zero_mass: str) -> torch.Tensor:
     bsz = log_belief.shape[0]
     post = (log_belief + log_likelihood).flatten(1)
-    lse = logsumexp(post, 1).unsqueeze(1)
+    lse = logsumexp(post, 1, keepdim=True)
     zero = lse == -torch.inf
     if zero_mass == "error" and V.values_checked() and bool(zero.any()):
         _raise_zero_mass(zero.flatten(), "log_histogram_update")
-    norm = torch.where(zero, torch.zeros_like(lse), lse)
+    norm = lse.masked_fill(zero, 0.0)
     # in place on the fresh sum when autograd records nothing: the same values, one allocation less
     post = post - norm if post.requires_grad and torch.is_grad_enabled() else post.sub_(norm)
     if zero_mass == "error":
@@ -180,9 +180,9 @@ def _log_update_impl(log_belief: torch.Tensor, log_likelihood: torch.Tensor, zer
         fallback = uniform
     else:
         prior = log_belief.flatten(1)
-        plse = logsumexp(prior, 1).unsqueeze(1)
+        plse = logsumexp(prior, 1, keepdim=True)
         pzero = plse == -torch.inf
-        fallback = torch.where(pzero, uniform, prior - torch.where(pzero, torch.zeros_like(plse), plse))
+        fallback = torch.where(pzero, uniform, prior - plse.masked_fill(pzero, 0.0))
     return torch.where(zero, fallback, post).reshape(log_belief.shape)
 
 

@@ -477,13 +477,12 @@ def _log_pushforward_shared(log_belief: torch.Tensor, kernel: torch.Tensor, acti
     """
     bsz, l, m, n = log_belief.shape
     k = kernel.shape[-1]
-    with torch.no_grad():
-        shift = log_belief.reshape(bsz, -1).amax(1)
-        shift = torch.where(torch.isfinite(shift), shift, torch.zeros_like(shift)).view(bsz, 1, 1, 1)
+    with torch.no_grad():  # where(isfinite(max), max, 0) in one op on the fresh maximum
+        shift = log_belief.reshape(bsz, -1).amax(1).nan_to_num_(0.0, 0.0, 0.0).view(bsz, 1, 1, 1)
     probs = torch.exp(kernel) if log_kernel else kernel
     s = _pushforward(_shifted_exp(log_belief, shift), probs if weights is None else weights, action, boundary)
     floor = _exact_floor(s.dtype, l * k * k)
-    if s.numel() == 0 or bool(s.amin() >= floor):  # one reduction: the common case
+    if s.numel() == 0 or s.amin().item() >= floor:  # one reduction: the common case (NaN fails it)
         # in place on the fresh sum when autograd records nothing: the same values, two allocations less
         return torch.log(s) + shift if _needs_graph(s) else s.log_().add_(shift)
     ok = s >= floor
