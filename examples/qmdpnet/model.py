@@ -154,7 +154,7 @@ def init_transition_moves(net: "QMDPNet", logit: float = 2.0) -> None:
     Example:
         >>> net = QMDPNet(QMDPNetConfig(num_iterations=2, hidden=4))
         >>> init_transition_moves(net)
-        >>> k = net.f_t_planner.kernel[0, 0, 0]  # "right"
+        >>> k = net.f_t_planner.kernel.detach()[0, 0, 0]  # "right"
         >>> round(float(k[1, 2]), 3), round(float(k[1, 1]), 3)
         (0.48, 0.065)
     """
