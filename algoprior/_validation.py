@@ -242,8 +242,17 @@ def _sweep() -> None:
     _SWEEP_AT[0] = max(1024, 2 * len(_RANGES))
 
 
-def _range(x: torch.Tensor) -> tuple[float, float]:
-    """``(min, max)`` of ``x`` (NaN in both if ``x`` holds one): one host read per tensor version."""
+def recorded_range(x: torch.Tensor) -> tuple[float, float] | None:
+    """The ``(min, max)`` recorded for this version of ``x`` (:func:`note_range`), or None."""
+    hit = _RANGES.get(id(x))
+    if hit is not None and hit[1] == x._version and hit[2] == x.data_ptr() and hit[0]() is x:
+        return hit[3], hit[4]
+    return None
+
+
+def value_range(x: torch.Tensor) -> tuple[float, float]:
+    """``(min, max)`` of ``x`` (NaN in both if ``x`` holds one): one host read per tensor version
+    (call it only while values are checked, :func:`values_checked`)."""
     if x.numel() == 1:  # one entry (an action, a mass): one read costs less than remembering it
         lo = x.item()
         return lo, lo
@@ -282,7 +291,7 @@ def check_finite(x: torch.Tensor, name: str) -> float | None:
 
 def finite_unguarded(x: torch.Tensor, name: str) -> float:
     """:func:`check_finite` for a caller that has seen :func:`values_checked` and ``x.numel() > 0``."""
-    lo, hi = _range(x)
+    lo, hi = value_range(x)
     if not (math.isfinite(lo) and math.isfinite(hi)):
         raise ValueError(f"{name} must be finite, got NaN or infinite entries")
     return max(abs(lo), abs(hi))
@@ -297,7 +306,7 @@ def check_nonnegative(x: torch.Tensor, name: str) -> None:
 
 def nonnegative_unguarded(x: torch.Tensor, name: str) -> None:
     """:func:`check_nonnegative` for a caller that has seen :func:`values_checked` and ``x.numel() > 0``."""
-    lo, hi = _range(x)
+    lo, hi = value_range(x)
     if 0.0 <= lo and hi < math.inf:  # NaN fails both
         return
     if not (math.isfinite(lo) and math.isfinite(hi)):
@@ -400,7 +409,7 @@ def check_log_probabilities(x: torch.Tensor, name: str) -> None:
     """Raise if ``x`` holds NaN or +inf (log probabilities are finite or -inf)."""
     if not values_checked() or x.numel() == 0:
         return
-    _, hi = _range(x)
+    _, hi = value_range(x)
     if not hi < math.inf:  # also catches NaN
         raise ValueError(f"{name} must be log probabilities (finite or -inf), got NaN or +inf")
 
@@ -413,7 +422,7 @@ def check_index_range(index: torch.Tensor, name: str, size: int) -> None:
 
 def _index_range_unguarded(index: torch.Tensor, name: str, size: int) -> None:
     """:func:`check_index_range` for a caller that has seen :func:`values_checked` and ``index.numel() > 0``."""
-    lo, hi = _range(index)  # ints for an integer tensor
+    lo, hi = value_range(index)  # ints for an integer tensor
     if lo < 0 or hi >= size:
         raise ValueError(f"{name} must hold indices in [0, {size}), got values in [{lo}, {hi}]")
 

@@ -112,6 +112,11 @@ def _state_dims(x: torch.Tensor) -> tuple[int, ...]:
 _STATE_DIMS = tuple(tuple(range(1, n)) for n in range(8))  # every dim but the batch dim, by rank
 
 
+def _total(post: torch.Tensor) -> torch.Tensor:
+    """Each batch element's total mass, shaped to divide ``post`` by (one element: a plain sum, the same bits in less time)."""
+    return post.sum() if post.shape[0] == 1 else post.sum(_state_dims(post), keepdim=True)
+
+
 def _mass_range(mass: torch.Tensor) -> tuple[float, float]:
     if mass.numel() == 1:  # one batch element: one read instead of a min/max pass
         v = mass.item()
@@ -127,9 +132,8 @@ def _update_impl(belief: torch.Tensor, likelihood: torch.Tensor, zero_mass: str,
     as lying in ``[0, 1]`` (:func:`~algoprior._validation.note_range`), so that the next step's
     check of it as a belief costs no second read (a sequence, which checks no belief, skips it).
     """
-    dims = _state_dims(belief)
     post = belief * likelihood
-    mass = post.sum(dims, keepdim=True)
+    mass = _total(post)
     checked = mass.numel() > 0 and V.values_checked()
     if checked:
         lo, hi = _mass_range(mass)  # one read for both checks below
@@ -137,7 +141,7 @@ def _update_impl(belief: torch.Tensor, likelihood: torch.Tensor, zero_mass: str,
             # The products or their sum overflowed (e.g. likelihoods near the dtype's max): the
             # update is scale-free, so normalise both factors first. Skipped with validation off.
             post = _rescaled_product(belief, likelihood)
-            mass = post.sum(dims, keepdim=True)
+            mass = _total(post)
             lo, hi = _mass_range(mass)
     if zero_mass == "error":
         if checked and lo <= 0:
@@ -164,7 +168,6 @@ def _zero_mass_fallback(belief: torch.Tensor, post: torch.Tensor, mass: torch.Te
 
 
 def _log_update_impl(log_belief: torch.Tensor, log_likelihood: torch.Tensor, zero_mass: str) -> torch.Tensor:
-    bsz = log_belief.shape[0]
     post = (log_belief + log_likelihood).flatten(1)
     lse = logsumexp(post, 1, keepdim=True)
     zero = lse == -torch.inf
@@ -275,10 +278,58 @@ def histogram_step(
 def _step(belief: torch.Tensor, transition: Transition, action: torch.Tensor, likelihood: torch.Tensor,
           zero_mass: str) -> torch.Tensor:
     """:func:`histogram_step` after its argument-order and ``zero_mass`` checks."""
+    if zero_mass == "error":
+        out = _common_step(belief, transition, action, likelihood)
+        if out is not None:
+            return out
     predicted = transition.predict(belief, action)
     # The transition checked the belief; a prediction from it needs no value check.
     _check_pair(predicted, "belief", likelihood, "likelihood", log=False, belief_values=False)
     return _update_impl(predicted, likelihood, zero_mass)
+
+
+def _common_step(belief: object, transition: Transition, action: object, likelihood: object) -> torch.Tensor | None:
+    """The common step in one piece, or None: the layered path then runs and raises what it finds.
+
+    Common: a transition with a kept predictor (:meth:`~algoprior.transitions._TransitionModule._kept_predictor`),
+    int64 actions, metadata that passes, values in range and a finite positive mass in every
+    batch element. An online loop with checks on spends most of its time in the calls between
+    its checks at a few hundred states, so this step makes the same checks with no layers
+    between them. Every failure falls through to the layered path, so no message is repeated here.
+    """
+    kept = getattr(transition, "_kept_predictor", None)  # a user's transition need not have one
+    predict = None if kept is None else kept(belief)
+    if predict is None:
+        return None
+    bsz = belief.shape[0]  # type: ignore[union-attr]
+    if not (isinstance(likelihood, torch.Tensor) and likelihood.dtype == belief.dtype  # type: ignore[union-attr]
+            and likelihood.shape == belief.shape and isinstance(action, torch.Tensor)  # type: ignore[union-attr]
+            and action.dtype == torch.int64 and action.ndim == 1 and action.shape[0] == bsz):
+        return None
+    checked = V.values_checked()
+    if checked:
+        lo, hi = V.value_range(belief)  # type: ignore[arg-type]
+        if not (lo >= 0.0 and hi < math.inf):  # NaN fails both
+            return None
+        lo, hi = V.value_range(action)
+        if lo < 0 or hi >= transition.num_actions:
+            return None
+        known = V.recorded_range(likelihood)
+        # A fresh likelihood's minimum alone (NaN propagates into it): +inf shows in the mass,
+        # as inf where the prediction is positive and as NaN (0 * inf) where it is zero.
+        lo = likelihood.min().item() if known is None else known[0]
+        if not (lo >= 0.0 and (known is None or known[1] < math.inf)):
+            return None
+    post = predict(belief, action) * likelihood  # type: ignore[arg-type]
+    mass = _total(post)
+    if checked:
+        lo, hi = _mass_range(mass)
+        if not (lo > 0.0 and hi < math.inf):  # zero mass raises, an overflow rescales: the layered path
+            return None
+    out = post / mass if post.requires_grad else post.div_(mass)  # post is a fresh temporary
+    if checked:
+        V.note_range(out, 0.0, 1.0)
+    return out
 
 
 def log_histogram_step(

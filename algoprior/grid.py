@@ -214,16 +214,28 @@ def _derived(source: torch.Tensor, key: object, make: Callable[[], tuple[torch.T
 def _kept(source: torch.Tensor, key: object, make: Callable[[], tuple[torch.Tensor, ...]],
           rebuild: bool = False) -> tuple[torch.Tensor, ...]:
     """:func:`_derived` for a ``source`` known to be :func:`_cacheable` (``rebuild``: replace what is kept)."""
+    if not rebuild:
+        hit = _kept_hit(source, key)
+        if hit is not None:
+            return hit
     slot = _DERIVED.get(id(source))
     if slot is None or slot[0]() is not source:
         # the callback runs before the id can be reused by another tensor
         ref = weakref.ref(source, lambda _, i=id(source): _DERIVED.pop(i, None))
         slot = _DERIVED[id(source)] = (ref, {})
-    entries = slot[1]
-    hit = entries.get(key)
+    entry = slot[1][key] = (source._version, source.data_ptr(), make())
+    return entry[2]
+
+
+def _kept_hit(source: torch.Tensor, key: object) -> tuple[torch.Tensor, ...] | None:
+    """What :func:`_kept` holds for ``source`` and ``key`` if it is current, else None."""
+    slot = _DERIVED.get(id(source))
+    if slot is None or slot[0]() is not source:
+        return None
+    hit = slot[1].get(key)
     # ``source.data = x`` keeps the version, not the memory
-    if rebuild or hit is None or hit[0] != source._version or hit[1] != source.data_ptr():
-        hit = entries[key] = (source._version, source.data_ptr(), make())
+    if hit is None or hit[0] != source._version or hit[1] != source.data_ptr():
+        return None
     return hit[2]
 
 

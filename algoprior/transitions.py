@@ -14,7 +14,6 @@ Convention:
 from __future__ import annotations
 
 import abc
-import functools
 from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
@@ -113,6 +112,15 @@ class _TransitionModule(nn.Module, abc.ABC):
         """``(belief, action) -> prediction`` without checks, for a whole sequence of beliefs shaped
         like ``belief`` (the filters call it once per sequence; logs if ``log``)."""
         return self._log_predict if log else self._predict
+
+    def _kept_predictor(self, belief: object) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None:
+        """``(belief, action) -> prediction`` without checks, for int64 actions and beliefs shaped like
+        ``belief``, kept with the model while it is unchanged; None where :meth:`predict` must run
+        (metadata it would refuse, a parameter that needs a gradient, no such kept form).
+
+        The filters' single steps use it: they then check only what changes from step to step.
+        """
+        return None
 
     def _expectation_op(self, scale: float) -> Callable[[torch.Tensor], torch.Tensor]:
         """``V -> scale * T V`` without checks, with the parameters materialised once.
@@ -364,15 +372,40 @@ class GridTransition(_TransitionModule):
     def _predictor(self, belief: torch.Tensor, log: bool) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
         if log or self._spatial is not None:
             return super()._predictor(belief, log)
-        weights = self._pushforward_weights(belief)  # once per sequence, not once per step
-        push = _grid._dense_pushforward if len(weights) == 3 else functools.partial(
-            _grid._pushforward, boundary=self.boundary)
+        push = self._int64_pushforward(belief)  # the weights once per sequence, not once per step
 
         def predict(belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
             if action.is_floating_point():
                 return _grid._predict_impl(belief, self.kernel, action, self.boundary)
-            return push(belief, weights, action)
+            return push(belief, action)
         return predict
+
+    def _kept_predictor(self, belief: object) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None:
+        logits = self._parameters["logits"]
+        source = self._buffers["fixed_kernel"] if logits is None else logits
+        # :meth:`_accepts` and :func:`algoprior.grid._cacheable` in one expression: this runs per step
+        if not (isinstance(belief, torch.Tensor) and self._spatial is None and belief.dtype == source.dtype
+                and belief.ndim == 4 and belief.shape[1] == self.num_orientations and belief.numel()
+                and _grid._cacheable(source)):
+            return None
+        key = ("step", self.boundary)
+        kept = _grid._kept_hit(source, key)
+        if kept is None or kept[0] != belief.shape[1:]:  # one grid's predictor per kernel, like its dense matrices
+            kept = _grid._kept(source, key, lambda: (belief.shape[1:], self._int64_pushforward(belief)), rebuild=True)
+        return kept[1]
+
+    def _int64_pushforward(self, belief: torch.Tensor) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+        """The shared kernel's push-forward for int64 actions and beliefs shaped like ``belief``,
+        bound to its weights. It holds tensors only, never the module, so that the weights kept
+        per kernel (:func:`algoprior.grid._kept`) do not keep the module alive."""
+        weights = self._pushforward_weights(belief)
+        if len(weights) == 3:  # dense
+            stacked, first, _ = weights
+            if stacked.shape[0] == 1 and belief.shape[1] == 1:  # (B, 1, 1, N) @ (N, N)
+                return lambda b, a: torch.matmul(b, first)
+            return lambda b, a: _grid._dense_pushforward(b, weights, a)
+        boundary = self.boundary
+        return lambda b, a: _grid._pushforward(b, weights, a, boundary)
 
     def _shared_pushforward(self, belief: torch.Tensor, action: torch.Tensor | None) -> torch.Tensor:
         """:func:`algoprior.grid._pushforward` with the kept weights (or dense matrices on a small row)."""

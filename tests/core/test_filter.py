@@ -542,7 +542,7 @@ def test_value_range_table_forgets_released_tensors():
     assert len(V._RANGES) <= 2 * 1024 + 8
     for _ in range(200):  # ids are reused at once by CPython: a stale entry must not match
         ok = torch.rand(1, 3)
-        assert V._range(ok) == (ok.min().item(), ok.max().item())
+        assert V.value_range(ok) == (ok.min().item(), ok.max().item())
         del ok
         bad = -torch.ones(1, 3)
         with pytest.raises(ValueError, match="likelihood must be non-negative"):
@@ -573,3 +573,150 @@ def test_sequence_of_a_shared_kernel_is_the_loop_of_steps(grid, grad):
         (g_seq,) = torch.autograd.grad((beliefs * weights).sum(), transition.logits)
         (g_loop,) = torch.autograd.grad((torch.stack(stepped) * weights).sum(), transition.logits)
         torch.testing.assert_close(g_seq, g_loop, rtol=1e-10, atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- the common step in one piece
+
+
+def _layered_step(belief, transition, action, likelihood):
+    """The step through the public layers, each with its own checks."""
+    return ap.histogram_update(transition.predict(belief, action), likelihood)
+
+
+@given(
+    seed=seeds,
+    grid=st.sampled_from([(1, 1), (1, 7), (1, 100), (1, 300), (3, 4), (6, 5)]),
+    batch=st.integers(1, 3),
+    num_actions=st.sampled_from([1, 4]),
+    num_orientations=st.sampled_from([1, 3]),
+    kernel_size=st.sampled_from([3, 5]),
+    boundary=st.sampled_from(["zero", "wrap"]),
+    dtype=st.sampled_from([torch.float32, torch.float64]),
+    learned=st.booleans(),
+    grad=st.booleans(),
+)
+def test_common_step_is_the_layered_step(seed, grid, batch, num_actions, num_orientations, kernel_size, boundary,
+                                         dtype, learned, grad):
+    """The one-piece step gives the layered step's bits (dense one-row and conv push-forwards),
+    with the belief's gradient; a learned kernel that needs a gradient takes the layered path."""
+    from algoprior.filter import _common_step
+
+    g = torch.Generator().manual_seed(seed)
+    a, l = num_actions, num_orientations
+    if learned:
+        transition = ap.GridTransition(a, l, kernel_size, boundary=boundary).to(dtype)
+    else:
+        kernel = torch.rand(a, l, l, kernel_size, kernel_size, generator=g, dtype=dtype)
+        transition = ap.GridTransition.from_kernel(kernel / kernel.sum((2, 3, 4), keepdim=True), boundary=boundary)
+    belief = torch.rand(batch, l, *grid, generator=g, dtype=dtype)
+    belief = (belief / belief.sum((1, 2, 3), keepdim=True)).requires_grad_(grad)
+    likelihood = torch.rand(batch, l, *grid, generator=g, dtype=dtype) + 0.01
+    action = torch.randint(0, a, (batch,), generator=g)
+    with torch.set_grad_enabled(grad):
+        common = _common_step(belief, transition, action, likelihood)
+        assert (common is None) == (learned and grad)
+        out = ap.HistogramFilter(transition)(belief, action, likelihood)
+        want = _layered_step(belief, transition, action, likelihood)
+    assert torch.equal(out, want)
+    if common is not None:
+        assert torch.equal(common, want)
+    if grad:
+        weights = torch.rand(want.shape, generator=g, dtype=dtype)
+        (g_out,) = torch.autograd.grad((out * weights).sum(), belief)
+        (g_want,) = torch.autograd.grad((want * weights).sum(), belief)
+        assert torch.equal(g_out, g_want)
+
+
+def _one_row_filter(n=6):
+    kernel = torch.zeros(1, 1, 1, 3, 3, dtype=torch.float64)
+    kernel[0, 0, 0, 1] = torch.tensor([0.25, 0.5, 0.25], dtype=torch.float64)
+    return ap.HistogramFilter(ap.GridTransition.from_kernel(kernel, boundary="wrap"))
+
+
+@pytest.mark.parametrize(
+    "case, match",
+    [
+        ("negative likelihood", "likelihood must be non-negative"),
+        ("NaN likelihood", "likelihood must be finite"),
+        ("+inf likelihood where the prediction is positive", "likelihood must be finite"),
+        ("+inf likelihood where the prediction is zero", "likelihood must be finite"),
+        ("negative belief", "belief must be non-negative"),
+        ("NaN belief", "belief must be finite"),
+        ("action out of range", r"action must hold indices in \[0, 1\)"),
+        ("zero mass", "zero total mass in batch elements \\[0\\]"),
+        ("recorded likelihood, then written in place", "likelihood must be non-negative"),
+    ],
+)
+def test_common_step_leaves_every_bad_input_to_the_layered_checks(case, match):
+    """Each bad value makes the one-piece step give up (it says nothing itself), and the
+    layered path then raises its own message: the same error as before the step existed."""
+    from algoprior.filter import _common_step
+
+    filt = _one_row_filter()
+    belief = torch.tensor([[[[0.5, 0.5, 0.0, 0.0, 0.0, 0.0]]]], dtype=torch.float64)  # zero after predict at 3, 4
+    likelihood = torch.ones(1, 1, 1, 6, dtype=torch.float64)
+    action = torch.zeros(1, dtype=torch.int64)
+    if case == "negative likelihood":
+        likelihood[..., 0] = -0.5
+    elif case == "NaN likelihood":
+        likelihood[..., 0] = float("nan")
+    elif case == "+inf likelihood where the prediction is positive":
+        likelihood[..., 1] = float("inf")
+    elif case == "+inf likelihood where the prediction is zero":
+        likelihood[..., 3] = float("inf")
+    elif case == "negative belief":
+        belief = torch.tensor([[[[1.5, -0.5, 0.0, 0.0, 0.0, 0.0]]]], dtype=torch.float64)
+    elif case == "NaN belief":
+        belief = belief.clone()
+        belief[..., 2] = float("nan")
+    elif case == "action out of range":
+        action = torch.ones(1, dtype=torch.int64)
+    elif case == "zero mass":
+        likelihood[..., :3] = 0.0
+        likelihood[..., 5] = 0.0
+    else:
+        filt(belief, action, likelihood)  # the likelihood's range is now recorded
+        likelihood[..., 2] = -1.0
+    assert _common_step(belief, filt.transition, action, likelihood) is None
+    with pytest.raises(ValueError, match=match):
+        filt(belief, action, likelihood)
+
+
+def test_common_step_hands_an_overflow_to_the_rescaling_update(assert_close):
+    """An unnormalised belief times likelihoods near the dtype's maximum overflows: the layered
+    update rescales, and the result is the normalised product."""
+    filt = _one_row_filter()
+    belief = torch.full((1, 1, 1, 6), 4.0, dtype=torch.float64)  # beliefs need not sum to 1
+    likelihood = torch.tensor([[[[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]]]], dtype=torch.float64)
+    out = filt(belief, torch.zeros(1, dtype=torch.int64), likelihood * 1e307)
+    assert_close(out, likelihood / likelihood.sum())
+
+
+def test_kept_predictor_follows_the_kernel_and_releases_the_module():
+    """The kept push-forward is rebuilt after an in-place write to the kernel and for another
+    grid, is not kept for a learned kernel that needs a gradient, and keeps no module alive."""
+    import gc
+    import weakref
+
+    filt = _one_row_filter()
+    transition = filt.transition
+    belief = torch.tensor([[[[1.0, 0.0, 0.0, 0.0, 0.0, 0.0]]]], dtype=torch.float64)
+    action, ones = torch.zeros(1, dtype=torch.int64), torch.ones(1, 1, 1, 6, dtype=torch.float64)
+    with torch.no_grad():
+        before = filt(belief, action, ones)
+        transition.fixed_kernel.zero_()
+        transition.fixed_kernel[0, 0, 0, 1, 2] = 1.0  # move east
+        moved = filt(belief, action, ones)
+        assert torch.equal(moved, torch.roll(belief, 1, -1)) and not torch.equal(before, moved)
+        wide = filt(torch.full((1, 1, 1, 9), 1 / 9, dtype=torch.float64), action, torch.ones(1, 1, 1, 9, dtype=torch.float64))
+        assert wide.shape == (1, 1, 1, 9)
+        assert torch.equal(filt(belief, action, ones), moved)  # back on six cells
+    learned = ap.GridTransition(2, 1, 3).double()
+    b = torch.full((1, 1, 1, 5), 0.2, dtype=torch.float64)
+    assert learned._kept_predictor(b) is None  # autograd needs the softmax's graph
+    with torch.no_grad():
+        assert learned._kept_predictor(b) is not None
+    ref = weakref.ref(learned)
+    del learned
+    gc.collect()
+    assert ref() is None
