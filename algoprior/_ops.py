@@ -86,7 +86,7 @@ def logsumexp(x: torch.Tensor, dim: int | tuple[int, ...], keepdim: bool = False
     ``n * tiny * e^10`` relative to its largest term, far below ``eps``.
     """
     m = x.detach().amax(dim=dim, keepdim=True)
-    dead = m == -torch.inf
+    dead = torch.isneginf(m)  # a unary op: comparing with a scalar wraps it first, several times slower
     m = m.nan_to_num_(0.0, 0.0, 0.0)  # where(isfinite(m), m, 0) in one op on the fresh maximum
     floor = math.log(torch.finfo(x.dtype).tiny) + 10
     if x.requires_grad and torch.is_grad_enabled():
@@ -125,7 +125,7 @@ class _LogMix(torch.autograd.Function):
     def backward(ctx, grad):  # type: ignore[no-untyped-def,override]
         x, w, out = ctx.saved_tensors
         grad = grad.reshape(out.shape)
-        dead = out == -torch.inf
+        dead = torch.isneginf(out)
         out0 = out.masked_fill(dead, 0.0)
         g0 = grad.masked_fill(dead, 0.0)
         lw = w if ctx.log_weights else torch.log(w)

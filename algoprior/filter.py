@@ -170,7 +170,7 @@ def _zero_mass_fallback(belief: torch.Tensor, post: torch.Tensor, mass: torch.Te
 def _log_update_impl(log_belief: torch.Tensor, log_likelihood: torch.Tensor, zero_mass: str) -> torch.Tensor:
     post = (log_belief + log_likelihood).flatten(1)
     lse = logsumexp(post, 1, keepdim=True)
-    zero = lse == -torch.inf
+    zero = torch.isneginf(lse)
     if zero_mass == "error" and V.values_checked() and bool(zero.any()):
         _raise_zero_mass(zero.flatten(), "log_histogram_update")
     norm = lse.masked_fill(zero, 0.0)
@@ -184,7 +184,7 @@ def _log_update_impl(log_belief: torch.Tensor, log_likelihood: torch.Tensor, zer
     else:
         prior = log_belief.flatten(1)
         plse = logsumexp(prior, 1, keepdim=True)
-        pzero = plse == -torch.inf
+        pzero = torch.isneginf(plse)
         fallback = torch.where(pzero, uniform, prior - plse.masked_fill(pzero, 0.0))
     return torch.where(zero, fallback, post).reshape(log_belief.shape)
 

@@ -491,7 +491,8 @@ def _log_pushforward_shared(log_belief: torch.Tensor, kernel: torch.Tensor, acti
     k = kernel.shape[-1]
     with torch.no_grad():  # where(isfinite(max), max, 0) in one op on the fresh maximum
         shift = log_belief.reshape(bsz, -1).amax(1).nan_to_num_(0.0, 0.0, 0.0).view(bsz, 1, 1, 1)
-    probs = torch.exp(kernel) if log_kernel else kernel
+    # the probabilities only where no kept weights stand in for them (and below, off the common path)
+    probs = None if weights is not None else torch.exp(kernel) if log_kernel else kernel
     s = _pushforward(_shifted_exp(log_belief, shift), probs if weights is None else weights, action, boundary)
     floor = _exact_floor(s.dtype, l * k * k)
     if s.numel() == 0 or s.amin().item() >= floor:  # one reduction: the common case (NaN fails it)
@@ -505,6 +506,8 @@ def _log_pushforward_shared(log_belief: torch.Tensor, kernel: torch.Tensor, acti
     out = torch.where(ok | reached, out, -torch.inf)
     todo = ~ok & reached
     wide = log_belief.double()
+    if probs is None:
+        probs = torch.exp(kernel) if log_kernel else kernel
     wide_probs = probs.double()
     floor = _exact_floor(torch.float64, l * k * k)
     for _ in range(3):

@@ -675,8 +675,12 @@ def test_common_step_leaves_every_bad_input_to_the_layered_checks(case, match):
         likelihood[..., :3] = 0.0
         likelihood[..., 5] = 0.0
     else:
-        filt(belief, action, likelihood)  # the likelihood's range is now recorded
+        from algoprior import _validation as V
+
+        ap.histogram_update(belief, likelihood)  # the layered check records the likelihood's range
+        assert V.recorded_range(likelihood) == (1.0, 1.0)
         likelihood[..., 2] = -1.0
+        assert V.recorded_range(likelihood) is None  # a new version
     assert _common_step(belief, filt.transition, action, likelihood) is None
     with pytest.raises(ValueError, match=match):
         filt(belief, action, likelihood)
