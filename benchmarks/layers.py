@@ -32,8 +32,9 @@ algoprior in the same process, ``ratio`` = peer time / algoprior time (above 1: 
   n = 100, 10^4, 10^6 cells against the same step in algoprior (a ``(1, 1, 1, n)`` grid with a
   ``5 x 5`` kernel whose centre row holds the 1-D kernel, which the one-row path runs as a
   ``conv1d``; float64), with validation on (default) and off; at n = 100 also in loops of
-  consecutive steps (``loop``: the same inputs every call, and a real filter loop that feeds
-  its output back with a new likelihood and action tensor at every step);
+  consecutive steps (``loop``: the same inputs every call, and a real filter loop on both
+  sides that feeds its output back with a new likelihood, and for algoprior a new action
+  tensor, at every step) and as one whole sequence (``sequence``);
 * ``overhead``: at small shapes (B1, 8 x 8), ``ValueIteration`` (K = 1), a filter step and
   ``belief_readout`` against the bare tensor ops they run (``overhead`` = algoprior time / bare
   time, with validation on and off);
@@ -460,26 +461,36 @@ def filterpy_rows(repeats: int, sizes: tuple[int, ...]) -> dict[str, dict] | Non
             "ratio_validation_off": round(t["filterpy"] / t["algoprior_validation_off"], 2),
         }
         if n <= 1000:  # microseconds per step: also as a loop, where the caches favour no one
-            row["loop"] = _filter_loop_row(fp, filt, belief, lik, repeats)
+            row["loop"] = _filter_loop_row(db, kernel1d, fp, filt, belief, lik, repeats)
             row["sequence"] = _filter_sequence_row(db, kernel1d, filt, pdf, repeats)
         rows[f"n={n}"] = row
     return rows
 
 
-def _filter_loop_row(fp, filt, belief, lik, repeats: int) -> dict:  # type: ignore[no-untyped-def]
+def _filter_loop_row(db, kernel1d, fp, filt, belief, lik, repeats: int) -> dict:  # type: ignore[no-untyped-def]
     """filterpy against algoprior in loops of consecutive steps (:func:`_time_blocks`).
 
-    ``fresh_inputs`` is a filter loop as a user writes it: its own output as the next belief and
-    a likelihood and action tensor it has never seen at every step, so no value check is
-    remembered (``ours`` passes the same tensors every call, whose ranges are read once).
+    ``same_inputs``: both repeat one step on the same arrays and tensors (their ranges are read
+    once). ``fresh_inputs``: a filter loop as a user writes it, on both sides: each step's
+    output is the next step's belief, and its likelihood (and, for algoprior, its action
+    tensor) is one it has never seen, so no value check is remembered and no input is still
+    in the caches from the step before.
     """
+    import numpy as np
+
     blocks, calls = 2 * repeats + 1, 400
     n = lik.shape[0]
+    draws = 2 * (blocks + 1) * calls  # two algoprior functions draw from their pool
     fresh = iter([(torch.from_numpy(lik.copy()).view(1, 1, 1, n), torch.zeros(1, dtype=torch.int64))
-                  for _ in range(2 * (blocks + 1) * calls)])  # two functions draw from it
-    state = {"belief": belief}
+                  for _ in range(draws)])
+    fresh_np = iter([lik.copy() for _ in range((blocks + 1) * calls)])
+    state = {"belief": belief, "pdf": belief.numpy().ravel().copy()}
     action = torch.zeros(1, dtype=torch.int64)
     z = torch.from_numpy(lik).view(1, 1, 1, n)
+    np.testing.assert_allclose(filt(belief, action, z).numpy().ravel(), fp(), rtol=1e-10, atol=1e-14)
+
+    def fp_fresh():  # type: ignore[no-untyped-def]
+        state["pdf"] = db.update(next(fresh_np), db.predict(state["pdf"], 0, kernel1d, mode="wrap"))
 
     def ours_same():  # type: ignore[no-untyped-def]
         return filt(belief, action, z)
@@ -494,14 +505,16 @@ def _filter_loop_row(fp, filt, belief, lik, repeats: int) -> dict:  # type: igno
         stack.enter_context(ap.validation(False))
         return stack
 
-    t = _time_blocks({"filterpy": fp, "algoprior": ours_same, "algoprior_fresh_inputs": ours_fresh,
-                      "algoprior_fresh_inputs_validation_off": ours_fresh}, blocks, calls,
+    t = _time_blocks({"filterpy": fp, "filterpy_fresh_inputs": fp_fresh, "algoprior": ours_same,
+                      "algoprior_fresh_inputs": ours_fresh, "algoprior_fresh_inputs_validation_off": ours_fresh},
+                     blocks, calls,
                      contexts={"algoprior": torch.no_grad, "algoprior_fresh_inputs": torch.no_grad,
                                "algoprior_fresh_inputs_validation_off": unchecked})
-    ratios = {"ratio_same_inputs": "algoprior", "ratio_fresh_inputs": "algoprior_fresh_inputs",
-              "ratio_fresh_inputs_validation_off": "algoprior_fresh_inputs_validation_off"}
+    ratios = {"ratio_same_inputs": ("filterpy", "algoprior"),
+              "ratio_fresh_inputs": ("filterpy_fresh_inputs", "algoprior_fresh_inputs"),
+              "ratio_fresh_inputs_validation_off": ("filterpy_fresh_inputs", "algoprior_fresh_inputs_validation_off")}
     return {**{f"{name}_us": round(1e6 * v, 1) for name, v in t.items()},
-            **{key: round(t["filterpy"] / t[name], 2) for key, name in ratios.items()}}
+            **{key: round(t[peer] / t[ours], 2) for key, (peer, ours) in ratios.items()}}
 
 
 def _filter_sequence_row(db, kernel1d, filt, pdf, repeats: int, steps: int = 400) -> dict:  # type: ignore[no-untyped-def]
