@@ -113,7 +113,8 @@ _STATE_DIMS = tuple(tuple(range(1, n)) for n in range(8))  # every dim but the b
 
 
 def _total(post: torch.Tensor) -> torch.Tensor:
-    """Each batch element's total mass, shaped to divide ``post`` by (one element: a plain sum, the same bits in less time)."""
+    """Each batch element's total mass, shaped to divide ``post`` by (for one element a plain sum:
+    the same bits in less time)."""
     return post.sum() if post.shape[0] == 1 else post.sum(_state_dims(post), keepdim=True)
 
 
@@ -320,7 +321,10 @@ def _common_step(belief: object, transition: Transition, action: object, likelih
         lo = likelihood.min().item() if known is None else known[0]
         if not (lo >= 0.0 and (known is None or known[1] < math.inf)):
             return None
-    post = predict(belief, action) * likelihood  # type: ignore[arg-type]
+    predicted = predict(belief, action)  # type: ignore[arg-type]
+    # a new tensor: multiplied in place where autograd records neither factor
+    recorded = predicted.requires_grad or likelihood.requires_grad  # type: ignore[union-attr]
+    post = predicted * likelihood if recorded else predicted.mul_(likelihood)
     mass = _total(post)
     if checked:
         lo, hi = _mass_range(mass)

@@ -116,7 +116,8 @@ class _TransitionModule(nn.Module, abc.ABC):
     def _kept_predictor(self, belief: object) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None:
         """``(belief, action) -> prediction`` without checks, for int64 actions and beliefs shaped like
         ``belief``, kept with the model while it is unchanged; None where :meth:`predict` must run
-        (metadata it would refuse, a parameter that needs a gradient, no such kept form).
+        (metadata it would refuse, a parameter that needs a gradient, no such kept form). Each
+        prediction is a new tensor, which the caller may write to.
 
         The filters' single steps use it: they then check only what changes from step to step.
         """
