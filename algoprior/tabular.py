@@ -64,6 +64,19 @@ def _predict_all_impl(belief: torch.Tensor, matrix: torch.Tensor) -> torch.Tenso
     return torch.einsum("bs,bast->bat", belief, matrix)
 
 
+def _predict_chosen(belief: torch.Tensor, matrix: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    """``(B, S) -> (B, S)`` under int64 actions ``(B,)`` without checks: only each element's chosen
+    matrix, a batched vector-matrix product (the push-forward under every action does ``A``
+    times the work)."""
+    if matrix.ndim == 4:
+        chosen = matrix[torch.arange(matrix.shape[0], device=matrix.device), action]  # (B, S, S)
+    elif matrix.shape[0] == 1:
+        return belief @ matrix[0]
+    else:
+        chosen = matrix.index_select(0, action)
+    return torch.bmm(belief.unsqueeze(1), chosen).squeeze(1)
+
+
 def _expectation_impl(values: torch.Tensor, matrix: torch.Tensor) -> torch.Tensor:
     """``(B, S) -> (B, A, S)`` without checks."""
     if matrix.ndim == 3:
@@ -128,6 +141,8 @@ def tabular_predict(belief: torch.Tensor, matrix: torch.Tensor, action: torch.Te
     _check_matrix(matrix)
     _check_tabular_state(belief, "belief", matrix, kind="probabilities")
     action = V.check_action(action, "action", belief.shape[0], _num_actions(matrix), belief.dtype)
+    if action.dtype == torch.int64:
+        return _predict_chosen(belief, matrix, action)
     return _soft_index(_predict_all_impl(belief, matrix), action, 1)
 
 

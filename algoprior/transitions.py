@@ -578,6 +578,23 @@ class TabularTransition(_TransitionModule):
     def _predict_all(self, belief: torch.Tensor) -> torch.Tensor:
         return _tab._predict_all_impl(belief, self.matrix)
 
+    def _predict(self, belief: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        if action.dtype == torch.int64:
+            return _tab._predict_chosen(belief, self.matrix, action)
+        return super()._predict(belief, action)
+
+    def _kept_predictor(self, belief: object) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None:
+        logits = self._parameters["logits"]
+        source = self._buffers["fixed_matrix"] if logits is None else logits
+        if not (isinstance(belief, torch.Tensor) and self._batch is None and belief.dtype == source.dtype
+                and belief.ndim == 2 and belief.shape[1] == self.num_states and belief.numel()
+                and _grid._cacheable(source)):
+            return None
+        # a learned matrix's softmax once per version of its logits (what is kept must not be the
+        # source itself, or the table would keep it alive); the closure holds tensors only
+        matrix = source if logits is None else _grid._kept(source, ("matrix",), lambda: (torch.softmax(source, -1),))[0]
+        return lambda b, a: _tab._predict_chosen(b, matrix, a)
+
     def _expectation(self, values: torch.Tensor) -> torch.Tensor:
         return _tab._expectation_impl(values, self.matrix)
 

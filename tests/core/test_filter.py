@@ -712,7 +712,8 @@ def test_kept_predictor_follows_the_kernel_and_releases_the_module():
         transition.fixed_kernel[0, 0, 0, 1, 2] = 1.0  # move east
         moved = filt(belief, action, ones)
         assert torch.equal(moved, torch.roll(belief, 1, -1)) and not torch.equal(before, moved)
-        wide = filt(torch.full((1, 1, 1, 9), 1 / 9, dtype=torch.float64), action, torch.ones(1, 1, 1, 9, dtype=torch.float64))
+        nine = torch.full((1, 1, 1, 9), 1 / 9, dtype=torch.float64)
+        wide = filt(nine, action, torch.ones_like(nine))
         assert wide.shape == (1, 1, 1, 9)
         assert torch.equal(filt(belief, action, ones), moved)  # back on six cells
     learned = ap.GridTransition(2, 1, 3).double()
@@ -724,3 +725,61 @@ def test_kept_predictor_follows_the_kernel_and_releases_the_module():
     del learned
     gc.collect()
     assert ref() is None
+
+
+@pytest.mark.parametrize("kind", ["fixed", "learned", "batched"])
+@pytest.mark.parametrize("num_actions", [1, 5])
+@pytest.mark.parametrize("grad", [False, True])
+def test_common_step_of_a_tabular_model_is_the_layered_step(kind, num_actions, grad):
+    """Tabular models take the one-piece step too (a shared matrix, fixed or learned without a
+    gradient): the layered step's bits and the dense reference; a per-batch matrix does not."""
+    from algoprior.filter import _common_step
+
+    g = torch.Generator().manual_seed(num_actions)
+    bsz, s = 4, 30
+    if kind == "learned":
+        transition = ap.TabularTransition(num_actions, s).double()
+    else:
+        m = torch.rand((bsz, num_actions, s, s) if kind == "batched" else (num_actions, s, s), generator=g,
+                       dtype=torch.float64)
+        transition = ap.TabularTransition.from_matrix(m / m.sum(-1, keepdim=True))
+    belief = torch.softmax(torch.randn(bsz, s, generator=g, dtype=torch.float64), -1).requires_grad_(grad)
+    likelihood = torch.rand(bsz, s, generator=g, dtype=torch.float64) + 0.01
+    action = torch.randint(0, num_actions, (bsz,), generator=g)
+    with torch.set_grad_enabled(grad):
+        common = _common_step(belief, transition, action, likelihood)
+        assert (common is None) == (kind == "batched" or (kind == "learned" and grad))
+        out = ap.HistogramFilter(transition)(belief, action, likelihood)
+        want = _layered_step(belief, transition, action, likelihood)
+        matrix = transition.matrix
+        chosen = matrix[torch.arange(bsz), action] if matrix.ndim == 4 else matrix[action]
+    assert torch.equal(out, want)
+    if common is not None:
+        assert torch.equal(common, want)
+    dense = torch.einsum("bs,bst->bt", belief, chosen) * likelihood
+    torch.testing.assert_close(out, dense / dense.sum(1, keepdim=True), rtol=1e-12, atol=1e-14)
+
+
+def test_kept_tabular_matrix_follows_the_logits_and_keeps_nothing_alive():
+    """A learned matrix's softmax is kept per version of the logits (an optimiser step rebuilds
+    it), and neither a module nor a fixed matrix stays alive through what is kept."""
+    import gc
+    import weakref
+
+    learned = ap.TabularTransition(2, 3).double()
+    belief, action = torch.full((1, 3), 1 / 3, dtype=torch.float64), torch.ones(1, dtype=torch.int64)
+    ones = torch.ones(1, 3, dtype=torch.float64)
+    filt = ap.HistogramFilter(learned)
+    with torch.no_grad():
+        before = filt(belief, action, ones)
+        learned.logits[1, :, 0] += 5.0  # in place: a new version
+        after = filt(belief, action, ones)
+        torch.testing.assert_close(after, belief @ learned.matrix[1], rtol=1e-12, atol=1e-14)
+        assert after[0, 0] > before[0, 0]
+    matrix = torch.eye(3, dtype=torch.float64).unsqueeze(0)
+    fixed = ap.TabularTransition.from_matrix(matrix)
+    ap.HistogramFilter(fixed)(belief, torch.zeros(1, dtype=torch.int64), ones)
+    refs = [weakref.ref(learned), weakref.ref(fixed), weakref.ref(matrix)]
+    del learned, fixed, matrix, filt
+    gc.collect()
+    assert all(ref() is None for ref in refs)

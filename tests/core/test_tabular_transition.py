@@ -182,3 +182,19 @@ class TestBadInput:
             ap.TabularTransition(num_actions=2, num_states=0)
         with pytest.raises(ValueError, match="num_actions"):
             ap.TabularTransition(num_actions=0, num_states=3)
+
+
+@pytest.mark.parametrize("num_actions", [1, 3])
+def test_gradcheck_int64_predict_of_a_shared_matrix(num_actions):
+    """int64 actions multiply only the chosen matrix (``index_select``, or one plain product for a
+    single action), through the functional form and the learned module."""
+    g = torch.Generator().manual_seed(1)
+    logits = torch.randn(num_actions, 4, 4, dtype=torch.float64, generator=g).requires_grad_()
+    belief = torch.rand(3, 4, dtype=torch.float64, generator=g).requires_grad_()
+    action = torch.randint(0, num_actions, (3,), generator=g)
+    assert torch.autograd.gradcheck(lambda b, lg: ap.tabular_predict(b, lg.softmax(-1), action), (belief, logits))
+    module = ap.TabularTransition.from_logits(logits.detach())
+    out = module.predict(belief, action)
+    expected = torch.einsum("bs,bst->bt", belief, module.matrix[action])
+    torch.testing.assert_close(out, expected, rtol=1e-12, atol=1e-14)
+    assert torch.autograd.gradcheck(lambda b: module.predict(b, action), (belief,))
