@@ -21,7 +21,6 @@ code timed twice, the noise floor of the comparison on this machine.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import statistics
@@ -30,6 +29,8 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks._report import emit  # noqa: E402
 
 import torch  # noqa: E402
 
@@ -88,10 +89,7 @@ def main(argv=None) -> dict:
             print(f"timed {name} {mode}", file=sys.stderr, flush=True)
     result["load_average_end"] = list(os.getloadavg())
     result["wall_s"] = round(time.perf_counter() - start, 1)
-    text = json.dumps(result, indent=1)
-    print(text)
-    if args.out is not None:
-        args.out.write_text(text + "\n")
+    emit(result, args.out)
     return result
 
 

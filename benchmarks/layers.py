@@ -77,6 +77,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks._report import emit  # noqa: E402
+
 import torch  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
 
@@ -686,10 +688,7 @@ def main(argv: list[str] | None = None) -> int:
     result["peers"] = peers(repeats, args.quick)
     if args.peers_only:
         result["wall_s"] = round(time.perf_counter() - t0, 1)
-        text = json.dumps(result, indent=2)
-        print(text)
-        if args.out is not None:
-            args.out.write_text(text + "\n")
+        emit(result, args.out, indent=2)
         return 0
     groups = {"filter_step": filter_impls(), "readout": readout_impls()}
     for k_iter in ks:
@@ -722,10 +721,7 @@ def main(argv: list[str] | None = None) -> int:
     result["value_iteration"] = vi
     result["value_iteration_memory_growth"] = _memory_growth(vi)
     result["wall_s"] = round(time.perf_counter() - t0, 1)
-    text = json.dumps(result, indent=2)
-    print(text)
-    if args.out is not None:
-        args.out.write_text(text + "\n")
+    emit(result, args.out, indent=2)
     return 0
 
 

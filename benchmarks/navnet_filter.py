@@ -25,7 +25,6 @@ is slower (the target is under 2).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import statistics
@@ -34,6 +33,8 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks._report import emit  # noqa: E402
 
 import torch  # noqa: E402
 
@@ -140,10 +141,7 @@ def main(argv=None) -> dict:
         "load_average": list(os.getloadavg()), "torch": torch.__version__, "machine": platform.machine(),
         **measure(net, log_belief, action, log_z, args.repeats),
     }
-    text = json.dumps(result, indent=1)
-    print(text)
-    if args.out is not None:
-        args.out.write_text(text + "\n")
+    emit(result, args.out)
     return result
 
 

@@ -31,7 +31,6 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import resource
 import sys
@@ -41,6 +40,8 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks._report import emit  # noqa: E402
 
 from examples.navnet.model import NavNet, NavNetPolicy, config_for_task  # noqa: E402
 from examples.navnet.training.epochs import run_detector_epoch, run_epoch  # noqa: E402
@@ -273,10 +274,7 @@ def main() -> dict:
         "seen_maps_per_trajectory": seen_map_counts(args.seen_map_data) if args.seen_map_data else None,
         "eval": [bench_eval(t, args) for t in args.tasks if t != "B"] if args.eval_envs > 0 else [],
     }
-    text = json.dumps(report, indent=1)
-    print(text)
-    if args.out is not None:
-        args.out.write_text(text + "\n")
+    emit(report, args.out)
     return report
 
 

@@ -22,7 +22,6 @@ time (above 1: algoprior faster).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import statistics
@@ -31,6 +30,8 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks._report import emit  # noqa: E402
 
 import torch  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
@@ -106,10 +107,7 @@ def main(argv=None) -> int:
         "repeats": args.repeats,
         "results": [measure_shape(b, s, k, args.repeats) for b, s, k in shapes],
     }
-    text = json.dumps(report, indent=1)
-    print(text)
-    if args.out:
-        Path(args.out).write_text(text + "\n")
+    emit(report, args.out or None)
     return 0
 
 
