@@ -23,7 +23,9 @@ Steps (each resumable: rerunning the same command skips finished work):
    furniture the demonstrations' cones saw (``OUT/train/C-seen``, ``train.py --plan-on-seen-map
    --train-only actor``); ``examples.navnet.calibrate`` bounds the detector's evidence per cone
    cell by what it reads right on C's validation demonstrations (``calibrated.pt`` beside the
-   last of the two);
+   last of the two); with the preset's ``detector_rounds`` (``--detector-rounds``) that
+   calibrated network drives rollouts on the training environments, and the detector alone is
+   fine-tuned on the demonstrations plus the rollouts and calibrated again (``OUT/train/C-detector``);
 3. ``examples.navnet.evaluate`` on held-out test environments for the A, B, C networks and the
    clairvoyant QMDP expert; prints the Table I layout and writes ``OUT/eval/results.json``.
 """
@@ -81,6 +83,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seen-map-epochs", type=non_negative_int, default=None,
                    help="override the epochs of Task C's actor on plans made on the seen furniture, after the "
                         "detector (0 = none)")
+    p.add_argument("--detector-rounds", type=non_negative_int, default=None,
+                   help="override the rounds of Task C's detector on rollouts of the calibrated mapping network, "
+                        "after the calibration (0 = none)")
     p.add_argument("--temperature", type=positive_float, default=None,
                    help="evaluate with actions sampled at this temperature (default: the argmax; choose it on --split val)")
     p.add_argument("--eval-planning-steps", type=positive_int, default=None, metavar="K",
@@ -129,11 +134,13 @@ def stage_configs(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, 
     Returns:
         ``{"generate": [GenerateConfig, ...], "train": [TrainConfig, ...], "dagger": {task: [{"generate":
         GenerateConfig, "train": TrainConfig}, ...]}, "mapping": [...], "seen_map": [...], "calibrate":
-        [CalibrateConfig], "evaluate": [EvaluateConfig]}``: demonstrations, one training run per
-        stage, the DAgger rounds of the stages that have them (rollouts of the previous network,
-        then fine-tuning), Task C's detector, its actor on seen-map plans (empty without
-        ``seen_map_epochs``) and the calibration (all three empty without ``mapping_epochs``), and
-        the evaluation.
+        [CalibrateConfig], "detector": [{"generate", "train", "calibrate"}, ...], "evaluate":
+        [EvaluateConfig]}``: demonstrations, one training run per stage, the DAgger rounds of the
+        stages that have them (rollouts of the previous network, then fine-tuning), Task C's
+        detector, its actor on seen-map plans (empty without ``seen_map_epochs``) and the
+        calibration (all three empty without ``mapping_epochs``), the detector rounds (rollouts of
+        the calibrated mapping network, the detector alone fine-tuned, calibrated again; empty
+        without ``detector_rounds``), and the evaluation.
 
     Example:
         >>> configs = stage_configs(get_preset("tiny"), Path("runs/t"), stages=("grid", "A", "B"))
@@ -142,7 +149,7 @@ def stage_configs(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, 
         >>> str(configs["train"][2].init)  # B starts from A after its DAgger round
         'runs/t/train/A-dagger/best.pt'
     """
-    gen, train, evaluate, dagger, mapping, seen_map, calibrate = [], [], [], {}, [], [], []
+    gen, train, evaluate, dagger, mapping, seen_map, calibrate, detector = [], [], [], {}, [], [], [], []
     calibrated = None  # Task C's evaluated checkpoint when it maps
     workers = workers or preset.generate_workers
 
@@ -205,6 +212,25 @@ def stage_configs(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, 
             calibrated = last / "calibrated.pt"
             calibrate.append(CalibrateConfig(checkpoint=last / "best.pt", data=_data_dir(out, task, "val"),
                                              out=calibrated, threads=threads or None, no_progress=not progress))
+            # Detector rounds: the calibrated mapping network drives, so the detector sees the
+            # furniture close up where the robot meets it (demonstrations keep clear of it).
+            for r in range(1, preset.detector_rounds + 1):
+                name = "C-detector" if r == 1 else f"C-detector{r}"
+                rollouts = out / "data" / name
+                data = [*data, rollouts]
+                run = out / "train" / name
+                detector.append({
+                    "generate": generate_config(task, "train", preset.envs_for(task), preset.dagger_rollouts,
+                                                rollouts, learner=calibrated, dagger_round=rounds[task] + r,
+                                                learner_temperature=preset.detector_temperature),
+                    "train": train_config(task, data, name, preset.detector_epochs, preset.lr * preset.detector_lr_scale,
+                                          mapping=True, init=calibrated, train_only=("obstacle_detector",),
+                                          lr_schedule="cosine"),
+                    "calibrate": CalibrateConfig(checkpoint=run / "best.pt", data=_data_dir(out, task, "val"),
+                                                 out=run / "calibrated.pt", threads=threads or None,
+                                                 no_progress=not progress),
+                })
+                calibrated = run / "calibrated.pt"
     evaluated = [t for t in stages if t != "grid"]
     if evaluated:
         evaluate.append(EvaluateConfig(
@@ -216,7 +242,7 @@ def stage_configs(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, 
             planning_steps=preset.eval_planning_steps, detect_blocked=preset.eval_detect_blocked,
             block_obstacles=preset.eval_block_obstacles))
     return {"generate": gen, "train": train, "dagger": dagger, "mapping": mapping, "seen_map": seen_map,
-            "calibrate": calibrate, "evaluate": evaluate}
+            "calibrate": calibrate, "detector": detector, "evaluate": evaluate}
 
 
 class StepLog:
@@ -313,6 +339,14 @@ def run_pipeline(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, n
                 print(f"[pipeline] Task C mapping: calibrate into {config.out}", file=sys.stderr)
                 with steps.step("calibrate", config):
                     run_calibration(config)
+            for r, step in enumerate(configs["detector"], 1):
+                with steps.step("detector-generate", step["generate"]):
+                    _generate(step["generate"], f"Task C detector round {r} rollouts")
+                print(f"[pipeline] Task C detector round {r}: train into {step['train'].out}", file=sys.stderr)
+                with steps.step("detector", step["train"]):
+                    _train(step["train"], nproc)
+                with steps.step("calibrate", step["calibrate"]):
+                    run_calibration(step["calibrate"])
     seconds["train"] = time.perf_counter() - start
     results = None
     if evaluate and configs["evaluate"]:
@@ -373,6 +407,13 @@ def preset_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Pres
         if args.seen_map_epochs and changes.get("mapping_epochs", preset.mapping_epochs) == 0:
             parser.error("--seen-map-epochs needs Task C's mapping (--mapping-epochs > 0): only a mapping network "
                          "plans on what it has seen")
+    mapping = changes.get("mapping_epochs", preset.mapping_epochs) > 0
+    if args.detector_rounds is not None:
+        if args.detector_rounds and not mapping:
+            parser.error("--detector-rounds needs Task C's mapping (--mapping-epochs > 0): a detector to fine-tune")
+        changes["detector_rounds"] = args.detector_rounds
+    elif not mapping:
+        changes["detector_rounds"] = 0  # no detector, no detector rounds
     if args.dagger_rounds is not None:
         changes["dagger_rounds"] = {**preset.dagger_rounds, **_rounds_of(parser, args.dagger_rounds)}
     return preset.replace(**changes) if changes else preset

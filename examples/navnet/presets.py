@@ -19,7 +19,9 @@ starts from the last fine-tuned one. With ``mapping_epochs`` the Task C network 
 the obstacle detector and occupancy mapping (``train.py --mapping --train-only
 obstacle_detector``, on C's demonstrations and rollouts); with ``seen_map_epochs`` its actor
 then learns from plans made on the furniture the demonstrations saw (``train.py
---plan-on-seen-map --train-only actor``), and that network is evaluated.
+--plan-on-seen-map --train-only actor``); with ``detector_rounds`` the calibrated network then
+drives rollouts on which the detector is fine-tuned again, and the last calibrated network is
+evaluated.
 
 A preset can also live in a file (``pipeline --preset-file my.toml``): a JSON or TOML table of
 :class:`Preset` fields that changes the named preset (:func:`load_preset`)::
@@ -100,6 +102,15 @@ class Preset:
             --train-only actor``; needs ``mapping_epochs``; 0 = none).
         seen_map_lr_scale: the learning rate of those epochs relative to ``lr``, annealed to 0
             (``--lr-schedule cosine``).
+        detector_rounds: rounds of Task C's obstacle detector after the calibration (needs
+            ``mapping_epochs``; 0 = none): the calibrated mapping network drives
+            ``dagger_rollouts`` episodes per training environment, the detector alone is
+            fine-tuned on the demonstrations plus every round's rollouts, then calibrated again.
+            Demonstrations keep clear of furniture; the rollouts show it close up, where a robot
+            that missed it bumps into it.
+        detector_epochs: epochs of each detector round.
+        detector_lr_scale: their learning rate relative to ``lr``, annealed to 0 (cosine).
+        detector_temperature: the driving network samples its actions at this temperature.
     """
 
     name: str
@@ -131,6 +142,10 @@ class Preset:
     mapping_epochs: int = 0
     seen_map_epochs: int = 0
     seen_map_lr_scale: float = 0.25
+    detector_rounds: int = 0
+    detector_epochs: int = 8
+    detector_lr_scale: float = 0.5
+    detector_temperature: float = 0.5
 
     def __post_init__(self) -> None:
         for name, parse in _BOUNDED:
@@ -141,6 +156,13 @@ class Preset:
                 parse(str(value))
             except argparse.ArgumentTypeError as err:
                 raise ValueError(f"{name}: {err}") from None
+        if self.detector_rounds and not self.mapping_epochs:
+            raise ValueError("detector_rounds: needs mapping_epochs (a detector to fine-tune)")
+        if self.detector_rounds and (self.detector_epochs < 1 or not self.detector_temperature > 0
+                                     or not self.detector_lr_scale > 0 or self.dagger_rollouts < 1):
+            raise ValueError("detector_rounds: needs detector_epochs >= 1, dagger_rollouts >= 1 and a positive "
+                             f"detector_temperature and detector_lr_scale, got {self.detector_epochs}, "
+                             f"{self.dagger_rollouts}, {self.detector_temperature}, {self.detector_lr_scale}")
 
     def envs_for(self, stage: str) -> int:
         """Training environments of ``stage``."""
@@ -157,7 +179,7 @@ def _epochs(grid: int, a: int, b: int, c: int) -> dict:
 PRESETS = {
     "tiny": Preset("tiny", envs=2, trajectories=1, val_envs=1, test_envs=1, epochs=_epochs(1, 1, 1, 1),
                    batch_size=4, planning_steps=8, width=0.25, pictures=1, eval_max_steps=15, dagger_rollouts=1,
-                   dagger_epochs=1, mapping_epochs=1, seen_map_epochs=1),
+                   dagger_epochs=1, mapping_epochs=1, seen_map_epochs=1, detector_rounds=1, detector_epochs=1),
     "small": Preset("small", envs=12, trajectories=5, val_envs=3, test_envs=10, epochs=_epochs(10, 6, 4, 4),
                     batch_size=16, planning_steps=40, width=0.5, pictures=2, generate_workers=2, mapping_epochs=2,
                     seen_map_epochs=1),

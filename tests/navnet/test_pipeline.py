@@ -198,6 +198,38 @@ def test_mapping_stage_trains_the_detector_of_task_c(tmp_path, capsys):
     assert pipeline.stage_configs(preset, tmp_path, stages=("grid", "A", "B"))["mapping"] == []
 
 
+def test_detector_rounds_drive_with_the_calibrated_network(tmp_path, capsys):
+    preset = get_preset("small").replace(dagger_rounds={"C": 1}, mapping_epochs=3, detector_rounds=2,
+                                         detector_epochs=5)
+    configs = pipeline.stage_configs(preset, tmp_path)
+    (calibration,) = configs["calibrate"]
+    first, second = configs["detector"]
+    assert first["generate"].learner == calibration.out  # the calibrated mapping network drives
+    assert first["generate"].dagger_round == 2 and second["generate"].dagger_round == 3  # after C's DAgger round
+    assert first["generate"].learner_temperature == preset.detector_temperature
+    assert first["generate"].trajectories == preset.dagger_rollouts
+    assert second["generate"].learner == first["calibrate"].out == tmp_path / "train" / "C-detector" / "calibrated.pt"
+    demos = [tmp_path / "data" / n for n in ("C-train", "C-dagger")]
+    assert first["train"].data == (*demos, first["generate"].out)
+    assert second["train"].data == (*demos, first["generate"].out, second["generate"].out)  # every round's rollouts
+    for step in (first, second):
+        fine = step["train"]
+        assert fine.train_only == ("obstacle_detector",) and fine.mapping and fine.epochs == 5
+        assert fine.lr == preset.lr * preset.detector_lr_scale and fine.lr_schedule == "cosine"
+        assert fine.init == step["generate"].learner and step["calibrate"].checkpoint == fine.out / "best.pt"
+    assert configs["evaluate"][0].checkpoint[-1] == ("C", second["calibrate"].out)
+    assert pipeline.stage_configs(preset.replace(detector_rounds=0), tmp_path)["detector"] == []
+    with pytest.raises(ValueError, match="detector_rounds: needs mapping_epochs"):
+        preset.replace(mapping_epochs=0)
+    parser = pipeline.build_parser()
+    args = parser.parse_args(["--preset", "tiny", "--mapping-epochs", "0"])
+    assert pipeline.preset_of(parser, args).detector_rounds == 0  # no detector, no rounds
+    with pytest.raises(SystemExit):
+        pipeline.preset_of(parser, parser.parse_args(["--mapping-epochs", "0", "--detector-rounds", "1"]))
+    assert "--detector-rounds needs Task C's mapping" in capsys.readouterr().err
+    assert pipeline.preset_of(parser, parser.parse_args(["--detector-rounds", "3"])).detector_rounds == 3
+
+
 def test_dagger_rounds_argument(capsys):
     parser = pipeline.build_parser()
     some = pipeline.preset_of(parser, parser.parse_args(["--preset", "small", "--dagger-rounds", "B=0", "C=3"]))
@@ -239,8 +271,14 @@ def test_full_pipeline_tiny(tmp_path, capsys):
     calibrated = load_checkpoint(out / "train" / "C-seen" / "calibrated.pt")
     free, occupied = calibrated["config"]["map_evidence"]
     assert len(free) == len(occupied) == 9 and all(v > 0 for v in free + occupied)
+    # One detector round: the calibrated network drove, the detector alone trained, calibrated again.
+    rollouts = json.loads((out / "data" / "C-detector" / "manifest.json").read_text())
+    assert rollouts["learner"]["checkpoint"].endswith("train/C-seen/calibrated.pt") and rollouts["complete"]
+    detector = load_checkpoint(out / "train" / "C-detector" / "last.pt")
+    assert detector["epoch"] == 1 and train_config_of(detector)["train_only"] == ["obstacle_detector"]
+    assert load_checkpoint(out / "train" / "C-detector" / "calibrated.pt")["config"]["map_evidence"] is not None
     results = json.loads((out / "eval" / "results.json").read_text())
-    assert results["checkpoints"]["C"].endswith("train/C-seen/calibrated.pt")
+    assert results["checkpoints"]["C"].endswith("train/C-detector/calibrated.pt")
     assert set(results["tasks"]) == {"A", "B", "C"}
     for task, entry in results["tasks"].items():
         for who in ("navnet", "expert"):
@@ -260,8 +298,9 @@ def test_full_pipeline_tiny(tmp_path, capsys):
     steps = json.loads((out / "steps.json").read_text())["steps"]  # every step's wall clock, as it ran
     kinds = [s["kind"] for s in steps]
     assert kinds.count("generate") == 8 and kinds.count("train") == 4 and kinds.count("dagger-train") == 3
-    assert kinds[-3:] == ["mapping", "seen-map", "calibrate"] and all(s["seconds"] > 0 and s["runs"] == 1 for s in steps)
-    assert steps[-1]["output"].endswith("train/C-seen/calibrated.pt")
+    assert kinds[-6:] == ["mapping", "seen-map", "calibrate", "detector-generate", "detector", "calibrate"]
+    assert all(s["seconds"] > 0 and s["runs"] == 1 for s in steps)
+    assert steps[-1]["output"].endswith("train/C-detector/calibrated.pt")
     first_train = steps[kinds.index("train")]["config"]  # each step's config, not argv
     assert first_train["task"] == "grid" and first_train["resume"] and "command" not in steps[0]
     # Rerunning resumes: every stage is complete, so training does no further epochs.
