@@ -34,13 +34,14 @@ import dataclasses
 import difflib
 import json
 import numbers
+import os
 from pathlib import Path
 from typing import Any, Callable, Mapping, Optional, Sequence, TypeVar
 
 from examples.common.integrity import atomic_write
 
 __all__ = ["option", "build_parser", "parse_config", "config_to_dict", "flag_of", "ConfigError", "check_field", "check_choice",
-           "config_from_dict", "read_config_file", "load_config", "write_config", "CONFIG_FLAG"]
+           "config_from_dict", "read_config_file", "load_config", "write_config", "CONFIG_FLAG", "check_fields"]
 
 Config = TypeVar("Config")
 
@@ -57,15 +58,18 @@ class ConfigError(ValueError):
     """
 
 
-def option(default: Any, help_text: str, **argparse_options: Any) -> Any:
+def option(default: Any, help_text: str, *, positional: bool = False, **argparse_options: Any) -> Any:
     """A config field with its command-line help and ``argparse`` options (``type``, ``nargs``, ``choices``, ...).
 
     A ``False`` default makes a flag (``store_true``); list values are stored as tuples, so
-    configs stay hashable and immutable.
+    configs stay hashable and immutable. A ``positional`` field is an argument without a flag
+    (``train DIR``, not ``--train DIR``); it may be left out where ``--config FILE`` gives it, so
+    the config itself must refuse a missing one.
     """
     if not help_text:
         raise ValueError("every config field needs a help text")
-    return dataclasses.field(default=default, metadata={"help": help_text, "argparse": argparse_options})
+    return dataclasses.field(default=default, metadata={"help": help_text, "argparse": argparse_options,
+                                                        "positional": positional})
 
 
 def flag_of(name: str) -> str:
@@ -90,8 +94,11 @@ def build_parser(config_class: type, *, prog: str, description: str = "") -> arg
         default = field.default
         if isinstance(default, tuple) and kwargs.get("action") == "append":
             default = []  # argparse appends to a list of its own
-        parser.add_argument(flag_of(field.name), dest=field.name, default=default, help=field.metadata["help"],
-                            **kwargs)
+        if field.metadata.get("positional"):
+            parser.add_argument(field.name, nargs="?", default=default, help=field.metadata["help"], **kwargs)
+        else:
+            parser.add_argument(flag_of(field.name), dest=field.name, default=default, help=field.metadata["help"],
+                                **kwargs)
     if CONFIG_FLAG not in (flag_of(field.name) for field in fields):
         parser.add_argument(CONFIG_FLAG, dest=_CONFIG_DEST, type=Path, default=None, metavar="FILE",
                             help="read the options from a JSON (or TOML) file whose keys are the field names "
@@ -166,19 +173,22 @@ def _parse_over_file(parser: argparse.ArgumentParser, config_class: type, argv: 
     """The field values of ``argv`` parsed over ``from_file``: an option given on the command line wins.
 
     The file's fields start as a marker in the namespace (an empty list for ``append`` options),
-    which argparse leaves alone unless the option is given, and are not required meanwhile.
+    which argparse leaves alone unless the option is given, and are not required meanwhile. A
+    positional argument left out is set to its default all the same, so that default is the marker.
     """
     actions = {action.dest: action for action in parser._actions if action.dest in from_file}
     appends = {dest for dest, action in actions.items() if isinstance(action, argparse._AppendAction)}
     namespace = argparse.Namespace(**{dest: [] if dest in appends else _UNSET for dest in actions})
-    required = {dest: action.required for dest, action in actions.items()}
+    saved = {dest: (action.required, action.default) for dest, action in actions.items()}
     for action in actions.values():
         action.required = False
+        if not action.option_strings:
+            action.default = _UNSET
     try:
         args = parser.parse_args(argv, namespace)
     finally:
         for dest, action in actions.items():
-            action.required = required[dest]
+            action.required, action.default = saved[dest]
     values = {}
     for field in dataclasses.fields(config_class):
         value = getattr(args, field.name)
@@ -224,6 +234,60 @@ def check_choice(value: Any, choices: Sequence, name: str) -> Any:
     if value is not None and value not in choices:
         raise ValueError(f"{flag_of(name)} must be one of {', '.join(map(repr, choices))}, got {value!r}")
     return value
+
+
+def check_fields(config: Any, *, required: Sequence[str] = (), paths: Sequence[str] = (),
+                 numbers: Sequence[tuple[str, Callable[[str], Any]]] = (), choices: Sequence[tuple[str, Sequence]] = (),
+                 switches: Sequence[str] = ()) -> None:
+    """Check and normalise the fields of a frozen ``config`` in place, each by the command line's own rule.
+
+    For ``__post_init__``, so that a config made in Python or read from a file is held to what
+    its command line allows: ``paths`` become :class:`~pathlib.Path` (None stays None),
+    ``required`` may not be None, ``numbers`` pass their parser (:func:`check_field`),
+    ``choices`` are among theirs and ``switches`` are bools. A message names the option (a
+    positional argument by its name).
+
+    Example:
+        >>> from dataclasses import dataclass
+        >>> from examples.common.cli import int_in
+        >>> @dataclass(frozen=True)
+        ... class Run:
+        ...     out: Optional[Path] = option(None, "where", positional=True)
+        ...     steps: int = option(1, "how many", type=int_in(1, 10))
+        ...     def __post_init__(self):
+        ...         check_fields(self, required=["out"], paths=["out"], numbers=[("steps", int_in(1, 10))])
+        >>> Run("runs/a", 3)
+        Run(out=PosixPath('runs/a'), steps=3)
+        >>> Run(None)
+        Traceback (most recent call last):
+        ...
+        ValueError: out is required
+        >>> Run("runs/a", 11)
+        Traceback (most recent call last):
+        ...
+        ValueError: --steps: expected an integer in [1, 10], got 11
+    """
+    positional = {f.name for f in dataclasses.fields(config) if f.metadata.get("positional")}
+
+    def label(name: str) -> str:
+        return name if name in positional else flag_of(name)
+
+    for name in paths:
+        value = getattr(config, name)
+        if isinstance(value, (str, os.PathLike)):
+            object.__setattr__(config, name, Path(value))
+        elif value is not None:
+            raise ValueError(f"{label(name)}: expected a path, got {value!r}")
+    for name in required:
+        if getattr(config, name) is None:
+            raise ValueError(f"{label(name)} is required")
+    for name, parse in numbers:
+        object.__setattr__(config, name, check_field(parse, getattr(config, name), name))
+    for name, allowed in choices:
+        check_choice(getattr(config, name), allowed, name)
+    for name in switches:
+        if not isinstance(getattr(config, name), bool):
+            raise ValueError(f"{label(name)}: expected True or False, got {getattr(config, name)!r}")
 
 
 def _known_fields(config_class: type, data: Mapping[str, Any], source: str) -> dict:
