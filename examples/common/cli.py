@@ -17,7 +17,8 @@ from typing import Callable, Optional, Sequence
 
 __all__ = ["positive_int", "non_negative_int", "positive_float", "non_negative_float", "finite_float", "fraction",
            "probability", "int_in", "float_in", "workers_count", "planning_steps_count", "MAX_WORKERS",
-           "MAX_PLANNING_STEPS", "discount", "check_discount", "device", "resolve_device", "check_output_dir", "run_cli",
+           "MAX_PLANNING_STEPS", "MAX_THREADS", "MAX_EPOCHS", "threads_count", "epochs_count", "seed_value", "discount",
+           "check_discount", "device", "resolve_device", "check_output_dir", "run_cli",
            "EXIT_FAILURE", "EXIT_INTERRUPTED"]
 
 #: Exit status of an expected failure (bad data or checkpoint, an OS error such as a full disk).
@@ -84,10 +85,21 @@ def float_in(low: float, high: float, *, open_low: bool = False) -> Callable[[st
                    lambda v: (low < v if open_low else low <= v) and v <= high)
 
 
+#: torch threads of a process: more than a machine's cores only slows it down.
+MAX_THREADS = 256
+#: Epochs of a training run (or of one of its stages): the examples train for tens.
+MAX_EPOCHS = 10_000
+
 #: Worker processes: an integer in [1, MAX_WORKERS] (a pool also never starts more than it has jobs).
 workers_count = int_in(1, MAX_WORKERS)
 #: Value-iteration steps ``K``: an integer in [1, MAX_PLANNING_STEPS].
 planning_steps_count = int_in(1, MAX_PLANNING_STEPS)
+#: torch threads: an integer in [1, MAX_THREADS].
+threads_count = int_in(1, MAX_THREADS)
+#: Epochs: an integer in [0, MAX_EPOCHS] (a stage may be skipped).
+epochs_count = int_in(0, MAX_EPOCHS)
+#: A seed that torch and NumPy both take: an integer in [0, 2**32 - 1].
+seed_value = int_in(0, 2**32 - 1)
 
 
 def _is_discount(value: float) -> bool:

@@ -11,7 +11,8 @@ is ``best.pt``. Only validation maps are used for any choice.
 ``OUT/last.pt`` holds everything to resume (weights, optimiser, epoch, history); rerunning the
 same command continues after the last finished epoch, with the same shuffles (seeded by the
 epoch), so an interrupted run ends where an uninterrupted one does. ``OUT/log.jsonl`` has one
-line per epoch.
+line per epoch (:mod:`examples.common.epochs`, as QMDP-net's). The options are the fields of
+:class:`TrainConfig` (``--config FILE`` reads them from JSON or TOML).
 
 Example::
 
@@ -23,85 +24,148 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from examples.common.checkpoints import load_checkpoint, refuse_changed_settings, save_checkpoint
-from examples.common.cli import int_in, planning_steps_count, positive_float, positive_int, run_cli
+from examples.common.cli import (MAX_EPOCHS, int_in, planning_steps_count, positive_float, run_cli, seed_value,
+                                 threads_count)
+from examples.common.config_cli import build_parser as parser_of, check_fields, config_to_dict, option, parse_config
+from examples.common.epochs import epoch_row, finish_epoch, out_of_time, resume
 from examples.common.integrity import DataError
-from examples.common.runs import write_log, write_weights_file
+from examples.common.splits import SPLIT_SIZE
 from examples.vin.data import GridworldDataset
 from examples.vin.gridworld import PAPER_K
 from examples.vin.metrics import measure, summary_line
 from examples.vin.model import INITS, VIN, VINConfig
 
-__all__ = ["train", "lr_at", "main"]
+__all__ = ["TrainConfig", "train", "lr_at", "build_parser", "main"]
 
+PROG = "python -m examples.vin.train"
 CHECKPOINT_FORMAT = "vin-training-checkpoint"
 #: Channels of a convolution: the paper's VIN has 150 and 10.
 channels = int_in(1, 4096)
+#: Maps per update: each brings its l_h x size x size activations through K steps.
+MAX_MAPS_PER_BATCH = 1000
+#: Learning-rate stages (``--lrs``): the reference has 4.
+MAX_STAGES = 100
+#: What a resumed run must share with its checkpoint (besides the network's config), in this order.
+_SETTINGS = ("lrs", "epochs_per_stage", "maps_per_batch", "seed", "train", "val", "val_maps", "init")
+#: What the log and the best record keep of a validation summary.
+_VAL_FIELDS = ("accuracy", "loss", "success", "reached", "collision_rate", "traj_diff", "episodes")
 
 
-def lr_at(epoch: int, lrs: list[float], epochs_per_stage: int) -> float:
+def _lrs(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated learning rates, got {text!r}") from None
+    if not values or any(not (v > 0 and math.isfinite(v)) for v in values):
+        raise argparse.ArgumentTypeError(f"expected positive finite learning rates, got {text!r}")
+    if len(values) > MAX_STAGES:
+        raise argparse.ArgumentTypeError(f"expected at most {MAX_STAGES} learning rates, got {len(values)}")
+    return values
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Train VIN on shortest-path demonstrations."""
+
+    train: Optional[Path] = option(None, "training dataset directory (examples.vin.generate --split train)",
+                                   positional=True, type=Path)
+    val: Optional[Path] = option(None, "validation dataset directory (--split val)", required=True, type=Path)
+    out: Optional[Path] = option(None, "run directory (resumed if it holds last.pt)", required=True, type=Path)
+    k: Optional[int] = option(None, "value-iteration steps (default: the paper's 10/20/36)",
+                              type=planning_steps_count)
+    l_h: int = option(150, "channels of the first convolution", type=channels)
+    l_q: int = option(10, "channels of the Q layer", type=channels)
+    lrs: tuple[float, ...] = option((0.01, 0.005, 0.002, 0.001),
+                                    "RMSProp learning rate of each stage, comma-separated", type=_lrs)
+    epochs_per_stage: int = option(30, "epochs at each learning rate", type=int_in(1, MAX_EPOCHS))
+    maps_per_batch: int = option(3, "maps per update, with all their states (3: about the reference's 120 states "
+                                    "per update)", type=int_in(1, MAX_MAPS_PER_BATCH))
+    init: str = option("reference", "initialisation: the reference's N(0, 0.01^2) or torch's layer defaults",
+                       choices=INITS)
+    val_maps: Optional[int] = option(None, "validation maps used (default all)", type=int_in(1, SPLIT_SIZE))
+    seed: int = option(0, "initialisation and shuffling seed", type=seed_value)
+    max_minutes: Optional[float] = option(None, "stop after the epoch that passes this wall clock (rerun to resume)",
+                                          type=positive_float)
+    threads: int = option(1, "torch threads", type=threads_count)
+    quiet: bool = option(False, "no progress bars or epoch lines")
+
+    def __post_init__(self) -> None:
+        lrs = _lrs(self.lrs) if isinstance(self.lrs, str) else self.lrs
+        if not isinstance(lrs, (list, tuple)):
+            raise ValueError(f"--lrs: expected learning rates, got {lrs!r}")
+        try:
+            lrs = tuple(_lrs(",".join(str(float(v)) for v in lrs)))
+        except (TypeError, ValueError, argparse.ArgumentTypeError) as err:
+            raise ValueError(f"--lrs: {err}") from None
+        object.__setattr__(self, "lrs", lrs)
+        check_fields(self, required=("train", "val", "out"), paths=("train", "val", "out"),
+                     numbers=(("k", planning_steps_count), ("l_h", channels), ("l_q", channels),
+                              ("epochs_per_stage", int_in(1, MAX_EPOCHS)),
+                              ("maps_per_batch", int_in(1, MAX_MAPS_PER_BATCH)), ("val_maps", int_in(1, SPLIT_SIZE)),
+                              ("seed", seed_value), ("max_minutes", positive_float), ("threads", threads_count)),
+                     choices=(("init", INITS),), switches=("quiet",))
+
+    @property
+    def epochs(self) -> int:
+        return self.epochs_per_stage * len(self.lrs)
+
+
+def lr_at(epoch: int, lrs, epochs_per_stage: int) -> float:
     """The learning rate of (0-based) ``epoch``: stage ``epoch // epochs_per_stage`` of ``lrs``."""
     return lrs[min(epoch // epochs_per_stage, len(lrs) - 1)]
 
 
-def _settings(args: argparse.Namespace, config: VINConfig) -> dict:
+def _settings(config: TrainConfig, network: VINConfig) -> dict:
     """What a resumed run must share with its checkpoint, keyed by the name of its flag."""
-    return {**config.to_dict(), "lrs": list(args.lrs), "epochs_per_stage": args.epochs_per_stage,
-            "maps_per_batch": args.maps_per_batch, "seed": args.seed, "train": str(args.train),
-            "val": str(args.val), "val_maps": args.val_maps, "init": args.init}
+    given = config_to_dict(config)
+    return {**network.to_dict(), **{name: given[name] for name in _SETTINGS}}
 
 
-def train(args: argparse.Namespace) -> dict:
+def train(config: TrainConfig) -> dict:
     """Run (or resume) training; returns the last log entry."""
-    torch.set_num_threads(args.threads)
-    out = Path(args.out)
+    torch.set_num_threads(config.threads)
+    out = config.out
     out.mkdir(parents=True, exist_ok=True)
-    data = GridworldDataset(args.train)
-    val = GridworldDataset(args.val, limit=args.val_maps)
+    data = GridworldDataset(config.train)
+    val = GridworldDataset(config.val, limit=config.val_maps)
     if val.manifest["split"] != "val":
         raise DataError(f"--val holds {val.manifest['split']!r} maps: choices are made on validation data only "
                         "(examples.vin.generate --split val)")
     if val.config.size != data.config.size:
         raise DataError(f"--val holds {val.config.size}x{val.config.size} maps, the training data "
                         f"{data.config.size}x{data.config.size}")
-    k = args.k if args.k is not None else PAPER_K.get(data.config.size, 2 * data.config.size)
-    config = VINConfig(k=k, l_h=args.l_h, l_q=args.l_q)
-    settings = _settings(args, config)
-    torch.manual_seed(args.seed)
-    net = VIN(config, init=args.init)
-    optimizer = torch.optim.RMSprop(net.parameters(), lr=args.lrs[0], alpha=0.9, eps=1e-6)
-    epochs = args.epochs_per_stage * len(args.lrs)
-    state = {"epoch": 0, "history": [], "best": None, "seconds": 0.0}
-    last = out / "last.pt"
-    if last.is_file():
-        ckpt = load_checkpoint(last, format=CHECKPOINT_FORMAT, kind="a VIN training checkpoint",
-                               required=("settings", "model", "optimizer", "state"))
-        refuse_changed_settings(last, ckpt["settings"], settings)
-        net.load_state_dict(ckpt["model"])
-        optimizer.load_state_dict(ckpt["optimizer"])
-        state = ckpt["state"]
-        print(f"resuming {out} after epoch {state['epoch']}")
+    k = config.k if config.k is not None else PAPER_K.get(data.config.size, 2 * data.config.size)
+    network = VINConfig(k=k, l_h=config.l_h, l_q=config.l_q)
+    settings = _settings(config, network)
+    torch.manual_seed(config.seed)
+    net = VIN(network, init=config.init)
+    optimizer = torch.optim.RMSprop(net.parameters(), lr=config.lrs[0], alpha=0.9, eps=1e-6)
+    state = resume(out, network=net, optimizer=optimizer, settings=settings, checkpoint_format=CHECKPOINT_FORMAT,
+                   kind="a VIN training checkpoint")
     start = time.time()
     seconds_before = state["seconds"]
-    while state["epoch"] < epochs:
+    while state["epoch"] < config.epochs:
         epoch = state["epoch"]
-        lr = lr_at(epoch, args.lrs, args.epochs_per_stage)
+        lr = lr_at(epoch, config.lrs, config.epochs_per_stage)
         for group in optimizer.param_groups:
             group["lr"] = lr
         net.train()
         t0 = time.time()
         total, correct, n = 0.0, 0, 0
-        rng = np.random.default_rng([args.seed, epoch])
-        batches = data.batches(args.maps_per_batch, rng=rng)
-        steps = -(-len(data) // args.maps_per_batch)
-        bar = tqdm(batches, total=steps, desc=f"epoch {epoch + 1}/{epochs}", disable=args.quiet, leave=False)
+        rng = np.random.default_rng([config.seed, epoch])
+        batches = data.batches(config.maps_per_batch, rng=rng)
+        steps = -(-len(data) // config.maps_per_batch)
+        bar = tqdm(batches, total=steps, desc=f"epoch {epoch + 1}/{config.epochs}", disable=config.quiet,
+                   leave=False)
         for batch in bar:
             logits = net(batch["grids"], batch["goals"], batch["sample_env"], batch["positions"])
             loss = F.cross_entropy(logits, batch["actions"])
@@ -112,78 +176,35 @@ def train(args: argparse.Namespace) -> dict:
             correct += int((logits.argmax(1) == batch["actions"]).sum())
             n += len(batch["actions"])
             bar.set_postfix(loss=f"{total / n:.4f}", acc=f"{correct / n:.3f}")
-        train_seconds = time.time() - t0
+        t1 = time.time()
         m = measure(net, val)
-        state["epoch"] = epoch + 1
-        entry = {"epoch": epoch + 1, "lr": lr, "train_loss": total / n, "train_accuracy": correct / n,
-                 "val_accuracy": m["accuracy"], "val_loss": m["loss"], "val_success": m["success"],
-                 "val_reached": m["reached"], "val_collision_rate": m["collision_rate"],
-                 "val_traj_diff": m["traj_diff"], "val_episodes": m["episodes"],
-                 "train_seconds": round(train_seconds, 2), "val_seconds": round(time.time() - t0 - train_seconds, 2)}
+        summary = {name: m[name] for name in _VAL_FIELDS}
         state["seconds"] = seconds_before + time.time() - start
-        entry["elapsed"] = round(state["seconds"], 1)
-        state["history"].append(entry)
-        key = (m["success"], m["accuracy"])
-        if state["best"] is None or key > tuple(state["best"]["key"]):
-            state["best"] = {"epoch": epoch + 1, "key": list(key), "val": {k: v for k, v in m.items()
-                                                                           if k != "episode_success"}}
-            write_weights_file(out / "best.pt", config.to_dict(), net.state_dict(), epoch=epoch + 1,
-                               val=state["best"]["val"], settings=settings)
-        save_checkpoint(last, {"settings": settings, "model": net.state_dict(), "optimizer": optimizer.state_dict(),
-                               "state": state}, format=CHECKPOINT_FORMAT)
-        write_log(out, state["history"])
-        if not args.quiet:
+        row = epoch_row(epoch + 1, lr, {"loss": total / n, "accuracy": correct / n}, summary,
+                        train_seconds=t1 - t0, val_seconds=time.time() - t1, elapsed=state["seconds"])
+        finish_epoch(out, state, row, key=(m["success"], m["accuracy"]), val=summary, network=net,
+                     network_config=network.to_dict(), optimizer=optimizer, settings=settings,
+                     checkpoint_format=CHECKPOINT_FORMAT)
+        if not config.quiet:
             print(f"epoch {epoch + 1} (lr {lr:g}): loss {total / n:.4f}; val {summary_line(m)} "
-                  f"[{train_seconds:.0f} + {entry['val_seconds']:.0f} s]", flush=True)
-        if args.max_minutes is not None and time.time() - start > 60 * args.max_minutes:
-            print(f"stopping after epoch {epoch + 1}: --max-minutes {args.max_minutes} passed (rerun to resume)")
+                  f"[{row['train_seconds']:.0f} + {row['val_seconds']:.0f} s]", flush=True)
+        if out_of_time(config.max_minutes, start, epoch + 1):
             break
     return state["history"][-1] if state["history"] else {}
 
 
-def _lrs(text: str) -> list[float]:
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated learning rates, got {text!r}") from None
-    if not values or any(not (v > 0 and math.isfinite(v)) for v in values):
-        raise argparse.ArgumentTypeError(f"expected positive finite learning rates, got {text!r}")
-    return values
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m examples.vin.train", description=__doc__.split("\n")[0])
-    p.add_argument("train", help="training dataset directory (examples.vin.generate --split train)")
-    p.add_argument("--val", required=True, help="validation dataset directory (--split val)")
-    p.add_argument("--out", required=True, help="run directory (resumed if it holds last.pt)")
-    p.add_argument("--k", type=planning_steps_count, default=None,
-                   help="value-iteration steps (default: the paper's 10/20/36)")
-    p.add_argument("--l-h", type=channels, default=150, help="channels of the first convolution (150)")
-    p.add_argument("--l-q", type=channels, default=10, help="channels of the Q layer (10)")
-    p.add_argument("--lrs", type=_lrs, default=[0.01, 0.005, 0.002, 0.001],
-                   help="RMSProp learning rate of each stage, comma-separated (0.01,0.005,0.002,0.001)")
-    p.add_argument("--epochs-per-stage", type=positive_int, default=30, help="epochs at each learning rate (30)")
-    p.add_argument("--maps-per-batch", type=positive_int, default=3,
-                   help="maps per update, with all their states (3: about the reference's 120 states per update)")
-    p.add_argument("--init", choices=INITS, default="reference",
-                   help="initialisation: the reference's N(0, 0.01^2) or torch's layer defaults (reference)")
-    p.add_argument("--val-maps", type=positive_int, default=None, help="validation maps used (default all)")
-    p.add_argument("--seed", type=int, default=0, help="initialisation and shuffling seed")
-    p.add_argument("--max-minutes", type=positive_float, default=None,
-                   help="stop after the epoch that passes this wall clock (rerun to resume)")
-    p.add_argument("--threads", type=positive_int, default=1, help="torch threads (1)")
-    p.add_argument("--quiet", action="store_true", help="no progress bars or epoch lines")
-    return p
+    return parser_of(TrainConfig, prog=PROG, description=__doc__.split("\n")[0])
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    last = train(args)
+    config = parse_config(build_parser(), TrainConfig, argv)
+    last = train(config)
     if last:
-        print(f"{args.out}: {last['epoch']} epochs, val success {100 * last['val_success']:.2f} %, "
+        print(f"{config.out}: {last['epoch']} epochs, val success {100 * last['val_success']:.2f} %, "
               f"{last['elapsed'] / 60:.1f} min")
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(run_cli(main, "python -m examples.vin.train"))
+    raise SystemExit(run_cli(main, PROG))

@@ -10,6 +10,7 @@ import torch
 from hypothesis import given
 from hypothesis import strategies as st
 
+from examples.common.config_cli import parse_config
 from examples.common.integrity import CheckpointError
 from examples.common.shards import DataError
 from examples.vin import evaluate, generate, pretrained, release, train
@@ -73,7 +74,8 @@ def test_tiny_pipeline_with_exact_resume(tiny_data, tmp_path, capsys):
     log = [json.loads(line) for line in (tmp_path / "resumed" / "log.jsonl").read_text().splitlines()]
     assert [row["epoch"] for row in log] == [1, 2] and [row["lr"] for row in log] == [0.01, 0.005]
     with pytest.raises(CheckpointError, match=r"other settings: --k 4 \(now 5\)"):
-        train.train(train.build_parser().parse_args(common[:-1] + ["--out", str(tmp_path / "straight"), "--k", "5"]))
+        train.train(parse_config(train.build_parser(), train.TrainConfig,
+                                 common[:-1] + ["--out", str(tmp_path / "straight"), "--k", "5"]))
 
     out = tmp_path / "eval"
     assert evaluate.main(["--weights", str(tmp_path / "straight" / "best.pt"), "--data", str(tiny_data / "val"),
