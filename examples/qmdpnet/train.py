@@ -8,7 +8,9 @@ episodes closed loop; the checkpoint with the best validation success (fewer col
 fewer steps, break ties) is ``best.pt``. Only validation seeds are used for any choice.
 
 ``OUT/last.pt`` holds everything to resume (weights, optimiser, epoch, history); rerunning the
-same command continues after the last finished epoch. ``OUT/log.jsonl`` has one line per epoch.
+same command continues after the last finished epoch. ``OUT/log.jsonl`` has one line per epoch
+(:mod:`examples.common.epochs`, as VIN's). The options are the fields of :class:`TrainConfig`
+(``--config FILE`` reads them from JSON or TOML).
 
 Example::
 
@@ -21,7 +23,9 @@ from __future__ import annotations
 import argparse
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 import torch
@@ -29,23 +33,89 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 import algoprior as ap
-from examples.common.checkpoints import load_checkpoint, read_network, refuse_changed_settings, save_checkpoint
-from examples.common.cli import (int_in, non_negative_int, planning_steps_count, positive_float, positive_int,
-                                 run_cli)
+from examples.common.checkpoints import read_network
+from examples.common.cli import (epochs_count, int_in, planning_steps_count, positive_float, run_cli, seed_value,
+                                 threads_count)
+from examples.common.config_cli import build_parser as parser_of, check_fields, config_to_dict, option, parse_config
+from examples.common.epochs import epoch_row, finish_epoch, out_of_time, resume
 from examples.common.integrity import DataError
-from examples.common.runs import write_log, write_weights_file
+from examples.common.runs import write_weights_file
+from examples.common.splits import SPLIT_SIZE
 from examples.qmdpnet.data import GridDataset, collate, episodes_of
 from examples.qmdpnet.model import NetPolicy, QMDPNet, QMDPNetConfig, init_transition_moves
 from examples.qmdpnet.rollout import rollout, summarise
 
-__all__ = ["batches", "param_groups", "train_epoch", "validate", "save_weights", "load_weights", "main",
-           "CHECKPOINT_FORMAT", "RESUMABLE"]
+__all__ = ["TrainConfig", "batches", "param_groups", "train_epoch", "validate", "save_weights", "load_weights",
+           "rank", "train", "build_parser", "main", "CHECKPOINT_FORMAT", "RESUMABLE"]
+
+PROG = "python -m examples.qmdpnet.train"
 
 CHECKPOINT_FORMAT = "qmdpnet-training-checkpoint"
 #: Settings a resumed run may change: where it writes, how long it trains on whole
 #: demonstrations, its wall-clock limit, threads and progress bars. Every other setting
 #: must be the checkpoint's (a changed one would be mixed in silently).
 RESUMABLE = ("out", "epochs", "max_minutes", "threads", "quiet")
+#: Decisions per episode in the first stage: the grids' episodes are at most a few hundred steps.
+MAX_TRAJECTORY_LENGTH = 10_000
+#: Episodes per update: each carries its (N x N) belief and the planner's K steps of values.
+MAX_BATCH_SIZE = 4096
+#: Channels of f_R's hidden layer.
+channels = int_in(1, 4096)
+_NUMBERS = (("lim_traj_len", int_in(1, MAX_TRAJECTORY_LENGTH)), ("lim_epochs", epochs_count),
+            ("epochs", epochs_count), ("batch_size", int_in(1, MAX_BATCH_SIZE)), ("lr", positive_float),
+            ("lr_transition", positive_float), ("K", planning_steps_count), ("hidden", channels),
+            ("val_envs", int_in(1, SPLIT_SIZE)), ("seed", seed_value), ("max_minutes", positive_float),
+            ("threads", threads_count))
+TRANSITION_INITS = ("uniform", "moves")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Train QMDP-net on expert demonstrations."""
+
+    train: Optional[Path] = option(None, "training dataset directory (examples.qmdpnet.generate --split train)",
+                                   positional=True, type=Path)
+    val: Optional[Path] = option(None, "validation dataset directory (--split val)", required=True, type=Path)
+    out: Optional[Path] = option(None, "run directory (resumed if it holds last.pt)", required=True, type=Path)
+    lim_traj_len: int = option(4, "decisions per episode in the first stage",
+                               type=int_in(1, MAX_TRAJECTORY_LENGTH))
+    lim_epochs: int = option(1, "epochs of the first stage", type=epochs_count)
+    epochs: int = option(8, "epochs on whole demonstrations", type=epochs_count)
+    batch_size: int = option(100, "episodes per update", type=int_in(1, MAX_BATCH_SIZE))
+    lr: float = option(5e-3, "Adam learning rate (constant in the first stage, cosine to lr/10 over the second)",
+                       type=positive_float)
+    lr_transition: float = option(1.0, "learning-rate factor of the f_T logits (the kernels start uniform and learn "
+                                       "slowly at --lr)", type=positive_float)
+    init_transition: str = option("uniform", "f_T's start: near uniform (the reference) or the actions' intended "
+                                             "moves", choices=TRANSITION_INITS)
+    K: int = option(30, "value-iteration steps of the planner (30 = 3 N on 10 x 10)", type=planning_steps_count)
+    hidden: int = option(150, "channels of f_R's hidden layer", type=channels)
+    untied: bool = option(False, "separate f_T for the filter and the planner")
+    stay_at_obstacles: bool = option(False, "f_T's mass that would enter an obstacle stays in the source cell "
+                                            "(planner and filter)")
+    block_obstacles: bool = option(False, "the map's obstacles are blocked states of the value iteration (default: "
+                                          "the reference's planner)")
+    val_envs: Optional[int] = option(None, "validation environments used (default all)", type=int_in(1, SPLIT_SIZE))
+    seed: int = option(0, "initialisation and shuffling seed", type=seed_value)
+    max_minutes: Optional[float] = option(None, "stop after the epoch that passes this wall clock (rerun to resume)",
+                                          type=positive_float)
+    threads: int = option(1, "torch threads", type=threads_count)
+    quiet: bool = option(False, "no progress bars")
+
+    def __post_init__(self) -> None:
+        check_fields(self, required=("train", "val", "out"), paths=("train", "val", "out"), numbers=_NUMBERS,
+                     choices=(("init_transition", TRANSITION_INITS),),
+                     switches=("untied", "stay_at_obstacles", "block_obstacles", "quiet"))
+        if self.lim_epochs + self.epochs < 1:
+            raise ValueError("--lim-epochs + --epochs must be at least 1")
+
+    def network_config(self) -> QMDPNetConfig:
+        return QMDPNetConfig(num_iterations=self.K, hidden=self.hidden, tie_transition=not self.untied,
+                             block_obstacles=self.block_obstacles, stay_at_obstacles=self.stay_at_obstacles)
+
+    def settings(self) -> dict:
+        """What a resumed run must share with its checkpoint: every field but the :data:`RESUMABLE` ones."""
+        return {k: v for k, v in config_to_dict(self).items() if k not in RESUMABLE}
 
 
 def batches(lengths: np.ndarray, batch_size: int, rng: np.random.Generator, limit: int | None = None,
@@ -130,111 +200,84 @@ def load_weights(path) -> QMDPNet:
                         kind="a QMDP-net weights file (train.py's best.pt)")
 
 
-def _rank(summary: dict) -> tuple:
+def rank(summary: dict) -> tuple:
+    """The selection key of a validation summary: success, then fewer collisions, then fewer steps."""
     steps = summary["mean_steps"]
     return (summary["success_rate"], -summary["collision_rate"], -(steps if not math.isnan(steps) else 1e9))
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m examples.qmdpnet.train", description=__doc__.split("\n")[0])
-    parser.add_argument("train", help="training dataset directory (examples.qmdpnet.generate --split train)")
-    parser.add_argument("--val", required=True, help="validation dataset directory (--split val)")
-    parser.add_argument("--out", required=True, help="run directory (resumed if it holds last.pt)")
-    parser.add_argument("--lim-traj-len", type=positive_int, default=4, help="decisions per episode in the first stage (4)")
-    parser.add_argument("--lim-epochs", type=non_negative_int, default=1, help="epochs of the first stage (1)")
-    parser.add_argument("--epochs", type=non_negative_int, default=8, help="epochs on whole demonstrations (8)")
-    parser.add_argument("--batch-size", type=positive_int, default=100)
-    parser.add_argument("--lr", type=positive_float, default=5e-3,
-                        help="Adam learning rate (5e-3; constant in the first stage, cosine to lr/10 over the second)")
-    parser.add_argument("--lr-transition", type=positive_float, default=1.0,
-                        help="learning-rate factor of the f_T logits (the kernels start uniform and learn slowly at --lr)")
-    parser.add_argument("--init-transition", choices=["uniform", "moves"], default="uniform",
-                        help="f_T's start: near uniform (the reference) or the actions' intended moves")
-    parser.add_argument("--K", type=planning_steps_count, default=30,
-                        help="value-iteration steps of the planner (30 = 3 N on 10 x 10)")
-    parser.add_argument("--hidden", type=int_in(1, 4096), default=150, help="channels of f_R's hidden layer")
-    parser.add_argument("--untied", action="store_true", help="separate f_T for the filter and the planner")
-    parser.add_argument("--stay-at-obstacles", action="store_true",
-                        help="f_T's mass that would enter an obstacle stays in the source cell (planner and filter)")
-    parser.add_argument("--block-obstacles", action="store_true",
-                        help="the map's obstacles are blocked states of the value iteration (default: the reference's planner)")
-    parser.add_argument("--val-envs", type=positive_int, default=None, help="validation environments used (default all)")
-    parser.add_argument("--seed", type=non_negative_int, default=0)
-    parser.add_argument("--max-minutes", type=positive_float, default=None,
-                        help="stop after the epoch that passes this wall clock")
-    parser.add_argument("--threads", type=positive_int, default=1)
-    parser.add_argument("--quiet", action="store_true")
-    args = parser.parse_args(argv)
-    if args.lim_epochs + args.epochs < 1:
-        parser.error("--lim-epochs + --epochs must be at least 1")
-    torch.set_num_threads(args.threads)
-    out = Path(args.out)
+def _lr(config: TrainConfig, epoch: int, stage: str) -> float:
+    """Constant in the first stage; cosine from ``lr`` to ``lr / 10`` over the whole demonstrations."""
+    if stage != "full":
+        return config.lr
+    k = epoch - config.lim_epochs
+    return config.lr * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * k / max(config.epochs, 1))))
+
+
+def train(config: TrainConfig) -> dict:
+    """Run (or resume) training; returns the best record (epoch, key, validation summary)."""
+    torch.set_num_threads(config.threads)
+    out = config.out
     out.mkdir(parents=True, exist_ok=True)
-    train = GridDataset(args.train, successful_only=True)
-    val = GridDataset(args.val, limit=args.val_envs)
-    if train.config != val.config:
-        raise DataError(f"the training and validation data are of different POMDPs: {train.config} vs {val.config}")
+    data = GridDataset(config.train, successful_only=True)
+    val = GridDataset(config.val, limit=config.val_envs)
+    if data.config != val.config:
+        raise DataError(f"the training and validation data are of different POMDPs: {data.config} vs {val.config}")
     if val.manifest["split"] != "val":
-        raise DataError(f"--val {args.val} is the {val.manifest['split']!r} split; selection uses validation data only")
+        raise DataError(f"--val {config.val} is the {val.manifest['split']!r} split; selection uses validation data "
+                        "only")
     val_episodes = episodes_of(val)
-    config = QMDPNetConfig(num_iterations=args.K, hidden=args.hidden, tie_transition=not args.untied,
-                           block_obstacles=args.block_obstacles, stay_at_obstacles=args.stay_at_obstacles)
-    torch.manual_seed(args.seed)
-    net = QMDPNet(config)
-    if args.init_transition == "moves":
+    network = config.network_config()
+    torch.manual_seed(config.seed)
+    net = QMDPNet(network)
+    if config.init_transition == "moves":
         init_transition_moves(net)
-    optimizer = torch.optim.Adam(param_groups(net, args.lr_transition), lr=args.lr)
-    stages = [("lim", args.lim_traj_len)] * args.lim_epochs + [("full", None)] * args.epochs
-    history, best, epoch0, elapsed0 = [], None, 0, 0.0
-    settings = {k: v for k, v in vars(args).items() if k not in RESUMABLE}
-    last = out / "last.pt"
-    if last.is_file():
-        state = load_checkpoint(last, format=CHECKPOINT_FORMAT, kind="a QMDP-net training checkpoint",
-                                required=("settings", "state_dict", "optimizer", "history", "best", "epoch", "elapsed"))
-        refuse_changed_settings(last, state["settings"], settings, resumable=RESUMABLE)
-        net.load_state_dict(state["state_dict"])
-        optimizer.load_state_dict(state["optimizer"])
-        history, best, epoch0, elapsed0 = state["history"], state["best"], state["epoch"], state["elapsed"]
-        print(f"resuming {out} after epoch {epoch0}")
-    start = time.time() - elapsed0
-    full_epochs = args.epochs
+    optimizer = torch.optim.Adam(param_groups(net, config.lr_transition), lr=config.lr)
+    stages = [("lim", config.lim_traj_len)] * config.lim_epochs + [("full", None)] * config.epochs
+    settings = config.settings()
+    state = resume(out, network=net, optimizer=optimizer, settings=settings, checkpoint_format=CHECKPOINT_FORMAT,
+                   kind="a QMDP-net training checkpoint", resumable=RESUMABLE)
+    start = time.time()
+    seconds_before = state["seconds"]
     with ap.validation(False):
-        for epoch in range(epoch0, len(stages)):
+        for epoch in range(state["epoch"], len(stages)):
             name, limit = stages[epoch]
-            if name == "full":
-                k = epoch - args.lim_epochs
-                lr = args.lr * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * k / max(full_epochs, 1))))
-            else:
-                lr = args.lr
+            lr = _lr(config, epoch, name)
             for group in optimizer.param_groups:
                 group["lr"] = lr * group.get("lr_scale", 1.0)
-            rng = np.random.default_rng([args.seed, epoch])
+            rng = np.random.default_rng([config.seed, epoch])
             t0 = time.time()
-            stats = train_epoch(net, optimizer, train, batch_size=args.batch_size, limit=limit, rng=rng,
-                                progress=not args.quiet, desc=f"epoch {epoch + 1}/{len(stages)} ({name})")
+            stats = train_epoch(net, optimizer, data, batch_size=config.batch_size, limit=limit, rng=rng,
+                                progress=not config.quiet, desc=f"epoch {epoch + 1}/{len(stages)} ({name})")
             t1 = time.time()
             summary = validate(net, val_episodes, val.config)
-            row = {"epoch": epoch + 1, "stage": name, "lr": lr, **{f"train_{k}": v for k, v in stats.items()},
-                   **{f"val_{k}": v for k, v in summary.items()}, "train_seconds": round(t1 - t0, 1),
-                   "val_seconds": round(time.time() - t1, 1), "elapsed": round(time.time() - start, 1)}
-            history.append(row)
-            if best is None or _rank(summary) > _rank(best["summary"]):
-                best = {"epoch": epoch + 1, "summary": summary}
-                save_weights(out / "best.pt", net, epoch=epoch + 1, val=summary)
-            save_checkpoint(last, {"config": config.to_dict(), "state_dict": net.state_dict(),
-                                   "optimizer": optimizer.state_dict(), "history": history, "best": best,
-                                   "epoch": epoch + 1, "elapsed": time.time() - start, "settings": settings},
-                            format=CHECKPOINT_FORMAT)
-            write_log(out, history)  # after the checkpoint, from its history: a resumed run repeats no line
+            state["seconds"] = seconds_before + time.time() - start
+            row = epoch_row(epoch + 1, lr, stats, summary, train_seconds=t1 - t0, val_seconds=time.time() - t1,
+                            elapsed=state["seconds"], stage=name)
+            finish_epoch(out, state, row, key=rank(summary), val=summary, network=net,
+                         network_config=network.to_dict(), optimizer=optimizer, settings=settings,
+                         checkpoint_format=CHECKPOINT_FORMAT)
             print(f"epoch {epoch + 1} ({name}): loss {stats['loss']:.4f}, step accuracy {100 * stats['accuracy']:.1f} %, "
                   f"val success {100 * summary['success_rate']:.1f} %, collisions {100 * summary['collision_rate']:.1f} %, "
-                  f"steps {summary['mean_steps']:.1f} [{row['train_seconds']:.0f} + {row['val_seconds']:.0f} s]", flush=True)
-            if args.max_minutes is not None and time.time() - start > 60 * args.max_minutes:
-                print(f"stopping: {args.max_minutes} minutes passed")
+                  f"steps {summary['mean_steps']:.1f} [{row['train_seconds']:.0f} + {row['val_seconds']:.0f} s]",
+                  flush=True)
+            if out_of_time(config.max_minutes, start, epoch + 1):
                 break
-    print(f"best: epoch {best['epoch']}, val success {100 * best['summary']['success_rate']:.1f} % -> {out / 'best.pt'}")
+    return state["best"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    return parser_of(TrainConfig, prog=PROG, description=__doc__.split("\n")[0])
+
+
+def main(argv=None) -> int:
+    config = parse_config(build_parser(), TrainConfig, argv)
+    best = train(config)
+    if best is not None:
+        print(f"best: epoch {best['epoch']}, val success {100 * best['val']['success_rate']:.1f} % -> "
+              f"{config.out / 'best.pt'}")
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(run_cli(main, "python -m examples.qmdpnet.train"))
+    raise SystemExit(run_cli(main, PROG))
