@@ -43,11 +43,17 @@ from examples.common.checkpoints import read_plain
 from examples.common.devices import DeviceError, check_device
 from examples.common.integrity import CheckpointError, atomic_write, sha256_file
 
-__all__ = ["PretrainedError", "ModelCard", "Registry", "card_names", "file_in_folder", "write_card", "sha256_file"]
+__all__ = ["PretrainedError", "ModelCard", "Registry", "card_names", "file_in_folder", "write_card", "sha256_file",
+           "is_card_name"]
 
 PathLike = Union[str, Path]
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
 _SHA256 = re.compile(r"[0-9a-fA-F]{64}")
+
+
+def is_card_name(name: Any) -> bool:
+    """Whether ``name`` can name a card: letters, digits, ``_`` and ``-``, not starting with ``_`` or ``-``."""
+    return isinstance(name, str) and _NAME.fullmatch(name) is not None
 
 
 class PretrainedError(ValueError):

@@ -19,12 +19,16 @@ Example::
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
 
 import torch
 
 import algoprior as ap
 from algoprior import GridTransition, belief_readout, histogram_step, value_iteration
-from examples.common.cli import positive_float, positive_int, run_cli
+from examples.common.cli import positive_float, run_cli, threads_count
+from examples.common.config_cli import build_parser as parser_of, check_field, check_fields, option, parse_config
 from examples.common.integrity import DataError
 from examples.qmdpnet.data import GridDataset, episodes_of
 from examples.qmdpnet.expert import QMDPExpert
@@ -32,7 +36,12 @@ from examples.qmdpnet.model import NetPolicy, StayAtObstacles
 from examples.qmdpnet.pomdp import MOVES, GridConfig, neighbour_bits, observation_likelihood, true_kernel, true_reward
 from examples.qmdpnet.rollout import rollout, summarise
 
-__all__ = ["SwapPolicy", "InvariantQMDP", "invariant_kernel", "obstacle_penalty_reward", "main"]
+__all__ = ["DiagnoseConfig", "SwapPolicy", "InvariantQMDP", "invariant_kernel", "obstacle_penalty_reward",
+           "build_parser", "main"]
+
+PROG = "python -m examples.qmdpnet.diagnose"
+#: Obstacle penalties of ``--penalties``: each is a closed-loop run on every validation episode.
+MAX_PENALTIES = 100
 
 
 class SwapPolicy:
@@ -127,17 +136,39 @@ def _row(name, s) -> str:
             f"{s['mean_steps']:.1f} |")
 
 
+@dataclass(frozen=True)
+class DiagnoseConfig:
+    """Where a QMDP-net falls short of the expert."""
+
+    val: Optional[Path] = option(None, "validation dataset directory", required=True, type=Path)
+    weights: Optional[Path] = option(None, "a checkpoint: module swaps with the expert", type=Path)
+    oracles: bool = option(False, "QMDP with QMDP-net's kernel form on the true models")
+    penalties: Optional[tuple[float, ...]] = option(
+        None, "with --oracles: also the shared kernel with reward -C at obstacle cells (default 10 50 100)",
+        type=positive_float, nargs="*", metavar="C")
+    threads: int = option(1, "torch threads", type=threads_count)
+
+    def __post_init__(self) -> None:
+        check_fields(self, required=("val",), paths=("val", "weights"), numbers=(("threads", threads_count),),
+                     switches=("oracles",))
+        if self.penalties is not None:
+            if isinstance(self.penalties, (str, bytes)) or not hasattr(self.penalties, "__len__"):
+                raise ValueError(f"--penalties: expected a list of numbers, got {self.penalties!r}")
+            if len(self.penalties) > MAX_PENALTIES:
+                raise ValueError(f"--penalties: at most {MAX_PENALTIES} (a closed-loop run each), "
+                                 f"got {len(self.penalties)}")
+            object.__setattr__(self, "penalties", tuple(check_field(positive_float, c, "penalties")
+                                                        for c in self.penalties))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    return parser_of(DiagnoseConfig, prog=PROG, description=__doc__.split("\n")[0])
+
+
 def main(argv=None) -> int:
     from examples.qmdpnet.train import load_weights
 
-    parser = argparse.ArgumentParser(prog="python -m examples.qmdpnet.diagnose", description=__doc__.split("\n")[0])
-    parser.add_argument("--val", required=True, help="validation dataset directory")
-    parser.add_argument("--weights", help="a checkpoint: module swaps with the expert")
-    parser.add_argument("--oracles", action="store_true", help="QMDP with QMDP-net's kernel form on the true models")
-    parser.add_argument("--penalties", type=positive_float, nargs="*", default=None, metavar="C",
-                        help="with --oracles: also the shared kernel with reward -C at obstacle cells (default 10 50 100)")
-    parser.add_argument("--threads", type=positive_int, default=1)
-    args = parser.parse_args(argv)
+    args = parse_config(build_parser(), DiagnoseConfig, argv)
     torch.set_num_threads(args.threads)
     val = GridDataset(args.val)
     if val.manifest["split"] != "val":
@@ -164,4 +195,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(run_cli(main, "python -m examples.qmdpnet.diagnose"))
+    raise SystemExit(run_cli(main, PROG))

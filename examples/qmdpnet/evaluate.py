@@ -26,23 +26,34 @@ import argparse
 import json
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 import torch
 
 import algoprior as ap
-from examples.common.cli import int_in, non_negative_int, planning_steps_count, positive_int, run_cli
+from examples.common.cli import int_in, planning_steps_count, run_cli, threads_count
+from examples.common.config_cli import build_parser as parser_of, check_fields, option, parse_config
 from examples.common.integrity import DataError, write_text_atomically
-from examples.common.splits import SPLIT_SIZE
 from examples.common.stats import paired_comparison, success_interval
 from examples.qmdpnet.data import GridDataset, episodes_of, split_seeds
 from examples.qmdpnet.expert import QMDPExpert
+from examples.qmdpnet.generate import grid_size, move_probability, observation_accuracy
 from examples.qmdpnet.model import NetPolicy, QMDPNet
 from examples.qmdpnet.pomdp import GridConfig, sample_environment
 from examples.qmdpnet.rollout import rollout, stack_episodes, summarise
 
-__all__ = ["PAPER_TABLE", "held_out_episodes", "compare", "task_name", "format_report", "episode_pictures", "main"]
+__all__ = ["EvaluateConfig", "PAPER_TABLE", "held_out_episodes", "compare", "task_name", "format_report",
+           "episode_pictures", "build_parser", "main", "MAX_HELD_OUT_ENVS"]
+
+PROG = "python -m examples.qmdpnet.evaluate"
+SPLITS = ("val", "test")
+#: Episodes drawn from a split's seeds: each is held in memory, its map and noise included.
+MAX_HELD_OUT_ENVS = 100_000
+#: Episodes drawn (``--pictures``): a GIF and a PNG each.
+MAX_PICTURES = 1000
 
 #: QMDP-net's Table 1 (success %) for the grid tasks as the earlier docs quoted it. Not
 #: verified against the paper, nor which task variant (``p_move``, ``p_obs``) the paper's row is:
@@ -195,34 +206,53 @@ def _jsonable(x):
     return x
 
 
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """Evaluate QMDP-net and the QMDP expert on the same held-out episodes."""
+
+    pretrained: Optional[tuple[str, ...]] = option(None, "shipped policies (none named: all)", nargs="*",
+                                                   metavar="NAME")
+    weights: Optional[Path] = option(None, "a checkpoint (train.py's best.pt)", type=Path)
+    size: Optional[int] = option(None, "grid size for --weights (default 10)", type=grid_size)
+    p_move: float = option(GridConfig.p_move, "with --weights: move success probability", type=move_probability)
+    p_obs: float = option(GridConfig.p_obs, "with --weights: observation bit accuracy", type=observation_accuracy)
+    split: str = option("test", "the split whose seeds are drawn", choices=SPLITS)
+    envs: int = option(500, "environments of the split (one episode each)", type=int_in(1, MAX_HELD_OUT_ENVS))
+    data: Optional[Path] = option(None, "evaluate on the episodes of this dataset directory instead", type=Path)
+    K: Optional[int] = option(None, "planner steps at test time (default: the trained K)", type=planning_steps_count)
+    json: Optional[Path] = option(None, "write the results here", type=Path)
+    pictures: int = option(0, "draw the first K episodes (module docstring)", type=int_in(0, MAX_PICTURES))
+    out: Path = option(Path("runs/qmdpnet/pictures"), "folder of the pictures", type=Path)
+    threads: int = option(1, "torch threads", type=threads_count)
+
+    def __post_init__(self) -> None:
+        check_fields(self, required=("out",), paths=("weights", "data", "json", "out"), choices=(("split", SPLITS),),
+                     numbers=(("size", grid_size), ("p_move", move_probability), ("p_obs", observation_accuracy),
+                              ("envs", int_in(1, MAX_HELD_OUT_ENVS)), ("K", planning_steps_count),
+                              ("pictures", int_in(0, MAX_PICTURES)), ("threads", threads_count)))
+        if self.pretrained is not None:
+            if isinstance(self.pretrained, str) or not all(isinstance(n, str) for n in self.pretrained):
+                raise ValueError(f"--pretrained: expected a list of names, got {self.pretrained!r}")
+            object.__setattr__(self, "pretrained", tuple(self.pretrained))
+        if (self.pretrained is None) == (self.weights is None):
+            raise ValueError("give either --pretrained [NAME ...] or --weights FILE")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    return parser_of(EvaluateConfig, prog=PROG, description=__doc__.split("\n")[0])
+
+
 def main(argv=None) -> int:
     from examples.qmdpnet import pretrained
-    from examples.qmdpnet.generate import grid_size, move_probability, observation_accuracy
     from examples.qmdpnet.train import load_weights
 
-    parser = argparse.ArgumentParser(prog="python -m examples.qmdpnet.evaluate", description=__doc__.split("\n")[0])
-    src = parser.add_mutually_exclusive_group(required=True)
-    src.add_argument("--pretrained", nargs="*", metavar="NAME", help="shipped policies (none named: all)")
-    src.add_argument("--weights", help="a checkpoint (train.py's best.pt)")
-    parser.add_argument("--size", type=grid_size, default=None, help="grid size for --weights (default 10)")
-    parser.add_argument("--p-move", type=move_probability, default=GridConfig.p_move)
-    parser.add_argument("--p-obs", type=observation_accuracy, default=GridConfig.p_obs)
-    parser.add_argument("--split", choices=["val", "test"], default="test")
-    parser.add_argument("--envs", type=int_in(1, SPLIT_SIZE), default=500,
-                        help="environments of the split (one episode each)")
-    parser.add_argument("--data", help="evaluate on the episodes of this dataset directory instead")
-    parser.add_argument("--K", type=planning_steps_count, default=None,
-                        help="planner steps at test time (default: the trained K)")
-    parser.add_argument("--json", help="write the results here")
-    parser.add_argument("--pictures", type=non_negative_int, default=0, help="draw the first K episodes (module docstring)")
-    parser.add_argument("--out", default="runs/qmdpnet/pictures", help="folder of the pictures")
-    parser.add_argument("--threads", type=positive_int, default=1)
-    args = parser.parse_args(argv)
+    parser = build_parser()
+    args = parse_config(parser, EvaluateConfig, argv)
     torch.set_num_threads(args.threads)
     runs = []
     if args.weights:
         config = GridConfig(size=args.size or 10, p_move=args.p_move, p_obs=args.p_obs)
-        runs.append((Path(args.weights).name, load_weights(args.weights), config))
+        runs.append((args.weights.name, load_weights(args.weights), config))
     else:
         names = args.pretrained or pretrained.list()
         if not names:
@@ -259,4 +289,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(run_cli(main, "python -m examples.qmdpnet.evaluate"))
+    raise SystemExit(run_cli(main, PROG))

@@ -15,16 +15,28 @@ Example::
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
 
 import torch
 
-from examples.common.cli import float_in, int_in, non_negative_int, positive_int, run_cli
+from examples.common.cli import float_in, int_in, run_cli, threads_count
+from examples.common.config_cli import build_parser as parser_of, check_fields, option, parse_config
 from examples.common.shards import generate_in_blocks
 from examples.common.splits import SPLIT_SIZE
 from examples.qmdpnet.data import dataset_settings, split_seeds, write_block, write_dataset_manifest
 from examples.qmdpnet.pomdp import MAX_SIZE, GridConfig
 
-__all__ = ["generate", "main", "grid_size", "move_probability", "observation_accuracy"]
+__all__ = ["GenerateConfig", "generate", "build_parser", "main", "grid_size", "move_probability",
+           "observation_accuracy"]
+
+PROG = "python -m examples.qmdpnet.generate"
+SPLITS = ("train", "val", "test")
+#: Episodes per environment.
+MAX_TRAJECTORIES = 1000
+#: Environments per shard: a shard's environments are planned and rolled out at once, in memory.
+MAX_ENVS_PER_SHARD = 10_000
 
 #: ``--size``: what :class:`~examples.qmdpnet.pomdp.GridConfig` takes.
 grid_size = int_in(4, MAX_SIZE)
@@ -51,37 +63,65 @@ def generate(root, config: GridConfig, *, split: str, envs: int, trajectories: i
         progress=progress, desc=f"{split} shards")
 
 
+@dataclass(frozen=True)
+class GenerateConfig:
+    """Generate QMDP expert demonstrations of the grid POMDP."""
+
+    out: Optional[Path] = option(None, "dataset directory (created; an interrupted run resumes)", positional=True,
+                                 type=Path)
+    split: str = option("train", "which split's seeds", choices=SPLITS)
+    size: int = option(10, f"grid size N, 4 to {MAX_SIZE}", type=grid_size)
+    envs: Optional[int] = option(None, "environments (default: 10000 train, 500 val/test)", type=int_in(1, SPLIT_SIZE))
+    trajectories: Optional[int] = option(None, "episodes per environment (default: 5 train, 1 val/test)",
+                                         type=int_in(1, MAX_TRAJECTORIES))
+    first: int = option(0, "first seed within the split's range", type=int_in(0, SPLIT_SIZE - 1))
+    envs_per_shard: int = option(250, "environments per shard file (one shard is planned and held in memory)",
+                                 type=int_in(1, MAX_ENVS_PER_SHARD))
+    p_move: float = option(GridConfig.p_move, "move success probability, in (0, 1] (1: deterministic)",
+                           type=move_probability)
+    p_obs: float = option(GridConfig.p_obs, "observation bit accuracy, in (0.5, 1] (1: noise free)",
+                          type=observation_accuracy)
+    threads: int = option(1, "torch threads", type=threads_count)
+    quiet: bool = option(False, "no progress bar")
+
+    def __post_init__(self) -> None:
+        check_fields(self, required=("out",), paths=("out",), choices=(("split", SPLITS),), switches=("quiet",),
+                     numbers=(("size", grid_size), ("envs", int_in(1, SPLIT_SIZE)),
+                              ("trajectories", int_in(1, MAX_TRAJECTORIES)), ("first", int_in(0, SPLIT_SIZE - 1)),
+                              ("envs_per_shard", int_in(1, MAX_ENVS_PER_SHARD)), ("p_move", move_probability),
+                              ("p_obs", observation_accuracy), ("threads", threads_count)))
+        if self.first + self.env_count > SPLIT_SIZE:
+            raise ValueError(f"--first {self.first} + --envs {self.env_count} leave the {self.split} split's "
+                             f"{SPLIT_SIZE} seeds")
+
+    @property
+    def env_count(self) -> int:
+        """``envs``, or the split's default."""
+        return self.envs if self.envs is not None else (10_000 if self.split == "train" else 500)
+
+    @property
+    def trajectory_count(self) -> int:
+        """``trajectories``, or the split's default."""
+        return self.trajectories if self.trajectories is not None else (5 if self.split == "train" else 1)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    return parser_of(GenerateConfig, prog=PROG, description=__doc__.split("\n")[0])
+
+
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m examples.qmdpnet.generate", description=__doc__.split("\n")[0])
-    parser.add_argument("out", help="dataset directory (created; an interrupted run resumes)")
-    parser.add_argument("--split", choices=["train", "val", "test"], default="train")
-    parser.add_argument("--size", type=grid_size, default=10, help=f"grid size N, 4 to {MAX_SIZE} (default 10)")
-    parser.add_argument("--envs", type=positive_int, default=None, help="environments (default: 10000 train, 500 val/test)")
-    parser.add_argument("--trajectories", type=int_in(1, 1000), default=None,
-                        help="episodes per environment (default: 5 train, 1 val/test)")
-    parser.add_argument("--first", type=non_negative_int, default=0, help="first seed within the split's range")
-    parser.add_argument("--envs-per-shard", type=positive_int, default=250)
-    parser.add_argument("--p-move", type=move_probability, default=GridConfig.p_move,
-                        help="move success probability, in (0, 1] (1: deterministic)")
-    parser.add_argument("--p-obs", type=observation_accuracy, default=GridConfig.p_obs,
-                        help="observation bit accuracy, in (0.5, 1] (1: noise free)")
-    parser.add_argument("--threads", type=positive_int, default=1, help="torch threads (default 1)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    args = parser.parse_args(argv)
-    envs = args.envs if args.envs is not None else (10_000 if args.split == "train" else 500)
-    if args.first + envs > SPLIT_SIZE:
-        parser.error(f"--first {args.first} + --envs {envs} leave the {args.split} split's {SPLIT_SIZE} seeds")
-    torch.set_num_threads(args.threads)
-    trajectories = args.trajectories if args.trajectories is not None else (5 if args.split == "train" else 1)
-    config = GridConfig(size=args.size, p_move=args.p_move, p_obs=args.p_obs)
-    manifest = generate(args.out, config, split=args.split, envs=envs, trajectories=trajectories,
-                        envs_per_shard=args.envs_per_shard, first=args.first, progress=not args.quiet)
+    config = parse_config(build_parser(), GenerateConfig, argv)
+    torch.set_num_threads(config.threads)
+    pomdp = GridConfig(size=config.size, p_move=config.p_move, p_obs=config.p_obs)
+    manifest = generate(config.out, pomdp, split=config.split, envs=config.env_count,
+                        trajectories=config.trajectory_count, envs_per_shard=config.envs_per_shard,
+                        first=config.first, progress=not config.quiet)
     c = manifest["counts"]
-    print(f"{args.out}: {c['envs']} environments, {c['kept']} episodes, expert successes "
+    print(f"{config.out}: {c['envs']} environments, {c['kept']} episodes, expert successes "
           f"{manifest.get('successes', 0)} ({100 * manifest.get('successes', 0) / max(c['kept'], 1):.1f} %), "
           f"{c['steps']} steps, {c['bytes'] / 1e6:.1f} MB")
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(run_cli(main, "python -m examples.qmdpnet.generate"))
+    raise SystemExit(run_cli(main, PROG))

@@ -29,13 +29,17 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Optional, Sequence, Union
 
 import numpy as np
 import torch
 
 from examples.common.checkpoints import read_network
-from examples.common.cli import positive_float, positive_int, run_cli
+from examples.common.cli import int_in, planning_steps_count, positive_float, run_cli, threads_count
+from examples.common.config_cli import (build_parser as parser_of, check_choice, check_field, check_fields, flag_of,
+                                        option, parse_config)
 from examples.vin import pretrained
 from examples.vin.data import GridworldDataset, held_out
 from examples.vin.gridworld import DISTRIBUTIONS, PAPER_SUCCESS, GridworldConfig
@@ -43,7 +47,15 @@ from examples.vin.metrics import LENGTH_BINS, episode_steps, measure, success_by
 from examples.vin.model import VIN, Planner, VINConfig
 from examples.vin.pictures import draw_rollouts
 
-__all__ = ["load_checkpoint", "format_table", "format_length_table", "picture", "main"]
+__all__ = ["EvaluateConfig", "load_checkpoint", "format_table", "format_length_table", "picture", "build_parser",
+           "main", "MAX_HELD_OUT_MAPS"]
+
+PROG = "python -m examples.vin.evaluate"
+SPLITS = ("test", "val")
+#: Maps drawn per size and distribution: each is held in memory with its demonstrations.
+MAX_HELD_OUT_MAPS = 100_000
+#: Path-length bins of ``--bins``.
+MAX_BINS = 100
 
 #: ``--gamma contracting``: the discount that makes the update contract at this rate (``lipschitz_bound``).
 CONTRACTION_RATE = 0.99
@@ -196,34 +208,6 @@ def _row(size: int, net: VIN, data: GridworldDataset, out: Path | None, label: s
     return row
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m examples.vin.evaluate", description=__doc__.split("\n")[0])
-    p.add_argument("--pretrained", nargs="*", metavar="NAME", default=None,
-                   help="shipped networks to run (default all: 8 16 28) on their test maps")
-    p.add_argument("--weights", help="a checkpoint (train.py's best.pt) instead of --pretrained")
-    p.add_argument("--data", help="with --weights: the dataset directory to evaluate on")
-    p.add_argument("--maps", type=positive_int, default=1000, help="with --pretrained: maps per size and distribution (1000)")
-    p.add_argument("--split", choices=["test", "val"], default="test",
-                   help="with --pretrained: the maps of the test seeds (default) or of the validation seeds, "
-                        "to choose planner settings on")
-    p.add_argument("--out", default="runs/vin-pretrained", help="results.json and pictures (runs/vin-pretrained)")
-    p.add_argument("--threads", type=positive_int, default=1)
-    p.add_argument("--distribution", nargs="+", choices=DISTRIBUTIONS, metavar="NAME", default=None,
-                   help="with --pretrained: the map distributions whose held-out maps to run on, of "
-                        f"{', '.join(DISTRIBUTIONS)} (prints success by path length)")
-    p.add_argument("--iterations", type=positive_int, default=None,
-                   help="plan with this many value-iteration updates instead of the trained K "
-                        "(with --tolerance: at most this many, default 1000)")
-    p.add_argument("--tolerance", type=positive_float, default=None,
-                   help="plan to a fixed point: until no value changes by more than this in an update")
-    p.add_argument("--gamma", type=_gamma, default=None,
-                   help="discount on the learned kernel, in (0, 1] (default 1, as trained), or 'contracting': "
-                        f"{CONTRACTION_RATE} over the kernel's largest sum of |w| (an update that contracts)")
-    p.add_argument("--bins", type=_bins, default=None,
-                   help="lower edges of the optimal path-length bins in moves (default 0,10,20,30,40)")
-    return p
-
-
 def _gamma(text: str):
     """``--gamma``: a discount in (0, 1], or the word "contracting"."""
     if text == "contracting":
@@ -243,10 +227,82 @@ def _bins(text: str) -> tuple[int, ...]:
         edges = tuple(int(t) for t in text.split(","))
     except ValueError:
         edges = ()
-    if not edges or edges[0] != 0 or any(b <= a for a, b in zip(edges, edges[1:])):
-        raise argparse.ArgumentTypeError(f"expected increasing integers from 0 separated by commas "
+    if not edges or edges[0] != 0 or any(b <= a for a, b in zip(edges, edges[1:])) or len(edges) > MAX_BINS:
+        raise argparse.ArgumentTypeError(f"expected at most {MAX_BINS} increasing integers from 0 separated by commas "
                                          f"(e.g. 0,10,20,30,40), got {text!r}")
     return edges
+
+
+def _names(value, name: str, allowed: Sequence[str] | None = None):
+    """A tuple of names (None stays None), each one of ``allowed`` if given; else a ValueError naming the flag."""
+    if value is None:
+        return None
+    if isinstance(value, str) or not all(isinstance(v, str) for v in value):
+        raise ValueError(f"{flag_of(name)}: expected a list of names, got {value!r}")
+    for v in value:
+        check_choice(v, allowed or (v,), name)
+    return tuple(value)
+
+
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """Evaluate VINs with the paper's metrics."""
+
+    pretrained: Optional[tuple[str, ...]] = option(
+        None, "shipped networks to run (default all: 8 16 28) on their test maps", nargs="*", metavar="NAME")
+    weights: Optional[Path] = option(None, "a checkpoint (train.py's best.pt) instead of --pretrained", type=Path)
+    data: Optional[Path] = option(None, "with --weights: the dataset directory to evaluate on", type=Path)
+    maps: int = option(1000, "with --pretrained: maps per size and distribution", type=int_in(1, MAX_HELD_OUT_MAPS))
+    split: str = option("test", "with --pretrained: the maps of the test seeds (default) or of the validation seeds, "
+                                "to choose planner settings on", choices=SPLITS)
+    out: Path = option(Path("runs/vin-pretrained"), "results.json and pictures", type=Path)
+    threads: int = option(1, "torch threads", type=threads_count)
+    distribution: Optional[tuple[str, ...]] = option(
+        None, "with --pretrained: the map distributions whose held-out maps to run on, of "
+              f"{', '.join(DISTRIBUTIONS)} (prints success by path length)", nargs="+", choices=DISTRIBUTIONS,
+        metavar="NAME")
+    iterations: Optional[int] = option(None, "plan with this many value-iteration updates instead of the trained K "
+                                             "(with --tolerance: at most this many, default 1000)",
+                                       type=planning_steps_count)
+    tolerance: Optional[float] = option(None, "plan to a fixed point: until no value changes by more than this in an "
+                                              "update", type=positive_float)
+    gamma: Optional[Union[float, str]] = option(
+        None, "discount on the learned kernel, in (0, 1] (default 1, as trained), or 'contracting': "
+              f"{CONTRACTION_RATE} over the kernel's largest sum of |w| (an update that contracts)", type=_gamma)
+    bins: Optional[tuple[int, ...]] = option(None, "lower edges of the optimal path-length bins in moves (default "
+                                                   "0,10,20,30,40)", type=_bins)
+
+    def __post_init__(self) -> None:
+        check_fields(self, required=("out",), paths=("weights", "data", "out"),
+                     numbers=(("maps", int_in(1, MAX_HELD_OUT_MAPS)), ("threads", threads_count),
+                              ("iterations", planning_steps_count), ("tolerance", positive_float)),
+                     choices=(("split", SPLITS),))
+        object.__setattr__(self, "pretrained", _names(self.pretrained, "pretrained"))
+        object.__setattr__(self, "distribution", _names(self.distribution, "distribution", DISTRIBUTIONS))
+        if self.gamma is not None:
+            text = self.gamma if isinstance(self.gamma, str) else str(check_field(float, self.gamma, "gamma"))
+            object.__setattr__(self, "gamma", _parsed(_gamma, text, "gamma"))
+        if self.bins is not None:
+            text = self.bins if isinstance(self.bins, str) else ",".join(map(str, self.bins))
+            object.__setattr__(self, "bins", _parsed(_bins, text, "bins"))
+        if (self.pretrained is None) == (self.weights is None):
+            raise ValueError("give either --pretrained [NAME ...] or --weights FILE --data DIR")
+        if self.weights is not None and self.data is None:
+            raise ValueError("--weights needs --data (a dataset directory)")
+        if self.distribution is not None and self.weights is not None:
+            raise ValueError("--distribution applies to --pretrained (a --data directory holds its own maps)")
+
+
+def _parsed(parse, text: str, name: str):
+    """``parse(text)``, its error as a ValueError naming the flag."""
+    try:
+        return parse(text)
+    except argparse.ArgumentTypeError as err:
+        raise ValueError(f"{flag_of(name)}: {err}") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    return parser_of(EvaluateConfig, prog=PROG, description=__doc__.split("\n")[0])
 
 
 def _wants_lengths(args) -> bool:
@@ -256,15 +312,9 @@ def _wants_lengths(args) -> bool:
 
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
-    if (args.pretrained is None) == (args.weights is None):
-        parser.error("give either --pretrained [NAME ...] or --weights FILE --data DIR")
-    if args.weights is not None and not args.data:
-        parser.error("--weights needs --data (a dataset directory)")
-    if args.distribution is not None and args.weights is not None:
-        parser.error("--distribution applies to --pretrained (a --data directory holds its own maps)")
+    args = parse_config(parser, EvaluateConfig, argv)
     torch.set_num_threads(args.threads)
-    out = Path(args.out)
+    out = args.out
     out.mkdir(parents=True, exist_ok=True)
     if _wants_lengths(args):
         rows = _length_rows(args, parser, out)
@@ -316,4 +366,4 @@ def _length_rows(args, parser, out: Path) -> list[dict]:
 
 
 if __name__ == "__main__":
-    raise SystemExit(run_cli(main, "python -m examples.vin.evaluate"))
+    raise SystemExit(run_cli(main, PROG))

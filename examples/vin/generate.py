@@ -17,16 +17,27 @@ Example::
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
 
+from examples.common.cli import int_in, run_cli
+from examples.common.config_cli import build_parser as parser_of, check_fields, option, parse_config
 from examples.common.shards import generate_in_blocks
-from examples.common.cli import non_negative_int, positive_int, run_cli
 from examples.common.splits import SPLIT_SIZE
 from examples.vin.data import dataset_settings, split_seeds, write_block, write_dataset_manifest
 from examples.vin.gridworld import DISTRIBUTIONS, GridworldConfig
 
-__all__ = ["generate", "main", "DEFAULT_MAPS"]
+__all__ = ["GenerateConfig", "generate", "build_parser", "main", "DEFAULT_MAPS"]
 
+PROG = "python -m examples.vin.generate"
 DEFAULT_MAPS = {"train": 5000, "val": 1000, "test": 1000}
+SIZES = (8, 16, 28)
+SPLITS = ("train", "val", "test")
+#: Demonstrations (start cells) per map: a map has at most size x size of them.
+MAX_TRAJECTORIES = 1000
+#: Maps per shard: a shard is made and written in memory.
+MAX_MAPS_PER_SHARD = 10_000
 
 
 def generate(root, config: GridworldConfig, *, split: str, maps: int, maps_per_shard: int = 500, first: int = 0,
@@ -48,36 +59,54 @@ def generate(root, config: GridworldConfig, *, split: str, maps: int, maps_per_s
         progress=progress, desc=f"{split} shards")
 
 
+@dataclass(frozen=True)
+class GenerateConfig:
+    """Generate grid-world maps and shortest-path demonstrations for VIN."""
+
+    out: Optional[Path] = option(None, "dataset directory (created; an interrupted run resumes)", positional=True,
+                                 type=Path)
+    size: int = option(8, "map size (the paper's 8, 16, 28)", type=int, choices=SIZES)
+    split: str = option("train", "which split's seeds", choices=SPLITS)
+    distribution: str = option("project", "map distribution: the project's (default, the shipped networks' data), "
+                                          "or the reference generator's with the paper's settings or its test.py's",
+                               choices=DISTRIBUTIONS)
+    maps: Optional[int] = option(None, "maps (default: 5000 train, 1000 val and test)", type=int_in(1, SPLIT_SIZE))
+    trajectories: int = option(7, "demonstrations per map", type=int_in(1, MAX_TRAJECTORIES))
+    first: int = option(0, "first seed within the split's range", type=int_in(0, SPLIT_SIZE - 1))
+    maps_per_shard: int = option(500, "maps per shard file (one shard is held in memory)",
+                                 type=int_in(1, MAX_MAPS_PER_SHARD))
+    quiet: bool = option(False, "no progress bar")
+
+    def __post_init__(self) -> None:
+        check_fields(self, required=("out",), paths=("out",), choices=(("size", SIZES), ("split", SPLITS),
+                                                                        ("distribution", DISTRIBUTIONS)),
+                     numbers=(("maps", int_in(1, SPLIT_SIZE)), ("trajectories", int_in(1, MAX_TRAJECTORIES)),
+                              ("first", int_in(0, SPLIT_SIZE - 1)), ("maps_per_shard", int_in(1, MAX_MAPS_PER_SHARD))),
+                     switches=("quiet",))
+        if self.first + self.map_count > SPLIT_SIZE:
+            raise ValueError(f"--first {self.first} + --maps {self.map_count} leave the {self.split} split's "
+                             f"{SPLIT_SIZE} seeds")
+
+    @property
+    def map_count(self) -> int:
+        """``maps``, or the split's default."""
+        return self.maps if self.maps is not None else DEFAULT_MAPS[self.split]
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m examples.vin.generate", description=__doc__.split("\n")[0])
-    parser.add_argument("out", help="dataset directory (created; an interrupted run resumes)")
-    parser.add_argument("--size", type=int, choices=[8, 16, 28], default=8, help="map size (the paper's 8, 16, 28)")
-    parser.add_argument("--split", choices=["train", "val", "test"], default="train")
-    parser.add_argument("--distribution", choices=DISTRIBUTIONS, default="project",
-                        help="map distribution: the project's (default, the shipped networks' data), or the reference "
-                             "generator's with the paper's settings or its test.py's")
-    parser.add_argument("--maps", type=positive_int, default=None,
-                        help="maps (default: 5000 train, 1000 val and test)")
-    parser.add_argument("--trajectories", type=positive_int, default=7, help="demonstrations per map (default 7)")
-    parser.add_argument("--first", type=non_negative_int, default=0, help="first seed within the split's range")
-    parser.add_argument("--maps-per-shard", type=positive_int, default=500, help="maps per shard file")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    return parser
+    return parser_of(GenerateConfig, prog=PROG, description=__doc__.split("\n")[0])
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    config = GridworldConfig.named(args.distribution, args.size, trajectories=args.trajectories)
-    maps = args.maps if args.maps is not None else DEFAULT_MAPS[args.split]
-    if args.first + maps > SPLIT_SIZE:
-        parser.error(f"--first {args.first} + --maps {maps} leave the {args.split} split's {SPLIT_SIZE} seeds")
-    manifest = generate(args.out, config, split=args.split, maps=maps, maps_per_shard=args.maps_per_shard,
-                        first=args.first, progress=not args.quiet)
+    config = parse_config(build_parser(), GenerateConfig, argv)
+    world = GridworldConfig.named(config.distribution, config.size, trajectories=config.trajectories)
+    manifest = generate(config.out, world, split=config.split, maps=config.map_count,
+                        maps_per_shard=config.maps_per_shard, first=config.first, progress=not config.quiet)
     c = manifest["counts"]
-    print(f"{args.out}: {c['envs']} maps, {c['kept']} demonstrations, {c['steps']} samples, {c['bytes'] / 1e6:.1f} MB")
+    print(f"{config.out}: {c['envs']} maps, {c['kept']} demonstrations, {c['steps']} samples, "
+          f"{c['bytes'] / 1e6:.1f} MB")
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(run_cli(main, "python -m examples.vin.generate"))
+    raise SystemExit(run_cli(main, PROG))

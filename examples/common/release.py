@@ -1,0 +1,83 @@
+"""The release skeleton of VIN and QMDP-net: a trained network into the shipped folder, as weights and a card.
+
+A release writes ``FOLDER/<name>.pt``, a weights-only file (the network's config and its
+tensors, no optimiser state, loadable with ``weights_only=True``), and ``FOLDER/<name>.json``,
+its model card (:mod:`examples.common.cards`): what the network is, the data and the command
+it was trained with, the epoch chosen on validation and the log of every epoch, what it
+measured, and the outcomes on a few validation episodes that the tests check the file
+reproduces. An example's ``release`` module is a binding: its config adds how many test and
+regression episodes to measure (:class:`ReleaseConfig`), and its ``main`` measures them and
+calls :func:`write_release` with :func:`training_record`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping, Optional, Sequence
+
+import torch
+
+from examples.common.cards import ModelCard, is_card_name, sha256_file, write_card
+from examples.common.config_cli import check_fields, option
+from examples.common.runs import read_log, write_weights_file
+
+__all__ = ["ReleaseConfig", "training_record", "write_release"]
+
+
+@dataclass(frozen=True)
+class ReleaseConfig:
+    """What every release takes; an example's config adds its counts of test and regression episodes."""
+
+    checkpoint: Optional[Path] = option(None, "train.py's best.pt", positional=True, type=Path)
+    name: Optional[str] = option(None, "the shipped name", required=True)
+    train: Optional[Path] = option(None, "the training dataset (its manifest is summarised on the card)",
+                                   required=True, type=Path)
+    val: Optional[Path] = option(None, "the validation dataset the checkpoint was selected on", required=True,
+                                 type=Path)
+    run: Optional[Path] = option(None, "the run directory (its log.jsonl is summarised on the card)", type=Path)
+    command: str = option("", "the training command, recorded on the card")
+    folder: Optional[Path] = option(None, "where to write (default: the shipped folder)", type=Path)
+    description: str = option("", "one line on what this network is, recorded on the card")
+
+    def __post_init__(self) -> None:
+        check_fields(self, required=("checkpoint", "name", "train", "val"),
+                     paths=("checkpoint", "train", "val", "run", "folder"))
+        if not is_card_name(self.name):
+            raise ValueError(f"--name must be letters, digits, '_' and '-' (the card's file name), got {self.name!r}")
+        for name in ("command", "description"):
+            if not isinstance(getattr(self, name), str):
+                raise ValueError(f"--{name}: expected text, got {getattr(self, name)!r}")
+
+
+def training_record(config: ReleaseConfig, weights: Mapping[str, Any], *, data: Mapping[str, Any], selection: str,
+                    epoch_fields: Sequence[str]) -> dict:
+    """The card's ``training``: the data, the command and settings, the selected epoch, the run's log.
+
+    ``weights`` is the checkpoint as read (its ``epoch`` and ``settings``, which train.py's
+    ``best.pt`` records); the log is ``RUN/log.jsonl``, each epoch cut to ``epoch_fields``.
+    """
+    history = read_log(config.run)
+    return {"data": dict(data), "command": config.command, "settings": weights.get("settings"),
+            "selected_epoch": weights.get("epoch"), "selection": selection,
+            "wall_clock_seconds": history[-1]["elapsed"] if history else None,
+            "epochs": [{k: row[k] for k in epoch_fields if k in row} for row in history]}
+
+
+def write_release(config: ReleaseConfig, default_folder: Path, card_type: type[ModelCard], network: torch.nn.Module,
+                  *, training: dict, results: dict, regression: dict, **fields: Any) -> ModelCard:
+    """Write ``network`` (a module with a ``config.to_dict()``) and its card; the card.
+
+    ``fields`` are the card type's own (VIN's ``gridworld``, QMDP-net's ``pomdp``). Each file is
+    written atomically, the weights first: the card names the checksum of what is on disk.
+    """
+    folder = config.folder or Path(default_folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    network_config = network.config.to_dict()
+    weights = write_weights_file(folder / f"{config.name}.pt", network_config, network.state_dict())
+    card = card_type(name=config.name, file=weights.name, sha256=sha256_file(weights), config=network_config,
+                     parameters=sum(p.numel() for p in network.parameters()), training=training, results=results,
+                     regression=regression, description=config.description, **fields)
+    write_card(folder / f"{config.name}.json", card.to_dict())
+    print(f"wrote {weights} and {folder / (config.name + '.json')}")
+    return card
