@@ -21,8 +21,9 @@ Example:
 from __future__ import annotations
 
 import time
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Optional, Sequence, Union
+from typing import Any
 
 import torch
 
@@ -31,7 +32,7 @@ from examples.common.runs import write_log, write_weights_file
 
 __all__ = ["new_state", "epoch_row", "is_better", "finish_epoch", "resume", "out_of_time"]
 
-PathLike = Union[str, Path]
+PathLike = str | Path
 _CHECKPOINT_ENTRIES = ("settings", "model", "optimizer", "state")
 
 
@@ -42,7 +43,8 @@ def new_state() -> dict:
 
 def epoch_row(epoch: int, lr: float, train: Mapping[str, Any], val: Mapping[str, Any], *, train_seconds: float,
               val_seconds: float, elapsed: float, **extra: Any) -> dict:
-    """One line of ``log.jsonl``: the epoch, ``extra`` (e.g. the stage), the learning rate, ``train_*``, ``val_*``, times.
+    """One line of ``log.jsonl``: the epoch, ``extra`` (e.g. the stage), the learning rate, ``train_*``, ``val_*``,
+    the seconds of each and the run's wall clock so far.
 
     Example:
         >>> epoch_row(1, 0.01, {"loss": 0.5}, {"success": 1.0}, train_seconds=2.004, val_seconds=1, elapsed=3.04)
@@ -54,7 +56,7 @@ def epoch_row(epoch: int, lr: float, train: Mapping[str, Any], val: Mapping[str,
             "val_seconds": round(val_seconds, 2), "elapsed": round(elapsed, 1)}
 
 
-def is_better(key: Sequence[float], best: Optional[Mapping[str, Any]]) -> bool:
+def is_better(key: Sequence[float], best: Mapping[str, Any] | None) -> bool:
     """Whether an epoch scoring ``key`` beats the ``best`` record so far (None: there is none): strictly larger."""
     return best is None or tuple(key) > tuple(best["key"])
 
@@ -103,7 +105,7 @@ def resume(out: PathLike, *, network: torch.nn.Module, optimizer: torch.optim.Op
     return state
 
 
-def out_of_time(max_minutes: Optional[float], start: float, epoch: int) -> bool:
+def out_of_time(max_minutes: float | None, start: float, epoch: int) -> bool:
     """Whether this process has trained past ``max_minutes`` since ``start`` (``time.time()``); says so if it has."""
     if max_minutes is None or time.time() - start <= 60 * max_minutes:
         return False

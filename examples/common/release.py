@@ -12,9 +12,10 @@ calls :func:`write_release` with :func:`training_record`.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping, Optional, Sequence
+from typing import Any
 
 import torch
 
@@ -29,15 +30,15 @@ __all__ = ["ReleaseConfig", "training_record", "write_release"]
 class ReleaseConfig:
     """What every release takes; an example's config adds its counts of test and regression episodes."""
 
-    checkpoint: Optional[Path] = option(None, "train.py's best.pt", positional=True, type=Path)
-    name: Optional[str] = option(None, "the shipped name", required=True)
-    train: Optional[Path] = option(None, "the training dataset (its manifest is summarised on the card)",
+    checkpoint: Path | None = option(None, "train.py's best.pt", positional=True, type=Path)
+    name: str | None = option(None, "the shipped name", required=True)
+    train: Path | None = option(None, "the training dataset (its manifest is summarised on the card)",
                                    required=True, type=Path)
-    val: Optional[Path] = option(None, "the validation dataset the checkpoint was selected on", required=True,
+    val: Path | None = option(None, "the validation dataset the checkpoint was selected on", required=True,
                                  type=Path)
-    run: Optional[Path] = option(None, "the run directory (its log.jsonl is summarised on the card)", type=Path)
+    run: Path | None = option(None, "the run directory (its log.jsonl is summarised on the card)", type=Path)
     command: str = option("", "the training command, recorded on the card")
-    folder: Optional[Path] = option(None, "where to write (default: the shipped folder)", type=Path)
+    folder: Path | None = option(None, "where to write (default: the shipped folder)", type=Path)
     description: str = option("", "one line on what this network is, recorded on the card")
 
     def __post_init__(self) -> None:

@@ -21,14 +21,14 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 import torch
 
 import algoprior as ap
 from algoprior import GridTransition, belief_readout, histogram_step, value_iteration
 from examples.common.cli import positive_float, run_cli, threads_count
-from examples.common.config_cli import build_parser as parser_of, check_field, check_fields, option, parse_config
+from examples.common.config_cli import build_parser as parser_of
+from examples.common.config_cli import check_field, check_fields, option, parse_config
 from examples.common.integrity import DataError
 from examples.qmdpnet.data import GridDataset, episodes_of
 from examples.qmdpnet.expert import QMDPExpert
@@ -140,10 +140,10 @@ def _row(name, s) -> str:
 class DiagnoseConfig:
     """Where a QMDP-net falls short of the expert."""
 
-    val: Optional[Path] = option(None, "validation dataset directory", required=True, type=Path)
-    weights: Optional[Path] = option(None, "a checkpoint: module swaps with the expert", type=Path)
+    val: Path | None = option(None, "validation dataset directory", required=True, type=Path)
+    weights: Path | None = option(None, "a checkpoint: module swaps with the expert", type=Path)
     oracles: bool = option(False, "QMDP with QMDP-net's kernel form on the true models")
-    penalties: Optional[tuple[float, ...]] = option(
+    penalties: tuple[float, ...] | None = option(
         None, "with --oracles: also the shared kernel with reward -C at obstacle cells (default 10 50 100)",
         type=positive_float, nargs="*", metavar="C")
     threads: int = option(1, "torch threads", type=threads_count)

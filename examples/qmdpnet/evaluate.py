@@ -28,14 +28,14 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import torch
 
 import algoprior as ap
 from examples.common.cli import int_in, planning_steps_count, run_cli, threads_count
-from examples.common.config_cli import build_parser as parser_of, check_fields, option, parse_config
+from examples.common.config_cli import build_parser as parser_of
+from examples.common.config_cli import check_fields, option, parse_config
 from examples.common.integrity import DataError, write_text_atomically
 from examples.common.stats import paired_comparison, success_interval
 from examples.qmdpnet.data import GridDataset, episodes_of, split_seeds
@@ -210,17 +210,17 @@ def _jsonable(x):
 class EvaluateConfig:
     """Evaluate QMDP-net and the QMDP expert on the same held-out episodes."""
 
-    pretrained: Optional[tuple[str, ...]] = option(None, "shipped policies (none named: all)", nargs="*",
+    pretrained: tuple[str, ...] | None = option(None, "shipped policies (none named: all)", nargs="*",
                                                    metavar="NAME")
-    weights: Optional[Path] = option(None, "a checkpoint (train.py's best.pt)", type=Path)
-    size: Optional[int] = option(None, "grid size for --weights (default 10)", type=grid_size)
+    weights: Path | None = option(None, "a checkpoint (train.py's best.pt)", type=Path)
+    size: int | None = option(None, "grid size for --weights (default 10)", type=grid_size)
     p_move: float = option(GridConfig.p_move, "with --weights: move success probability", type=move_probability)
     p_obs: float = option(GridConfig.p_obs, "with --weights: observation bit accuracy", type=observation_accuracy)
     split: str = option("test", "the split whose seeds are drawn", choices=SPLITS)
     envs: int = option(500, "environments of the split (one episode each)", type=int_in(1, MAX_HELD_OUT_ENVS))
-    data: Optional[Path] = option(None, "evaluate on the episodes of this dataset directory instead", type=Path)
-    K: Optional[int] = option(None, "planner steps at test time (default: the trained K)", type=planning_steps_count)
-    json: Optional[Path] = option(None, "write the results here", type=Path)
+    data: Path | None = option(None, "evaluate on the episodes of this dataset directory instead", type=Path)
+    K: int | None = option(None, "planner steps at test time (default: the trained K)", type=planning_steps_count)
+    json: Path | None = option(None, "write the results here", type=Path)
     pictures: int = option(0, "draw the first K episodes (module docstring)", type=int_in(0, MAX_PICTURES))
     out: Path = option(Path("runs/qmdpnet/pictures"), "folder of the pictures", type=Path)
     threads: int = option(1, "torch threads", type=threads_count)

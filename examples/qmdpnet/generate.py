@@ -17,12 +17,12 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 import torch
 
 from examples.common.cli import float_in, int_in, run_cli, threads_count
-from examples.common.config_cli import build_parser as parser_of, check_fields, option, parse_config
+from examples.common.config_cli import build_parser as parser_of
+from examples.common.config_cli import check_fields, option, parse_config
 from examples.common.shards import generate_in_blocks
 from examples.common.splits import SPLIT_SIZE
 from examples.qmdpnet.data import dataset_settings, split_seeds, write_block, write_dataset_manifest
@@ -67,12 +67,12 @@ def generate(root, config: GridConfig, *, split: str, envs: int, trajectories: i
 class GenerateConfig:
     """Generate QMDP expert demonstrations of the grid POMDP."""
 
-    out: Optional[Path] = option(None, "dataset directory (created; an interrupted run resumes)", positional=True,
+    out: Path | None = option(None, "dataset directory (created; an interrupted run resumes)", positional=True,
                                  type=Path)
     split: str = option("train", "which split's seeds", choices=SPLITS)
     size: int = option(10, f"grid size N, 4 to {MAX_SIZE}", type=grid_size)
-    envs: Optional[int] = option(None, "environments (default: 10000 train, 500 val/test)", type=int_in(1, SPLIT_SIZE))
-    trajectories: Optional[int] = option(None, "episodes per environment (default: 5 train, 1 val/test)",
+    envs: int | None = option(None, "environments (default: 10000 train, 500 val/test)", type=int_in(1, SPLIT_SIZE))
+    trajectories: int | None = option(None, "episodes per environment (default: 5 train, 1 val/test)",
                                          type=int_in(1, MAX_TRAJECTORIES))
     first: int = option(0, "first seed within the split's range", type=int_in(0, SPLIT_SIZE - 1))
     envs_per_shard: int = option(250, "environments per shard file (one shard is planned and held in memory)",

@@ -22,12 +22,20 @@ import torch
 import algoprior as ap
 from examples.common.checkpoints import read_weights
 from examples.common.cli import int_in, run_cli
-from examples.common.config_cli import build_parser as parser_of, check_fields, option, parse_config
-from examples.common.release import ReleaseConfig as BaseReleaseConfig, training_record, write_release
+from examples.common.config_cli import build_parser as parser_of
+from examples.common.config_cli import check_fields, option, parse_config
+from examples.common.release import ReleaseConfig as BaseReleaseConfig
+from examples.common.release import training_record, write_release
 from examples.qmdpnet import pretrained
 from examples.qmdpnet.data import GridDataset, episodes_of, split_seeds
-from examples.qmdpnet.evaluate import (MAX_HELD_OUT_ENVS, PAPER_TABLE, _jsonable, compare, format_report,
-                                       held_out_episodes)
+from examples.qmdpnet.evaluate import (
+    MAX_HELD_OUT_ENVS,
+    PAPER_TABLE,
+    _jsonable,
+    compare,
+    format_report,
+    held_out_episodes,
+)
 from examples.qmdpnet.model import NetPolicy
 from examples.qmdpnet.rollout import rollout
 from examples.qmdpnet.train import load_weights

@@ -25,7 +25,6 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import torch
@@ -34,9 +33,17 @@ from tqdm import tqdm
 
 import algoprior as ap
 from examples.common.checkpoints import read_network
-from examples.common.cli import (epochs_count, int_in, planning_steps_count, positive_float, run_cli, seed_value,
-                                 threads_count)
-from examples.common.config_cli import build_parser as parser_of, check_fields, config_to_dict, option, parse_config
+from examples.common.cli import (
+    epochs_count,
+    int_in,
+    planning_steps_count,
+    positive_float,
+    run_cli,
+    seed_value,
+    threads_count,
+)
+from examples.common.config_cli import build_parser as parser_of
+from examples.common.config_cli import check_fields, config_to_dict, option, parse_config
 from examples.common.epochs import epoch_row, finish_epoch, out_of_time, resume
 from examples.common.integrity import DataError
 from examples.common.runs import write_weights_file
@@ -73,10 +80,10 @@ TRANSITION_INITS = ("uniform", "moves")
 class TrainConfig:
     """Train QMDP-net on expert demonstrations."""
 
-    train: Optional[Path] = option(None, "training dataset directory (examples.qmdpnet.generate --split train)",
+    train: Path | None = option(None, "training dataset directory (examples.qmdpnet.generate --split train)",
                                    positional=True, type=Path)
-    val: Optional[Path] = option(None, "validation dataset directory (--split val)", required=True, type=Path)
-    out: Optional[Path] = option(None, "run directory (resumed if it holds last.pt)", required=True, type=Path)
+    val: Path | None = option(None, "validation dataset directory (--split val)", required=True, type=Path)
+    out: Path | None = option(None, "run directory (resumed if it holds last.pt)", required=True, type=Path)
     lim_traj_len: int = option(4, "decisions per episode in the first stage",
                                type=int_in(1, MAX_TRAJECTORY_LENGTH))
     lim_epochs: int = option(1, "epochs of the first stage", type=epochs_count)
@@ -95,9 +102,9 @@ class TrainConfig:
                                             "(planner and filter)")
     block_obstacles: bool = option(False, "the map's obstacles are blocked states of the value iteration (default: "
                                           "the reference's planner)")
-    val_envs: Optional[int] = option(None, "validation environments used (default all)", type=int_in(1, SPLIT_SIZE))
+    val_envs: int | None = option(None, "validation environments used (default all)", type=int_in(1, SPLIT_SIZE))
     seed: int = option(0, "initialisation and shuffling seed", type=seed_value)
-    max_minutes: Optional[float] = option(None, "stop after the epoch that passes this wall clock (rerun to resume)",
+    max_minutes: float | None = option(None, "stop after the epoch that passes this wall clock (rerun to resume)",
                                           type=positive_float)
     threads: int = option(1, "torch threads", type=threads_count)
     quiet: bool = option(False, "no progress bars")
@@ -257,10 +264,10 @@ def train(config: TrainConfig) -> dict:
             finish_epoch(out, state, row, key=rank(summary), val=summary, network=net,
                          network_config=network.to_dict(), optimizer=optimizer, settings=settings,
                          checkpoint_format=CHECKPOINT_FORMAT)
-            print(f"epoch {epoch + 1} ({name}): loss {stats['loss']:.4f}, step accuracy {100 * stats['accuracy']:.1f} %, "
-                  f"val success {100 * summary['success_rate']:.1f} %, collisions {100 * summary['collision_rate']:.1f} %, "
-                  f"steps {summary['mean_steps']:.1f} [{row['train_seconds']:.0f} + {row['val_seconds']:.0f} s]",
-                  flush=True)
+            print(f"epoch {epoch + 1} ({name}): loss {stats['loss']:.4f}, step accuracy "
+                  f"{100 * stats['accuracy']:.1f} %, val success {100 * summary['success_rate']:.1f} %, collisions "
+                  f"{100 * summary['collision_rate']:.1f} %, steps {summary['mean_steps']:.1f} "
+                  f"[{row['train_seconds']:.0f} + {row['val_seconds']:.0f} s]", flush=True)
             if out_of_time(config.max_minutes, start, epoch + 1):
                 break
     return state["best"]

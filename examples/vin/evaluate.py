@@ -29,17 +29,17 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Sequence, Union
 
 import numpy as np
 import torch
 
 from examples.common.checkpoints import read_network
 from examples.common.cli import int_in, planning_steps_count, positive_float, run_cli, threads_count
-from examples.common.config_cli import (build_parser as parser_of, check_choice, check_field, check_fields, flag_of,
-                                        option, parse_config)
+from examples.common.config_cli import build_parser as parser_of
+from examples.common.config_cli import check_choice, check_field, check_fields, flag_of, option, parse_config
 from examples.vin import pretrained
 from examples.vin.data import GridworldDataset, held_out
 from examples.vin.gridworld import DISTRIBUTIONS, PAPER_SUCCESS, GridworldConfig
@@ -248,28 +248,28 @@ def _names(value, name: str, allowed: Sequence[str] | None = None):
 class EvaluateConfig:
     """Evaluate VINs with the paper's metrics."""
 
-    pretrained: Optional[tuple[str, ...]] = option(
+    pretrained: tuple[str, ...] | None = option(
         None, "shipped networks to run (default all: 8 16 28) on their test maps", nargs="*", metavar="NAME")
-    weights: Optional[Path] = option(None, "a checkpoint (train.py's best.pt) instead of --pretrained", type=Path)
-    data: Optional[Path] = option(None, "with --weights: the dataset directory to evaluate on", type=Path)
+    weights: Path | None = option(None, "a checkpoint (train.py's best.pt) instead of --pretrained", type=Path)
+    data: Path | None = option(None, "with --weights: the dataset directory to evaluate on", type=Path)
     maps: int = option(1000, "with --pretrained: maps per size and distribution", type=int_in(1, MAX_HELD_OUT_MAPS))
     split: str = option("test", "with --pretrained: the maps of the test seeds (default) or of the validation seeds, "
                                 "to choose planner settings on", choices=SPLITS)
     out: Path = option(Path("runs/vin-pretrained"), "results.json and pictures", type=Path)
     threads: int = option(1, "torch threads", type=threads_count)
-    distribution: Optional[tuple[str, ...]] = option(
+    distribution: tuple[str, ...] | None = option(
         None, "with --pretrained: the map distributions whose held-out maps to run on, of "
               f"{', '.join(DISTRIBUTIONS)} (prints success by path length)", nargs="+", choices=DISTRIBUTIONS,
         metavar="NAME")
-    iterations: Optional[int] = option(None, "plan with this many value-iteration updates instead of the trained K "
+    iterations: int | None = option(None, "plan with this many value-iteration updates instead of the trained K "
                                              "(with --tolerance: at most this many, default 1000)",
                                        type=planning_steps_count)
-    tolerance: Optional[float] = option(None, "plan to a fixed point: until no value changes by more than this in an "
+    tolerance: float | None = option(None, "plan to a fixed point: until no value changes by more than this in an "
                                               "update", type=positive_float)
-    gamma: Optional[Union[float, str]] = option(
+    gamma: float | str | None = option(
         None, "discount on the learned kernel, in (0, 1] (default 1, as trained), or 'contracting': "
               f"{CONTRACTION_RATE} over the kernel's largest sum of |w| (an update that contracts)", type=_gamma)
-    bins: Optional[tuple[int, ...]] = option(None, "lower edges of the optimal path-length bins in moves (default "
+    bins: tuple[int, ...] | None = option(None, "lower edges of the optimal path-length bins in moves (default "
                                                    "0,10,20,30,40)", type=_bins)
 
     def __post_init__(self) -> None:

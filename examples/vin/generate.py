@@ -19,10 +19,10 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 from examples.common.cli import int_in, run_cli
-from examples.common.config_cli import build_parser as parser_of, check_fields, option, parse_config
+from examples.common.config_cli import build_parser as parser_of
+from examples.common.config_cli import check_fields, option, parse_config
 from examples.common.shards import generate_in_blocks
 from examples.common.splits import SPLIT_SIZE
 from examples.vin.data import dataset_settings, split_seeds, write_block, write_dataset_manifest
@@ -63,14 +63,14 @@ def generate(root, config: GridworldConfig, *, split: str, maps: int, maps_per_s
 class GenerateConfig:
     """Generate grid-world maps and shortest-path demonstrations for VIN."""
 
-    out: Optional[Path] = option(None, "dataset directory (created; an interrupted run resumes)", positional=True,
+    out: Path | None = option(None, "dataset directory (created; an interrupted run resumes)", positional=True,
                                  type=Path)
     size: int = option(8, "map size (the paper's 8, 16, 28)", type=int, choices=SIZES)
     split: str = option("train", "which split's seeds", choices=SPLITS)
     distribution: str = option("project", "map distribution: the project's (default, the shipped networks' data), "
                                           "or the reference generator's with the paper's settings or its test.py's",
                                choices=DISTRIBUTIONS)
-    maps: Optional[int] = option(None, "maps (default: 5000 train, 1000 val and test)", type=int_in(1, SPLIT_SIZE))
+    maps: int | None = option(None, "maps (default: 5000 train, 1000 val and test)", type=int_in(1, SPLIT_SIZE))
     trajectories: int = option(7, "demonstrations per map", type=int_in(1, MAX_TRAJECTORIES))
     first: int = option(0, "first seed within the split's range", type=int_in(0, SPLIT_SIZE - 1))
     maps_per_shard: int = option(500, "maps per shard file (one shard is held in memory)",

@@ -15,20 +15,21 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass
-from typing import Optional
 
 import torch
 
 from examples.common.checkpoints import read_weights
 from examples.common.cli import int_in, run_cli
-from examples.common.config_cli import build_parser as parser_of, check_fields, option, parse_config
-from examples.common.release import ReleaseConfig as BaseReleaseConfig, training_record, write_release
+from examples.common.config_cli import build_parser as parser_of
+from examples.common.config_cli import check_fields, option, parse_config
+from examples.common.release import ReleaseConfig as BaseReleaseConfig
+from examples.common.release import training_record, write_release
 from examples.vin import pretrained
-from examples.vin.evaluate import MAX_HELD_OUT_MAPS, load_checkpoint
-from examples.vin.model import VIN
 from examples.vin.data import GridworldDataset, held_out
+from examples.vin.evaluate import MAX_HELD_OUT_MAPS, load_checkpoint
 from examples.vin.gridworld import PAPER_SUCCESS
 from examples.vin.metrics import measure
+from examples.vin.model import VIN
 
 __all__ = ["ReleaseConfig", "regression_rollouts", "build_parser", "main"]
 
@@ -43,7 +44,7 @@ _COUNTS = (("test_maps", int_in(1, MAX_HELD_OUT_MAPS)), ("regression_maps", int_
 class ReleaseConfig(BaseReleaseConfig):
     """Write a trained VIN into the shipped networks."""
 
-    name: Optional[str] = option(None, "the shipped name (the map size: 8, 16, 28)", required=True)
+    name: str | None = option(None, "the shipped name (the map size: 8, 16, 28)", required=True)
     test_maps: int = option(1000, "test maps measured (drawn from the test seeds)", type=_COUNTS[0][1])
     regression_maps: int = option(5, "validation maps whose rollouts the card keeps for the regression test",
                                   type=_COUNTS[1][1])

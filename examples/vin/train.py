@@ -26,16 +26,23 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from examples.common.cli import (MAX_EPOCHS, int_in, planning_steps_count, positive_float, run_cli, seed_value,
-                                 threads_count)
-from examples.common.config_cli import build_parser as parser_of, check_fields, config_to_dict, option, parse_config
+from examples.common.cli import (
+    MAX_EPOCHS,
+    int_in,
+    planning_steps_count,
+    positive_float,
+    run_cli,
+    seed_value,
+    threads_count,
+)
+from examples.common.config_cli import build_parser as parser_of
+from examples.common.config_cli import check_fields, config_to_dict, option, parse_config
 from examples.common.epochs import epoch_row, finish_epoch, out_of_time, resume
 from examples.common.integrity import DataError
 from examples.common.splits import SPLIT_SIZE
@@ -76,11 +83,11 @@ def _lrs(text: str) -> list[float]:
 class TrainConfig:
     """Train VIN on shortest-path demonstrations."""
 
-    train: Optional[Path] = option(None, "training dataset directory (examples.vin.generate --split train)",
+    train: Path | None = option(None, "training dataset directory (examples.vin.generate --split train)",
                                    positional=True, type=Path)
-    val: Optional[Path] = option(None, "validation dataset directory (--split val)", required=True, type=Path)
-    out: Optional[Path] = option(None, "run directory (resumed if it holds last.pt)", required=True, type=Path)
-    k: Optional[int] = option(None, "value-iteration steps (default: the paper's 10/20/36)",
+    val: Path | None = option(None, "validation dataset directory (--split val)", required=True, type=Path)
+    out: Path | None = option(None, "run directory (resumed if it holds last.pt)", required=True, type=Path)
+    k: int | None = option(None, "value-iteration steps (default: the paper's 10/20/36)",
                               type=planning_steps_count)
     l_h: int = option(150, "channels of the first convolution", type=channels)
     l_q: int = option(10, "channels of the Q layer", type=channels)
@@ -91,9 +98,9 @@ class TrainConfig:
                                     "per update)", type=int_in(1, MAX_MAPS_PER_BATCH))
     init: str = option("reference", "initialisation: the reference's N(0, 0.01^2) or torch's layer defaults",
                        choices=INITS)
-    val_maps: Optional[int] = option(None, "validation maps used (default all)", type=int_in(1, SPLIT_SIZE))
+    val_maps: int | None = option(None, "validation maps used (default all)", type=int_in(1, SPLIT_SIZE))
     seed: int = option(0, "initialisation and shuffling seed", type=seed_value)
-    max_minutes: Optional[float] = option(None, "stop after the epoch that passes this wall clock (rerun to resume)",
+    max_minutes: float | None = option(None, "stop after the epoch that passes this wall clock (rerun to resume)",
                                           type=positive_float)
     threads: int = option(1, "torch threads", type=threads_count)
     quiet: bool = option(False, "no progress bars or epoch lines")
