@@ -225,7 +225,6 @@ def train(config: TrainConfig) -> dict:
     """Run (or resume) training; returns the best record (epoch, key, validation summary)."""
     torch.set_num_threads(config.threads)
     out = config.out
-    out.mkdir(parents=True, exist_ok=True)
     data = GridDataset(config.train, successful_only=True)
     val = GridDataset(config.val, limit=config.val_envs)
     if data.config != val.config:
@@ -234,6 +233,7 @@ def train(config: TrainConfig) -> dict:
         raise DataError(f"--val {config.val} is the {val.manifest['split']!r} split; selection uses validation data "
                         "only")
     val_episodes = episodes_of(val)
+    out.mkdir(parents=True, exist_ok=True)  # after the data are read: a bad --train or --val leaves nothing behind
     network = config.network_config()
     torch.manual_seed(config.seed)
     net = QMDPNet(network)

@@ -239,8 +239,8 @@ def _names(value, name: str, allowed: Sequence[str] | None = None):
         return None
     if isinstance(value, str) or not all(isinstance(v, str) for v in value):
         raise ValueError(f"{flag_of(name)}: expected a list of names, got {value!r}")
-    for v in value:
-        check_choice(v, allowed or (v,), name)
+    for v in value if allowed is not None else ():
+        check_choice(v, allowed, name)
     return tuple(value)
 
 

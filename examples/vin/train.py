@@ -141,7 +141,6 @@ def train(config: TrainConfig) -> dict:
     """Run (or resume) training; returns the last log entry."""
     torch.set_num_threads(config.threads)
     out = config.out
-    out.mkdir(parents=True, exist_ok=True)
     data = GridworldDataset(config.train)
     val = GridworldDataset(config.val, limit=config.val_maps)
     if val.manifest["split"] != "val":
@@ -150,6 +149,7 @@ def train(config: TrainConfig) -> dict:
     if val.config.size != data.config.size:
         raise DataError(f"--val holds {val.config.size}x{val.config.size} maps, the training data "
                         f"{data.config.size}x{data.config.size}")
+    out.mkdir(parents=True, exist_ok=True)  # after the data are read: a bad --train or --val leaves nothing behind
     k = config.k if config.k is not None else PAPER_K.get(data.config.size, 2 * data.config.size)
     network = VINConfig(k=k, l_h=config.l_h, l_q=config.l_q)
     settings = _settings(config, network)
