@@ -33,9 +33,9 @@ class ReleaseConfig:
     checkpoint: Path | None = option(None, "train.py's best.pt", positional=True, type=Path)
     name: str | None = option(None, "the shipped name", required=True)
     train: Path | None = option(None, "the training dataset (its manifest is summarised on the card)",
-                                   required=True, type=Path)
+                                required=True, type=Path)
     val: Path | None = option(None, "the validation dataset the checkpoint was selected on", required=True,
-                                 type=Path)
+                              type=Path)
     run: Path | None = option(None, "the run directory (its log.jsonl is summarised on the card)", type=Path)
     command: str = option("", "the training command, recorded on the card")
     folder: Path | None = option(None, "where to write (default: the shipped folder)", type=Path)

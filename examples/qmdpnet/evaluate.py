@@ -211,7 +211,7 @@ class EvaluateConfig:
     """Evaluate QMDP-net and the QMDP expert on the same held-out episodes."""
 
     pretrained: tuple[str, ...] | None = option(None, "shipped policies (none named: all)", nargs="*",
-                                                   metavar="NAME")
+                                                metavar="NAME")
     weights: Path | None = option(None, "a checkpoint (train.py's best.pt)", type=Path)
     size: int | None = option(None, "grid size for --weights (default 10)", type=grid_size)
     p_move: float = option(GridConfig.p_move, "with --weights: move success probability", type=move_probability)

@@ -68,12 +68,12 @@ class GenerateConfig:
     """Generate QMDP expert demonstrations of the grid POMDP."""
 
     out: Path | None = option(None, "dataset directory (created; an interrupted run resumes)", positional=True,
-                                 type=Path)
+                              type=Path)
     split: str = option("train", "which split's seeds", choices=SPLITS)
     size: int = option(10, f"grid size N, 4 to {MAX_SIZE}", type=grid_size)
     envs: int | None = option(None, "environments (default: 10000 train, 500 val/test)", type=int_in(1, SPLIT_SIZE))
     trajectories: int | None = option(None, "episodes per environment (default: 5 train, 1 val/test)",
-                                         type=int_in(1, MAX_TRAJECTORIES))
+                                      type=int_in(1, MAX_TRAJECTORIES))
     first: int = option(0, "first seed within the split's range", type=int_in(0, SPLIT_SIZE - 1))
     envs_per_shard: int = option(250, "environments per shard file (one shard is planned and held in memory)",
                                  type=int_in(1, MAX_ENVS_PER_SHARD))

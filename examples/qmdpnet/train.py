@@ -81,7 +81,7 @@ class TrainConfig:
     """Train QMDP-net on expert demonstrations."""
 
     train: Path | None = option(None, "training dataset directory (examples.qmdpnet.generate --split train)",
-                                   positional=True, type=Path)
+                                positional=True, type=Path)
     val: Path | None = option(None, "validation dataset directory (--split val)", required=True, type=Path)
     out: Path | None = option(None, "run directory (resumed if it holds last.pt)", required=True, type=Path)
     lim_traj_len: int = option(4, "decisions per episode in the first stage",
@@ -105,7 +105,7 @@ class TrainConfig:
     val_envs: int | None = option(None, "validation environments used (default all)", type=int_in(1, SPLIT_SIZE))
     seed: int = option(0, "initialisation and shuffling seed", type=seed_value)
     max_minutes: float | None = option(None, "stop after the epoch that passes this wall clock (rerun to resume)",
-                                          type=positive_float)
+                                       type=positive_float)
     threads: int = option(1, "torch threads", type=threads_count)
     quiet: bool = option(False, "no progress bars")
 

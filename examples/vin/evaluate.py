@@ -262,15 +262,15 @@ class EvaluateConfig:
               f"{', '.join(DISTRIBUTIONS)} (prints success by path length)", nargs="+", choices=DISTRIBUTIONS,
         metavar="NAME")
     iterations: int | None = option(None, "plan with this many value-iteration updates instead of the trained K "
-                                             "(with --tolerance: at most this many, default 1000)",
-                                       type=planning_steps_count)
+                                          "(with --tolerance: at most this many, default 1000)",
+                                    type=planning_steps_count)
     tolerance: float | None = option(None, "plan to a fixed point: until no value changes by more than this in an "
-                                              "update", type=positive_float)
+                                           "update", type=positive_float)
     gamma: float | str | None = option(
         None, "discount on the learned kernel, in (0, 1] (default 1, as trained), or 'contracting': "
               f"{CONTRACTION_RATE} over the kernel's largest sum of |w| (an update that contracts)", type=_gamma)
     bins: tuple[int, ...] | None = option(None, "lower edges of the optimal path-length bins in moves (default "
-                                                   "0,10,20,30,40)", type=_bins)
+                                                "0,10,20,30,40)", type=_bins)
 
     def __post_init__(self) -> None:
         check_fields(self, required=("out",), paths=("weights", "data", "out"),

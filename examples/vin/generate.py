@@ -64,7 +64,7 @@ class GenerateConfig:
     """Generate grid-world maps and shortest-path demonstrations for VIN."""
 
     out: Path | None = option(None, "dataset directory (created; an interrupted run resumes)", positional=True,
-                                 type=Path)
+                              type=Path)
     size: int = option(8, "map size (the paper's 8, 16, 28)", type=int, choices=SIZES)
     split: str = option("train", "which split's seeds", choices=SPLITS)
     distribution: str = option("project", "map distribution: the project's (default, the shipped networks' data), "

@@ -84,11 +84,11 @@ class TrainConfig:
     """Train VIN on shortest-path demonstrations."""
 
     train: Path | None = option(None, "training dataset directory (examples.vin.generate --split train)",
-                                   positional=True, type=Path)
+                                positional=True, type=Path)
     val: Path | None = option(None, "validation dataset directory (--split val)", required=True, type=Path)
     out: Path | None = option(None, "run directory (resumed if it holds last.pt)", required=True, type=Path)
     k: int | None = option(None, "value-iteration steps (default: the paper's 10/20/36)",
-                              type=planning_steps_count)
+                           type=planning_steps_count)
     l_h: int = option(150, "channels of the first convolution", type=channels)
     l_q: int = option(10, "channels of the Q layer", type=channels)
     lrs: tuple[float, ...] = option((0.01, 0.005, 0.002, 0.001),
@@ -101,7 +101,7 @@ class TrainConfig:
     val_maps: int | None = option(None, "validation maps used (default all)", type=int_in(1, SPLIT_SIZE))
     seed: int = option(0, "initialisation and shuffling seed", type=seed_value)
     max_minutes: float | None = option(None, "stop after the epoch that passes this wall clock (rerun to resume)",
-                                          type=positive_float)
+                                       type=positive_float)
     threads: int = option(1, "torch threads", type=threads_count)
     quiet: bool = option(False, "no progress bars or epoch lines")
 
