@@ -34,6 +34,7 @@ from tqdm import tqdm
 import algoprior as ap
 from examples.common.checkpoints import read_network
 from examples.common.cli import (
+    MAX_EPOCHS,
     epochs_count,
     int_in,
     planning_steps_count,
@@ -113,8 +114,9 @@ class TrainConfig:
         check_fields(self, required=("train", "val", "out"), paths=("train", "val", "out"), numbers=_NUMBERS,
                      choices=(("init_transition", TRANSITION_INITS),),
                      switches=("untied", "stay_at_obstacles", "block_obstacles", "quiet"))
-        if self.lim_epochs + self.epochs < 1:
-            raise ValueError("--lim-epochs + --epochs must be at least 1")
+        if not 1 <= self.lim_epochs + self.epochs <= MAX_EPOCHS:
+            raise ValueError(f"--lim-epochs + --epochs must be at least 1 and at most {MAX_EPOCHS}, got "
+                             f"{self.lim_epochs + self.epochs}")
 
     def network_config(self) -> QMDPNetConfig:
         return QMDPNetConfig(num_iterations=self.K, hidden=self.hidden, tie_transition=not self.untied,

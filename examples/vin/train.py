@@ -120,6 +120,9 @@ class TrainConfig:
                               ("maps_per_batch", int_in(1, MAX_MAPS_PER_BATCH)), ("val_maps", int_in(1, SPLIT_SIZE)),
                               ("seed", seed_value), ("max_minutes", positive_float), ("threads", threads_count)),
                      choices=(("init", INITS),), switches=("quiet",))
+        if self.epochs > MAX_EPOCHS:
+            raise ValueError(f"--epochs-per-stage {self.epochs_per_stage} x {len(self.lrs)} stages of --lrs is "
+                             f"{self.epochs} epochs; at most {MAX_EPOCHS}")
 
     @property
     def epochs(self) -> int:
