@@ -14,9 +14,15 @@ from examples.common.config_cli import flag_of, parse_config, write_config
 from examples.common.integrity import CheckpointError
 from examples.common.release import ReleaseConfig, training_record
 from examples.common.runs import read_log
-from examples.qmdpnet import diagnose as q_diagnose, evaluate as q_evaluate, generate as q_generate
-from examples.qmdpnet import release as q_release, train as q_train
-from examples.vin import evaluate as v_evaluate, generate as v_generate, release as v_release, train as v_train
+from examples.qmdpnet import diagnose as q_diagnose
+from examples.qmdpnet import evaluate as q_evaluate
+from examples.qmdpnet import generate as q_generate
+from examples.qmdpnet import release as q_release
+from examples.qmdpnet import train as q_train
+from examples.vin import evaluate as v_evaluate
+from examples.vin import generate as v_generate
+from examples.vin import release as v_release
+from examples.vin import train as v_train
 
 COMMANDS = [
     (v_train, v_train.TrainConfig), (v_evaluate, v_evaluate.EvaluateConfig), (v_generate, v_generate.GenerateConfig),
