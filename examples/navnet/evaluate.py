@@ -1,7 +1,7 @@
 """Closed-loop evaluation on held-out environments, in the layout of the paper's Table I.
 
 Each trained network (and the clairvoyant QMDP expert) drives the robot in the simulator on
-test environments (seeds ``data.SPLIT_OFFSETS["test"] + [offset, offset + envs)``, never
+test environments (seeds ``examples.common.splits.SPLIT_OFFSETS["test"] + [offset, offset + envs)``, never
 used for training or validation), from the same start poses for every policy::
 
     python -m examples.navnet.evaluate --checkpoint A=runs/A/best.pt --checkpoint B=runs/B/best.pt \\

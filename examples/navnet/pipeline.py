@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import os
 import subprocess
 import sys
 import time
@@ -251,7 +250,6 @@ class StepLog:
         if entry is None:
             entry = {"kind": kind, "config": config, "output": output, "seconds": 0.0, "runs": 0}
             self.steps.append(entry)
-        entry.pop("command", None)  # written by an older pipeline
         entry.update(config=config, seconds=entry["seconds"] + seconds, runs=entry["runs"] + 1)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         write_text_atomically(self.path, json.dumps({"steps": self.steps}, indent=1) + "\n")
@@ -274,9 +272,9 @@ def _train(config: TrainConfig, nproc: int) -> None:
     config_file = write_config(config.out / "train_config.json", config)
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", str(nproc),
            "-m", "examples.navnet.train", "--config", str(config_file)]
-    root = str(Path(__file__).resolve().parents[2])  # so the workers import this checkout's examples package
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")])))
-    subprocess.run(cmd, check=True, env=env)
+    # Run from this process's working directory, like `python -m examples.navnet.pipeline` itself:
+    # the workers import the same checkout, and the config's relative paths mean the same files.
+    subprocess.run(cmd, check=True)
 
 
 def run_pipeline(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, nproc: int = 1,

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from examples.common.splits import SPLIT_OFFSETS
 from examples.navnet import data, generate, train
 from examples.navnet.data.provenance import checkpoint_digest
 from examples.navnet.world import sensing
@@ -183,8 +184,8 @@ def test_each_dagger_round_draws_its_own_starts(grid_learner, tmp_path):
         return [tuple(ds[i]["poses"][0]) for i in range(len(ds))]
 
     first, second = starts(1), starts(2)
-    layouts = [make_layout("grid", data.SPLIT_OFFSETS["train"] + i) for i in range(3)]
-    expected = [tuple(sample_start(lay, "grid", np.random.default_rng([data.SPLIT_OFFSETS["train"] + i, a, LEARNER_STREAM])))
+    layouts = [make_layout("grid", SPLIT_OFFSETS["train"] + i) for i in range(3)]
+    expected = [tuple(sample_start(lay, "grid", np.random.default_rng([SPLIT_OFFSETS["train"] + i, a, LEARNER_STREAM])))
                 for i, lay in enumerate(layouts) for a in range(2)]
     assert first == expected  # round 1 keeps the stream of earlier rollout datasets
     assert first != second

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 
+from examples.common.splits import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet import data, generate
 from examples.navnet.data import generation, stage
 from examples.navnet.world.episodes import make_layout, sample_start
@@ -216,5 +217,5 @@ def test_dataset_errors(tmp_path):
         data.TrajectoryDataset(tmp_path)
     with pytest.raises(ValueError, match="at least one"):
         data.collate_trajectories([])
-    assert data.SPLIT_OFFSETS["val"] - data.SPLIT_OFFSETS["train"] >= data.SPLIT_SIZE
-    assert data.SPLIT_OFFSETS["test"] - data.SPLIT_OFFSETS["val"] >= data.SPLIT_SIZE
+    assert SPLIT_OFFSETS["val"] - SPLIT_OFFSETS["train"] >= SPLIT_SIZE
+    assert SPLIT_OFFSETS["test"] - SPLIT_OFFSETS["val"] >= SPLIT_SIZE

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from examples.navnet import evaluate
-from examples.navnet.data import SPLIT_OFFSETS, SPLIT_SIZE
+from examples.common.splits import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet.expert import ClairvoyantExpert
 from examples.navnet.evaluation.ablations import TruePose
 from examples.navnet.model import NavNet, NavNetPolicy, config_for_task, load_model, save_checkpoint

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from examples.navnet import evaluate, pipeline
-from examples.navnet.data import SPLIT_OFFSETS
+from examples.common.splits import SPLIT_OFFSETS
 from examples.navnet.model import load_checkpoint, train_config_of
 from examples.navnet.presets import PRESETS, STAGES, get_preset
 

@@ -122,12 +122,12 @@ def test_release_ships_weights_only_and_measures(tmp_path, monkeypatch):
     net = NavNet(config)
     save_checkpoint(run / "best.pt", {"task": "A", "epoch": 2, "config": config.to_dict(), "model": net.state_dict(),
                                       "optimizer": torch.optim.Adam(net.parameters()).state_dict(),
-                                      "train_args": {"data": [], "epochs": 2}})
+                                      "train_config": {"data": [], "epochs": 2}})
     d, other = str(tmp_path / "d"), str(tmp_path / "other")
-    steps = {"steps": [{"kind": "generate", "command": ["--out", d], "output": d, "seconds": 3.0},
-                       {"kind": "generate", "command": ["--out", other], "output": other, "seconds": 4.0},
-                       {"kind": "train", "command": ["--data", d, "--out", str(run)], "output": str(run), "seconds": 5.0},
-                       {"kind": "train", "command": ["--init", str(run / "best.pt"), "--out", str(tmp_path / "x")],
+    steps = {"steps": [{"kind": "generate", "config": {"out": d}, "output": d, "seconds": 3.0},
+                       {"kind": "generate", "config": {"out": other}, "output": other, "seconds": 4.0},
+                       {"kind": "train", "config": {"data": [d], "out": str(run)}, "output": str(run), "seconds": 5.0},
+                       {"kind": "train", "config": {"init": str(run / "best.pt"), "out": str(tmp_path / "x")},
                         "output": str(tmp_path / "x"), "seconds": 9.0}]}
     (tmp_path / "steps.json").write_text(json.dumps(steps))
     calls = []

@@ -137,32 +137,9 @@ def test_the_recorded_config_round_trips(grid_data, tmp_path):
     assert TrainConfig.from_dict(summary["train_config"]) == config
 
 
-def _as_written_before(path: Path, drop: tuple[str, ...] = ()) -> None:
-    """Rewrite a checkpoint as the argparse train.py wrote it: the options under ``train_args``
-    (without the ``drop`` ones, like a version from before those options)."""
-    ckpt = load_checkpoint(path)
-    ckpt["train_args"] = {k: v for k, v in ckpt.pop("train_config").items() if k not in drop}
-    save_checkpoint(path, {k: v for k, v in ckpt.items() if k not in ("format", "version")})
-
-
-def test_resume_from_a_run_written_before_the_typed_config(grid_data, tmp_path, capsys):
-    out = tmp_path / "r"
-    common = ["--task", "grid", "--data", str(grid_data), "--out", str(out), *TINY]
-    train.main([*common, "--epochs", "1"])
-    _as_written_before(out / "last.pt", drop=("lr_schedule",))  # older still: from before --lr-schedule
-    with pytest.raises(SystemExit) as info:
-        train.main([*common, "--epochs", "2", "--resume", "--lr", "0.5"])
-    assert info.value.code == 2
-    assert "was trained with other settings: --lr 0.001 (now 0.5)." in capsys.readouterr().err
-    summary = train.main([*common, "--epochs", "2", "--resume"])
-    assert summary["resumed_from_epoch"] == 1
-    assert train_config_of(load_checkpoint(out / "last.pt"))["epochs"] == 2  # now recorded as train_config
-
-
 def test_resume_refuses_a_cosine_length_other_than_the_old_checkpoints(grid_data, tmp_path):
     out = tmp_path / "r"
     common = ["--task", "grid", "--data", str(grid_data), "--out", str(out), "--lr-schedule", "cosine", *TINY]
     train.main([*common, "--epochs", "1"])
-    _as_written_before(out / "last.pt")
     with pytest.raises(CheckpointError, match="anneals its learning rate over --epochs 1"):
         train.main([*common, "--epochs", "2", "--resume"])

@@ -1,6 +1,7 @@
-"""NavNet's demonstration data: the split seeds, the shard store, the training dataset, DAgger labels.
+"""NavNet's demonstration data: the shard store, the training dataset, DAgger labels.
 
-- :mod:`~examples.navnet.data.splits`: the disjoint seed ranges of train, val and test.
+The seed ranges of train, val and test are :mod:`examples.common.splits`'.
+
 - :mod:`~examples.navnet.data.shards`: the files (shards of trajectories, on :mod:`examples.common.shards`' store).
 - :mod:`~examples.navnet.data.stage`: the generation stage, ``GenerateConfig``, ``run(config)`` and
   ``dataset_complete(config)`` (``python -m examples.navnet.generate`` is its command line).
@@ -28,11 +29,8 @@ from .shards import (
     write_manifest,
     write_shard,
 )
-from .splits import SPLIT_OFFSETS, SPLIT_SIZE
 
 __all__ = [
-    "SPLIT_OFFSETS",
-    "SPLIT_SIZE",
     "MANIFEST",
     "SHARD_DIR",
     "FORMAT_VERSION",

@@ -38,7 +38,7 @@ from examples.navnet.data.generation import generate_block, worker_init
 from examples.navnet.data.manifests import check_existing, merge, settings_of, write_part_manifest
 from examples.navnet.data.provenance import checkpoint_digest, code_version
 from examples.navnet.data.shards import MANIFEST, SHARD_DIR, shard_path, verify_dataset
-from examples.navnet.data.splits import SPLIT_OFFSETS, SPLIT_SIZE
+from examples.common.splits import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet.world.episodes import ALL_TASKS, GRID_TASK
 from examples.navnet.world.tasks import MAX_STEPS
 

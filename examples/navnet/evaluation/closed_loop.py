@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from examples.common.stats import success_interval
-from examples.navnet.data.splits import SPLIT_OFFSETS, SPLIT_SIZE
+from examples.common.splits import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet.evaluation.ablations import ABLATIONS, with_ablations
 from examples.navnet.evaluation.pictures import policy_frames
 from examples.navnet.world.rollout import EpisodeResult, run_episode, summarize

@@ -35,7 +35,7 @@ import numpy as np
 from examples.common.cli import (discount, non_negative_float, non_negative_int, planning_steps_count, positive_int,
                                  workers_count)
 from examples.common.config_cli import check_choice, check_field, config_to_dict, flag_of, option
-from examples.navnet.data.splits import SPLIT_OFFSETS, SPLIT_SIZE
+from examples.common.splits import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet.expert import ExpertConfig
 from examples.navnet.world.episodes import ALL_TASKS, make_layout, sample_start
 

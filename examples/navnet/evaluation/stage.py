@@ -32,7 +32,7 @@ from examples.common.config_cli import ConfigError, check_field, config_to_dict,
 from examples.common.integrity import write_text_atomically
 from examples.common.stats import paired_comparison
 from examples.navnet import pretrained
-from examples.navnet.data.splits import SPLIT_OFFSETS, SPLIT_SIZE
+from examples.common.splits import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet.evaluation.closed_loop import (PolicySpec, episode_metrics, evaluate, evaluate_in_workers,
                                                     held_out_seeds, json_safe)
 from examples.navnet.evaluation.pictures import policy_frames, save_pictures

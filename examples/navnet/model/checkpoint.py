@@ -9,9 +9,7 @@ A checkpoint is a plain dict of tensors and Python primitives (so ``torch.load``
      "train_config": {...TrainConfig...}, "best_val_loss": float}
 
 ``train_config`` is the training stage's config as plain data
-(:class:`~examples.navnet.training.config.TrainConfig`); checkpoints written before it was
-typed hold the same names under ``train_args`` (the parsed command line), and
-:func:`train_config_of` reads either.
+(:class:`~examples.navnet.training.config.TrainConfig`); :func:`train_config_of` reads it.
 """
 
 from __future__ import annotations
@@ -88,17 +86,13 @@ def load_model(path: PathLike, map_location: Union[str, torch.device] = "cpu", *
 def train_config_of(checkpoint: dict[str, Any]) -> dict[str, Any]:
     """The training options a checkpoint records, as plain data keyed by field name (empty if none).
 
-    ``train_config`` in checkpoints of the typed training stage; ``train_args`` (the same
-    names, from the parsed command line) in those written before; shipped weights keep neither.
+    Shipped weights keep none.
 
     Example:
-        >>> train_config_of({"train_args": {"epochs": 2, "lr": 0.001}})
-        {'epochs': 2, 'lr': 0.001}
-        >>> train_config_of({"train_config": {"epochs": 3}, "train_args": {"epochs": 2}})
+        >>> train_config_of({"train_config": {"epochs": 3}})
         {'epochs': 3}
+        >>> train_config_of({"model": {}})
+        {}
     """
-    for key in ("train_config", "train_args"):
-        recorded = checkpoint.get(key)
-        if isinstance(recorded, dict):
-            return dict(recorded)
-    return {}
+    recorded = checkpoint.get("train_config")
+    return dict(recorded) if isinstance(recorded, dict) else {}

@@ -92,9 +92,7 @@ def recipe_steps(recipe: Path, checkpoint: Path) -> list[dict]:
 
 
 def _paths_read(step: dict) -> list[str]:
-    """The paths a step's config names (every field but ``out``), or its command's for an older ``steps.json``."""
-    if "config" not in step:
-        return [arg for arg in step["command"] if "/" in arg]
+    """The paths a step's config names (every field but ``out``)."""
 
     def strings(value):
         if isinstance(value, list):

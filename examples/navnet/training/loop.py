@@ -78,7 +78,7 @@ def _resume_from(last: Path, config: "TrainConfig", network: NavNetConfig, model
         raise CheckpointError(f"{last} was written for another task or network (task {ckpt['task']!r}); "
                               f"refusing to resume with --task {config.task!r} and these network options")
     written = train_config_of(ckpt)
-    written_schedule = written.get("lr_schedule", "plateau")
+    written_schedule = written.get("lr_schedule")
     if written_schedule != config.lr_schedule:
         raise CheckpointError(f"{last} was trained with --lr-schedule {written_schedule}; refusing to resume "
                               f"with --lr-schedule {config.lr_schedule}")

@@ -78,8 +78,6 @@ def _check_resume(config: TrainConfig) -> None:
     and the RNGs, so it can only continue the same training; changed options would be
     silently kept or silently mixed. Every option but :data:`RESUMABLE` must be the one the
     checkpoint records (:func:`~examples.common.checkpoints.refuse_changed_settings`).
-    Checkpoints written before the typed config recorded the same names under ``train_args``
-    (:func:`~examples.navnet.model.train_config_of`); options they do not record are not compared.
     """
     last = config.out / "last.pt"
     if not (config.resume and last.is_file()):
