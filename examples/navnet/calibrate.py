@@ -16,8 +16,8 @@ a copy of the checkpoint whose ``map_evidence`` holds the log-likelihood ratios
 Use validation (or training) demonstrations, never test environments. The printed JSON
 holds per cone cell the counts, rates and the two limits.
 
-The options are the fields of :class:`~examples.navnet.evaluation.calibration_stage.CalibrateConfig`,
-and the work is :func:`~examples.navnet.evaluation.calibration_stage.run`; this file is the
+The options are the fields of :class:`~examples.navnet.evaluation.calibrated_checkpoint.CalibrateConfig`,
+and the work is :func:`~examples.navnet.evaluation.calibrated_checkpoint.run`; this file is the
 command line around them.
 """
 
@@ -29,7 +29,7 @@ from typing import Optional, Sequence
 from examples.common.cli import run_cli
 from examples.common.config_cli import ConfigError, build_parser as parser_of, parse_config
 from examples.navnet.evaluation.calibration import calibrate, detector_readings
-from examples.navnet.evaluation.calibration_stage import CalibrateConfig, run
+from examples.navnet.evaluation.calibrated_checkpoint import CalibrateConfig, run
 
 __all__ = ["build_parser", "main", "CalibrateConfig", "run", "detector_readings", "calibrate"]
 

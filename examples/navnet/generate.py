@@ -26,8 +26,8 @@ directory got into that state; temporary files of interrupted runs are removed.
 With ``--learner`` the episodes are driven by a trained network instead (``data/dagger.py``): every
 episode is kept, and the shards store the expert's action at each visited state as the label.
 
-The options are the fields of :class:`~examples.navnet.data.stage.GenerateConfig`, and the work
-is :func:`~examples.navnet.data.stage.run` (the workers in ``data/generation.py``, the resume
+The options are the fields of :class:`~examples.navnet.data.generate_dataset.GenerateConfig`, and the work
+is :func:`~examples.navnet.data.generate_dataset.run` (the workers in ``data/generation.py``, the resume
 checks and ``--merge`` in ``data/manifests.py``); this file is the command line around them.
 """
 
@@ -38,7 +38,7 @@ from typing import Optional, Sequence
 
 from examples.common.cli import run_cli
 from examples.common.config_cli import ConfigError, build_parser as parser_of, parse_config
-from examples.navnet.data.stage import GenerateConfig, run
+from examples.navnet.data.generate_dataset import GenerateConfig, run
 
 __all__ = ["main", "build_parser"]
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import subprocess
 import sys
@@ -39,15 +40,16 @@ import time
 from pathlib import Path
 from typing import Optional, Sequence
 
-from examples.common.cli import non_negative_float, non_negative_int, positive_float, positive_int, run_cli
+from examples.common.cli import (non_negative_float, non_negative_int, planning_steps_count, positive_float,
+                                 positive_int, run_cli)
 from examples.common.config_cli import ConfigError, config_to_dict, write_config
 from examples.common.integrity import write_text_atomically
-from examples.navnet.data.stage import GenerateConfig, dataset_complete, run as run_generate
-from examples.navnet.evaluation.calibration_stage import CalibrateConfig, run as run_calibration
-from examples.navnet.evaluation.stage import EvaluateConfig, run as run_evaluation
+from examples.navnet.data.generate_dataset import GenerateConfig, dataset_complete, run as run_generate
+from examples.navnet.evaluation.calibrated_checkpoint import CalibrateConfig, run as run_calibration
+from examples.navnet.evaluate import EvaluateConfig, run as run_evaluation
 from examples.navnet.presets import PRESETS, STAGES, Preset, get_preset, load_preset
 from examples.navnet.training.config import TrainConfig
-from examples.navnet.training.stage import run as run_train
+from examples.navnet.training.checked_run import run as run_train
 
 __all__ = ["build_parser", "main", "preset_of", "run_pipeline", "stage_configs", "StepLog"]
 
@@ -82,7 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "detector (0 = none)")
     p.add_argument("--temperature", type=positive_float, default=None,
                    help="evaluate with actions sampled at this temperature (default: the argmax; choose it on --split val)")
-    p.add_argument("--eval-planning-steps", type=positive_int, default=None, metavar="K",
+    p.add_argument("--eval-planning-steps", type=planning_steps_count, default=None, metavar="K",
                    help="evaluate with K value-iteration steps (default: the K trained with; choose it on --split val)")
     p.add_argument("--detect-blocked", action="store_true",
                    help="evaluate with evaluate --detect-blocked (failed forward moves noticed from the camera)")
@@ -210,10 +212,7 @@ def stage_configs(preset: Preset, out: Path, *, stages: Sequence[str] = STAGES, 
             checkpoint=tuple((task, calibrated if task == "C" and calibrated else ckpt(task)) for task in evaluated),
             envs=preset.test_envs, episodes_per_env=preset.episodes_per_env,
             max_steps=preset.eval_max_steps or preset.max_steps, pictures=preset.pictures, paper=True,
-            out=out / "eval", no_progress=not progress,
-            sample=preset.eval_temperature is not None, temperature=preset.eval_temperature,
-            planning_steps=preset.eval_planning_steps, detect_blocked=preset.eval_detect_blocked,
-            block_obstacles=preset.eval_block_obstacles))
+            out=out / "eval", no_progress=not progress, **preset.test_time.to_dict()))
     return {"generate": gen, "train": train, "dagger": dagger, "mapping": mapping, "seen_map": seen_map,
             "calibrate": calibrate, "evaluate": evaluate}
 
@@ -350,14 +349,17 @@ def preset_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Pres
         changes["envs"], changes["task_envs"] = args.envs, {}
     if args.test_envs is not None:
         changes["test_envs"] = args.test_envs
+    test_time = {}
     if args.temperature is not None:
-        changes["eval_temperature"] = args.temperature
+        test_time.update(sample=True, temperature=args.temperature)
     if args.eval_planning_steps is not None:
-        changes["eval_planning_steps"] = args.eval_planning_steps
+        test_time["planning_steps"] = args.eval_planning_steps
     if args.detect_blocked:
-        changes["eval_detect_blocked"] = True
+        test_time["detect_blocked"] = True
     if args.block_obstacles:
-        changes["eval_block_obstacles"] = True
+        test_time["block_obstacles"] = True
+    if test_time:
+        changes["test_time"] = dataclasses.replace(preset.test_time, **test_time)
     if args.epochs is not None:
         changes["epochs"] = {t: args.epochs for t in STAGES}
     if args.belief_loss is not None:

@@ -28,6 +28,7 @@ A preset can also live in a file (``pipeline --preset-file my.toml``): a JSON or
     envs = 200
     epochs = {grid = 6, A = 5, B = 5, C = 4}
     dagger_rounds = {A = 1}
+    test_time = {planning_steps = 120, block_obstacles = true}
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ from pathlib import Path
 
 from examples.common.cli import planning_steps_count, workers_count
 from examples.common.config_cli import ConfigError, read_config_file
+from examples.navnet.model import TestTimeSettings
 from examples.navnet.training.config import width_factor
 
 __all__ = ["Preset", "PRESETS", "get_preset", "load_preset", "STAGES"]
@@ -48,8 +50,7 @@ __all__ = ["Preset", "PRESETS", "get_preset", "load_preset", "STAGES"]
 #: Curriculum order (paper Sec. V): synthetic grids, then Tasks A, B, C.
 STAGES = ("grid", "A", "B", "C")
 #: Number-valued fields bounded like the options they become (a preset file could ask for anything).
-_BOUNDED = (("planning_steps", planning_steps_count), ("eval_planning_steps", planning_steps_count),
-            ("width", width_factor), ("generate_workers", workers_count))
+_BOUNDED = (("planning_steps", planning_steps_count), ("width", width_factor), ("generate_workers", workers_count))
 
 
 @dataclass(frozen=True)
@@ -77,16 +78,10 @@ class Preset:
         generate_workers: processes for data generation.
         max_steps: episode step limit of the expert demonstrations.
         eval_max_steps: step limit of the evaluation episodes (default: ``max_steps``).
-        eval_temperature: evaluate with actions sampled from ``softmax(logits / T)`` at this
-            temperature (``evaluate --sample --temperature``; None = the argmax). Choose it on
-            the validation split: no preset sets it.
-        eval_planning_steps: value-iteration steps of the networks' planners at evaluation
-            (``evaluate --planning-steps``; None = ``planning_steps``, as trained). Choose it on
-            the validation split: no preset sets it.
-        eval_detect_blocked: evaluate with ``evaluate --detect-blocked`` (image networks notice
-            failed forward moves from the camera). Off in every preset, like the two above.
-        eval_block_obstacles: evaluate with ``evaluate --block-obstacles`` (no plan through an
-            occupied map cell). Off in every preset.
+        test_time: how the networks plan and act in the evaluation
+            (:class:`~examples.navnet.model.TestTimeSettings`: K, sampling, the obstacle rules;
+            ``evaluate``'s options of the same names). Choose them on the validation split:
+            every preset keeps the defaults (the K each network trained with, the argmax).
         dagger_rollouts: DAgger rollouts per training environment and round (0 = no DAgger:
             imitation of the demonstrations only).
         dagger_rounds: DAgger rounds after each stage, ``{stage: rounds}`` (absent or 0 = none;
@@ -120,10 +115,7 @@ class Preset:
     generate_workers: int = 1
     max_steps: int = 100
     eval_max_steps: int | None = None
-    eval_temperature: float | None = None
-    eval_planning_steps: int | None = None
-    eval_detect_blocked: bool = False
-    eval_block_obstacles: bool = False
+    test_time: TestTimeSettings = field(default_factory=TestTimeSettings)
     dagger_rollouts: int = 2
     dagger_rounds: dict = field(default_factory=lambda: {"A": 1, "B": 1, "C": 1})
     dagger_epochs: int = 2
@@ -205,7 +197,17 @@ def load_preset(path: Path | str, base: Preset) -> Preset:
         if key not in fields:
             close = difflib.get_close_matches(str(key), list(fields), n=1)
             raise ConfigError(f"{where} is no preset field" + (f" (did you mean {close[0]!r}?)" if close else ""))
-        if key in _PER_STAGE:
+        if key == "test_time":
+            if not isinstance(value, dict):
+                raise ConfigError(f"{where}: expected a table of test-time settings, got {value!r}")
+            unknown = set(value) - {f.name for f in dataclasses.fields(TestTimeSettings)}
+            if unknown:
+                raise ConfigError(f"{where}: {sorted(unknown)} are no test-time settings")
+            try:  # the file changes the base's settings it names
+                value = dataclasses.replace(base.test_time, **value)
+            except ValueError as err:
+                raise ConfigError(f"{where}: {err}") from None
+        elif key in _PER_STAGE:
             if not isinstance(value, dict) or not set(value) <= set(STAGES):
                 raise ConfigError(f"{where}: expected a table of stages {STAGES}, got {value!r}")
             if not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in value.values()):

@@ -43,7 +43,7 @@ optimiser, scheduler, epoch, RNG states; the data order is a function of the see
     torchrun --nproc_per_node 2 -m examples.navnet.train --config runs/A/train_config.json
 
 The options are the fields of :class:`~examples.navnet.training.config.TrainConfig`, and the work
-is :func:`~examples.navnet.training.stage.run`; this file is the command line around them.
+is :func:`~examples.navnet.training.checked_run.run`; this file is the command line around them.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ from typing import Optional, Sequence
 from examples.common.cli import run_cli
 from examples.common.config_cli import ConfigError, build_parser as parser_of, parse_config
 from examples.navnet.training.config import TrainConfig
-from examples.navnet.training.stage import run
+from examples.navnet.training.checked_run import run
 
 __all__ = ["build_parser", "main"]
 

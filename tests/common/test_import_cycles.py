@@ -100,3 +100,41 @@ def test_the_walk_sees_imports_inside_functions_and_type_checking_blocks(tmp_pat
 def test_no_module_imports_itself_back():
     cycle = find_cycle(import_graph())
     assert cycle is None, "import cycle: " + " -> ".join(cycle)
+
+
+def package_graph(graph: dict[str, set[str]], depth: int = 3) -> dict[str, set[str]]:
+    """``graph`` with each module merged into its package ``depth`` names deep.
+
+    ``examples.navnet.evaluation.closed_loop`` becomes ``examples.navnet.evaluation``; a module
+    no deeper (``examples.navnet.evaluate``) stays itself.
+
+    Example:
+        >>> package_graph({"x.a.p.m": {"x.a.q.n"}, "x.a.q.n": {"x.a.p.o"}, "x.a.p.o": set()})
+        {'x.a.p': {'x.a.q'}, 'x.a.q': {'x.a.p'}}
+    """
+    def package(name: str) -> str:
+        return ".".join(name.split(".")[:depth])
+
+    merged: dict[str, set[str]] = {}
+    for name, targets in graph.items():
+        merged.setdefault(package(name), set()).update(package(t) for t in targets if package(t) != package(name))
+    return merged
+
+
+def test_the_package_walk_sees_packages_that_import_each_other(tmp_path):
+    for folder in ("pkg", "pkg/ex", "pkg/ex/a", "pkg/ex/b"):
+        (tmp_path / folder).mkdir()
+        (tmp_path / folder / "__init__.py").write_text("")
+    (tmp_path / "pkg/ex/a/one.py").write_text("from pkg.ex.b import two\n")
+    (tmp_path / "pkg/ex/b/two.py").write_text("")
+    (tmp_path / "pkg/ex/a/three.py").write_text("")
+    assert find_cycle(package_graph(import_graph(tmp_path, ("pkg",)))) is None
+    (tmp_path / "pkg/ex/b/four.py").write_text("def f():\n    from pkg.ex.a import three\n")  # no module cycle
+    assert find_cycle(import_graph(tmp_path, ("pkg",))) is None
+    assert find_cycle(package_graph(import_graph(tmp_path, ("pkg",)))) == ["pkg.ex.a", "pkg.ex.b", "pkg.ex.a"]
+
+
+def test_no_package_imports_another_that_imports_it_back():
+    """Packages are layers: ``pretrained`` above ``evaluation``, ``evaluation`` above ``data``, and so on."""
+    cycle = find_cycle(package_graph(import_graph()))
+    assert cycle is None, "packages import each other: " + " -> ".join(cycle)

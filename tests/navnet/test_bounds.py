@@ -25,12 +25,18 @@ def test_a_train_config_out_of_bounds_is_refused_naming_its_flag(tmp_path, chang
         TrainConfig(task="grid", data=(tmp_path,), out=tmp_path / "run", **changes)
 
 
-@pytest.mark.parametrize("key, value", [("planning_steps", 10**9), ("eval_planning_steps", 10**9), ("width", 1e9),
-                                        ("generate_workers", 10000)])
+@pytest.mark.parametrize("key, value", [("planning_steps", 10**9), ("width", 1e9), ("generate_workers", 10000)])
 def test_a_preset_file_out_of_bounds_is_refused_naming_its_field(tmp_path, key, value):
     path = tmp_path / "preset.json"
     path.write_text(json.dumps({key: value}))
     with pytest.raises(ConfigError, match=f"--preset-file {path}: {key}: expected"):
+        load_preset(path, PRESETS["tiny"])
+
+
+def test_a_preset_files_test_time_k_out_of_bounds_is_refused_naming_it(tmp_path):
+    path = tmp_path / "preset.json"
+    path.write_text(json.dumps({"test_time": {"planning_steps": 10**9}}))
+    with pytest.raises(ConfigError, match=f"--preset-file {path}: 'test_time': --planning-steps: expected"):
         load_preset(path, PRESETS["tiny"])
 
 

@@ -15,7 +15,7 @@ from examples.common.cli import positive_int
 from examples.common.config_cli import (ConfigError, build_parser, check_field, load_config, option, parse_config,
                                         write_config)
 from examples.navnet import evaluate, train
-from examples.navnet.evaluation.stage import EvaluateConfig
+from examples.navnet.evaluate import EvaluateConfig
 from examples.navnet.model import load_checkpoint
 from examples.navnet.training.config import TrainConfig
 

@@ -12,7 +12,10 @@ from examples.navnet import evaluate
 from examples.common.splits import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet.expert import ClairvoyantExpert
 from examples.navnet.evaluation.ablations import TruePose
-from examples.navnet.model import NavNet, NavNetPolicy, config_for_task, load_model, save_checkpoint
+from examples.navnet.evaluation.closed_loop import PolicySpec, evaluate_in_workers, held_out_seeds
+from examples.navnet.evaluation.closed_loop import evaluate as run_policy
+from examples.navnet.evaluation.pictures import episode_frames
+from examples.navnet.model import NavNet, NavNetPolicy, TestTimeSettings, config_for_task, load_model, save_checkpoint
 
 
 @pytest.fixture(scope="module")
@@ -34,16 +37,16 @@ def checkpoints(tmp_path_factory):
 @pytest.mark.slow
 @pytest.mark.parametrize("task,envs,max_steps", [("grid", 4, 30), ("A", 2, 6)])
 def test_workers_reproduce_the_single_process(checkpoints, tmp_path, task, envs, max_steps):
-    seeds = evaluate.held_out_seeds(envs)
+    seeds = held_out_seeds(envs)
     model, _ = load_model(checkpoints[task])
     render = task != "grid"
-    sampled = evaluate.PolicySpec(str(checkpoints[task]), sample=True, temperature=0.5)
-    for spec, make in ((evaluate.PolicySpec(str(checkpoints[task])), lambda: NavNetPolicy(model)),
+    sampled = PolicySpec(str(checkpoints[task]), settings=TestTimeSettings(sample=True, temperature=0.5))
+    for spec, make in ((PolicySpec(str(checkpoints[task])), lambda: NavNetPolicy(model)),
                        (sampled, lambda: NavNetPolicy(model, sample=True, temperature=0.5, seed=123)),
                        (None, ClairvoyantExpert)):
-        alone = evaluate.evaluate(make, task, seeds, episodes_per_env=2, render=render and spec is not None,
+        alone = run_policy(make, task, seeds, episodes_per_env=2, render=render and spec is not None,
                                   max_steps=max_steps, progress=False)
-        spread, _ = evaluate.evaluate_in_workers(spec, task, seeds, workers=2, episodes_per_env=2,
+        spread, _ = evaluate_in_workers(spec, task, seeds, workers=2, episodes_per_env=2,
                                                  render=render and spec is not None, max_steps=max_steps,
                                                  progress=False)
         assert len(spread) == len(alone) == 2 * envs
@@ -113,7 +116,7 @@ def test_planning_steps_override(checkpoints):
     assert evaluate.main(common)["tasks"]["grid"]["navnet"]["planning_steps"] == 4
     res = evaluate.main([*common, "--planning-steps", "9", "--workers", "2"])
     assert res["planning_steps"] == 9 and res["tasks"]["grid"]["navnet"]["planning_steps"] == 9
-    spec = evaluate.PolicySpec(str(checkpoints["grid"]), planning_steps=9)
+    spec = PolicySpec(str(checkpoints["grid"]), settings=TestTimeSettings(planning_steps=9))
     model, ckpt = spec.load_model()
     assert model.planner.num_iterations == 9 and ckpt["config"]["planning_steps"] == 4
     # Same weights, more value iteration: the plan differs, the rest of the network does not.
@@ -142,12 +145,13 @@ def test_detect_blocked_and_block_obstacles_options(checkpoints, capsys):
               "--no-expert", "--pictures", "0"]
     assert evaluate.main(common)["detect_blocked"] is False
     assert evaluate.main([*common, "--detect-blocked", "--workers", "2"])["detect_blocked"] is True
-    assert evaluate.PolicySpec(str(checkpoints["A"]), detect_blocked=True).policy().detect_blocked
+    assert PolicySpec(str(checkpoints["A"]), settings=TestTimeSettings(detect_blocked=True)).policy().detect_blocked
     res = evaluate.main([*common, "--block-obstacles"])
     assert res["block_obstacles"] is True and res["detect_blocked"] is False and res["true_pose"] is False
     assert evaluate.main([*common, "--true-pose", "--workers", "2"])["true_pose"] is True
-    assert isinstance(evaluate.PolicySpec(str(checkpoints["A"]), true_pose=True).policy(), TruePose)
-    model, ckpt = evaluate.PolicySpec(str(checkpoints["A"]), block_obstacles=True, planning_steps=5).load_model()
+    assert isinstance(PolicySpec(str(checkpoints["A"]), true_pose=True).policy(), TruePose)
+    model, ckpt = PolicySpec(str(checkpoints["A"]),
+                             settings=TestTimeSettings(block_obstacles=True, planning_steps=5)).load_model()
     assert model.config.block_obstacles and model.planner.num_iterations == 5
     assert not ckpt["config"].get("block_obstacles", False)  # the file is unchanged
     with pytest.raises(SystemExit):
@@ -167,7 +171,7 @@ def test_outcomes_intervals_and_paired_comparison(checkpoints, tmp_path, capsys)
     res = evaluate.main(["--checkpoint", f"grid={checkpoints['grid']}", "--envs", "3", "--episodes-per-env", "2",
                          "--max-steps", "20", "--no-progress", "--out", str(tmp_path)])
     entry = json.loads((tmp_path / "results.json").read_text())["tasks"]["grid"]
-    seeds = evaluate.held_out_seeds(3)
+    seeds = held_out_seeds(3)
     for who in ("navnet", "expert"):
         outcomes = entry[who]["outcomes"]
         assert [(o["seed"], o["episode"]) for o in outcomes] == [(s, e) for s in seeds for e in range(2)]
@@ -202,6 +206,6 @@ def test_episode_frames_draw_the_mapped_cells():
                            observations=np.zeros((2, 9), np.float32), final_pose=(2, 4, 0),
                            images=np.zeros((2, 60, 80, 3), np.uint8))
     beliefs = [np.full((4, 19, 19), 1 / 1444, np.float32)] * 2
-    frames = evaluate.episode_frames(floor, (9, 9), result, beliefs, planning_maps=[floor, planned])
+    frames = episode_frames(floor, (9, 9), result, beliefs, planning_maps=[floor, planned])
     assert len(frames) == 2 and frames[0].shape == frames[1].shape and frames[0].dtype == np.uint8
     assert frames[0].shape[2] == 3 and (frames[0] != frames[1]).any()  # the step in the title, the robot moved

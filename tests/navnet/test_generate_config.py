@@ -18,8 +18,8 @@ import torch
 
 from examples.common.config_cli import flag_of, parse_config
 from examples.navnet import calibrate, data, generate
-from examples.navnet.data.stage import GenerateConfig, dataset_complete, run
-from examples.navnet.evaluation.calibration_stage import CalibrateConfig
+from examples.navnet.data.generate_dataset import GenerateConfig, dataset_complete, run
+from examples.navnet.evaluation.calibrated_checkpoint import CalibrateConfig
 from examples.navnet.model import NavNet, config_for_task, load_checkpoint, save_checkpoint
 
 from small_worlds import SMALL
@@ -266,7 +266,7 @@ def test_the_calibrated_checkpoint_records_the_config(tmp_path):
                                         "model": net.state_dict()})
     demos = make_dataset(tmp_path / "C-val", "C", envs=1, trajs=1)
     config = CalibrateConfig(checkpoint=tmp_path / "C.pt", data=demos, out=tmp_path / "cal.pt", no_progress=True)
-    from examples.navnet.evaluation.calibration_stage import run as run_calibration
+    from examples.navnet.evaluation.calibrated_checkpoint import run as run_calibration
 
     result = run_calibration(config)
     recorded = load_checkpoint(tmp_path / "cal.pt")["calibration"]

@@ -17,7 +17,7 @@ import torch
 
 from examples.navnet import data, generate, train
 from examples.navnet.data import generation, provenance
-from examples.navnet.data import stage as data_stage
+from examples.navnet.data import generate_dataset
 from examples.common import cli
 from examples.common import integrity
 from examples.common.integrity import DataError
@@ -33,7 +33,7 @@ def fixed_code_version():
     """One source hash for the whole module (the sources may change while the tests run)."""
     version = provenance.code_version()
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(data_stage, "code_version", lambda: version)
+        mp.setattr(generate_dataset, "code_version", lambda: version)
         yield
 
 
@@ -325,7 +325,7 @@ def test_run_cli_turns_expected_failures_into_exit_statuses(capsys):
 
 def test_pipeline_generates_again_over_a_corrupt_shard(dataset, capsys):
     from examples.common.config_cli import build_parser, parse_config
-    from examples.navnet.data.stage import GenerateConfig, dataset_complete
+    from examples.navnet.data.generate_dataset import GenerateConfig, dataset_complete
 
     args = [*ARGS, "--split", "train", "--max-steps", "100", "--out", str(dataset)]
     config = parse_config(build_parser(GenerateConfig, prog="generate"), GenerateConfig, args)

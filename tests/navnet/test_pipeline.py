@@ -11,6 +11,8 @@ import pytest
 
 from examples.navnet import evaluate, pipeline
 from examples.common.splits import SPLIT_OFFSETS
+from examples.navnet.evaluation.closed_loop import held_out_seeds
+from examples.navnet.evaluation.table import format_table
 from examples.navnet.model import load_checkpoint, train_config_of
 from examples.navnet.presets import PRESETS, STAGES, get_preset
 
@@ -69,20 +71,20 @@ def test_stage_configs_are_what_the_stage_commands_parse_to(tmp_path):
 
 
 def test_test_seeds_are_held_out():
-    seeds = evaluate.held_out_seeds(200)
+    seeds = held_out_seeds(200)
     assert len(seeds) == 200 and seeds[0] == SPLIT_OFFSETS["test"]
     assert min(seeds) >= SPLIT_OFFSETS["test"] > SPLIT_OFFSETS["val"]
     with pytest.raises(ValueError, match="envs"):
-        evaluate.held_out_seeds(0)
-    val = evaluate.held_out_seeds(50, split="val")
+        held_out_seeds(0)
+    val = held_out_seeds(50, split="val")
     assert val[0] == SPLIT_OFFSETS["val"] and max(val) < SPLIT_OFFSETS["test"]
     with pytest.raises(ValueError, match="split must be"):
-        evaluate.held_out_seeds(5, split="train")
+        held_out_seeds(5, split="train")
 
 
 def test_format_table_layout():
     s = {"success_rate": 0.975, "success_rate_no_collision": 0.97, "collision_rate": 0.015, "mean_steps": 37.7}
-    table = evaluate.format_table({"A": {"navnet": s, "expert": dict(s, mean_steps=float("nan"))}}, paper=True)
+    table = format_table({"A": {"navnet": s, "expert": dict(s, mean_steps=float("nan"))}}, paper=True)
     lines = table.splitlines()
     assert lines[0] == "| | Task A |"
     assert "| NavNet success rate | 97.5% (paper 97.5%) |" in lines
@@ -144,7 +146,7 @@ def test_eval_planning_steps_reach_the_evaluation(tmp_path, capsys):
     plain = pipeline.stage_configs(pipeline.preset_of(parser, parser.parse_args([])), tmp_path)["evaluate"][0]
     assert plain.planning_steps is None
     preset = pipeline.preset_of(parser, parser.parse_args(["--eval-planning-steps", "90"]))
-    assert preset.eval_planning_steps == 90 and preset.planning_steps == PRESETS["small"].planning_steps
+    assert preset.test_time.planning_steps == 90 and preset.planning_steps == PRESETS["small"].planning_steps
     longer = pipeline.stage_configs(preset, tmp_path)["evaluate"][0]
     assert longer.planning_steps == 90
     trains = pipeline.stage_configs(preset, tmp_path)["train"]
@@ -154,13 +156,13 @@ def test_eval_planning_steps_reach_the_evaluation(tmp_path, capsys):
     assert "--eval-planning-steps" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("flag, field", [("--detect-blocked", "eval_detect_blocked"),
-                                         ("--block-obstacles", "eval_block_obstacles")])
+@pytest.mark.parametrize("flag, field", [("--detect-blocked", "detect_blocked"),
+                                         ("--block-obstacles", "block_obstacles")])
 def test_evaluation_options_reach_the_evaluation_only(tmp_path, flag, field):
     parser = pipeline.build_parser()
     for argv, flagged in (([], False), ([flag], True)):
         preset = pipeline.preset_of(parser, parser.parse_args(argv))
-        assert getattr(preset, field) is flagged
+        assert getattr(preset.test_time, field) is flagged
         configs = pipeline.stage_configs(preset, tmp_path)
         assert getattr(configs["evaluate"][0], flag[2:].replace("-", "_")) is flagged
         assert not any(hasattr(c, flag[2:].replace("-", "_")) for c in configs["train"])  # not a training option

@@ -14,8 +14,10 @@ import pytest
 import torch
 
 from examples.navnet import evaluate, pretrained
-from examples.navnet.model import NavNet, NavNetPolicy, config_for_task, save_checkpoint
-from examples.navnet.pretrained import EvaluationSettings, ModelCard, PretrainedError, release
+from examples.navnet.evaluation.closed_loop import evaluate as run_policy
+from examples.navnet.evaluation.closed_loop import held_out_seeds
+from examples.navnet.model import NavNet, NavNetPolicy, TestTimeSettings, config_for_task, save_checkpoint
+from examples.navnet.pretrained import ModelCard, PretrainedError, release
 
 SHIPPED = pretrained.list()
 
@@ -30,23 +32,22 @@ def _tiny_release(folder, name="A", task="A", evaluation=None):
     save_checkpoint(weights, {"task": task, "config": config.to_dict(), "model": NavNet(config).state_dict()})
     card = ModelCard(name=name, file=weights.name, sha256=pretrained.sha256_of(weights), task=task,
                      parameters=sum(p.numel() for p in NavNet(config).parameters()), config=config.to_dict(),
-                     evaluation=evaluation or EvaluationSettings())
+                     evaluation=evaluation or TestTimeSettings())
     release.write_card(folder / f"{name}.json", card)
     return card
 
 
 def test_list_load_and_card_settings(tmp_path):
     _tiny_release(tmp_path, "grid", "grid")
-    _tiny_release(tmp_path, "A", "A", EvaluationSettings(planning_steps=7, sample=True, temperature=0.5,
+    _tiny_release(tmp_path, "A", "A", TestTimeSettings(planning_steps=7, sample=True, temperature=0.5,
                                                           block_obstacles=True, detect_blocked=True))
     assert pretrained.list(tmp_path) == ["grid", "A"]
     policy = pretrained.load("A", folder=tmp_path)
     assert isinstance(policy, NavNetPolicy)
     assert policy.model.config.planning_steps == 7 and policy.model.config.block_obstacles
     assert policy.sample and policy.temperature == 0.5 and policy.detect_blocked
-    spec = pretrained.policy_spec("A", folder=tmp_path)
-    assert (spec.planning_steps, spec.sample, spec.temperature, spec.block_obstacles, spec.detect_blocked) == \
-        (7, True, 0.5, True, True)
+    assert pretrained.card("A", tmp_path).evaluation == TestTimeSettings(planning_steps=7, sample=True, temperature=0.5,
+                                                                         block_obstacles=True, detect_blocked=True)
     # The card round-trips through its JSON file.
     assert pretrained.card("A", tmp_path) == ModelCard.from_dict(json.loads((tmp_path / "A.json").read_text()))
 
@@ -94,10 +95,12 @@ def test_table_names_are_the_task_policies(tmp_path):
 
 
 def test_evaluation_settings_are_checked():
-    with pytest.raises(ValueError, match=r"planning_steps must be None or an integer in \[1, 10000\]"):
-        EvaluationSettings(planning_steps=0)
-    with pytest.raises(ValueError, match=r"temperature must be a number > 0"):
-        EvaluationSettings(temperature=0.0)
+    with pytest.raises(ValueError, match=r"--planning-steps: expected an integer in \[1, 10000\]"):
+        TestTimeSettings(planning_steps=0)
+    with pytest.raises(ValueError, match=r"--temperature: expected a positive finite number"):
+        TestTimeSettings(sample=True, temperature=0.0)
+    with pytest.raises(ValueError, match=r"apply to sampled actions: add --sample"):
+        TestTimeSettings(temperature=0.5)
 
 
 @pytest.mark.parametrize("argv,message", [
@@ -172,8 +175,8 @@ def test_shipped_policy_reproduces_its_regression_episodes(name):
     """Each shipped policy on the card's fixed validation environments: the recorded outcomes."""
     card = pretrained.card(name)
     want = card.regression["outcomes"]
-    seeds = evaluate.held_out_seeds(card.regression["envs"], 0, card.regression["split"])
-    results = evaluate.evaluate(lambda: pretrained.load(name), card.task, seeds, render=card.task != "grid",
+    seeds = held_out_seeds(card.regression["envs"], 0, card.regression["split"])
+    results = run_policy(lambda: pretrained.load(name), card.task, seeds, render=card.task != "grid",
                                 progress=False, sample_seed=card.evaluation.sample_seed)
     got = [{"seed": s, "episode": 0, "success": bool(r.success), "collisions": int(r.collisions), "steps": int(r.steps)}
            for s, r in zip(seeds, results)]

@@ -10,7 +10,7 @@ import pytest
 
 from examples.common.config_cli import build_parser, config_to_dict, flag_of, option, parse_config
 from examples.navnet import evaluate
-from examples.navnet.evaluation.stage import EvaluateConfig
+from examples.navnet.evaluate import EvaluateConfig
 
 
 def test_every_field_is_an_option_with_help():

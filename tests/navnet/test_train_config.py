@@ -11,9 +11,9 @@ import torch
 
 from examples.common.config_cli import ConfigError, flag_of, parse_config
 from examples.navnet import train
-from examples.navnet.model import CheckpointError, load_checkpoint, save_checkpoint, train_config_of
+from examples.navnet.model import CheckpointError, load_checkpoint, train_config_of
 from examples.navnet.training.config import TrainConfig
-from examples.navnet.training.stage import run
+from examples.navnet.training.checked_run import run
 
 from test_train import TINY, grid_data  # noqa: F401 - grid_data is a fixture
 

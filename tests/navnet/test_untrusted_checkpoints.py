@@ -6,7 +6,7 @@ import pytest
 
 from examples.navnet.model import CheckpointError
 from examples.navnet.training.config import TrainConfig
-from examples.navnet.training.stage import run
+from examples.navnet.training.checked_run import run
 from tests.hostile import write_crafted_checkpoint
 
 
@@ -23,7 +23,7 @@ def test_a_crafted_last_checkpoint_is_refused_with_nothing_run(tmp_path):
 def test_resume_refuses_a_changed_setting_not_declared_resumable(tmp_path):
     from examples.common.config_cli import ConfigError
     from examples.navnet.model import save_checkpoint
-    from examples.navnet.training.stage import RESUMABLE
+    from examples.navnet.training.checked_run import RESUMABLE
 
     out = tmp_path / "run"
     recorded = TrainConfig(task="grid", data=(tmp_path / "data",), out=out, resume=True, device="cpu")

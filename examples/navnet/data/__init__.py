@@ -3,7 +3,7 @@
 The seed ranges of train, val and test are :mod:`examples.common.splits`'.
 
 - :mod:`~examples.navnet.data.shards`: the files (shards of trajectories, on :mod:`examples.common.shards`' store).
-- :mod:`~examples.navnet.data.stage`: the generation stage, ``GenerateConfig``, ``run(config)`` and
+- :mod:`~examples.navnet.data.generate_dataset`: the generation stage, ``GenerateConfig``, ``run(config)`` and
   ``dataset_complete(config)`` (``python -m examples.navnet.generate`` is its command line).
 - :mod:`~examples.navnet.data.generation`: the workers, one seed block of expert demonstrations each.
 - :mod:`~examples.navnet.data.manifests`: what a rerun may keep, the parts' manifests and their merge.

@@ -22,7 +22,7 @@ SOURCE_FILES = (
     "examples/navnet/world/rollout.py",
     "examples/common/shards.py",
     "examples/navnet/data/shards.py",
-    "examples/navnet/data/stage.py",
+    "examples/navnet/data/generate_dataset.py",
     "examples/navnet/data/generation.py",
     "examples/navnet/data/dagger.py",
     "examples/navnet/world/grid.py",

@@ -16,13 +16,13 @@ from typing import Callable, NamedTuple, Optional, Sequence
 import numpy as np
 import torch
 
-from examples.common.stats import success_interval
 from examples.common.splits import SPLIT_OFFSETS, SPLIT_SIZE
+from examples.common.stats import success_interval
 from examples.navnet.evaluation.ablations import ABLATIONS, with_ablations
 from examples.navnet.evaluation.pictures import policy_frames
-from examples.navnet.world.rollout import EpisodeResult, run_episode, summarize
-from examples.navnet.model import NavNetPolicy, load_model
+from examples.navnet.model import TestTimeSettings, load_model
 from examples.navnet.world.episodes import GRID_TASK, make_layout, sample_start, sampling_seed
+from examples.navnet.world.rollout import EpisodeResult, run_episode, summarize
 from examples.navnet.world.tasks import MAX_STEPS
 
 __all__ = ["held_out_seeds", "start_pose", "evaluate", "PolicySpec", "evaluate_in_workers", "episode_metrics",
@@ -105,30 +105,24 @@ class PolicySpec(NamedTuple):
 
     checkpoint: str
     device: str = "cpu"
-    sample: bool = False
-    temperature: float = 1.0
+    #: How the network plans and acts (K, obstacle rule, action rule).
+    settings: TestTimeSettings = TestTimeSettings()
+    #: Keep every belief, for pictures.
     record: bool = False
+    #: The privileged ablations (``evaluation.ablations``): true cones, true sensor model, true pose.
     true_cones: bool = False
-    #: Value-iteration steps of the planner; None keeps the checkpoint's.
-    planning_steps: Optional[int] = None
     sensor_likelihood: bool = False
-    detect_blocked: bool = False
-    #: Plan with the map's occupied cells as blocked states (``NavNetConfig.block_obstacles``).
-    block_obstacles: bool = False
-    #: Read out with the true pose instead of the filter's belief (``evaluation.ablations.TruePose``).
     true_pose: bool = False
 
     def load_model(self):
-        """``(model, checkpoint dict)``, the planner with ``planning_steps`` and ``block_obstacles`` if set."""
-        changes = {} if self.planning_steps is None else {"planning_steps": self.planning_steps}
-        if self.block_obstacles:
-            changes["block_obstacles"] = True
-        return load_model(self.checkpoint, map_location=self.device, config_changes=changes or None)
+        """``(model, checkpoint dict)``, the network changed as the settings say (K, obstacle rule)."""
+        return load_model(self.checkpoint, map_location=self.device,
+                          config_changes=self.settings.network_changes() or None)
 
     def policy(self, model=None):
         """The policy around ``model`` (loaded from the checkpoint if not given), in its ablations' wrappers."""
-        policy = NavNetPolicy(self.load_model()[0] if model is None else model, self.device, sample=self.sample,
-                              temperature=self.temperature, record=self.record, detect_blocked=self.detect_blocked)
+        policy = self.settings.policy(self.load_model()[0] if model is None else model, self.device,
+                                      record=self.record)
         return with_ablations(policy, [name for name in ABLATIONS if getattr(self, name)])
 
 

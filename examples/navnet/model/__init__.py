@@ -1,4 +1,5 @@
-"""NavNet network: config, blocks, the recurrent network and its step state, the closed-loop policy, checkpoints."""
+"""NavNet network: config, blocks, the recurrent network and its step state, the closed-loop policy and its
+test-time settings, checkpoints."""
 
 from .actor import HistoryActor, LinearActor, action_history, center_values, value_history
 from .checkpoint import (
@@ -15,6 +16,7 @@ from .encoders import ConeEncoder, ImageEncoder, MapEncoder, RewardModel, images
 from .navnet import NavNet
 from .policy import NavNetPolicy, OccupancyState
 from .state import NavNetState, StepEvidence
+from .test_time import TestTimeSettings
 
 __all__ = [
     "NavNetConfig",
@@ -24,6 +26,7 @@ __all__ = [
     "NavNetState",
     "StepEvidence",
     "NavNetPolicy",
+    "TestTimeSettings",
     "OccupancyState",
     "ImageEncoder",
     "ConeEncoder",

@@ -22,65 +22,28 @@ Example:
 from __future__ import annotations
 
 import builtins
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import Any, Union
 
 import torch
 
 from examples.common.cards import ModelCard as BaseCard
 from examples.common.cards import PretrainedError, Registry, sha256_file
-from examples.common.cli import MAX_PLANNING_STEPS
 from examples.common.devices import DeviceError, check_device
 
 from ..model.checkpoint import CheckpointError, load_model as _load_checkpoint_model
 from ..model.config import NavNetConfig
 from ..model.navnet import NavNet
 from ..model.policy import NavNetPolicy
+from ..model.test_time import TestTimeSettings
 
-__all__ = ["ModelCard", "EvaluationSettings", "PretrainedError", "FOLDER", "list", "table_names", "card", "weights_path",
-           "verify", "load_model", "load", "policy_spec", "sha256_of"]
+__all__ = ["ModelCard", "PretrainedError", "FOLDER", "list", "table_names", "card", "weights_path", "verify",
+           "load_model", "load", "sha256_of"]
 
 #: Where the shipped files live.
 FOLDER = Path(__file__).resolve().parent
 CARD_FORMAT = "navnet-model-card"
-
-
-@dataclass(frozen=True)
-class EvaluationSettings:
-    """How a shipped policy acts at test time (the settings its card's results were measured with).
-
-    Attributes:
-        planning_steps: K value-iteration steps of the planner (None: the K it trained with).
-        sample: sample actions from ``softmax(logits / temperature)`` instead of the argmax.
-        temperature: the sampling temperature (used with ``sample``).
-        sample_seed: stream of the per-episode action seeds (``evaluate --sample-seed``).
-        block_obstacles: no plan through an occupied map cell (``NavNetConfig.block_obstacles``).
-        detect_blocked: a forward move that left the camera image unchanged is noticed.
-    """
-
-    planning_steps: Optional[int] = None
-    sample: bool = False
-    temperature: float = 1.0
-    sample_seed: int = 0
-    block_obstacles: bool = False
-    detect_blocked: bool = False
-
-    def __post_init__(self) -> None:
-        if self.planning_steps is not None and not (isinstance(self.planning_steps, int)
-                                                    and 1 <= self.planning_steps <= MAX_PLANNING_STEPS):
-            raise ValueError(f"planning_steps must be None or an integer in [1, {MAX_PLANNING_STEPS}], "
-                             f"got {self.planning_steps!r}")
-        if not (isinstance(self.temperature, (int, float)) and self.temperature > 0):
-            raise ValueError(f"temperature must be a number > 0, got {self.temperature!r}")
-        if not (isinstance(self.sample_seed, int) and self.sample_seed >= 0):
-            raise ValueError(f"sample_seed must be an integer >= 0, got {self.sample_seed!r}")
-        for name in ("sample", "block_obstacles", "detect_blocked"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
-
-    def to_dict(self) -> dict[str, Any]:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -94,25 +57,26 @@ class ModelCard(BaseCard):
 
     Attributes:
         task: the task it drives in (``"grid"``, ``"A"``, ``"B"``, ``"C"``).
-        evaluation: the test-time settings (:class:`EvaluationSettings`).
+        evaluation: the test-time settings its results were measured with
+            (:class:`~examples.navnet.model.TestTimeSettings`).
     """
 
     FORMAT = CARD_FORMAT
     KIND = "NavNet model card"
 
     task: str
-    evaluation: EvaluationSettings
+    evaluation: TestTimeSettings
 
     @classmethod
     def field_from_data(cls, name: str, value: Any, source: str) -> Any:
         if name != "evaluation":
             return value
-        if isinstance(value, EvaluationSettings):
+        if isinstance(value, TestTimeSettings):
             return value
         if not isinstance(value, dict):
             raise PretrainedError(f"{source}: evaluation must be a dict of test-time settings, got {value!r}")
         try:
-            return EvaluationSettings(**value)
+            return TestTimeSettings(**value)
         except (TypeError, ValueError) as err:
             raise PretrainedError(f"{source}: invalid evaluation settings: {err}") from err
 
@@ -120,8 +84,8 @@ class ModelCard(BaseCard):
         super().check(source)
         if self.task not in ("grid", "A", "B", "C"):
             raise PretrainedError(f"{source}: task must be one of grid, A, B, C, got {self.task!r}")
-        if not isinstance(self.evaluation, EvaluationSettings):
-            raise PretrainedError(f"{source}: evaluation must be EvaluationSettings, got {self.evaluation!r}")
+        if not isinstance(self.evaluation, TestTimeSettings):
+            raise PretrainedError(f"{source}: evaluation must be TestTimeSettings, got {self.evaluation!r}")
         try:
             NavNetConfig.from_dict(dict(self.config))
         except (TypeError, ValueError) as err:
@@ -172,13 +136,9 @@ def load_model(name: str, device: Union[str, torch.device] = "cpu", *,
     except DeviceError as err:
         raise PretrainedError(f"cannot load {name!r}: {err}") from None
     c = verify(name, folder)
-    changes = {}
-    if c.evaluation.planning_steps is not None:
-        changes["planning_steps"] = c.evaluation.planning_steps
-    if c.evaluation.block_obstacles:
-        changes["block_obstacles"] = True
     try:
-        model, data = _load_checkpoint_model(weights_path(name, folder), device, config_changes=changes or None)
+        model, data = _load_checkpoint_model(weights_path(name, folder), device,
+                                             config_changes=c.evaluation.network_changes() or None)
     except CheckpointError as err:
         raise PretrainedError(f"the weights of {name!r} do not load: {err}") from err
     if NavNetConfig.from_dict(dict(data["config"])) != NavNetConfig.from_dict(dict(c.config)):
@@ -186,18 +146,6 @@ def load_model(name: str, device: Union[str, torch.device] = "cpu", *,
     if data["task"] != c.task:
         raise PretrainedError(f"the weights of {name!r} are for task {data['task']!r}, its card says {c.task!r}")
     return model, c
-
-
-def policy_spec(name: str, *, device: str = "cpu", record: bool = False, folder: Union[str, Path, None] = None):
-    """A picklable :class:`~examples.navnet.evaluation.closed_loop.PolicySpec` of ``name`` with the card's settings
-    (for :func:`~examples.navnet.evaluation.closed_loop.evaluate_in_workers`); verifies the file first."""
-    from ..evaluation.closed_loop import PolicySpec
-
-    c = verify(name, folder)
-    e = c.evaluation
-    return PolicySpec(str(weights_path(name, folder)), device, sample=e.sample, temperature=e.temperature,
-                      record=record, planning_steps=e.planning_steps, detect_blocked=e.detect_blocked,
-                      block_obstacles=e.block_obstacles)
 
 
 def load(name: str, device: Union[str, torch.device] = "cpu", *, record: bool = False,
@@ -215,6 +163,4 @@ def load(name: str, device: Union[str, torch.device] = "cpu", *, record: bool = 
             its card describes.
     """
     model, c = load_model(name, device, folder=folder)
-    e = c.evaluation
-    return NavNetPolicy(model, device, sample=e.sample, temperature=e.temperature, seed=e.sample_seed,
-                        record=record, detect_blocked=e.detect_blocked)
+    return c.evaluation.policy(model, device, record=record)

@@ -12,10 +12,12 @@ Steps:
 2. read the datasets the run trained and validated on (their manifests: task, split, seed range,
    counts) and the recipe steps that led to the checkpoint (``--recipe``, the pipeline's
    ``steps.json``: each step's config and measured wall clock);
-3. evaluate the shipped file with the given test-time settings on ``--val-envs`` validation
-   environments and ``--test-envs`` test environments, the clairvoyant expert beside it on the
-   same episodes; the first ``--regression-envs`` validation episodes become the card's
-   regression outcomes;
+3. evaluate the shipped file with the given test-time settings (the options of
+   :class:`~examples.navnet.model.TestTimeSettings`, the same as ``evaluate``'s) on
+   ``--val-envs`` validation environments and ``--test-envs`` test environments, the
+   clairvoyant expert beside it on the same episodes
+   (:func:`~examples.navnet.evaluation.task_results.task_results`); the first
+   ``--regression-envs`` validation episodes become the card's regression outcomes;
 4. write ``<name>.json``, the :class:`~examples.navnet.pretrained.ModelCard`.
 
 Choose the checkpoint and the settings on validation results only: this tool records the test
@@ -24,21 +26,59 @@ results, it does not select anything.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional, Sequence
 
-from examples.common.cards import write_card as write_json_card
-from examples.common.cli import non_negative_int, positive_float, positive_int
-from examples.navnet.model.checkpoint import CheckpointError, load_checkpoint, save_checkpoint, train_config_of
-from examples.navnet.pretrained import FOLDER, EvaluationSettings, ModelCard, sha256_of
+import torch
 
-__all__ = ["build_parser", "main", "ship_weights", "dataset_summary", "recipe_steps", "write_card"]
+from examples.common.cards import write_card as write_json_card
+from examples.common.cli import non_negative_int, positive_int
+from examples.common.config_cli import build_parser as parser_of, check_field, option, parse_config
+from examples.navnet.evaluation.closed_loop import PolicySpec, held_out_seeds
+from examples.navnet.evaluation.task_results import task_results
+from examples.navnet.model import TestTimeSettings
+from examples.navnet.model.checkpoint import (CheckpointError, load_checkpoint, load_model, save_checkpoint,
+                                              train_config_of)
+from examples.navnet.pretrained import FOLDER, ModelCard, sha256_of
+
+__all__ = ["ReleaseConfig", "build_parser", "main", "ship_weights", "dataset_summary", "recipe_steps", "write_card"]
+
+PROG = "python -m examples.navnet.pretrained.release"
 
 #: Checkpoint entries a shipped file keeps (the rest is training state).
 KEPT = ("task", "epoch", "config", "model", "history", "best_val_loss")
+
+
+@dataclass(frozen=True)
+class ReleaseConfig(TestTimeSettings):
+    """Ship a trained NavNet checkpoint: weights file and measured model card."""
+
+    name: Optional[str] = option(None, "the shipped policy's name (pretrained.load(NAME))", required=True)
+    checkpoint: Optional[Path] = option(None, "the selected checkpoint (a train.py best.pt/last.pt)", type=Path,
+                                        required=True)
+    recipe: Optional[Path] = option(None, "the pipeline's steps.json (each step's config and wall clock)", type=Path,
+                                    required=True)
+    description: str = option("", "one line on what this policy is")
+    val_envs: int = option(100, "validation environments to measure on", type=positive_int)
+    test_envs: int = option(200, "test environments to measure on (Table I: 200; 0 = none)", type=non_negative_int)
+    regression_envs: int = option(5, "first validation environments whose outcomes the card records for the "
+                                     "regression test", type=positive_int)
+    workers: int = option(2, "episode processes", type=positive_int)
+    folder: Path = option(FOLDER, "where to write the weights and the card", type=Path)
+    pictures_out: Optional[Path] = option(None, "also write the test run's episode pictures here", type=Path)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for name, parse in (("val_envs", positive_int), ("test_envs", non_negative_int),
+                            ("regression_envs", positive_int), ("workers", positive_int)):
+            check_field(parse, getattr(self, name), name)
+        if self.name is not None and not self.name.replace("-", "").replace("_", "").isalnum():
+            raise ValueError(f"--name must be letters, digits, '-' or '_', got {self.name!r}")
+        if self.regression_envs > self.val_envs:
+            raise ValueError(f"--regression-envs ({self.regression_envs}) must be at most --val-envs ({self.val_envs})")
 
 
 def ship_weights(checkpoint: Path, out: Path) -> dict:
@@ -102,17 +142,18 @@ def _paths_read(step: dict) -> list[str]:
     return [s for name, v in step["config"].items() if name != "out" for s in strings(v) if "/" in s]
 
 
-def _evaluate(weights: Path, task: str, settings: EvaluationSettings, split: str, envs: int, workers: int,
+def _evaluate(weights: Path, task: str, settings: TestTimeSettings, split: str, envs: int, workers: int,
               out: Optional[Path], pictures: int) -> dict:
-    """The evaluation stage on the shipped file, with the card's test-time settings."""
-    from examples.navnet.evaluation.stage import EvaluateConfig, run
-
-    return run(EvaluateConfig(
-        checkpoint=((task, Path(weights)),), split=split, envs=envs, workers=workers, no_progress=True,
-        pictures=pictures, out=out, planning_steps=settings.planning_steps, sample=settings.sample,
-        temperature=settings.temperature if settings.sample else None,
-        sample_seed=settings.sample_seed if settings.sample else None,
-        block_obstacles=settings.block_obstacles, detect_blocked=settings.detect_blocked))
+    """The shipped file with the card's test-time settings, and the expert, on ``envs`` environments of ``split``."""
+    torch.set_num_threads(1)
+    spec = PolicySpec(str(weights), settings=settings, record=out is not None and pictures > 0)
+    model, checkpoint = spec.load_model()
+    seeds = held_out_seeds(envs, 0, split)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    entry, _ = task_results(task, seeds, (spec, model, checkpoint), workers=workers, pictures=pictures,
+                            out_dir=out, progress=False)
+    return {"seeds": [seeds[0], seeds[-1] + 1], "tasks": {task: entry}}
 
 
 def _result(entry: dict, split: str, seeds: list) -> dict:
@@ -132,43 +173,17 @@ def write_card(path: Path, card: ModelCard) -> None:
     write_json_card(path, card.to_dict())
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m examples.navnet.pretrained.release",
-                                description="Ship a trained NavNet checkpoint: weights file and measured model card.",
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--name", required=True, help="the shipped policy's name (pretrained.load(NAME))")
-    p.add_argument("--checkpoint", type=Path, required=True, help="the selected checkpoint (a train.py best.pt/last.pt)")
-    p.add_argument("--recipe", type=Path, required=True,
-                   help="the pipeline's steps.json (each step's config and wall clock)")
-    p.add_argument("--description", default="", help="one line on what this policy is")
-    p.add_argument("--planning-steps", type=positive_int, default=None, metavar="K",
-                   help="test-time value-iteration steps (default: the K it trained with)")
-    p.add_argument("--sample", action="store_true", help="test-time actions sampled instead of the argmax")
-    p.add_argument("--temperature", type=positive_float, default=1.0, help="with --sample: the temperature")
-    p.add_argument("--block-obstacles", action="store_true", help="test-time rule: no plan through occupied cells")
-    p.add_argument("--detect-blocked", action="store_true", help="test-time rule: notice failed forward moves")
-    p.add_argument("--val-envs", type=positive_int, default=100, help="validation environments to measure on")
-    p.add_argument("--test-envs", type=non_negative_int, default=200,
-                   help="test environments to measure on (Table I: 200; 0 = none)")
-    p.add_argument("--regression-envs", type=positive_int, default=5,
-                   help="first validation environments whose outcomes the card records for the regression test")
-    p.add_argument("--workers", type=positive_int, default=2, help="episode processes")
-    p.add_argument("--folder", type=Path, default=FOLDER, help="where to write the weights and the card")
-    p.add_argument("--pictures-out", type=Path, default=None, help="also write the test run's episode pictures here")
-    return p
+def build_parser():
+    """The command line: one option per field of :class:`ReleaseConfig`."""
+    return parser_of(ReleaseConfig, prog=PROG, description=ReleaseConfig.__doc__)
 
 
 def main(argv: Optional[Sequence[str]] = None) -> ModelCard:
     parser = build_parser()
-    args = parser.parse_args(argv)
-    if not args.name.replace("-", "").replace("_", "").isalnum():
-        parser.error(f"--name must be letters, digits, '-' or '_', got {args.name!r}")
-    if args.regression_envs > args.val_envs:
-        parser.error(f"--regression-envs ({args.regression_envs}) must be at most --val-envs ({args.val_envs})")
+    args = parse_config(parser, ReleaseConfig, argv)
     if not args.checkpoint.is_file():
         parser.error(f"--checkpoint {args.checkpoint}: no such file")
-    settings = EvaluationSettings(args.planning_steps, args.sample, args.temperature if args.sample else 1.0, 0,
-                                  args.block_obstacles, args.detect_blocked)
+    settings = TestTimeSettings.of(args)
     try:
         steps = recipe_steps(args.recipe, args.checkpoint)
     except (OSError, ValueError, KeyError) as err:
@@ -180,11 +195,9 @@ def main(argv: Optional[Sequence[str]] = None) -> ModelCard:
     except (CheckpointError, FileNotFoundError) as err:
         parser.error(f"--checkpoint: {err}")
     task = data["task"]
-    train_args = train_config_of(data)  # the training options, whichever way the checkpoint recorded them
-    datasets = [dataset_summary(Path(d)) for d in train_args.get("data", [])]
-    val_data = [dataset_summary(Path(train_args["val_data"]))] if train_args.get("val_data") else []
-    from examples.navnet.model.checkpoint import load_model
-
+    trained = train_config_of(data)
+    datasets = [dataset_summary(Path(d)) for d in trained.get("data", [])]
+    val_data = [dataset_summary(Path(trained["val_data"]))] if trained.get("val_data") else []
     model, _ = load_model(weights)
     results = {}
     val = _evaluate(weights, task, settings, "val", args.val_envs, args.workers, None, 0)
@@ -199,10 +212,11 @@ def main(argv: Optional[Sequence[str]] = None) -> ModelCard:
         name=args.name, file=weights.name, sha256=sha256_of(weights), task=task,
         parameters=sum(p.numel() for p in model.parameters()), config=dict(data["config"]), evaluation=settings,
         training={"epochs": int(data.get("epoch", 0)), "best_val_loss": data.get("best_val_loss"),
-                  "train_args": {k: train_args.get(k) for k in ("epochs", "batch_size", "lr", "planning_steps",
-                                                                "belief_loss", "seed", "train_only", "mapping",
-                                                                "plan_on_seen_map", "lr_schedule")
-                                 if k in train_args},
+                  # The cards' name for the training options they record.
+                  "train_args": {k: trained.get(k) for k in ("epochs", "batch_size", "lr", "planning_steps",
+                                                             "belief_loss", "seed", "train_only", "mapping",
+                                                             "plan_on_seen_map", "lr_schedule")
+                                 if k in trained},
                   "data": datasets, "val_data": val_data, "stages": steps,
                   "seconds": sum(float(s.get("seconds") or 0.0) for s in steps)},
         results=results, regression=regression, description=args.description)

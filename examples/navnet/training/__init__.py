@@ -1,6 +1,6 @@
 """Training NavNet: the stage's config, the loop, epochs, data, losses, curriculum, processes, the log.
 
-- :mod:`~examples.navnet.training.stage`: ``TrainConfig`` (one field per option) and ``run(config)``.
+- :mod:`~examples.navnet.training.checked_run`: ``TrainConfig`` (one field per option) and ``run(config)``.
 - :mod:`~examples.navnet.training.loop`: one run's network, optimiser, schedule, epochs and checkpoints.
 - :mod:`~examples.navnet.training.epochs`: one pass over the batches (the whole network, or the detector alone).
 - :mod:`~examples.navnet.training.datasets`: the run's datasets, split by environment seed, and their loaders.

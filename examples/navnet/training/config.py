@@ -5,7 +5,7 @@ generates its command line from it (:mod:`examples.common.config_cli`; a field's
 option's, ``batch_size`` for ``--batch-size``), the pipeline can build it in Python or hand it
 to ``torchrun`` as a file (``--config FILE``), and the checkpoints and ``summary.json`` record it.
 It checks itself once, when made; what needs the files or the machine is checked by
-:func:`examples.navnet.training.stage.run`.
+:func:`examples.navnet.training.checked_run.run`.
 
 Example:
     >>> config = TrainConfig(task="A", data=["data/A", "data/A-dagger"], out="runs/A-dagger", epochs=2)

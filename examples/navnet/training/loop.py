@@ -49,7 +49,7 @@ def seed_everything(seed: int) -> None:
 
 
 def train(config: "TrainConfig") -> dict:
-    """Train as ``config`` says (its files already checked: :func:`~examples.navnet.training.stage.run`); the summary.
+    """Train as ``config`` says (its files already checked: :func:`~examples.navnet.training.checked_run.run`); the summary.
 
     The summary is also written to ``OUT/summary.json``; it records the config
     (``train_config``), the network's (``config``), every epoch's row (``history``) and the
