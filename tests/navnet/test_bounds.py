@@ -50,7 +50,8 @@ def test_a_card_that_plans_forever_is_refused(tmp_path):
     (tmp_path / "grid.pt").write_bytes((pretrained.FOLDER / "grid.pt").read_bytes())
     (tmp_path / "grid.json").write_text(json.dumps({**card, "evaluation": {**card["evaluation"],
                                                                            "planning_steps": 10**12}}))
-    with pytest.raises(PretrainedError, match=r"planning_steps must be None or an integer in \[1, 10000\]"):
+    with pytest.raises(PretrainedError,
+                       match=r"invalid evaluation settings: --planning-steps: expected an integer in \[1, 10000\]"):
         pretrained.load("grid", folder=tmp_path)
 
 

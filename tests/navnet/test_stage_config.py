@@ -11,6 +11,7 @@ import pytest
 from examples.common.config_cli import build_parser, config_to_dict, flag_of, option, parse_config
 from examples.navnet import evaluate
 from examples.navnet.evaluate import EvaluateConfig
+from examples.navnet.model import TestTimeSettings
 
 
 def test_every_field_is_an_option_with_help():
@@ -28,7 +29,7 @@ def test_the_command_line_and_python_give_one_config():
     assert parsed == made and hash(parsed) == hash(made)
     assert parsed.checkpoint == (("A", Path("runs/A/best.pt")), ("", Path("runs/B/best.pt")))
     assert parsed.environment_seeds() == [1000003, 1000007]
-    assert parsed.action_temperature == 0.5 and parsed.action_seed == 0
+    assert TestTimeSettings.of(parsed) == TestTimeSettings(sample=True, temperature=0.5)  # what the policies get
     assert json.loads(json.dumps(parsed.to_dict()))["checkpoint"] == [["A", "runs/A/best.pt"], ["", "runs/B/best.pt"]]
     with pytest.raises(dataclasses.FrozenInstanceError):
         parsed.envs = 3
