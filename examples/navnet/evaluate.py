@@ -42,16 +42,16 @@ import argparse
 import dataclasses
 import json
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Sequence
 
 import torch
 
 from examples.common.cli import device as checked_device
 from examples.common.cli import non_negative_int, positive_int, resolve_device, run_cli, workers_count
-from examples.common.config_cli import ConfigError, build_parser as parser_of, check_field, config_to_dict, flag_of
-from examples.common.config_cli import option, parse_config
+from examples.common.config_cli import ConfigError, check_field, config_to_dict, flag_of, option, parse_config
+from examples.common.config_cli import build_parser as parser_of
 from examples.common.integrity import write_text_atomically
 from examples.common.splits import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet import pretrained
@@ -62,7 +62,7 @@ from examples.navnet.model import TestTimeSettings
 from examples.navnet.world.episodes import ALL_TASKS
 from examples.navnet.world.tasks import MAX_STEPS
 
-__all__ = ["EvaluateConfig", "run", "build_parser", "main", "CARD_SETTINGS", "DEFAULT_ENVS"]
+__all__ = ["CARD_SETTINGS", "DEFAULT_ENVS", "EvaluateConfig", "build_parser", "main", "run"]
 
 PROG = "python -m examples.navnet.evaluate"
 
@@ -90,21 +90,21 @@ class EvaluateConfig(TestTimeSettings):
     checkpoint: tuple[tuple[str, Path], ...] = option(
         (), "a trained network (repeat for several tasks); TASK defaults to the checkpoint's task",
         action="append", type=checkpoint_spec, metavar="[TASK=]PATH")
-    pretrained: Optional[tuple[str, ...]] = option(
+    pretrained: tuple[str, ...] | None = option(
         None, "the shipped policies (examples/navnet/pretrained; with no NAME, the one named after each task), "
               "each with its model card's test-time settings; Table I on the 200 test environments "
               "with the expert and the paper beside them, pictures in --out (default runs/pretrained)",
         nargs="*", metavar="NAME")
-    tasks: Optional[tuple[str, ...]] = option(
+    tasks: tuple[str, ...] | None = option(
         None, "tasks to evaluate (default: those of the checkpoints; the expert alone needs this)",
         nargs="+", choices=ALL_TASKS)
-    envs: Optional[int] = option(None, f"number of held-out environments (default {DEFAULT_ENVS})", type=positive_int)
+    envs: int | None = option(None, f"number of held-out environments (default {DEFAULT_ENVS})", type=positive_int)
     split: str = option("test", "environments to run on: the held-out test split, or the validation split "
                                 "(closed-loop model selection without touching the test seeds)",
                         choices=("test", "val"))
-    seed_offset: Optional[int] = option(None, "first environment inside the split's seed range (default 0)",
+    seed_offset: int | None = option(None, "first environment inside the split's seed range (default 0)",
                                         type=non_negative_int)
-    seeds: Optional[tuple[int, ...]] = option(
+    seeds: tuple[int, ...] | None = option(
         None, "run exactly these environments of the split instead of --envs from --seed-offset, e.g. "
               "the failures of an earlier run (results.json lists every episode's seed); results.json "
               "then lists them under 'seeds' instead of the range [first, end)",
@@ -121,7 +121,7 @@ class EvaluateConfig(TestTimeSettings):
     true_pose: bool = option(False, "ablation: every network reads out its plan (and maps) with the true pose "
                                     "instead of its filter's belief (a perfect localiser; privileged)")
     paper: bool = option(False, "show the paper's numbers beside ours in the table")
-    out: Optional[Path] = option(None, "output directory (results.json, table.md, pictures)", type=Path)
+    out: Path | None = option(None, "output directory (results.json, table.md, pictures)", type=Path)
     threads: int = option(1, "torch threads", type=positive_int)
     workers: int = option(1, "episode processes (one environment per job; each loads the checkpoint once)",
                           type=workers_count)
@@ -297,7 +297,7 @@ def build_parser():
     return parser_of(EvaluateConfig, prog=PROG, description=EvaluateConfig.__doc__)
 
 
-def main(argv: Optional[Sequence[str]] = None) -> dict:
+def main(argv: Sequence[str] | None = None) -> dict:
     """Entry point; returns the results dict (also written to OUT/results.json)."""
     parser = build_parser()
     config = parse_config(parser, EvaluateConfig, argv)

@@ -9,8 +9,8 @@ code together; the cure is a module below both that holds what they share.
 from __future__ import annotations
 
 import ast
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator, Optional
 
 ROOT = Path(__file__).resolve().parents[2]
 PACKAGES = ("algoprior", "examples")
@@ -55,7 +55,7 @@ def import_graph(root: Path = ROOT, packages=PACKAGES) -> dict[str, set[str]]:
     return {name: set(_imported(name, path, modules)) for name, path in modules.items()}
 
 
-def find_cycle(graph: dict[str, set[str]]) -> Optional[list[str]]:
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
     """One import cycle of ``graph`` as ``[a, b, ..., a]``, or None.
 
     Example:

@@ -29,20 +29,19 @@ import os
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Optional
 
 from examples.common.cli import non_negative_int, positive_float, positive_int, probability, workers_count
 from examples.common.config_cli import ConfigError, check_choice, check_field, config_to_dict, flag_of, option
 from examples.common.integrity import remove_temp_files
+from examples.common.splits import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet.data.generation import generate_block, worker_init
 from examples.navnet.data.manifests import check_existing, merge, settings_of, write_part_manifest
 from examples.navnet.data.provenance import checkpoint_digest, code_version
 from examples.navnet.data.shards import MANIFEST, SHARD_DIR, shard_path, verify_dataset
-from examples.common.splits import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet.world.episodes import ALL_TASKS, GRID_TASK
 from examples.navnet.world.tasks import MAX_STEPS
 
-__all__ = ["GenerateConfig", "run", "dataset_complete", "shard_spec", "IMAGES", "EXPERT_SENSING"]
+__all__ = ["EXPERT_SENSING", "IMAGES", "GenerateConfig", "dataset_complete", "run", "shard_spec"]
 
 #: Values of ``images``: ``auto`` stores camera images for tasks A-C and none for the grid.
 IMAGES = ("auto", "store", "none")
@@ -63,7 +62,7 @@ def shard_spec(text: str) -> tuple[int, int]:
     return i, n
 
 
-def _optional_path(value) -> Optional[Path]:
+def _optional_path(value) -> Path | None:
     return None if value is None else Path(value)
 
 
@@ -71,10 +70,10 @@ def _optional_path(value) -> Optional[Path]:
 class GenerateConfig:
     """Generate NavNet demonstration datasets with the clairvoyant QMDP expert."""
 
-    task: Optional[str] = option(None, "task: 'grid' (synthetic, observations only) or A, B, C", choices=ALL_TASKS)
-    envs: Optional[int] = option(None, "number of environments", type=positive_int)
+    task: str | None = option(None, "task: 'grid' (synthetic, observations only) or A, B, C", choices=ALL_TASKS)
+    envs: int | None = option(None, "number of environments", type=positive_int)
     trajectories: int = option(5, "expert attempts per environment", type=positive_int)
-    out: Optional[Path] = option(None, "output dataset directory", type=Path)
+    out: Path | None = option(None, "output dataset directory", type=Path)
     workers: int = option(1, "worker processes", type=workers_count)
     shard: tuple[int, int] = option((0, 1), "generate part I of N", type=shard_spec, metavar="I/N")
     split: str = option("train", "seed range", choices=tuple(SPLIT_OFFSETS))
@@ -84,7 +83,7 @@ class GenerateConfig:
     max_steps: int = option(MAX_STEPS, "episode step limit", type=positive_int)
     expert_sensing: str = option("collision", "map of the expert's observation model: true occupancy (collision) "
                                               "or the robot's floor map", choices=EXPERT_SENSING)
-    learner: Optional[Path] = option(
+    learner: Path | None = option(
         None, "DAgger rollouts: this trained network drives, the expert labels every visited state "
               "(episodes are kept whether they succeed or not); train on these plus the demonstrations",
         type=Path, metavar="CHECKPOINT")
@@ -93,10 +92,10 @@ class GenerateConfig:
         type=probability)
     dagger_round: int = option(1, "with --learner: DAgger round number; each round draws its own start poses",
                                type=positive_int)
-    learner_temperature: Optional[float] = option(
+    learner_temperature: float | None = option(
         None, "with --learner: the learner samples its actions from softmax(logits / T) (default: its argmax)",
         type=positive_float)
-    merge: Optional[tuple[Path, ...]] = option(
+    merge: tuple[Path, ...] | None = option(
         None, "merge: OUT PART_DIR [PART_DIR ...] (other options ignored)", nargs="+", type=Path, metavar="DIR")
     no_progress: bool = option(False, "no progress bar")
 
@@ -182,7 +181,7 @@ def _check_writable(out: Path) -> None:
         raise ConfigError(f"--out {out}: output directory is not writable ({err.strerror or err})") from None
 
 
-def _learner_record(config: GenerateConfig) -> Optional[dict]:
+def _learner_record(config: GenerateConfig) -> dict | None:
     """What the manifest records about the learner checkpoint (None without one), checked on the way."""
     if config.learner is None:
         return None
@@ -204,7 +203,7 @@ def _learner_record(config: GenerateConfig) -> Optional[dict]:
     return learner
 
 
-def _record(config: GenerateConfig, learner: Optional[dict]) -> dict:
+def _record(config: GenerateConfig, learner: dict | None) -> dict:
     """The manifest's description of the generation: its settings, seeds and code version, and the config."""
     from examples.navnet.expert import ExpertConfig
 

@@ -23,13 +23,11 @@ import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 import torch
 
 from examples.common.cli import positive_int
-from examples.common.config_cli import check_field
-from examples.common.config_cli import ConfigError, config_to_dict, flag_of, option
+from examples.common.config_cli import ConfigError, check_field, config_to_dict, flag_of, option
 from examples.navnet import data
 from examples.navnet.evaluation.calibration import calibrate, detector_readings
 
@@ -40,12 +38,12 @@ __all__ = ["CalibrateConfig", "run"]
 class CalibrateConfig:
     """Measure a mapping network's obstacle detector on validation demonstrations and bound its evidence."""
 
-    checkpoint: Optional[Path] = option(None, "a mapping network (train.py --mapping)", type=Path, required=True)
-    data: Optional[Path] = option(None, "demonstrations with camera images (generate --split val), not test "
+    checkpoint: Path | None = option(None, "a mapping network (train.py --mapping)", type=Path, required=True)
+    data: Path | None = option(None, "demonstrations with camera images (generate --split val), not test "
                                         "environments", type=Path, required=True)
-    out: Optional[Path] = option(None, "the calibrated checkpoint (default: calibrated.pt beside --checkpoint)",
+    out: Path | None = option(None, "the calibrated checkpoint (default: calibrated.pt beside --checkpoint)",
                                  type=Path)
-    threads: Optional[int] = option(None, "torch CPU threads", type=positive_int)
+    threads: int | None = option(None, "torch CPU threads", type=positive_int)
     allow_incomplete: bool = option(False, "calibrate on a dataset whose generation did not finish, with a warning "
                                            "(refused without it)")
     no_progress: bool = option(False, "no progress bar")

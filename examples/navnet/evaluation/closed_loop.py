@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
-from typing import Callable, NamedTuple, Optional, Sequence
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -25,8 +26,15 @@ from examples.navnet.world.episodes import GRID_TASK, make_layout, sample_start,
 from examples.navnet.world.rollout import EpisodeResult, run_episode, summarize
 from examples.navnet.world.tasks import MAX_STEPS
 
-__all__ = ["held_out_seeds", "start_pose", "evaluate", "PolicySpec", "evaluate_in_workers", "episode_metrics",
-           "json_safe"]
+__all__ = [
+    "PolicySpec",
+    "episode_metrics",
+    "evaluate",
+    "evaluate_in_workers",
+    "held_out_seeds",
+    "json_safe",
+    "start_pose",
+]
 
 
 def held_out_seeds(envs: int, offset: int = 0, split: str = "test") -> list[int]:
@@ -52,7 +60,7 @@ def _open_scene(layout, task):
 
 def evaluate(make_policy: Callable[[], object], task: str, seeds: Sequence[int], *, episodes_per_env: int = 1,
              render: bool = True, max_steps: int = MAX_STEPS, progress: bool = True, desc: str = "",
-             on_episode: Optional[Callable[[int, object, EpisodeResult, object], None]] = None,
+             on_episode: Callable[[int, object, EpisodeResult, object], None] | None = None,
              sample_seed: int = 0) -> list[EpisodeResult]:
     """Run a policy on every (environment, episode) pair.
 
@@ -129,7 +137,7 @@ class PolicySpec(NamedTuple):
 _POLICIES: dict = {}
 
 
-def _worker_policy(spec: Optional[PolicySpec]):
+def _worker_policy(spec: PolicySpec | None):
     """The policy of a worker: the expert (``spec`` None) or the NavNet ``spec`` describes."""
     if spec is None:
         from examples.navnet.expert import ClairvoyantExpert
@@ -162,7 +170,7 @@ def _evaluate_env(job: dict) -> tuple[int, list[EpisodeResult], dict[int, list[n
     return job["first"], results, frames
 
 
-def evaluate_in_workers(policy: Optional[PolicySpec], task: str, seeds: Sequence[int], *, workers: int,
+def evaluate_in_workers(policy: PolicySpec | None, task: str, seeds: Sequence[int], *, workers: int,
                         episodes_per_env: int = 1, render: bool = True, max_steps: int = MAX_STEPS,
                         pictures: int = 0, progress: bool = True, desc: str = "", sample_seed: int = 0,
                         ) -> tuple[list[EpisodeResult], dict[int, list[np.ndarray]]]:

@@ -8,20 +8,20 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Optional, Sequence
 
 from examples.common.stats import paired_comparison
 from examples.navnet.evaluation.closed_loop import PolicySpec, episode_metrics, evaluate, evaluate_in_workers
 from examples.navnet.evaluation.pictures import policy_frames, save_pictures
 from examples.navnet.world.tasks import MAX_STEPS
 
-__all__ = ["task_results", "network_results", "expert_results"]
+__all__ = ["expert_results", "network_results", "task_results"]
 
 
-def task_results(task: str, seeds: Sequence[int], network: Optional[tuple] = None, *, expert: bool = True,
+def task_results(task: str, seeds: Sequence[int], network: tuple | None = None, *, expert: bool = True,
                  workers: int = 1, episodes_per_env: int = 1, max_steps: int = MAX_STEPS, pictures: int = 0,
-                 out_dir: Optional[Path] = None, progress: bool = True) -> tuple[dict, list[str]]:
+                 out_dir: Path | None = None, progress: bool = True) -> tuple[dict, list[str]]:
     """``({"navnet", "expert", "paired"}, picture files)`` of ``task`` on ``seeds``.
 
     Args:
@@ -47,7 +47,7 @@ def task_results(task: str, seeds: Sequence[int], network: Optional[tuple] = Non
 
 
 def network_results(task: str, seeds: Sequence[int], spec: PolicySpec, model, checkpoint: dict, *, workers: int,
-                    episodes_per_env: int, max_steps: int, pictures: int, out_dir: Optional[Path],
+                    episodes_per_env: int, max_steps: int, pictures: int, out_dir: Path | None,
                     progress: bool) -> tuple[dict, list[str]]:
     """One network's metrics on ``seeds`` and the pictures it drew."""
     drawn: list[str] = []

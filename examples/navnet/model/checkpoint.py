@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import Any, Union
 
 import torch
 
@@ -30,9 +30,9 @@ __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
     "CheckpointError",
-    "save_checkpoint",
     "load_checkpoint",
     "load_model",
+    "save_checkpoint",
     "train_config_of",
 ]
 
@@ -47,7 +47,7 @@ def save_checkpoint(path: PathLike, payload: dict[str, Any]) -> Path:
     return common.save_checkpoint(path, payload, format=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION)
 
 
-def load_checkpoint(path: PathLike, map_location: Union[str, torch.device] = "cpu") -> dict[str, Any]:
+def load_checkpoint(path: PathLike, map_location: str | torch.device = "cpu") -> dict[str, Any]:
     """Read a checkpoint written by :func:`save_checkpoint` (with ``weights_only=True``).
 
     Raises:
@@ -60,8 +60,8 @@ def load_checkpoint(path: PathLike, map_location: Union[str, torch.device] = "cp
                                   kind="a NavNet checkpoint")
 
 
-def load_model(path: PathLike, map_location: Union[str, torch.device] = "cpu", *,
-               config_changes: Optional[dict[str, Any]] = None) -> tuple[NavNet, dict[str, Any]]:
+def load_model(path: PathLike, map_location: str | torch.device = "cpu", *,
+               config_changes: dict[str, Any] | None = None) -> tuple[NavNet, dict[str, Any]]:
     """Build the network a checkpoint describes and load its weights: ``(model, checkpoint)``.
 
     ``config_changes`` replaces config fields before the network is built, for settings that

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any, Optional, Union
+from typing import Any
 
 import torch
 
@@ -47,15 +47,15 @@ class TestTimeSettings:
 
     __test__ = False  # a dataclass, not a pytest test class
 
-    planning_steps: Optional[int] = option(
-        None, "value-iteration steps of every network's planner (default: each checkpoint's own K); "
+    planning_steps: int | None = option(
+        None, "value-iteration steps of each network's planner (default: the K it trained with); "
               "a goal more than K steps away gets no value (the expert plans with 120)",
         type=planning_steps_count, metavar="K")
     sample: bool = option(False, "sample actions instead of the argmax")
     temperature: float = option(1.0, "with --sample: actions from softmax(logits / TEMPERATURE); lower is greedier",
                                 type=positive_float)
     sample_seed: int = option(0, "with --sample: stream of the per-episode action seeds", type=non_negative_int)
-    block_obstacles: bool = option(False, "every network's planner holds the value of the map's occupied cells at "
+    block_obstacles: bool = option(False, "each network's planner holds the value of the map's occupied cells at "
                                           "the lowest free value, so no plan leads through an obstacle "
                                           "(NavNetConfig.block_obstacles)")
     detect_blocked: bool = option(False, "image networks notice failed forward moves from the camera (an "
@@ -73,7 +73,7 @@ class TestTimeSettings:
             raise ValueError("--temperature and --sample-seed apply to sampled actions: add --sample")
 
     @classmethod
-    def of(cls, settings: Any) -> "TestTimeSettings":
+    def of(cls, settings: Any) -> TestTimeSettings:
         """The test-time settings held by ``settings`` (a config that extends this class)."""
         return cls(**{f.name: getattr(settings, f.name) for f in dataclasses.fields(cls)})
 
@@ -87,7 +87,7 @@ class TestTimeSettings:
             changes["block_obstacles"] = True
         return changes
 
-    def policy(self, model: NavNet, device: Union[str, torch.device] = "cpu", *,
+    def policy(self, model: NavNet, device: str | torch.device = "cpu", *,
                record: bool = False) -> NavNetPolicy:
         """The closed-loop policy around ``model`` (loaded with :meth:`network_changes`) with the action rule."""
         return NavNetPolicy(model, device, sample=self.sample, temperature=self.temperature, seed=self.sample_seed,

@@ -32,14 +32,26 @@ from examples.common.cards import ModelCard as BaseCard
 from examples.common.cards import PretrainedError, Registry, sha256_file
 from examples.common.devices import DeviceError, check_device
 
-from ..model.checkpoint import CheckpointError, load_model as _load_checkpoint_model
+from ..model.checkpoint import CheckpointError
+from ..model.checkpoint import load_model as _load_checkpoint_model
 from ..model.config import NavNetConfig
 from ..model.navnet import NavNet
 from ..model.policy import NavNetPolicy
 from ..model.test_time import TestTimeSettings
 
-__all__ = ["ModelCard", "PretrainedError", "FOLDER", "list", "table_names", "card", "weights_path", "verify",
-           "load_model", "load", "sha256_of"]
+__all__ = [
+    "FOLDER",
+    "ModelCard",
+    "PretrainedError",
+    "card",
+    "list",
+    "load",
+    "load_model",
+    "sha256_of",
+    "table_names",
+    "verify",
+    "weights_path",
+]
 
 #: Where the shipped files live.
 FOLDER = Path(__file__).resolve().parent
@@ -92,29 +104,29 @@ class ModelCard(BaseCard):
             raise PretrainedError(f"{source}: invalid network config: {err}") from None
 
 
-def _folder(folder: Union[str, Path, None]) -> Path:
+def _folder(folder: str | Path | None) -> Path:
     return FOLDER if folder is None else Path(folder)
 
 
 _REGISTRY = Registry(ModelCard, order=("grid", "A", "B", "C"))
 
 
-def list(folder: Union[str, Path, None] = None) -> builtins.list[str]:  # noqa: A001 (torchvision's name)
+def list(folder: str | Path | None = None) -> builtins.list[str]:
     """Names of the shipped policies, in curriculum order (grid, A, B, C, then the rest by name)."""
     return _REGISTRY.list(_folder(folder))
 
 
-def table_names(folder: Union[str, Path, None] = None) -> builtins.list[str]:
+def table_names(folder: str | Path | None = None) -> builtins.list[str]:
     """The shipped policies of Table I: the one named after each of the tasks A, B and C."""
     return [n for n in list(folder) if n in ("A", "B", "C")]
 
 
-def card(name: str, folder: Union[str, Path, None] = None) -> ModelCard:
+def card(name: str, folder: str | Path | None = None) -> ModelCard:
     """The model card of ``name`` (PretrainedError naming the choices if there is none)."""
     return _REGISTRY.card(_folder(folder), name)
 
 
-def weights_path(name: str, folder: Union[str, Path, None] = None) -> Path:
+def weights_path(name: str, folder: str | Path | None = None) -> Path:
     """The weights file of ``name``, inside the card's folder."""
     return _REGISTRY.weights_path(_folder(folder), name)
 
@@ -123,13 +135,13 @@ def weights_path(name: str, folder: Union[str, Path, None] = None) -> Path:
 sha256_of = sha256_file
 
 
-def verify(name: str, folder: Union[str, Path, None] = None) -> ModelCard:
+def verify(name: str, folder: str | Path | None = None) -> ModelCard:
     """Check that ``name``'s file exists and has its card's sha256; returns the card."""
     return _REGISTRY.verify(_folder(folder), name)
 
 
-def load_model(name: str, device: Union[str, torch.device] = "cpu", *,
-               folder: Union[str, Path, None] = None) -> tuple[NavNet, ModelCard]:
+def load_model(name: str, device: str | torch.device = "cpu", *,
+               folder: str | Path | None = None) -> tuple[NavNet, ModelCard]:
     """The verified network of ``name``, its planner set up as the card's evaluation says: ``(model, card)``."""
     try:
         check_device(device)
@@ -148,8 +160,8 @@ def load_model(name: str, device: Union[str, torch.device] = "cpu", *,
     return model, c
 
 
-def load(name: str, device: Union[str, torch.device] = "cpu", *, record: bool = False,
-         folder: Union[str, Path, None] = None) -> NavNetPolicy:
+def load(name: str, device: str | torch.device = "cpu", *, record: bool = False,
+         folder: str | Path | None = None) -> NavNetPolicy:
     """A ready closed-loop policy: the verified network of ``name`` with its card's evaluation settings.
 
     Args:

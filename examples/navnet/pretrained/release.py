@@ -28,23 +28,29 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Sequence
 
 import torch
 
 from examples.common.cards import write_card as write_json_card
 from examples.common.cli import non_negative_int, positive_int
-from examples.common.config_cli import build_parser as parser_of, check_field, option, parse_config
+from examples.common.config_cli import build_parser as parser_of
+from examples.common.config_cli import check_field, option, parse_config
 from examples.navnet.evaluation.closed_loop import PolicySpec, held_out_seeds
 from examples.navnet.evaluation.task_results import task_results
 from examples.navnet.model import TestTimeSettings
-from examples.navnet.model.checkpoint import (CheckpointError, load_checkpoint, load_model, save_checkpoint,
-                                              train_config_of)
+from examples.navnet.model.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    load_model,
+    save_checkpoint,
+    train_config_of,
+)
 from examples.navnet.pretrained import FOLDER, ModelCard, sha256_of
 
-__all__ = ["ReleaseConfig", "build_parser", "main", "ship_weights", "dataset_summary", "recipe_steps", "write_card"]
+__all__ = ["ReleaseConfig", "build_parser", "dataset_summary", "main", "recipe_steps", "ship_weights", "write_card"]
 
 PROG = "python -m examples.navnet.pretrained.release"
 
@@ -56,10 +62,10 @@ KEPT = ("task", "epoch", "config", "model", "history", "best_val_loss")
 class ReleaseConfig(TestTimeSettings):
     """Ship a trained NavNet checkpoint: weights file and measured model card."""
 
-    name: Optional[str] = option(None, "the shipped policy's name (pretrained.load(NAME))", required=True)
-    checkpoint: Optional[Path] = option(None, "the selected checkpoint (a train.py best.pt/last.pt)", type=Path,
+    name: str | None = option(None, "the shipped policy's name (pretrained.load(NAME))", required=True)
+    checkpoint: Path | None = option(None, "the selected checkpoint (a train.py best.pt/last.pt)", type=Path,
                                         required=True)
-    recipe: Optional[Path] = option(None, "the pipeline's steps.json (each step's config and wall clock)", type=Path,
+    recipe: Path | None = option(None, "the pipeline's steps.json (each step's config and wall clock)", type=Path,
                                     required=True)
     description: str = option("", "one line on what this policy is")
     val_envs: int = option(100, "validation environments to measure on", type=positive_int)
@@ -68,7 +74,7 @@ class ReleaseConfig(TestTimeSettings):
                                      "regression test", type=positive_int)
     workers: int = option(2, "episode processes", type=positive_int)
     folder: Path = option(FOLDER, "where to write the weights and the card", type=Path)
-    pictures_out: Optional[Path] = option(None, "also write the test run's episode pictures here", type=Path)
+    pictures_out: Path | None = option(None, "also write the test run's episode pictures here", type=Path)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -143,7 +149,7 @@ def _paths_read(step: dict) -> list[str]:
 
 
 def _evaluate(weights: Path, task: str, settings: TestTimeSettings, split: str, envs: int, workers: int,
-              out: Optional[Path], pictures: int) -> dict:
+              out: Path | None, pictures: int) -> dict:
     """The shipped file with the card's test-time settings, and the expert, on ``envs`` environments of ``split``."""
     torch.set_num_threads(1)
     spec = PolicySpec(str(weights), settings=settings, record=out is not None and pictures > 0)
@@ -178,7 +184,7 @@ def build_parser():
     return parser_of(ReleaseConfig, prog=PROG, description=ReleaseConfig.__doc__)
 
 
-def main(argv: Optional[Sequence[str]] = None) -> ModelCard:
+def main(argv: Sequence[str] | None = None) -> ModelCard:
     parser = build_parser()
     args = parse_config(parser, ReleaseConfig, argv)
     if not args.checkpoint.is_file():

@@ -13,14 +13,15 @@ import os
 import sys
 
 from examples.common.checkpoints import refuse_changed_settings
-from examples.common.cli import check_output_dir, device as checked_device
+from examples.common.cli import check_output_dir
+from examples.common.cli import device as checked_device
 from examples.common.config_cli import ConfigError, flag_of
 from examples.navnet.data import DataError, verify_dataset
 from examples.navnet.model import load_checkpoint, train_config_of
 from examples.navnet.training.config import TrainConfig
 from examples.navnet.training.loop import train
 
-__all__ = ["run", "RESUMABLE"]
+__all__ = ["RESUMABLE", "run"]
 
 #: Options a resumed run may change: where and how it runs, and how long it trains (a cosine
 #: schedule's length is checked when the checkpoint is loaded). Every other option must be the
