@@ -25,12 +25,18 @@ def test_a_train_config_out_of_bounds_is_refused_naming_its_flag(tmp_path, chang
         TrainConfig(task="grid", data=(tmp_path,), out=tmp_path / "run", **changes)
 
 
-@pytest.mark.parametrize("key, value", [("planning_steps", 10**9), ("eval_planning_steps", 10**9), ("width", 1e9),
-                                        ("generate_workers", 10000)])
+@pytest.mark.parametrize("key, value", [("planning_steps", 10**9), ("width", 1e9), ("generate_workers", 10000)])
 def test_a_preset_file_out_of_bounds_is_refused_naming_its_field(tmp_path, key, value):
     path = tmp_path / "preset.json"
     path.write_text(json.dumps({key: value}))
     with pytest.raises(ConfigError, match=f"--preset-file {path}: {key}: expected"):
+        load_preset(path, PRESETS["tiny"])
+
+
+def test_a_preset_files_test_time_k_out_of_bounds_is_refused_naming_it(tmp_path):
+    path = tmp_path / "preset.json"
+    path.write_text(json.dumps({"test_time": {"planning_steps": 10**9}}))
+    with pytest.raises(ConfigError, match=f"--preset-file {path}: 'test_time': --planning-steps: expected"):
         load_preset(path, PRESETS["tiny"])
 
 
@@ -44,7 +50,8 @@ def test_a_card_that_plans_forever_is_refused(tmp_path):
     (tmp_path / "grid.pt").write_bytes((pretrained.FOLDER / "grid.pt").read_bytes())
     (tmp_path / "grid.json").write_text(json.dumps({**card, "evaluation": {**card["evaluation"],
                                                                            "planning_steps": 10**12}}))
-    with pytest.raises(PretrainedError, match=r"planning_steps must be None or an integer in \[1, 10000\]"):
+    with pytest.raises(PretrainedError,
+                       match=r"invalid evaluation settings: --planning-steps: expected an integer in \[1, 10000\]"):
         pretrained.load("grid", folder=tmp_path)
 
 

@@ -1,8 +1,9 @@
-"""NavNet's demonstration data: the split seeds, the shard store, the training dataset, DAgger labels.
+"""NavNet's demonstration data: the shard store, the training dataset, DAgger labels.
 
-- :mod:`~examples.navnet.data.splits`: the disjoint seed ranges of train, val and test.
+The seed ranges of train, val and test are :mod:`examples.common.splits`'.
+
 - :mod:`~examples.navnet.data.shards`: the files (shards of trajectories, on :mod:`examples.common.shards`' store).
-- :mod:`~examples.navnet.data.stage`: the generation stage, ``GenerateConfig``, ``run(config)`` and
+- :mod:`~examples.navnet.data.generate_dataset`: the generation stage, ``GenerateConfig``, ``run(config)`` and
   ``dataset_complete(config)`` (``python -m examples.navnet.generate`` is its command line).
 - :mod:`~examples.navnet.data.generation`: the workers, one seed block of expert demonstrations each.
 - :mod:`~examples.navnet.data.manifests`: what a rerun may keep, the parts' manifests and their merge.
@@ -28,24 +29,21 @@ from .shards import (
     write_manifest,
     write_shard,
 )
-from .splits import SPLIT_OFFSETS, SPLIT_SIZE
 
 __all__ = [
-    "SPLIT_OFFSETS",
-    "SPLIT_SIZE",
+    "FORMAT_VERSION",
     "MANIFEST",
     "SHARD_DIR",
-    "FORMAT_VERSION",
-    "shard_path",
-    "write_shard",
-    "read_shard_meta",
-    "shard_files",
-    "complete_shards",
-    "write_manifest",
-    "read_manifest",
-    "verify_dataset",
-    "shard_settings_mismatch",
     "DataError",
     "TrajectoryDataset",
     "collate_trajectories",
+    "complete_shards",
+    "read_manifest",
+    "read_shard_meta",
+    "shard_files",
+    "shard_path",
+    "shard_settings_mismatch",
+    "verify_dataset",
+    "write_manifest",
+    "write_shard",
 ]

@@ -11,22 +11,30 @@ from __future__ import annotations
 
 import math
 import multiprocessing as mp
-from typing import Callable, NamedTuple, Optional, Sequence
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import numpy as np
 import torch
 
+from examples.common.splits import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.common.stats import success_interval
-from examples.navnet.data.splits import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet.evaluation.ablations import ABLATIONS, with_ablations
 from examples.navnet.evaluation.pictures import policy_frames
-from examples.navnet.world.rollout import EpisodeResult, run_episode, summarize
-from examples.navnet.model import NavNetPolicy, load_model
+from examples.navnet.model import TestTimeSettings, load_model
 from examples.navnet.world.episodes import GRID_TASK, make_layout, sample_start, sampling_seed
+from examples.navnet.world.rollout import EpisodeResult, run_episode, summarize
 from examples.navnet.world.tasks import MAX_STEPS
 
-__all__ = ["held_out_seeds", "start_pose", "evaluate", "PolicySpec", "evaluate_in_workers", "episode_metrics",
-           "json_safe"]
+__all__ = [
+    "PolicySpec",
+    "episode_metrics",
+    "evaluate",
+    "evaluate_in_workers",
+    "held_out_seeds",
+    "json_safe",
+    "start_pose",
+]
 
 
 def held_out_seeds(envs: int, offset: int = 0, split: str = "test") -> list[int]:
@@ -52,7 +60,7 @@ def _open_scene(layout, task):
 
 def evaluate(make_policy: Callable[[], object], task: str, seeds: Sequence[int], *, episodes_per_env: int = 1,
              render: bool = True, max_steps: int = MAX_STEPS, progress: bool = True, desc: str = "",
-             on_episode: Optional[Callable[[int, object, EpisodeResult, object], None]] = None,
+             on_episode: Callable[[int, object, EpisodeResult, object], None] | None = None,
              sample_seed: int = 0) -> list[EpisodeResult]:
     """Run a policy on every (environment, episode) pair.
 
@@ -105,37 +113,31 @@ class PolicySpec(NamedTuple):
 
     checkpoint: str
     device: str = "cpu"
-    sample: bool = False
-    temperature: float = 1.0
+    #: How the network plans and acts (K, obstacle rule, action rule).
+    settings: TestTimeSettings = TestTimeSettings()
+    #: Keep every belief, for pictures.
     record: bool = False
+    #: The privileged ablations (``evaluation.ablations``): true cones, true sensor model, true pose.
     true_cones: bool = False
-    #: Value-iteration steps of the planner; None keeps the checkpoint's.
-    planning_steps: Optional[int] = None
     sensor_likelihood: bool = False
-    detect_blocked: bool = False
-    #: Plan with the map's occupied cells as blocked states (``NavNetConfig.block_obstacles``).
-    block_obstacles: bool = False
-    #: Read out with the true pose instead of the filter's belief (``evaluation.ablations.TruePose``).
     true_pose: bool = False
 
     def load_model(self):
-        """``(model, checkpoint dict)``, the planner with ``planning_steps`` and ``block_obstacles`` if set."""
-        changes = {} if self.planning_steps is None else {"planning_steps": self.planning_steps}
-        if self.block_obstacles:
-            changes["block_obstacles"] = True
-        return load_model(self.checkpoint, map_location=self.device, config_changes=changes or None)
+        """``(model, checkpoint dict)``, the network changed as the settings say (K, obstacle rule)."""
+        return load_model(self.checkpoint, map_location=self.device,
+                          config_changes=self.settings.network_changes() or None)
 
     def policy(self, model=None):
         """The policy around ``model`` (loaded from the checkpoint if not given), in its ablations' wrappers."""
-        policy = NavNetPolicy(self.load_model()[0] if model is None else model, self.device, sample=self.sample,
-                              temperature=self.temperature, record=self.record, detect_blocked=self.detect_blocked)
+        policy = self.settings.policy(self.load_model()[0] if model is None else model, self.device,
+                                      record=self.record)
         return with_ablations(policy, [name for name in ABLATIONS if getattr(self, name)])
 
 
 _POLICIES: dict = {}
 
 
-def _worker_policy(spec: Optional[PolicySpec]):
+def _worker_policy(spec: PolicySpec | None):
     """The policy of a worker: the expert (``spec`` None) or the NavNet ``spec`` describes."""
     if spec is None:
         from examples.navnet.expert import ClairvoyantExpert
@@ -168,7 +170,7 @@ def _evaluate_env(job: dict) -> tuple[int, list[EpisodeResult], dict[int, list[n
     return job["first"], results, frames
 
 
-def evaluate_in_workers(policy: Optional[PolicySpec], task: str, seeds: Sequence[int], *, workers: int,
+def evaluate_in_workers(policy: PolicySpec | None, task: str, seeds: Sequence[int], *, workers: int,
                         episodes_per_env: int = 1, render: bool = True, max_steps: int = MAX_STEPS,
                         pictures: int = 0, progress: bool = True, desc: str = "", sample_seed: int = 0,
                         ) -> tuple[list[EpisodeResult], dict[int, list[np.ndarray]]]:

@@ -1,4 +1,5 @@
-"""NavNet network: config, blocks, the recurrent network and its step state, the closed-loop policy, checkpoints."""
+"""NavNet network: config, blocks, the recurrent network and its step state, the closed-loop policy and its
+test-time settings, checkpoints."""
 
 from .actor import HistoryActor, LinearActor, action_history, center_values, value_history
 from .checkpoint import (
@@ -15,31 +16,33 @@ from .encoders import ConeEncoder, ImageEncoder, MapEncoder, RewardModel, images
 from .navnet import NavNet
 from .policy import NavNetPolicy, OccupancyState
 from .state import NavNetState, StepEvidence
+from .test_time import TestTimeSettings
 
 __all__ = [
-    "NavNetConfig",
-    "config_for_task",
-    "scale_widths",
-    "NavNet",
-    "NavNetState",
-    "StepEvidence",
-    "NavNetPolicy",
-    "OccupancyState",
-    "ImageEncoder",
-    "ConeEncoder",
-    "MapEncoder",
-    "RewardModel",
-    "images_to_float",
-    "LinearActor",
-    "HistoryActor",
-    "action_history",
-    "value_history",
-    "center_values",
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
     "CheckpointError",
-    "save_checkpoint",
+    "ConeEncoder",
+    "HistoryActor",
+    "ImageEncoder",
+    "LinearActor",
+    "MapEncoder",
+    "NavNet",
+    "NavNetConfig",
+    "NavNetPolicy",
+    "NavNetState",
+    "OccupancyState",
+    "RewardModel",
+    "StepEvidence",
+    "TestTimeSettings",
+    "action_history",
+    "center_values",
+    "config_for_task",
+    "images_to_float",
     "load_checkpoint",
     "load_model",
+    "save_checkpoint",
+    "scale_widths",
     "train_config_of",
+    "value_history",
 ]

@@ -9,16 +9,14 @@ A checkpoint is a plain dict of tensors and Python primitives (so ``torch.load``
      "train_config": {...TrainConfig...}, "best_val_loss": float}
 
 ``train_config`` is the training stage's config as plain data
-(:class:`~examples.navnet.training.config.TrainConfig`); checkpoints written before it was
-typed hold the same names under ``train_args`` (the parsed command line), and
-:func:`train_config_of` reads either.
+(:class:`~examples.navnet.training.config.TrainConfig`); :func:`train_config_of` reads it.
 """
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import Any, Union
 
 import torch
 
@@ -32,9 +30,9 @@ __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
     "CheckpointError",
-    "save_checkpoint",
     "load_checkpoint",
     "load_model",
+    "save_checkpoint",
     "train_config_of",
 ]
 
@@ -49,7 +47,7 @@ def save_checkpoint(path: PathLike, payload: dict[str, Any]) -> Path:
     return common.save_checkpoint(path, payload, format=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION)
 
 
-def load_checkpoint(path: PathLike, map_location: Union[str, torch.device] = "cpu") -> dict[str, Any]:
+def load_checkpoint(path: PathLike, map_location: str | torch.device = "cpu") -> dict[str, Any]:
     """Read a checkpoint written by :func:`save_checkpoint` (with ``weights_only=True``).
 
     Raises:
@@ -62,8 +60,8 @@ def load_checkpoint(path: PathLike, map_location: Union[str, torch.device] = "cp
                                   kind="a NavNet checkpoint")
 
 
-def load_model(path: PathLike, map_location: Union[str, torch.device] = "cpu", *,
-               config_changes: Optional[dict[str, Any]] = None) -> tuple[NavNet, dict[str, Any]]:
+def load_model(path: PathLike, map_location: str | torch.device = "cpu", *,
+               config_changes: dict[str, Any] | None = None) -> tuple[NavNet, dict[str, Any]]:
     """Build the network a checkpoint describes and load its weights: ``(model, checkpoint)``.
 
     ``config_changes`` replaces config fields before the network is built, for settings that
@@ -88,17 +86,13 @@ def load_model(path: PathLike, map_location: Union[str, torch.device] = "cpu", *
 def train_config_of(checkpoint: dict[str, Any]) -> dict[str, Any]:
     """The training options a checkpoint records, as plain data keyed by field name (empty if none).
 
-    ``train_config`` in checkpoints of the typed training stage; ``train_args`` (the same
-    names, from the parsed command line) in those written before; shipped weights keep neither.
+    Shipped weights keep none.
 
     Example:
-        >>> train_config_of({"train_args": {"epochs": 2, "lr": 0.001}})
-        {'epochs': 2, 'lr': 0.001}
-        >>> train_config_of({"train_config": {"epochs": 3}, "train_args": {"epochs": 2}})
+        >>> train_config_of({"train_config": {"epochs": 3}})
         {'epochs': 3}
+        >>> train_config_of({"model": {}})
+        {}
     """
-    for key in ("train_config", "train_args"):
-        recorded = checkpoint.get(key)
-        if isinstance(recorded, dict):
-            return dict(recorded)
-    return {}
+    recorded = checkpoint.get("train_config")
+    return dict(recorded) if isinstance(recorded, dict) else {}

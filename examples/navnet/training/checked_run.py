@@ -13,14 +13,15 @@ import os
 import sys
 
 from examples.common.checkpoints import refuse_changed_settings
-from examples.common.cli import check_output_dir, device as checked_device
+from examples.common.cli import check_output_dir
+from examples.common.cli import device as checked_device
 from examples.common.config_cli import ConfigError, flag_of
 from examples.navnet.data import DataError, verify_dataset
 from examples.navnet.model import load_checkpoint, train_config_of
 from examples.navnet.training.config import TrainConfig
 from examples.navnet.training.loop import train
 
-__all__ = ["run", "RESUMABLE"]
+__all__ = ["RESUMABLE", "run"]
 
 #: Options a resumed run may change: where and how it runs, and how long it trains (a cosine
 #: schedule's length is checked when the checkpoint is loaded). Every other option must be the
@@ -78,8 +79,6 @@ def _check_resume(config: TrainConfig) -> None:
     and the RNGs, so it can only continue the same training; changed options would be
     silently kept or silently mixed. Every option but :data:`RESUMABLE` must be the one the
     checkpoint records (:func:`~examples.common.checkpoints.refuse_changed_settings`).
-    Checkpoints written before the typed config recorded the same names under ``train_args``
-    (:func:`~examples.navnet.model.train_config_of`); options they do not record are not compared.
     """
     last = config.out / "last.pt"
     if not (config.resume and last.is_file()):
