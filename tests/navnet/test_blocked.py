@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from small_worlds import SMALL, open_room
 
 from examples.navnet.model import NavNet, NavNetPolicy, config_for_task
 from examples.navnet.model.mapping import CELL_AHEAD, CONE_OFFSETS, LOG_ODDS_LIMIT, scatter_cone
 from examples.navnet.world.grid import FORWARD, HEADINGS, TURN_LEFT
-from small_worlds import SMALL, open_room
+
 
 def _forward_loving(task: str, **changes) -> NavNet:
     """A network whose actor always prefers FORWARD (then TURN_LEFT)."""

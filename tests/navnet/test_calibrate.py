@@ -8,9 +8,10 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from small_worlds import SMALL, open_room
+from test_train import make_dataset
 
 from examples.navnet import calibrate, data
-from examples.navnet.world import sensing
 from examples.navnet.model import NavNet, NavNetPolicy, config_for_task, load_checkpoint, save_checkpoint
 from examples.navnet.model.config import NavNetConfig
 from examples.navnet.model.mapping import (
@@ -21,9 +22,7 @@ from examples.navnet.model.mapping import (
     scatter_cone,
     update_log_odds,
 )
-from small_worlds import SMALL, open_room
-from test_train import make_dataset
-
+from examples.navnet.world import sensing
 
 
 def reference_limits(logits, truth, counted):

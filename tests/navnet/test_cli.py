@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 import torch
 
-from examples.navnet import data, evaluate, evaluate_expert, train
 from examples.common import cli
+from examples.navnet import data, evaluate, evaluate_expert, train
 from examples.navnet.evaluation import expert_evaluation
 from examples.navnet.model import NavNet, config_for_task, save_checkpoint
 

@@ -10,16 +10,22 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from test_train import TINY, grid_data  # noqa: F401 - a fixture
 
 from examples.common.cli import positive_int
-from examples.common.config_cli import (ConfigError, build_parser, check_field, load_config, option, parse_config,
-                                        write_config)
+from examples.common.config_cli import (
+    ConfigError,
+    build_parser,
+    check_field,
+    load_config,
+    option,
+    parse_config,
+    write_config,
+)
 from examples.navnet import evaluate, train
 from examples.navnet.evaluate import EvaluateConfig
 from examples.navnet.model import load_checkpoint
 from examples.navnet.training.config import TrainConfig
-
-from test_train import TINY, grid_data  # noqa: F401 - a fixture
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -7,21 +7,20 @@ import json
 import numpy as np
 import pytest
 import torch
+from test_data import assert_same_contents, shard_contents
+from test_train import TINY, make_dataset
 
 from examples.common.splits import SPLIT_OFFSETS
 from examples.navnet import data, generate, train
-from examples.navnet.data.provenance import checkpoint_digest
-from examples.navnet.world import sensing
 from examples.navnet.data.dagger import LEARNER_STREAM, ExpertLabelledPolicy
-from examples.navnet.world.episodes import make_layout, sample_start, task_maps
+from examples.navnet.data.provenance import checkpoint_digest
 from examples.navnet.expert import ClairvoyantExpert
 from examples.navnet.model import NavNet, config_for_task, save_checkpoint
 from examples.navnet.training import epochs
-from examples.navnet.world.rollout import run_episode
+from examples.navnet.world import sensing
+from examples.navnet.world.episodes import make_layout, sample_start, task_maps
 from examples.navnet.world.grid import NUM_ACTIONS, NUM_ORIENTATIONS, step_pose
-
-from test_data import assert_same_contents, shard_contents
-from test_train import TINY, make_dataset
+from examples.navnet.world.rollout import run_episode
 
 torch.set_num_threads(1)
 

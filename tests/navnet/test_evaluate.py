@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 import torch
 
-from examples.navnet import evaluate
 from examples.common.splits import SPLIT_OFFSETS, SPLIT_SIZE
-from examples.navnet.expert import ClairvoyantExpert
+from examples.navnet import evaluate
 from examples.navnet.evaluation.ablations import TruePose
 from examples.navnet.evaluation.closed_loop import PolicySpec, evaluate_in_workers, held_out_seeds
 from examples.navnet.evaluation.closed_loop import evaluate as run_policy
 from examples.navnet.evaluation.pictures import episode_frames
+from examples.navnet.expert import ClairvoyantExpert
 from examples.navnet.model import NavNet, NavNetPolicy, TestTimeSettings, config_for_task, load_model, save_checkpoint
 
 

@@ -6,12 +6,12 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from examples.navnet.expert import ClairvoyantExpert, ExpertConfig, true_kernel, true_reward
 from examples.navnet.world import sensing
 from examples.navnet.world.episodes import make_layout, sample_start, task_maps
-from examples.navnet.expert import ClairvoyantExpert, ExpertConfig, true_kernel, true_reward
-from examples.navnet.world.rollout import EpisodeResult, Policy, run_episode, summarize
 from examples.navnet.world.grid import FORWARD, STAY, TURN_LEFT, step_pose
 from examples.navnet.world.layout import Layout, PlacedObject
+from examples.navnet.world.rollout import EpisodeResult, Policy, run_episode, summarize
 
 torch.set_num_threads(1)
 

@@ -15,15 +15,14 @@ from pathlib import Path
 
 import pytest
 import torch
+from small_worlds import SMALL
+from test_train import make_dataset
 
 from examples.common.config_cli import flag_of, parse_config
 from examples.navnet import calibrate, data, generate
 from examples.navnet.data.generate_dataset import GenerateConfig, dataset_complete, run
 from examples.navnet.evaluation.calibrated_checkpoint import CalibrateConfig
 from examples.navnet.model import NavNet, config_for_task, load_checkpoint, save_checkpoint
-
-from small_worlds import SMALL
-from test_train import make_dataset
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[2]

@@ -8,8 +8,8 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from small_worlds import SMALL, open_room
 
-from examples.navnet.world import sensing
 from examples.navnet.evaluation.ablations import TrueCones, TruePose
 from examples.navnet.model import NavNet, NavNetPolicy, config_for_task
 from examples.navnet.model.mapping import (
@@ -20,7 +20,7 @@ from examples.navnet.model.mapping import (
     scatter_cone,
     update_log_odds,
 )
-from small_worlds import SMALL, open_room
+from examples.navnet.world import sensing
 
 
 def reference_scatter(belief: np.ndarray, values: np.ndarray) -> np.ndarray:

@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from examples.navnet import evaluate, pipeline
 from examples.common.splits import SPLIT_OFFSETS
+from examples.navnet import evaluate, pipeline
 from examples.navnet.evaluation.closed_loop import held_out_seeds
 from examples.navnet.evaluation.table import format_table
 from examples.navnet.model import load_checkpoint, train_config_of

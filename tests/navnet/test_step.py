@@ -7,13 +7,12 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-
-from examples.navnet.world.episodes import make_layout
-from examples.navnet.evaluate import start_pose
-from examples.navnet.model import NavNet, NavNetPolicy, NavNetState, config_for_task
-from examples.navnet.world.rollout import run_episode
-
 from small_worlds import SMALL
+
+from examples.navnet.evaluation.closed_loop import start_pose
+from examples.navnet.model import NavNet, NavNetPolicy, NavNetState, config_for_task
+from examples.navnet.world.episodes import make_layout
+from examples.navnet.world.rollout import run_episode
 
 CASES = [("grid", {}), ("A", {"log_space": False}), ("C", {}), ("C", {"plan_window": 3, "image_history": True})]
 

@@ -13,10 +13,17 @@ import pytest
 import torch
 
 from examples.navnet import data, train
+from examples.navnet.model import (
+    CheckpointError,
+    NavNet,
+    config_for_task,
+    load_checkpoint,
+    load_model,
+    save_checkpoint,
+    train_config_of,
+)
 from examples.navnet.training import curriculum, datasets, epochs, loop
 from examples.navnet.training.distributed import ProcessGroup
-from examples.navnet.model import (CheckpointError, NavNet, config_for_task, load_checkpoint, load_model,
-                                   save_checkpoint, train_config_of)
 
 REPO = Path(__file__).resolve().parents[2]
 TINY = ["--planning-steps", "3", "--width", "0.25", "--batch-size", "3", "--threads", "1", "--no-progress",

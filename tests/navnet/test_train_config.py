@@ -8,14 +8,13 @@ from pathlib import Path
 
 import pytest
 import torch
+from test_train import TINY, grid_data  # noqa: F401 - grid_data is a fixture
 
 from examples.common.config_cli import ConfigError, flag_of, parse_config
 from examples.navnet import train
 from examples.navnet.model import CheckpointError, load_checkpoint, train_config_of
-from examples.navnet.training.config import TrainConfig
 from examples.navnet.training.checked_run import run
-
-from test_train import TINY, grid_data  # noqa: F401 - grid_data is a fixture
+from examples.navnet.training.config import TrainConfig
 
 #: The ``dest`` of every option of train.py before its options became TrainConfig's fields (the
 #: pipeline builds TrainConfig from these names).

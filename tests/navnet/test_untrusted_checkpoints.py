@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from examples.navnet.model import CheckpointError
-from examples.navnet.training.config import TrainConfig
 from examples.navnet.training.checked_run import run
+from examples.navnet.training.config import TrainConfig
 from tests.hostile import write_crafted_checkpoint
 
 

@@ -9,10 +9,9 @@ import pytest
 
 from examples.navnet.world.furniture import MATERIAL_ROLES, furniture_parts
 from examples.navnet.world.grid import IMAGE_SHAPE
-from examples.navnet.world.layout import FURNITURE, Layout, PlacedObject, TextureParams, generate_layout
+from examples.navnet.world.layout import FURNITURE, PATTERNS, Layout, PlacedObject, TextureParams, generate_layout
 from examples.navnet.world.scene import Scene, egl_available
 from examples.navnet.world.textures import grain_tile, texture_tile
-from examples.navnet.world.layout import PATTERNS
 
 
 @pytest.fixture(scope="module")
