@@ -68,23 +68,33 @@ def test_the_copy_loads(shipped):
 
 
 @pytest.mark.parametrize("where", ["parent", "absolute", "link"])
-def test_a_card_pointing_outside_its_folder_is_refused(shipped, tmp_path, where):
+def test_a_card_pointing_outside_its_folder_is_refused_with_nothing_run(shipped, tmp_path, where):
     package, folder, name = shipped
-    outside = tmp_path / "outside.pt"
-    shutil.copy(folder / f"{name}.pt", outside)  # a file that would pass the checksum
+    marker = tmp_path / "code-ran"
+    outside = write_crafted_checkpoint(tmp_path / "outside.pt", marker, format="navnet-checkpoint")
     if where == "link":
         (folder / "link.pt").symlink_to(outside)
         file = "link.pt"
     else:
         file = "../outside.pt" if where == "parent" else str(outside)
-    _edit_card(folder, name, file=file)
+    _edit_card(folder, name, file=file, sha256=sha256_file(outside))  # the checksum passes: only the folder refuses
     with pytest.raises(package.PretrainedError, match="file name in the card's folder|leads out of the card's folder"):
         package.load(name, folder=folder)
     with pytest.raises(package.PretrainedError):
         package.verify(name, folder)
+    assert not marker.exists(), "unpickling the file outside the folder ran code"
 
 
-def test_a_tampered_weights_file_is_refused(shipped):
+def test_a_tampered_weights_file_is_refused_with_nothing_run(shipped, tmp_path):
+    package, folder, name = shipped
+    marker = tmp_path / "code-ran"
+    write_crafted_checkpoint(folder / f"{name}.pt", marker, format="navnet-checkpoint")  # the card left as it was
+    with pytest.raises(package.PretrainedError, match="corrupted or not the shipped file"):
+        package.load(name, folder=folder)
+    assert not marker.exists(), "unpickling the tampered file ran code"
+
+
+def test_a_weights_file_with_a_flipped_byte_is_refused(shipped):
     package, folder, name = shipped
     weights = folder / f"{name}.pt"
     data = bytearray(weights.read_bytes())

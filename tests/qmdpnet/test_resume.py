@@ -36,8 +36,9 @@ def test_a_crafted_last_checkpoint_is_refused_with_nothing_run(data, tmp_path):
 def test_resume_refuses_every_changed_setting(data, tmp_path):
     out = tmp_path / "run"
     assert train.main(_args(data, out)) == 0
-    with pytest.raises(CheckpointError, match=r"--batch-size 8 \(now 3\); --lr 0.005 \(now 0.5\); --seed 0 \(now 7\)"):
-        train.main(_args(data, out, "--lr", "0.5", "--seed", "7", "--batch-size", "3"))
+    with pytest.raises(CheckpointError, match=r"--lim-traj-len 4 \(now 2\); --batch-size 8 \(now 3\); --lr 0.005 "
+                                              r"\(now 0.5\); --seed 0 \(now 7\)"):
+        train.main(_args(data, out, "--lr", "0.5", "--seed", "7", "--batch-size", "3", "--lim-traj-len", "2"))
     other = data / "val"  # another data directory is another training too
     with pytest.raises(CheckpointError, match="--train"):
         train.main([str(other)] + _args(data, out)[1:])
