@@ -40,6 +40,7 @@ from examples.common.checkpoints import read_network
 from examples.common.cli import int_in, planning_steps_count, positive_float, run_cli, threads_count
 from examples.common.config_cli import build_parser as parser_of
 from examples.common.config_cli import check_choice, check_field, check_fields, flag_of, option, parse_config
+from examples.common.integrity import write_text_atomically
 from examples.vin import pretrained
 from examples.vin.data import GridworldDataset, held_out
 from examples.vin.gridworld import DISTRIBUTIONS, PAPER_SUCCESS, GridworldConfig
@@ -322,7 +323,7 @@ def main(argv=None) -> int:
     else:
         rows = _default_rows(args, parser, out)
         print(format_table(rows))
-    (out / "results.json").write_text(json.dumps(rows, indent=1) + "\n")
+    write_text_atomically(out / "results.json", json.dumps(rows, indent=1) + "\n")
     print(f"\nwrote {out / 'results.json'} and the pictures in {out}")
     return 0
 

@@ -40,6 +40,23 @@ def renames_in(source: str) -> list[int]:
     return sorted(node.lineno for node in ast.walk(ast.parse(source)) if _is_rename(node))
 
 
+def plain_text_writes_in(source: str) -> list[int]:
+    """Line numbers of ``path.write_text(...)`` calls: a file a crash can leave half-written.
+
+    Example:
+        >>> plain_text_writes_in("p.write_text(s)\\nwrite_text_atomically(p, s)\\n")
+        [1]
+    """
+    return sorted(node.lineno for node in ast.walk(ast.parse(source)) if isinstance(node, ast.Call)
+                  and isinstance(node.func, ast.Attribute) and node.func.attr == "write_text")
+
+
+def test_text_files_are_written_atomically():
+    found = [f"{path.relative_to(ROOT)}:{line}" for path in sorted((ROOT / "examples").rglob("*.py"))
+             for line in plain_text_writes_in(path.read_text())]
+    assert not found, "write through examples.common.integrity.write_text_atomically instead: " + ", ".join(found)
+
+
 def test_only_atomic_write_renames_files_into_place():
     found = [f"{path.relative_to(ROOT)}:{line}" for path in sorted((ROOT / "examples").rglob("*.py"))
              if path != THE_ONE for line in renames_in(path.read_text())]
