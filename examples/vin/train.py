@@ -51,7 +51,7 @@ from examples.vin.gridworld import PAPER_K
 from examples.vin.metrics import measure, summary_line
 from examples.vin.model import INITS, VIN, VINConfig
 
-__all__ = ["TrainConfig", "train", "lr_at", "build_parser", "main"]
+__all__ = ["TrainConfig", "train", "lr_at", "build_parser", "main", "RESUMABLE"]
 
 PROG = "python -m examples.vin.train"
 CHECKPOINT_FORMAT = "vin-training-checkpoint"
@@ -61,8 +61,10 @@ channels = int_in(1, 4096)
 MAX_MAPS_PER_BATCH = 1000
 #: Learning-rate stages (``--lrs``): the reference has 4.
 MAX_STAGES = 100
-#: What a resumed run must share with its checkpoint (besides the network's config), in this order.
-_SETTINGS = ("lrs", "epochs_per_stage", "maps_per_batch", "seed", "train", "val", "val_maps", "init")
+#: What a resumed run may change: where it writes, how long this process runs, its threads and output.
+RESUMABLE = ("out", "max_minutes", "threads", "quiet")
+#: Fields a resumed run compares as the network's config (``k`` resolved from the map size).
+_NETWORK_FIELDS = ("k", "l_h", "l_q")
 #: What the log and the best record keep of a validation summary.
 _VAL_FIELDS = ("accuracy", "loss", "success", "reached", "collision_rate", "traj_diff", "episodes")
 
@@ -135,9 +137,10 @@ def lr_at(epoch: int, lrs, epochs_per_stage: int) -> float:
 
 
 def _settings(config: TrainConfig, network: VINConfig) -> dict:
-    """What a resumed run must share with its checkpoint, keyed by the name of its flag."""
-    given = config_to_dict(config)
-    return {**network.to_dict(), **{name: given[name] for name in _SETTINGS}}
+    """What a resumed run must share with its checkpoint, keyed by the name of its flag: the network's
+    config and every field but the :data:`RESUMABLE` ones."""
+    skip = RESUMABLE + _NETWORK_FIELDS
+    return {**network.to_dict(), **{k: v for k, v in config_to_dict(config).items() if k not in skip}}
 
 
 def train(config: TrainConfig) -> dict:
@@ -160,7 +163,7 @@ def train(config: TrainConfig) -> dict:
     net = VIN(network, init=config.init)
     optimizer = torch.optim.RMSprop(net.parameters(), lr=config.lrs[0], alpha=0.9, eps=1e-6)
     state = resume(out, network=net, optimizer=optimizer, settings=settings, checkpoint_format=CHECKPOINT_FORMAT,
-                   kind="a VIN training checkpoint")
+                   kind="a VIN training checkpoint", resumable=RESUMABLE)
     start = time.time()
     seconds_before = state["seconds"]
     while state["epoch"] < config.epochs:

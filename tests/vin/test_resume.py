@@ -30,6 +30,18 @@ def test_resume_names_every_changed_setting(tiny_data, tmp_path):
     with pytest.raises(CheckpointError, match=r"--maps-per-batch 6 \(now 3\); --seed 0 \(now 7\)"):
         train.main(_args(tiny_data, out, "--seed", "7", "--maps-per-batch", "3"))
     assert train.main(_args(tiny_data, out, "--threads", "2")) == 0  # threads may change
+    with pytest.raises(CheckpointError, match=r"--init reference \(now torch\); --val-maps None \(now 2\)"):
+        train.main(_args(tiny_data, out, "--init", "torch", "--val-maps", "2"))
+
+
+def test_resume_compares_every_field_but_the_resumable_ones(tiny_data, tmp_path):
+    from dataclasses import fields
+
+    from examples.vin.model import VINConfig
+
+    config = train.TrainConfig(tiny_data / "train", val=tiny_data / "val", out=tmp_path / "run")
+    compared = set(train._settings(config, VINConfig()))
+    assert {f.name for f in fields(train.TrainConfig)} - compared == set(train.RESUMABLE)
 
 
 def test_the_log_says_what_the_checkpoint_says_after_a_resume(tiny_data, tmp_path):
