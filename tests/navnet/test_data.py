@@ -14,7 +14,7 @@ import torch
 
 from examples.common.splits import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet import data, generate
-from examples.navnet.data import generation, stage
+from examples.navnet.data import generate_dataset, generation
 from examples.navnet.world.episodes import make_layout, sample_start
 from examples.navnet.expert import ClairvoyantExpert
 from examples.navnet.world.rollout import run_episode
@@ -102,7 +102,7 @@ def test_images_round_trip(tmp_path, monkeypatch):
 
     monkeypatch.setattr(generation, "open_renderer", FakeScene)
     # Task "grid" has no camera; store images of a synthetic run to exercise the format.
-    monkeypatch.setattr(stage, "GRID_TASK", "none")
+    monkeypatch.setattr(generate_dataset, "GRID_TASK", "none")
     assert generate.main([*ARGS[:3], "2", *ARGS[4:], "--images", "store", "--out", str(tmp_path)]) == 0
     ds = data.TrajectoryDataset(tmp_path)
     assert ds.has_images and len(ds) > 0
@@ -206,7 +206,7 @@ def test_resume_with_other_settings_is_refused(tmp_path, capsys):
 
 def test_complete_dataset_from_other_sources_is_named_as_such(tmp_path, capsys, monkeypatch):
     assert generate.main([*ARGS, "--out", str(tmp_path)]) == 0
-    monkeypatch.setattr(stage, "code_version", lambda: {"git": None, "package": None, "source_sha256": "0" * 16})
+    monkeypatch.setattr(generate_dataset, "code_version", lambda: {"git": None, "package": None, "source_sha256": "0" * 16})
     with pytest.raises(SystemExit):
         generate.main([*ARGS, "--out", str(tmp_path)])
     assert "already holds this generation, complete, made by other sources" in capsys.readouterr().err

@@ -21,7 +21,7 @@ from examples.navnet.data import generate_dataset
 from examples.common import cli
 from examples.common import integrity
 from examples.common.integrity import DataError
-from examples.navnet.training import stage as train_stage
+from examples.navnet.training import checked_run
 
 torch.set_num_threads(1)
 REPO = Path(__file__).resolve().parents[2]
@@ -188,14 +188,14 @@ def test_incomplete_dataset_is_refused_unless_allowed(dataset, tmp_path, monkeyp
     with pytest.raises(DataError, match=r"incomplete dataset \(2 shards listed.*--allow-incomplete"):
         train.main(train_args(dataset, tmp_path / "run"))
     calls = []
-    monkeypatch.setattr(train_stage, "train", lambda config: calls.append(config) or {})
+    monkeypatch.setattr(checked_run, "train", lambda config: calls.append(config) or {})
     train.main(train_args(dataset, tmp_path / "run", "--allow-incomplete"))
     assert len(calls) == 1
 
 
 def test_incomplete_dataset_warns_when_allowed(dataset, tmp_path, monkeypatch, capsys):
     incomplete(dataset, 2)
-    monkeypatch.setattr(train_stage, "train", lambda config: {})
+    monkeypatch.setattr(checked_run, "train", lambda config: {})
     train.main(train_args(dataset, tmp_path / "run", "--allow-incomplete"))
     err = capsys.readouterr().err
     assert "[train] warning:" in err and "is an incomplete dataset (2 shards listed); using it as it is" in err

@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[2]
 # second begins: no except or finally clause runs, as with kill -9 from outside.
 _KILLED_RUN = """
 import os, signal, sys
-from examples.navnet.data import generation, stage
+from examples.navnet.data import generate_dataset, generation
 written = []
 real = generation.generate_block
 def block_then_die(job):
@@ -23,9 +23,9 @@ def block_then_die(job):
         os.kill(os.getpid(), signal.SIGKILL)
     written.append(job["index"])
     return real(job)
-stage.generate_block = block_then_die
-stage.run(stage.GenerateConfig(task="grid", envs=3, trajectories=1, envs_per_shard=1, split="val",
-                               out=sys.argv[1], no_progress=True))
+generate_dataset.generate_block = block_then_die
+generate_dataset.run(generate_dataset.GenerateConfig(task="grid", envs=3, trajectories=1, envs_per_shard=1,
+                                                  split="val", out=sys.argv[1], no_progress=True))
 """
 
 

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from examples.navnet.world.episodes import make_layout
-from examples.navnet.evaluate import start_pose
+from examples.navnet.evaluation.closed_loop import start_pose
 from examples.navnet.model import NavNet, NavNetPolicy, NavNetState, config_for_task
 from examples.navnet.world.rollout import run_episode
 
