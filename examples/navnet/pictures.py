@@ -23,11 +23,16 @@ from typing import Sequence
 
 import numpy as np
 
+from examples.common.cli import int_in, run_cli, seed_value
 from examples.navnet.world.draw import topdown_image
 from examples.navnet.world.grid import HEADINGS
 from examples.navnet.world.layout import FURNITURE, Layout, PlacedObject, TextureParams, generate_layout
-from examples.navnet.world.scene import Scene
+from examples.navnet.world.scene import MAX_SUPERSAMPLE, Scene
 from examples.navnet.world.tasks import TASKS, sample_start
+
+PROG = "python -m examples.navnet.pictures"
+#: Camera views per layout in a sheet (each is a column of the figure).
+MAX_VIEWS = 16
 
 
 def _matplotlib():
@@ -197,27 +202,27 @@ def env_frames_sheet(out: str, seed: int = 0, task: str = "B") -> str:
     return path
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m examples.navnet.pictures",
+        prog=PROG,
         description="Write PNG sheets of NavNet floor maps and camera views per task (like the paper's Fig. 6).",
     )
     parser.add_argument("--out", default="docs/_static/navnet", help="output directory (created if missing)")
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="layout seeds of the view sheets")
+    parser.add_argument("--seeds", type=seed_value, nargs="+", default=[0, 1, 2],
+                        help="layout seeds of the view sheets")
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS, help="tasks to draw")
-    parser.add_argument("--views", type=int, default=4, help="camera views per layout")
-    parser.add_argument("--layout-seeds", type=int, nargs="+", default=list(range(100, 112)),
+    parser.add_argument("--views", type=int_in(1, MAX_VIEWS), default=4, help="camera views per layout")
+    parser.add_argument("--layout-seeds", type=seed_value, nargs="+", default=list(range(100, 112)),
                         help="seeds of the layouts sheet")
-    parser.add_argument("--supersample", type=int, default=1,
+    parser.add_argument("--supersample", type=int_in(1, MAX_SUPERSAMPLE), default=1,
                         help="render at this factor and average down (1 = the images the robot gets)")
     parser.add_argument("--no-furniture", action="store_true", help="skip the furniture sheet")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
-    if args.views < 1:
-        parser.error("--views must be >= 1")
-    if any(s < 0 for s in args.seeds + args.layout_seeds):
-        parser.error("seeds must be non-negative")
-    if args.supersample < 1:
-        parser.error("--supersample must be >= 1")
     try:
         os.makedirs(args.out, exist_ok=True)
     except OSError as exc:
@@ -236,4 +241,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_cli(main, PROG))

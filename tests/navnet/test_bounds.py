@@ -79,3 +79,33 @@ def test_the_expert_evaluation_starts_no_more_workers_than_environments(monkeypa
     assert started == [], "one environment needs no pool"
     expert_evaluation.evaluate("grid", [0, 1], {}, workers=8)
     assert started == [2]
+
+
+_RELEASE = ["--name", "A", "--checkpoint", "c.pt", "--recipe", "steps.json"]
+
+
+@pytest.mark.parametrize("module, argv, message", [
+    ("pictures", ["--supersample", "1000"], r"--supersample: expected an integer in \[1, 16\], got 1000"),
+    ("pictures", ["--views", "1000000"], r"--views: expected an integer in \[1, 16\], got 1000000"),
+    ("world.benchmark", ["--frames", "1000000000"], r"--frames: expected an integer in \[1, 100000\]"),
+    ("world.benchmark", ["--stats", "1000000000"], r"--stats: expected an integer in \[0, 100000\]"),
+    ("pretrained.release", [*_RELEASE, "--workers", "10000"], r"--workers: expected an integer in \[1, 64\]"),
+    ("pretrained.release", [*_RELEASE, "--val-envs", "99999999"], r"--val-envs: expected an integer in \[1, 1000000\]"),
+])
+def test_the_picture_timing_and_release_tools_are_bounded_too(tmp_path, monkeypatch, capsys, module, argv, message):
+    import importlib
+    import re
+
+    monkeypatch.chdir(tmp_path)  # pictures' default --out is relative
+    with pytest.raises(SystemExit) as info:
+        importlib.import_module(f"examples.navnet.{module}").main(argv)
+    assert info.value.code == 2 and re.search(message, capsys.readouterr().err)
+    assert not any(tmp_path.iterdir()), "nothing is written before the options are checked"
+
+
+def test_a_scene_renders_at_most_max_supersample_times_the_resolution():
+    from examples.navnet.world.layout import generate_layout
+    from examples.navnet.world.scene import MAX_SUPERSAMPLE, Scene
+
+    with pytest.raises(ValueError, match=rf"supersample must be an int in \[1, {MAX_SUPERSAMPLE}\], got 1000"):
+        Scene(generate_layout(0), supersample=1000)

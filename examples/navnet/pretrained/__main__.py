@@ -10,11 +10,15 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Optional, Sequence
 
+from examples.common.cli import run_cli
 from examples.navnet import pretrained
 from examples.navnet.evaluation.table import format_paired, format_table
+
+PROG = "python -m examples.navnet.pretrained"
 
 
 def card_table(names: Sequence[str], split: str = "test") -> str:
@@ -36,7 +40,7 @@ def recipe_table(name: str) -> str:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> str:
-    p = argparse.ArgumentParser(prog="python -m examples.navnet.pretrained",
+    p = argparse.ArgumentParser(prog=PROG,
                                 description="List the shipped NavNet policies and the results their model cards record.")
     p.add_argument("--split", choices=("val", "test"), default="test", help="which recorded results to tabulate")
     p.add_argument("--recipe", metavar="NAME", default=None, help="print the recipe steps that made NAME instead")
@@ -66,4 +70,4 @@ def main(argv: Optional[Sequence[str]] = None) -> str:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_cli(main, PROG))

@@ -35,9 +35,10 @@ from pathlib import Path
 import torch
 
 from examples.common.cards import write_card as write_json_card
-from examples.common.cli import non_negative_int, positive_int
+from examples.common.cli import int_in, run_cli, workers_count
 from examples.common.config_cli import build_parser as parser_of
 from examples.common.config_cli import check_field, option, parse_config
+from examples.common.splits import SPLIT_SIZE
 from examples.navnet.evaluation.closed_loop import PolicySpec, held_out_seeds
 from examples.navnet.evaluation.task_results import task_results
 from examples.navnet.model import TestTimeSettings
@@ -68,18 +69,19 @@ class ReleaseConfig(TestTimeSettings):
     recipe: Path | None = option(None, "the pipeline's steps.json (each step's config and wall clock)", type=Path,
                                     required=True)
     description: str = option("", "one line on what this policy is")
-    val_envs: int = option(100, "validation environments to measure on", type=positive_int)
-    test_envs: int = option(200, "test environments to measure on (Table I: 200; 0 = none)", type=non_negative_int)
+    val_envs: int = option(100, "validation environments to measure on", type=int_in(1, SPLIT_SIZE))
+    test_envs: int = option(200, "test environments to measure on (Table I: 200; 0 = none)",
+                            type=int_in(0, SPLIT_SIZE))
     regression_envs: int = option(5, "first validation environments whose outcomes the card records for the "
-                                     "regression test", type=positive_int)
-    workers: int = option(2, "episode processes", type=positive_int)
+                                     "regression test", type=int_in(1, SPLIT_SIZE))
+    workers: int = option(2, "episode processes", type=workers_count)
     folder: Path = option(FOLDER, "where to write the weights and the card", type=Path)
     pictures_out: Path | None = option(None, "also write the test run's episode pictures here", type=Path)
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for name, parse in (("val_envs", positive_int), ("test_envs", non_negative_int),
-                            ("regression_envs", positive_int), ("workers", positive_int)):
+        for name, parse in (("val_envs", int_in(1, SPLIT_SIZE)), ("test_envs", int_in(0, SPLIT_SIZE)),
+                            ("regression_envs", int_in(1, SPLIT_SIZE)), ("workers", workers_count)):
             check_field(parse, getattr(self, name), name)
         if self.name is not None and not self.name.replace("-", "").replace("_", "").isalnum():
             raise ValueError(f"--name must be letters, digits, '-' or '_', got {self.name!r}")
@@ -236,4 +238,4 @@ def main(argv: Sequence[str] | None = None) -> ModelCard:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_cli(main, PROG))

@@ -18,10 +18,17 @@ import time
 
 import numpy as np
 
+from examples.common.cli import int_in, run_cli, seed_value
+
 from .grid import bfs_distances
 from .layout import generate_layout
-from .scene import RENDERERS, Scene
+from .scene import MAX_SUPERSAMPLE, RENDERERS, Scene
 from .tasks import collision_grid, sample_start
+
+PROG = "python -m examples.navnet.world.benchmark"
+#: Layouts built (or drawn for the statistics) and frames rendered per scene: bounds of a timing run.
+MAX_LAYOUTS = 100_000
+MAX_FRAMES = 100_000
 
 
 def layout_statistics(layouts) -> dict:
@@ -43,18 +50,23 @@ def layout_statistics(layouts) -> dict:
     }
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m examples.navnet.world.benchmark", description=__doc__.split("\n")[0])
-    parser.add_argument("--envs", type=int, default=10, help="layouts / scenes to build (default 10)")
-    parser.add_argument("--frames", type=int, default=200, help="frames rendered per scene (default 200)")
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n")[0])
+    parser.add_argument("--envs", type=int_in(1, MAX_LAYOUTS), default=10,
+                        help="layouts / scenes to build (default 10)")
+    parser.add_argument("--frames", type=int_in(1, MAX_FRAMES), default=200,
+                        help="frames rendered per scene (default 200)")
     parser.add_argument("--renderer", default="tiny", choices=RENDERERS)
-    parser.add_argument("--supersample", type=int, default=1)
-    parser.add_argument("--seed", type=int, default=0, help="first layout seed")
-    parser.add_argument("--stats", type=int, default=0, metavar="N",
+    parser.add_argument("--supersample", type=int_in(1, MAX_SUPERSAMPLE), default=1)
+    parser.add_argument("--seed", type=seed_value, default=0, help="first layout seed")
+    parser.add_argument("--stats", type=int_in(0, MAX_LAYOUTS), default=0, metavar="N",
                         help="also report layout statistics over N layouts (start-goal path lengths)")
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
-    if args.envs < 1 or args.frames < 1:
-        parser.error("--envs and --frames must be >= 1")
 
     seeds = range(args.seed, args.seed + args.envs)
     w0, c0 = time.perf_counter(), time.process_time()
@@ -96,4 +108,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_cli(main, PROG))

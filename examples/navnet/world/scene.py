@@ -36,9 +36,11 @@ from .grid import HEADINGS, IMAGE_SHAPE, validate_pose
 from .layout import Layout
 from .textures import grain_tile, texture_tile
 
-__all__ = ["Scene", "RENDERERS", "NUM_VARIANTS", "egl_available"]
+__all__ = ["Scene", "RENDERERS", "MAX_SUPERSAMPLE", "NUM_VARIANTS", "egl_available"]
 
 RENDERERS = ("tiny", "egl")
+#: Anti-aliasing factor: a frame costs ``supersample**2`` times as much (16: 960 x 1280 pixels rendered).
+MAX_SUPERSAMPLE = 16
 
 _FIXED_COLORS = {
     "dark": (0.18, 0.18, 0.2),
@@ -355,8 +357,8 @@ class Scene:
             raise ValueError(f"hfov must be in [10, 150] degrees, got {hfov}")
         if len(image_shape) != 3 or image_shape[2] != 3 or min(image_shape[:2]) < 1:
             raise ValueError(f"image_shape must be (H, W, 3), got {image_shape!r}")
-        if isinstance(supersample, bool) or not isinstance(supersample, int) or supersample < 1:
-            raise ValueError(f"supersample must be an int >= 1, got {supersample!r}")
+        if isinstance(supersample, bool) or not isinstance(supersample, int) or not 1 <= supersample <= MAX_SUPERSAMPLE:
+            raise ValueError(f"supersample must be an int in [1, {MAX_SUPERSAMPLE}], got {supersample!r}")
         if not 0.0 < float(eye_height) < float(layout.wall_height):
             raise ValueError(f"eye_height must be in (0, wall_height={layout.wall_height}), got {eye_height}")
         self.layout = layout
