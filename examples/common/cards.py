@@ -43,8 +43,7 @@ from examples.common.checkpoints import read_plain
 from examples.common.devices import DeviceError, check_device
 from examples.common.integrity import CheckpointError, atomic_write, sha256_file
 
-__all__ = ["PretrainedError", "ModelCard", "Registry", "card_names", "file_in_folder", "write_card", "sha256_file",
-           "is_card_name"]
+__all__ = ["PretrainedError", "ModelCard", "Registry", "card_names", "file_in_folder", "write_card", "is_card_name"]
 
 PathLike = Union[str, Path]
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")

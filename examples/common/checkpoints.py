@@ -32,7 +32,7 @@ import torch
 from examples.common.devices import check_device
 from examples.common.integrity import CheckpointError, atomic_write
 
-__all__ = ["CheckpointError", "plain", "save_checkpoint", "read_plain", "read_weights", "read_network", "load_checkpoint", "changed_settings",
+__all__ = ["plain", "save_checkpoint", "read_plain", "read_weights", "read_network", "load_checkpoint", "changed_settings",
            "refuse_changed_settings", "rng_state", "set_rng_state"]
 
 PathLike = Union[str, Path]

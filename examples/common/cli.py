@@ -18,7 +18,7 @@ from typing import Callable, Optional, Sequence
 __all__ = ["positive_int", "non_negative_int", "positive_float", "non_negative_float", "finite_float", "fraction",
            "probability", "int_in", "float_in", "workers_count", "planning_steps_count", "MAX_WORKERS",
            "MAX_PLANNING_STEPS", "MAX_THREADS", "MAX_EPOCHS", "threads_count", "epochs_count", "seed_value", "discount",
-           "check_discount", "device", "resolve_device", "check_output_dir", "run_cli",
+           "check_discount", "device", "check_output_dir", "run_cli",
            "EXIT_FAILURE", "EXIT_INTERRUPTED"]
 
 #: Exit status of an expected failure (bad data or checkpoint, an OS error such as a full disk).
@@ -143,13 +143,6 @@ def device(text: str) -> str:
         return check_device(text)
     except DeviceError as err:
         raise argparse.ArgumentTypeError(str(err).replace("expected a device ", "expected ")) from None
-
-
-def resolve_device(text: str) -> str:
-    """The device :func:`device` accepted, with ``auto`` resolved to ``cuda`` or ``cpu``."""
-    from examples.common.devices import resolve_device as resolve
-
-    return resolve(text)
 
 
 def check_output_dir(parser: argparse.ArgumentParser, flag: str, path: Path) -> None:

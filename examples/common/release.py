@@ -19,8 +19,9 @@ from typing import Any
 
 import torch
 
-from examples.common.cards import ModelCard, is_card_name, sha256_file, write_card
+from examples.common.cards import ModelCard, is_card_name, write_card
 from examples.common.config_cli import check_fields, option
+from examples.common.integrity import sha256_file
 from examples.common.runs import read_log, write_weights_file
 
 __all__ = ["ReleaseConfig", "training_record", "write_release"]

@@ -39,18 +39,13 @@ from tqdm import tqdm
 
 from examples.common.integrity import (DataError, atomic_write, completeness_warning, remove_temp_files, sha256_file,
                                        verify_files)
-from examples.common.splits import SPLIT_OFFSETS, SPLIT_SIZE, split_seeds
 
 __all__ = [
     "generate_in_blocks",
-    "split_seeds",
     "MANIFEST",
     "SHARD_DIR",
     "FORMAT_VERSION",
     "ZIP_LEVEL",
-    "SPLIT_OFFSETS",
-    "SPLIT_SIZE",
-    "DataError",
     "complete_shards",
     "read_json_manifest",
     "read_manifest",

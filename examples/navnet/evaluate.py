@@ -49,9 +49,10 @@ from pathlib import Path
 import torch
 
 from examples.common.cli import device as checked_device
-from examples.common.cli import non_negative_int, positive_int, resolve_device, run_cli, workers_count
+from examples.common.cli import non_negative_int, positive_int, run_cli, workers_count
 from examples.common.config_cli import ConfigError, check_field, config_to_dict, flag_of, option, parse_config
 from examples.common.config_cli import build_parser as parser_of
+from examples.common.devices import resolve_device
 from examples.common.integrity import write_text_atomically
 from examples.common.splits import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet import pretrained

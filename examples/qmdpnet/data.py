@@ -17,7 +17,7 @@ failures too, flagged), as members
 Training pairs: the input at step ``t`` is (action ``t``, observation ``t``), the label action
 ``t + 1`` (the expert's next decision).
 
-Seeds of the splits are disjoint (``SPLIT_OFFSETS``): training environments ``[0, 1e6)``,
+Seeds of the splits are disjoint (:mod:`examples.common.splits`): training environments ``[0, 1e6)``,
 validation ``[1e6, 2e6)``, test ``[2e6, 3e6)``.
 
 Example:
@@ -42,11 +42,8 @@ import torch
 
 import algoprior as ap
 from examples.common.shards import (
-    SPLIT_OFFSETS,
-    SPLIT_SIZE,
     read_json_manifest,
     shard_path,
-    split_seeds,
     write_arrays_shard,
     write_manifest,
 )
@@ -54,8 +51,7 @@ from examples.qmdpnet.expert import QMDPExpert
 from examples.qmdpnet.pomdp import GridConfig, observation_index, sample_environment
 from examples.qmdpnet.rollout import rollout, stack_episodes
 
-__all__ = ["KIND", "SPLIT_OFFSETS", "SPLIT_SIZE", "split_seeds", "write_block", "write_dataset_manifest",
-           "GridDataset", "collate", "episodes_of", "dataset_settings"]
+__all__ = ["KIND", "write_block", "write_dataset_manifest", "GridDataset", "collate", "episodes_of", "dataset_settings"]
 
 KIND = "qmdpnet-grid"
 

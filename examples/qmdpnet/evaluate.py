@@ -37,8 +37,9 @@ from examples.common.cli import int_in, planning_steps_count, run_cli, threads_c
 from examples.common.config_cli import build_parser as parser_of
 from examples.common.config_cli import check_fields, option, parse_config
 from examples.common.integrity import DataError, write_text_atomically
+from examples.common.splits import split_seeds
 from examples.common.stats import paired_comparison, success_interval
-from examples.qmdpnet.data import GridDataset, episodes_of, split_seeds
+from examples.qmdpnet.data import GridDataset, episodes_of
 from examples.qmdpnet.expert import QMDPExpert
 from examples.qmdpnet.generate import grid_size, move_probability, observation_accuracy
 from examples.qmdpnet.model import NetPolicy, QMDPNet

@@ -24,8 +24,8 @@ from examples.common.cli import float_in, int_in, run_cli, threads_count
 from examples.common.config_cli import build_parser as parser_of
 from examples.common.config_cli import check_fields, option, parse_config
 from examples.common.shards import generate_in_blocks
-from examples.common.splits import SPLIT_SIZE
-from examples.qmdpnet.data import dataset_settings, split_seeds, write_block, write_dataset_manifest
+from examples.common.splits import SPLIT_SIZE, split_seeds
+from examples.qmdpnet.data import dataset_settings, write_block, write_dataset_manifest
 from examples.qmdpnet.pomdp import MAX_SIZE, GridConfig
 
 __all__ = ["GenerateConfig", "generate", "build_parser", "main", "grid_size", "move_probability",

@@ -26,8 +26,9 @@ from examples.common.config_cli import build_parser as parser_of
 from examples.common.config_cli import check_fields, option, parse_config
 from examples.common.release import ReleaseConfig as BaseReleaseConfig
 from examples.common.release import training_record, write_release
+from examples.common.splits import split_seeds
 from examples.qmdpnet import pretrained
-from examples.qmdpnet.data import GridDataset, episodes_of, split_seeds
+from examples.qmdpnet.data import GridDataset, episodes_of
 from examples.qmdpnet.evaluate import (
     MAX_HELD_OUT_ENVS,
     PAPER_TABLE,

@@ -37,13 +37,13 @@ import torch
 from examples.common.shards import (
     read_json_manifest,
     shard_path,
-    split_seeds,
     write_arrays_shard,
     write_manifest,
 )
+from examples.common.splits import split_seeds
 from examples.vin.gridworld import GridworldConfig, sample_environment
 
-__all__ = ["KIND", "GOAL_VALUE", "split_seeds", "dataset_settings", "environment_arrays", "write_block",
+__all__ = ["KIND", "GOAL_VALUE", "dataset_settings", "environment_arrays", "write_block",
            "write_dataset_manifest", "GridworldDataset", "held_out", "network_inputs"]
 
 KIND = "vin-gridworld"

@@ -16,6 +16,7 @@ import torch
 
 from examples.navnet import data, evaluate, evaluate_expert, train
 from examples.common import cli
+from examples.common.devices import resolve_device
 from examples.navnet.evaluation import expert_evaluation
 from examples.navnet.model import NavNet, config_for_task, save_checkpoint
 
@@ -117,7 +118,7 @@ def test_missing_cuda_is_named_unavailable(no_cuda):
             cli.device(text)
     with pytest.raises(argparse.ArgumentTypeError, match="expected 'auto', 'cpu', 'cuda' or 'cuda:N', got 'gpu'"):
         cli.device("gpu")
-    assert cli.device("auto") == "auto" and cli.resolve_device("auto") == "cpu"
+    assert cli.device("auto") == "auto" and resolve_device("auto") == "cpu"
 
 
 def test_evaluate_says_the_device_is_unavailable_before_reading_checkpoints(tmp_path, capsys, no_cuda):

@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from examples.common.shards import DataError, shard_path
-from examples.qmdpnet.data import GridDataset, collate, episodes_of, split_seeds
+from examples.common.integrity import DataError
+from examples.common.shards import shard_path
+from examples.common.splits import split_seeds
+from examples.qmdpnet.data import GridDataset, collate, episodes_of
 from examples.qmdpnet.generate import generate, main
 from examples.qmdpnet.pomdp import STAY, GridConfig, observation_index, sample_environment
 

@@ -11,8 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from examples.common.config_cli import parse_config
-from examples.common.integrity import CheckpointError
-from examples.common.shards import DataError
+from examples.common.integrity import CheckpointError, DataError
 from examples.vin import evaluate, generate, pretrained, release, train
 from examples.vin.data import GridworldDataset, held_out
 from examples.vin.gridworld import GridworldConfig

@@ -13,22 +13,20 @@ The seed ranges of train, val and test are :mod:`examples.common.splits`'.
 """
 
 from examples.common.integrity import DataError
-
-from .dataset import TrajectoryDataset, collate_trajectories
-from .shards import (
+from examples.common.shards import (
     FORMAT_VERSION,
     MANIFEST,
     SHARD_DIR,
     complete_shards,
-    read_manifest,
     read_shard_meta,
     shard_files,
     shard_path,
     shard_settings_mismatch,
-    verify_dataset,
     write_manifest,
-    write_shard,
 )
+
+from .dataset import TrajectoryDataset, collate_trajectories
+from .shards import read_manifest, verify_dataset, write_shard
 
 __all__ = [
     "FORMAT_VERSION",

@@ -33,11 +33,12 @@ from pathlib import Path
 from examples.common.cli import non_negative_int, positive_float, positive_int, probability, workers_count
 from examples.common.config_cli import ConfigError, check_choice, check_field, config_to_dict, flag_of, option
 from examples.common.integrity import remove_temp_files
+from examples.common.shards import MANIFEST, SHARD_DIR, shard_path
 from examples.common.splits import SPLIT_OFFSETS, SPLIT_SIZE
 from examples.navnet.data.generation import generate_block, worker_init
 from examples.navnet.data.manifests import check_existing, merge, settings_of, write_part_manifest
 from examples.navnet.data.provenance import checkpoint_digest, code_version
-from examples.navnet.data.shards import MANIFEST, SHARD_DIR, shard_path, verify_dataset
+from examples.navnet.data.shards import verify_dataset
 from examples.navnet.world.episodes import ALL_TASKS, GRID_TASK
 from examples.navnet.world.tasks import MAX_STEPS
 

@@ -19,8 +19,16 @@ from typing import Optional
 
 from examples.common.config_cli import ConfigError
 from examples.common.integrity import DataError, atomic_write, check_zip, remove_temp_files, verify_file
-from examples.navnet.data.shards import (MANIFEST, SHARD_DIR, complete_shards, read_shard_meta, shard_files,
-                                         shard_path, shard_settings_mismatch, write_manifest)
+from examples.common.shards import (
+    MANIFEST,
+    SHARD_DIR,
+    complete_shards,
+    read_shard_meta,
+    shard_files,
+    shard_path,
+    shard_settings_mismatch,
+    write_manifest,
+)
 
 __all__ = ["SETTING_KEYS", "settings_of", "manifest_name", "write_part_manifest", "check_existing", "merge"]
 

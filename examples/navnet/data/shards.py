@@ -50,6 +50,7 @@ Example:
     ...             poses=np.array([[1, 1, 0], [1, 2, 0], [1, 2, 1]]), attempt=0)
     >>> env = dict(seed=7, floor_map=np.zeros((19, 19), np.float32), goal=(1, 3), trajectories=[traj], attempted=1)
     >>> _ = write_shard(root, 0, [env], block=(7, 8))
+    >>> from examples.common.shards import write_manifest
     >>> _ = write_manifest(root, {"task": "grid", "images": False, "envs_per_shard": 1})
     >>> from examples.navnet.data.dataset import TrajectoryDataset
     >>> ds = TrajectoryDataset(root)
@@ -65,37 +66,11 @@ from typing import Optional, Sequence
 import numpy as np
 
 from examples.common import shards as store
-from examples.common.integrity import DataError, atomic_write, sha256_file
-from examples.common.shards import (
-    FORMAT_VERSION,
-    MANIFEST,
-    SHARD_DIR,
-    ZIP_LEVEL,
-    complete_shards,
-    read_shard_meta,
-    shard_files,
-    shard_path,
-    shard_settings_mismatch,
-    write_manifest,
-)
+from examples.common.integrity import atomic_write, sha256_file
 from examples.common.shards import save_npz as _savez
+from examples.common.shards import shard_path
 
-__all__ = [
-    "MANIFEST",
-    "SHARD_DIR",
-    "FORMAT_VERSION",
-    "ZIP_LEVEL",
-    "shard_path",
-    "write_shard",
-    "read_shard_meta",
-    "shard_files",
-    "complete_shards",
-    "write_manifest",
-    "read_manifest",
-    "verify_dataset",
-    "shard_settings_mismatch",
-    "DataError",
-]
+__all__ = ["write_shard", "read_manifest", "verify_dataset"]
 
 #: The command that writes NavNet datasets (named where a dataset is missing or only in parts).
 GENERATE = "examples.navnet.generate"

@@ -1,11 +1,12 @@
 """NavNet network: config, blocks, the recurrent network and its step state, the closed-loop policy and its
 test-time settings, checkpoints."""
 
+from examples.common.integrity import CheckpointError
+
 from .actor import HistoryActor, LinearActor, action_history, center_values, value_history
 from .checkpoint import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_VERSION,
-    CheckpointError,
     load_checkpoint,
     load_model,
     save_checkpoint,

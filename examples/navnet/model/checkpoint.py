@@ -29,7 +29,6 @@ from .navnet import NavNet
 __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
-    "CheckpointError",
     "load_checkpoint",
     "load_model",
     "save_checkpoint",

@@ -29,10 +29,10 @@ from typing import Any
 import torch
 
 from examples.common.cards import ModelCard as BaseCard
-from examples.common.cards import PretrainedError, Registry, sha256_file
+from examples.common.cards import PretrainedError, Registry
 from examples.common.devices import DeviceError, check_device
+from examples.common.integrity import CheckpointError, sha256_file
 
-from ..model.checkpoint import CheckpointError
 from ..model.checkpoint import load_model as _load_checkpoint_model
 from ..model.config import NavNetConfig
 from ..model.navnet import NavNet

@@ -38,12 +38,12 @@ from examples.common.cards import write_card as write_json_card
 from examples.common.cli import int_in, run_cli, workers_count
 from examples.common.config_cli import build_parser as parser_of
 from examples.common.config_cli import check_field, option, parse_config
+from examples.common.integrity import CheckpointError
 from examples.common.splits import SPLIT_SIZE
 from examples.navnet.evaluation.closed_loop import PolicySpec, held_out_seeds
 from examples.navnet.evaluation.task_results import task_results
 from examples.navnet.model import TestTimeSettings
 from examples.navnet.model.checkpoint import (
-    CheckpointError,
     load_checkpoint,
     load_model,
     save_checkpoint,
