@@ -49,7 +49,7 @@ from pathlib import Path
 import torch
 
 from examples.common.cli import device as checked_device
-from examples.common.cli import non_negative_int, positive_int, run_cli, workers_count
+from examples.common.cli import int_in, non_negative_int, positive_int, run_cli, threads_count, workers_count
 from examples.common.config_cli import ConfigError, check_field, config_to_dict, flag_of, option, parse_config
 from examples.common.config_cli import build_parser as parser_of
 from examples.common.devices import resolve_device
@@ -61,7 +61,7 @@ from examples.navnet.evaluation.table import format_paired, format_table
 from examples.navnet.evaluation.task_results import task_results
 from examples.navnet.model import TestTimeSettings
 from examples.navnet.world.episodes import ALL_TASKS
-from examples.navnet.world.tasks import MAX_STEPS
+from examples.navnet.world.tasks import MAX_EPISODE_STEPS, MAX_STEPS
 
 __all__ = ["CARD_SETTINGS", "DEFAULT_ENVS", "EvaluateConfig", "build_parser", "main", "run"]
 
@@ -69,6 +69,10 @@ PROG = "python -m examples.navnet.evaluate"
 
 #: Held-out environments per task when neither ``envs`` nor ``seeds`` is given (the paper's 200).
 DEFAULT_ENVS = 200
+#: Start poses per environment, steps per episode and episodes drawn: bounds that keep a run finite.
+episodes_count = int_in(1, 1000)
+steps_count = int_in(1, MAX_EPISODE_STEPS)
+pictures_count = int_in(0, 1000)
 #: Fields whose setting a model card fixes: with ``pretrained`` each policy runs as its card says.
 CARD_SETTINGS = ("checkpoint", "sample", "temperature", "sample_seed", "planning_steps", "block_obstacles",
                  "detect_blocked", "true_cones", "sensor_likelihood", "true_pose")
@@ -110,10 +114,10 @@ class EvaluateConfig(TestTimeSettings):
               "the failures of an earlier run (results.json lists every episode's seed); results.json "
               "then lists them under 'seeds' instead of the range [first, end)",
         type=non_negative_int, nargs="+", metavar="SEED")
-    episodes_per_env: int = option(1, "start poses per environment", type=positive_int)
-    max_steps: int = option(MAX_STEPS, "episode step limit", type=positive_int)
+    episodes_per_env: int = option(1, "start poses per environment", type=episodes_count)
+    max_steps: int = option(MAX_STEPS, "episode step limit", type=steps_count)
     no_expert: bool = option(False, "skip the clairvoyant QMDP expert")
-    pictures: int = option(2, "episodes per task drawn as GIF + PNG", type=non_negative_int)
+    pictures: int = option(2, "episodes per task drawn as GIF + PNG", type=pictures_count)
     true_cones: bool = option(False, "ablation for mapping networks: write the map from the true cone readings "
                                      "instead of the obstacle detector (a perfect detector; privileged)")
     sensor_likelihood: bool = option(False, "ablation for image networks: the filter uses the cone sensor's "
@@ -123,7 +127,7 @@ class EvaluateConfig(TestTimeSettings):
                                     "instead of its filter's belief (a perfect localiser; privileged)")
     paper: bool = option(False, "show the paper's numbers beside ours in the table")
     out: Path | None = option(None, "output directory (results.json, table.md, pictures)", type=Path)
-    threads: int = option(1, "torch threads", type=positive_int)
+    threads: int = option(1, "torch threads", type=threads_count)
     workers: int = option(1, "episode processes (one environment per job; each loads the checkpoint once)",
                           type=workers_count)
     device: str = option("cpu", "torch device of the networks: 'cpu', 'cuda', 'cuda:N' or 'auto' (CUDA if "
@@ -138,9 +142,9 @@ class EvaluateConfig(TestTimeSettings):
                 object.__setattr__(self, name, tuple(getattr(self, name)))
         if self.out is not None:
             object.__setattr__(self, "out", Path(self.out))
-        for name, parse in (("envs", positive_int), ("seed_offset", non_negative_int), ("episodes_per_env", positive_int),
-                            ("max_steps", positive_int), ("pictures", non_negative_int), ("threads", positive_int),
-                            ("workers", workers_count)):
+        for name, parse in (("envs", positive_int), ("seed_offset", non_negative_int),
+                            ("episodes_per_env", episodes_count), ("max_steps", steps_count),
+                            ("pictures", pictures_count), ("threads", threads_count), ("workers", workers_count)):
             check_field(parse, getattr(self, name), name)
         for task, _ in self.checkpoint:
             if task and task not in ALL_TASKS:

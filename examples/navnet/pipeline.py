@@ -42,18 +42,24 @@ import time
 from pathlib import Path
 from typing import Optional, Sequence
 
-from examples.common.cli import (non_negative_float, non_negative_int, planning_steps_count, positive_float,
-                                 positive_int, run_cli)
+from examples.common.cli import (MAX_WORKERS, epochs_count, int_in, non_negative_float, non_negative_int,
+                                 planning_steps_count, positive_float, run_cli, threads_count, workers_count)
 from examples.common.config_cli import ConfigError, config_to_dict, write_config
 from examples.common.integrity import write_text_atomically
-from examples.navnet.data.generate_dataset import GenerateConfig, dataset_complete, run as run_generate
+from examples.navnet.data.generate_dataset import MAX_ATTEMPTS, GenerateConfig, dataset_complete
+from examples.navnet.data.generate_dataset import run as run_generate
 from examples.navnet.evaluation.calibrated_checkpoint import CalibrateConfig, run as run_calibration
 from examples.navnet.evaluate import EvaluateConfig, run as run_evaluation
-from examples.navnet.presets import PRESETS, STAGES, Preset, get_preset, load_preset
-from examples.navnet.training.config import TrainConfig
+from examples.common.splits import SPLIT_SIZE
+from examples.navnet.presets import PRESETS, STAGES, Preset, get_preset, load_preset, rounds_count
+from examples.navnet.training.config import TrainConfig, epochs_total
 from examples.navnet.training.checked_run import run as run_train
 
 __all__ = ["build_parser", "main", "preset_of", "run_pipeline", "stage_configs", "StepLog"]
+
+#: Environments of a split; DAgger rollouts per environment (the attempts of one generation).
+environments = int_in(1, SPLIT_SIZE)
+rollouts_count = int_in(0, MAX_ATTEMPTS)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -70,21 +76,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="run directory (default runs/navnet-<preset>)")
     p.add_argument("--stages", nargs="+", choices=STAGES, default=list(STAGES),
                    help="curriculum stages to run (later stages need the earlier checkpoints)")
-    p.add_argument("--envs", type=positive_int, default=None, help="override the preset's training environments (every stage)")
-    p.add_argument("--test-envs", type=positive_int, default=None, help="override the preset's test environments")
-    p.add_argument("--epochs", type=positive_int, default=None, help="override the epochs of every stage")
+    p.add_argument("--envs", type=environments, default=None,
+                   help="override the preset's training environments (every stage)")
+    p.add_argument("--test-envs", type=environments, default=None, help="override the preset's test environments")
+    p.add_argument("--epochs", type=epochs_total, default=None, help="override the epochs of every stage")
     p.add_argument("--belief-loss", type=non_negative_float, default=None,
                    help="override the weight of the auxiliary localisation loss (0 = imitation only)")
-    p.add_argument("--dagger-rollouts", type=non_negative_int, default=None,
+    p.add_argument("--dagger-rollouts", type=rollouts_count, default=None,
                    help="override the DAgger rollouts per training environment (0 = no DAgger round)")
     p.add_argument("--dagger-rounds", nargs="+", type=_rounds_spec, default=None, metavar="[STAGE=]N",
                    help="override the DAgger rounds: N for every image stage, or STAGE=N for some (C=3); 0 = none")
-    p.add_argument("--mapping-epochs", type=non_negative_int, default=None,
+    p.add_argument("--mapping-epochs", type=epochs_count, default=None,
                    help="override the epochs of Task C's obstacle detector (0 = no mapping: the paper's network)")
-    p.add_argument("--seen-map-epochs", type=non_negative_int, default=None,
+    p.add_argument("--seen-map-epochs", type=epochs_count, default=None,
                    help="override the epochs of Task C's actor on plans made on the seen furniture, after the "
                         "detector (0 = none)")
-    p.add_argument("--detector-rounds", type=non_negative_int, default=None,
+    p.add_argument("--detector-rounds", type=rounds_count, default=None,
                    help="override the rounds of Task C's detector on rollouts of the calibrated mapping network, "
                         "after the calibration (0 = none)")
     p.add_argument("--temperature", type=positive_float, default=None,
@@ -95,10 +102,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="evaluate with evaluate --detect-blocked (failed forward moves noticed from the camera)")
     p.add_argument("--block-obstacles", action="store_true",
                    help="evaluate with evaluate --block-obstacles (no plan through an occupied map cell)")
-    p.add_argument("--nproc", type=positive_int, default=1, help="training processes (torchrun + DDP when > 1)")
-    p.add_argument("--workers", type=positive_int, default=None, help="data-generation processes")
-    p.add_argument("--threads", type=positive_int, default=None, help="torch threads per training process")
-    p.add_argument("--seed", type=int, default=0, help="training seed")
+    p.add_argument("--nproc", type=int_in(1, MAX_WORKERS), default=1,
+                   help="training processes (torchrun + DDP when > 1)")
+    p.add_argument("--workers", type=workers_count, default=None, help="data-generation processes")
+    p.add_argument("--threads", type=threads_count, default=None, help="torch threads per training process")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="training seed")
     p.add_argument("--device", default="auto", help="training device ('auto', 'cpu', 'cuda')")
     p.add_argument("--skip-eval", action="store_true", help="stop after training")
     p.add_argument("--no-progress", action="store_true", help="disable progress bars")
@@ -110,7 +118,7 @@ def _rounds_spec(text: str) -> tuple:
     stage, _, count = text.rpartition("=")
     if stage and stage not in STAGES[1:]:
         raise argparse.ArgumentTypeError(f"expected N or STAGE=N with STAGE one of {', '.join(STAGES[1:])}, got {text!r}")
-    return (stage or None, non_negative_int(count))
+    return (stage or None, rounds_count(count))
 
 
 def _rounds_of(parser: argparse.ArgumentParser, specs: list) -> dict:
@@ -416,7 +424,11 @@ def preset_of(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Pres
         changes["detector_rounds"] = 0  # no detector, no detector rounds
     if args.dagger_rounds is not None:
         changes["dagger_rounds"] = {**preset.dagger_rounds, **_rounds_of(parser, args.dagger_rounds)}
-    return preset.replace(**changes) if changes else preset
+    try:
+        return preset.replace(**changes)
+    except ValueError as err:
+        parser.error(str(err))
+        raise  # unreachable: parser.error exits
 
 
 def main(argv: Optional[Sequence[str]] = None) -> dict:
@@ -426,6 +438,11 @@ def main(argv: Optional[Sequence[str]] = None) -> dict:
     preset = preset_of(parser, args)
     stages = [t for t in STAGES if t in args.stages]
     out = args.out or Path("runs") / f"navnet-{preset.name}"
+    try:  # every step's config, before any work: a value a stage refuses is a usage error
+        stage_configs(preset, out, stages=stages, threads=args.threads, seed=args.seed, device=args.device,
+                      workers=args.workers)
+    except ValueError as err:
+        parser.error(str(err))
     summary = run_pipeline(preset, out, stages=stages, nproc=args.nproc, threads=args.threads, seed=args.seed,
                            device=args.device, workers=args.workers, progress=not args.no_progress,
                            evaluate=not args.skip_eval)

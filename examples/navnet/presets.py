@@ -42,17 +42,21 @@ import numbers
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from examples.common.cli import planning_steps_count, workers_count
+from examples.common.cli import int_in, planning_steps_count, workers_count
 from examples.common.config_cli import ConfigError, read_config_file
 from examples.navnet.model import TestTimeSettings
 from examples.navnet.training.config import width_factor
 
-__all__ = ["Preset", "PRESETS", "get_preset", "load_preset", "STAGES"]
+__all__ = ["Preset", "PRESETS", "get_preset", "load_preset", "STAGES", "MAX_ROUNDS", "rounds_count"]
 
 #: Curriculum order (paper Sec. V): synthetic grids, then Tasks A, B, C.
 STAGES = ("grid", "A", "B", "C")
+#: DAgger and detector rounds of a stage: each is a generation and a training step, all planned up front.
+MAX_ROUNDS = 100
+rounds_count = int_in(0, MAX_ROUNDS)
 #: Number-valued fields bounded like the options they become (a preset file could ask for anything).
-_BOUNDED = (("planning_steps", planning_steps_count), ("width", width_factor), ("generate_workers", workers_count))
+_BOUNDED = (("planning_steps", planning_steps_count), ("width", width_factor), ("generate_workers", workers_count),
+            ("detector_rounds", rounds_count))
 
 
 @dataclass(frozen=True)
@@ -148,6 +152,9 @@ class Preset:
                 parse(str(value))
             except argparse.ArgumentTypeError as err:
                 raise ValueError(f"{name}: {err}") from None
+        for stage, rounds in (self.dagger_rounds.items() if isinstance(self.dagger_rounds, dict) else ()):
+            if isinstance(rounds, int) and not 0 <= rounds <= MAX_ROUNDS:
+                raise ValueError(f"dagger_rounds: {stage}: expected an integer in [0, {MAX_ROUNDS}], got {rounds}")
         if self.detector_rounds and not self.mapping_epochs:
             raise ValueError("detector_rounds: needs mapping_epochs (a detector to fine-tune)")
         if self.detector_rounds and (self.detector_epochs < 1 or not self.detector_temperature > 0

@@ -105,8 +105,8 @@ GOOD = dict(task="grid", envs=3, out="x")
     (dict(trajectories=True), r"^--trajectories: expected a number, got True$"),
     (dict(workers="2"), r"^--workers: expected a number, got '2'$"),
     (dict(seed_offset=-1), r"^--seed-offset: expected a non-negative integer"),
-    (dict(envs_per_shard=0), r"^--envs-per-shard: expected a positive integer"),
-    (dict(max_steps=0), r"^--max-steps: expected a positive integer"),
+    (dict(envs_per_shard=0), r"^--envs-per-shard: expected an integer in \[1, 10000\]"),
+    (dict(max_steps=0), r"^--max-steps: expected an integer in \[1, 10000\]"),
     (dict(learner="l.pt", expert_probability=1.5), r"^--expert-probability: expected a probability in \[0, 1\]"),
     (dict(learner="l.pt", dagger_round=0), r"^--dagger-round: expected a positive integer"),
     (dict(learner="l.pt", learner_temperature=0), r"^--learner-temperature: expected a positive finite number"),
@@ -133,7 +133,7 @@ def test_a_bad_generate_config_is_refused_when_made(changes, message):
 @pytest.mark.parametrize("changes, message", [
     (dict(data=None), r"^--data is required$"),
     (dict(checkpoint=None), r"^--checkpoint is required$"),
-    (dict(threads=0), r"^--threads: expected a positive integer, got 0$"),
+    (dict(threads=0), r"^--threads: expected an integer in \[1, 256\], got 0$"),
     (dict(allow_incomplete="yes"), r"^--allow-incomplete: expected True or False"),
 ])
 def test_a_bad_calibrate_config_is_refused_when_made(changes, message):

@@ -241,7 +241,7 @@ def test_dagger_rounds_argument(capsys):
     args = parser.parse_args(["--dagger-rounds", "2"])
     assert pipeline._rounds_of(parser, args.dagger_rounds) == {"A": 2, "B": 2, "C": 2}
     for bad, message in ((["--dagger-rounds", "grid=1"], "STAGE one of A, B, C"),
-                         (["--dagger-rounds", "C=-1"], "non-negative"),
+                         (["--dagger-rounds", "C=-1"], "expected an integer in [0, 100]"),
                          (["--dagger-rounds", "2", "C=3"], "not both")):
         with pytest.raises(SystemExit):
             args = parser.parse_args(bad)

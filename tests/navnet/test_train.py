@@ -200,7 +200,7 @@ def test_extended_actor_starts_as_the_paper_actor(tmp_path):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--epochs", "0"], "positive integer"),
+    (["--epochs", "0"], "expected an integer in [1, 10000]"),
     (["--val-fraction", "1.5"], "[0, 1)"),
     (["--belief-loss", "-1"], "non-negative"),
     (["--init", "missing.pt"], "no such checkpoint"),
@@ -208,7 +208,7 @@ def test_extended_actor_starts_as_the_paper_actor(tmp_path):
     (["--history", "6"], "--history applies to --task C"),
     (["--plan-window", "3"], "--plan-window applies to --task C"),
     (["--image-history"], "--image-history applies to --task C"),
-    (["--history", "0"], "positive integer"),
+    (["--history", "0"], "expected an integer in [1, 100]"),
 ])
 def test_bad_arguments_exit_with_message(grid_data, tmp_path, capsys, argv, message):
     with pytest.raises(SystemExit) as info:

@@ -30,7 +30,7 @@ import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from examples.common.cli import non_negative_int, positive_float, positive_int, probability, workers_count
+from examples.common.cli import int_in, non_negative_int, positive_float, positive_int, probability, workers_count
 from examples.common.config_cli import ConfigError, check_choice, check_field, config_to_dict, flag_of, option
 from examples.common.integrity import remove_temp_files
 from examples.common.shards import MANIFEST, SHARD_DIR, shard_path
@@ -40,9 +40,15 @@ from examples.navnet.data.manifests import check_existing, merge, settings_of, w
 from examples.navnet.data.provenance import checkpoint_digest, code_version
 from examples.navnet.data.shards import verify_dataset
 from examples.navnet.world.episodes import ALL_TASKS, GRID_TASK
-from examples.navnet.world.tasks import MAX_STEPS
+from examples.navnet.world.tasks import MAX_EPISODE_STEPS, MAX_STEPS
 
 __all__ = ["EXPERT_SENSING", "IMAGES", "GenerateConfig", "dataset_complete", "run", "shard_spec"]
+
+#: Attempts per environment, environments per shard (one shard is held in memory) and steps per episode.
+MAX_ATTEMPTS = 1000
+attempts_count = int_in(1, MAX_ATTEMPTS)
+shard_size = int_in(1, 10_000)
+steps_count = int_in(1, MAX_EPISODE_STEPS)
 
 #: Values of ``images``: ``auto`` stores camera images for tasks A-C and none for the grid.
 IMAGES = ("auto", "store", "none")
@@ -73,15 +79,15 @@ class GenerateConfig:
 
     task: str | None = option(None, "task: 'grid' (synthetic, observations only) or A, B, C", choices=ALL_TASKS)
     envs: int | None = option(None, "number of environments", type=positive_int)
-    trajectories: int = option(5, "expert attempts per environment", type=positive_int)
+    trajectories: int = option(5, "expert attempts per environment", type=attempts_count)
     out: Path | None = option(None, "output dataset directory", type=Path)
     workers: int = option(1, "worker processes", type=workers_count)
     shard: tuple[int, int] = option((0, 1), "generate part I of N", type=shard_spec, metavar="I/N")
     split: str = option("train", "seed range", choices=tuple(SPLIT_OFFSETS))
     seed_offset: int = option(0, "first environment index inside the split's seed range", type=non_negative_int)
-    envs_per_shard: int = option(50, "environments per shard file", type=positive_int)
+    envs_per_shard: int = option(50, "environments per shard file", type=shard_size)
     images: str = option("auto", "store rendered camera images (auto: store for A-C, none for grid)", choices=IMAGES)
-    max_steps: int = option(MAX_STEPS, "episode step limit", type=positive_int)
+    max_steps: int = option(MAX_STEPS, "episode step limit", type=steps_count)
     expert_sensing: str = option("collision", "map of the expert's observation model: true occupancy (collision) "
                                               "or the robot's floor map", choices=EXPERT_SENSING)
     learner: Path | None = option(
@@ -109,9 +115,9 @@ class GenerateConfig:
             set_("merge", tuple(Path(p) for p in self.merge))
             if not self.merge:
                 raise ValueError("--merge needs OUT [PART_DIR ...]")
-        for name, parse in (("envs", positive_int), ("trajectories", positive_int), ("workers", workers_count),
-                            ("seed_offset", non_negative_int), ("envs_per_shard", positive_int),
-                            ("max_steps", positive_int), ("expert_probability", probability),
+        for name, parse in (("envs", positive_int), ("trajectories", attempts_count), ("workers", workers_count),
+                            ("seed_offset", non_negative_int), ("envs_per_shard", shard_size),
+                            ("max_steps", steps_count), ("expert_probability", probability),
                             ("dagger_round", positive_int), ("learner_temperature", positive_float)):
             set_(name, check_field(parse, getattr(self, name), name))
         for name, choices in (("task", ALL_TASKS), ("split", tuple(SPLIT_OFFSETS)), ("images", IMAGES),

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import torch
 
-from examples.common.cli import positive_int
+from examples.common.cli import threads_count
 from examples.common.config_cli import ConfigError, check_field, config_to_dict, flag_of, option
 from examples.navnet import data
 from examples.navnet.evaluation.calibration import calibrate, detector_readings
@@ -43,7 +43,7 @@ class CalibrateConfig:
                                         "environments", type=Path, required=True)
     out: Path | None = option(None, "the calibrated checkpoint (default: calibrated.pt beside --checkpoint)",
                                  type=Path)
-    threads: int | None = option(None, "torch CPU threads", type=positive_int)
+    threads: int | None = option(None, "torch CPU threads", type=threads_count)
     allow_incomplete: bool = option(False, "calibrate on a dataset whose generation did not finish, with a warning "
                                            "(refused without it)")
     no_progress: bool = option(False, "no progress bar")
@@ -55,7 +55,7 @@ class CalibrateConfig:
         for name in ("checkpoint", "data"):
             if getattr(self, name) is None:
                 raise ValueError(f"{flag_of(name)} is required")
-        object.__setattr__(self, "threads", check_field(positive_int, self.threads, "threads"))
+        object.__setattr__(self, "threads", check_field(threads_count, self.threads, "threads"))
         for name in ("allow_incomplete", "no_progress"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{flag_of(name)}: expected True or False, got {getattr(self, name)!r}")

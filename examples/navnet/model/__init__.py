@@ -12,7 +12,7 @@ from .checkpoint import (
     save_checkpoint,
     train_config_of,
 )
-from .config import NavNetConfig, config_for_task, scale_widths
+from .config import MAX_HISTORY, NavNetConfig, config_for_task, scale_widths
 from .encoders import ConeEncoder, ImageEncoder, MapEncoder, RewardModel, images_to_float
 from .navnet import NavNet
 from .policy import NavNetPolicy, OccupancyState
@@ -22,6 +22,7 @@ from .test_time import TestTimeSettings
 __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
+    "MAX_HISTORY",
     "CheckpointError",
     "ConeEncoder",
     "HistoryActor",

@@ -22,11 +22,21 @@ from examples.common.cli import MAX_PLANNING_STEPS, check_discount
 
 from .mapping import LOG_ODDS_LIMIT, MIN_CONFIDENCE
 
-__all__ = ["NavNetConfig", "OBSERVATIONS", "ACTORS", "config_for_task", "scale_widths"]
+__all__ = ["NavNetConfig", "OBSERVATIONS", "ACTORS", "MAX_CHANNELS", "MAX_HISTORY", "MAX_IMAGE_SIDE", "config_for_task",
+           "scale_widths"]
 
 OBSERVATIONS = ("cone", "image")
 ACTORS = ("linear", "history")
 _BACKWARDS = ("unrolled", "checkpoint", "implicit")
+#: Upper bounds of the sizes, so that no card or config asks for more memory than a machine has (the paper's
+#: network: a 19 x 19 map, 32 channels, 128 hidden units, a history of 4 steps, 60 x 80 images).
+MAX_CHANNELS = 1024
+MAX_HISTORY = 100
+MAX_IMAGE_SIDE = 1024
+_SIZE_LIMITS = {"grid_size": 256, "num_orientations": 64, "num_actions": 64, "cone_bits": 64,
+                "match_channels": MAX_CHANNELS, "map_channels": MAX_CHANNELS, "image_features": MAX_CHANNELS,
+                "reward_channels": MAX_CHANNELS, "planning_steps": MAX_PLANNING_STEPS, "history": MAX_HISTORY,
+                "actor_hidden": MAX_CHANNELS}
 
 
 @dataclass(frozen=True)
@@ -116,17 +126,18 @@ class NavNetConfig:
         if self.backward not in _BACKWARDS:
             raise ValueError(f"backward must be one of {_BACKWARDS}, got {self.backward!r}")
         check_discount(self.gamma, "gamma")
-        for name in ("grid_size", "num_orientations", "num_actions", "cone_bits", "match_channels",
-                     "map_channels", "image_features", "reward_channels", "planning_steps",
-                     "history", "actor_hidden"):
+        for name, limit in _SIZE_LIMITS.items():
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
-        if self.planning_steps > MAX_PLANNING_STEPS:  # each step is a pass over the map: more would run for days
-            raise ValueError(f"planning_steps must be <= {MAX_PLANNING_STEPS}, got {self.planning_steps}")
+            if value > limit:  # more planning steps would run for days, wider layers not fit in memory
+                raise ValueError(f"{name} must be <= {limit}, got {value}")
         if isinstance(self.plan_window, bool) or not isinstance(self.plan_window, int) or self.plan_window < 0 \
                 or (self.plan_window and self.plan_window % 2 == 0):
             raise ValueError(f"plan_window must be 0 (off) or a positive odd int, got {self.plan_window!r}")
+        if self.plan_window > 2 * self.grid_size - 1:  # a wider window only adds padding
+            raise ValueError(f"plan_window must be <= 2 * grid_size - 1 = {2 * self.grid_size - 1}, "
+                             f"got {self.plan_window}")
         if not isinstance(self.image_history, bool):
             raise ValueError(f"image_history must be a bool, got {self.image_history!r}")
         for name in ("mapping", "map_connected", "block_obstacles", "log_space"):
@@ -147,15 +158,19 @@ class NavNetConfig:
             raise ValueError("plan_window and image_history extend the history actor (actor='history')")
         if self.plan_window and self.num_orientations != 4:
             raise ValueError(f"plan_window needs num_orientations=4 (the grid's headings), got {self.num_orientations}")
-        if self.transition_kernel < 1 or self.transition_kernel % 2 == 0:
-            raise ValueError(f"transition_kernel must be a positive odd int, got {self.transition_kernel}")
+        if self.transition_kernel < 1 or self.transition_kernel % 2 == 0 \
+                or self.transition_kernel > 2 * self.grid_size - 1:
+            raise ValueError(f"transition_kernel must be a positive odd int <= 2 * grid_size - 1, "
+                             f"got {self.transition_kernel}")
         # Tuples survive a JSON round trip as lists; normalise them back.
         object.__setattr__(self, "image_shape", tuple(int(v) for v in self.image_shape))
         object.__setattr__(self, "image_channels", tuple(int(v) for v in self.image_channels))
-        if len(self.image_shape) != 3 or self.image_shape[2] != 3:
-            raise ValueError(f"image_shape must be (H, W, 3), got {self.image_shape}")
-        if len(self.image_channels) != 3:
-            raise ValueError(f"image_channels must hold 3 ints, got {self.image_channels}")
+        if len(self.image_shape) != 3 or self.image_shape[2] != 3 \
+                or not all(1 <= side <= MAX_IMAGE_SIDE for side in self.image_shape[:2]):
+            raise ValueError(f"image_shape must be (H, W, 3) with H and W in [1, {MAX_IMAGE_SIDE}], "
+                             f"got {self.image_shape}")
+        if len(self.image_channels) != 3 or not all(1 <= c <= MAX_CHANNELS for c in self.image_channels):
+            raise ValueError(f"image_channels must hold 3 ints in [1, {MAX_CHANNELS}], got {self.image_channels}")
 
     def _check_evidence(self, value: Any) -> tuple[tuple[float, ...], tuple[float, ...]]:
         try:

@@ -26,13 +26,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Optional
 
-from examples.common.cli import (MAX_WORKERS, check_discount, device as checked_device, float_in,
-                                 fraction, int_in, non_negative_float, non_negative_int, planning_steps_count,
-                                 positive_float, positive_int)
+from examples.common.cli import (MAX_EPOCHS, MAX_WORKERS, check_discount, device as checked_device, epochs_count,
+                                 float_in, fraction, int_in, non_negative_float, non_negative_int,
+                                 planning_steps_count, positive_float, positive_int, threads_count)
 from examples.common.config_cli import check_field, config_from_dict, config_to_dict, flag_of, option
-from examples.navnet.model import NavNetConfig, config_for_task, scale_widths
+from examples.navnet.model import MAX_HISTORY, NavNetConfig, config_for_task, scale_widths
+from examples.navnet.world.grid import GRID_SIZE
+from examples.navnet.world.tasks import MAX_EPISODE_STEPS
 
-__all__ = ["TrainConfig", "TASKS", "SEEN_MAPS", "LR_SCHEDULES", "BACKWARDS", "MAX_WIDTH", "width_factor", "loader_workers"]
+__all__ = ["TrainConfig", "TASKS", "SEEN_MAPS", "LR_SCHEDULES", "BACKWARDS", "MAX_WIDTH", "MAX_BATCH_SIZE", "width_factor",
+           "loader_workers"]
 
 TASKS = ("grid", "A", "B", "C")
 #: When ``plan_on_seen_map`` plans on the seen furniture: once per trajectory, or at every step.
@@ -45,14 +48,26 @@ MAX_WIDTH = 4.0
 width_factor = float_in(0.0, MAX_WIDTH, open_low=True)
 #: DataLoader worker processes: 0 (load in the training process) to MAX_WORKERS.
 loader_workers = int_in(0, MAX_WORKERS)
+#: Trajectories per batch: each brings up to a hundred camera images through the network.
+MAX_BATCH_SIZE = 1024
+#: Epochs of a run: an integer in [1, MAX_EPOCHS].
+epochs_total = int_in(1, MAX_EPOCHS)
+#: ``batch_size``: an integer in [1, MAX_BATCH_SIZE].
+batch_count = int_in(1, MAX_BATCH_SIZE)
+#: ``tbptt``: steps of an episode, at most MAX_EPISODE_STEPS.
+tbptt_steps = int_in(1, MAX_EPISODE_STEPS)
+#: ``history``: steps of the history actor, at most MAX_HISTORY.
+history_steps = int_in(1, MAX_HISTORY)
+#: ``plan_window``: 0 (off) to the widest window that still shows map cells (2 x 19 - 1).
+window_width = int_in(0, 2 * GRID_SIZE - 1)
 #: Number-valued fields and the command line's parser of each (which ``__post_init__`` applies too).
-_NUMBERS = (("val_fraction", fraction), ("epochs", positive_int), ("batch_size", positive_int),
+_NUMBERS = (("val_fraction", fraction), ("epochs", epochs_total), ("batch_size", batch_count),
             ("lr", positive_float), ("transition_lr_scale", positive_float), ("weight_decay", non_negative_float),
-            ("grad_clip", non_negative_float), ("lr_patience", non_negative_int), ("tbptt", positive_int),
+            ("grad_clip", non_negative_float), ("lr_patience", epochs_count), ("tbptt", tbptt_steps),
             ("max_train_trajectories", positive_int), ("planning_steps", planning_steps_count), ("gamma", float),
-            ("belief_loss", non_negative_float), ("history", positive_int), ("plan_window", non_negative_int),
+            ("belief_loss", non_negative_float), ("history", history_steps), ("plan_window", window_width),
             ("map_threshold", non_negative_float), ("cone_loss", non_negative_float), ("width", width_factor),
-            ("seed", non_negative_int), ("threads", positive_int), ("workers", loader_workers))
+            ("seed", non_negative_int), ("threads", threads_count), ("workers", loader_workers))
 _CHOICES = (("task", TASKS), ("lr_schedule", LR_SCHEDULES), ("backward", BACKWARDS + (None,)),
             ("plan_on_seen_map", SEEN_MAPS + (None,)))
 _SWITCHES = ("linear_filter", "image_history", "mapping", "resume", "allow_incomplete", "cache", "no_progress")
@@ -72,8 +87,8 @@ class TrainConfig:
     val_fraction: float = option(0.1, "fraction of training environments (split by environment seed) used for "
                                       "validation", type=fraction)
     out: Optional[Path] = option(None, "run directory (checkpoints, logs)", required=True, type=Path)
-    epochs: int = option(10, "total number of epochs", type=positive_int)
-    batch_size: int = option(16, "trajectories per batch (per process)", type=positive_int)
+    epochs: int = option(10, "total number of epochs", type=epochs_total)
+    batch_size: int = option(16, "trajectories per batch (per process)", type=batch_count)
     lr: float = option(1e-3, "Adam learning rate", type=positive_float)
     transition_lr_scale: float = option(
         10.0, "learning-rate multiplier of the transition logits f_T (Adam moves every logit by about "
@@ -83,9 +98,9 @@ class TrainConfig:
     lr_schedule: str = option("plateau", "plateau: halve the learning rate when validation stalls (--lr-patience); "
                                          "cosine: anneal it from --lr to 0 over --epochs", choices=LR_SCHEDULES)
     lr_patience: int = option(2, "plateau schedule: halve the learning rate after this many epochs without "
-                                 "validation improvement", type=non_negative_int)
+                                 "validation improvement", type=epochs_count)
     tbptt: Optional[int] = option(None, "truncate backpropagation through the belief every TBPTT steps "
-                                        "(default: full BPTT)", type=positive_int)
+                                        "(default: full BPTT)", type=tbptt_steps)
     max_train_trajectories: Optional[int] = option(
         None, "use only the first N training trajectories (after the split)", type=positive_int)
     planning_steps: Optional[int] = option(None, "K value-iteration steps", type=planning_steps_count)
@@ -97,10 +112,10 @@ class TrainConfig:
                                      "demonstrations' poses (0 = imitation only, as in the paper)",
                                 type=non_negative_float)
     history: Optional[int] = option(None, "Task C actor: steps of past action values and previous actions in pi_t "
-                                          "(default 4, the paper's)", type=positive_int)
+                                          "(default 4, the paper's)", type=history_steps)
     plan_window: Optional[int] = option(None, "Task C actor: also feed the egocentric W x W section of the plan "
                                               "around the robot (odd W; default 0 = off, the paper's actor)",
-                                        type=non_negative_int, metavar="W")
+                                        type=window_width, metavar="W")
     image_history: bool = option(False, "Task C actor: also feed the image features of the past --history steps")
     mapping: bool = option(False, "add the obstacle detector and occupancy mapping (re-planning in closed loop on "
                                   "what the camera saw; an extension for Task C)")
@@ -132,7 +147,7 @@ class TrainConfig:
                                            "not complete), with a warning; without it such a dataset is refused")
     seed: int = option(0, "seed of weights, data order and splits", type=non_negative_int)
     threads: Optional[int] = option(None, "torch intra-op threads per process (default: cores / processes; 1 on "
-                                          "machines with <= 4 cores)", type=positive_int)
+                                          "machines with <= 4 cores)", type=threads_count)
     workers: int = option(0, "DataLoader worker processes", type=loader_workers)
     cache: bool = option(False, "keep decoded trajectories in memory after their first read (about 14 kB per "
                                 "image step)")

@@ -20,11 +20,14 @@ import numpy as np
 from .grid import NUM_ORIENTATIONS, Pose, bfs_distances
 from .layout import Layout
 
-__all__ = ["TASKS", "MAX_STEPS", "validate_task", "floor_map", "collision_grid", "goal_map", "sample_start"]
+__all__ = ["TASKS", "MAX_STEPS", "MAX_EPISODE_STEPS", "validate_task", "floor_map", "collision_grid", "goal_map",
+           "sample_start"]
 
 TASKS = ("A", "B", "C")
 #: Episode time limit (steps) before truncation.
 MAX_STEPS = 100
+#: The largest step limit a tool takes (``--max-steps``, ``--tbptt``): a hundred times the default.
+MAX_EPISODE_STEPS = 10_000
 
 
 def validate_task(task: str) -> str:
