@@ -28,10 +28,9 @@ from typing import Optional, Sequence
 
 from examples.common.cli import run_cli
 from examples.common.config_cli import ConfigError, build_parser as parser_of, parse_config
-from examples.navnet.evaluation.calibration import calibrate, detector_readings
 from examples.navnet.evaluation.calibrated_checkpoint import CalibrateConfig, run
 
-__all__ = ["build_parser", "main", "CalibrateConfig", "run", "detector_readings", "calibrate"]
+__all__ = ["build_parser", "main"]
 
 PROG = "python -m examples.navnet.calibrate"
 

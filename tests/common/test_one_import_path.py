@@ -86,3 +86,23 @@ def test_the_walk_finds_a_name_imported_through_a_module_that_imported_it(tmp_pa
 def test_each_name_has_one_import_path():
     found = second_paths()
     assert not found, "import each name from the module that defines it: " + "; ".join(found)
+
+
+def exported_imports(source: str) -> list[str]:
+    """The names of a module's ``__all__`` that it imports rather than defines.
+
+    Example:
+        >>> exported_imports("from a import b\\nc = 1\\n__all__ = ['b', 'c']\\n")
+        ['b']
+    """
+    tree = ast.parse(source)
+    exported = [ast.literal_eval(node.value) for node in tree.body if isinstance(node, ast.Assign)
+                and any(isinstance(t, ast.Name) and t.id == "__all__" for t in node.targets)]
+    imported = passed_on(source)
+    return [name for names in exported for name in names if name in imported]
+
+
+def test_a_plain_modules_all_names_only_what_it_defines():
+    found = [f"{path.relative_to(ROOT)}: {', '.join(names)}" for module, path in _modules(ROOT, DEFINING).items()
+             if path.name != "__init__.py" and (names := exported_imports(path.read_text()))]
+    assert not found, "__all__ lists imported names (a second import path): " + "; ".join(found)
