@@ -24,8 +24,8 @@ def block_then_die(job):
     written.append(job["index"])
     return real(job)
 generate_dataset.generate_block = block_then_die
-generate_dataset.run(generate_dataset.GenerateConfig(task="grid", envs=3, trajectories=1, envs_per_shard=1, split="val",
-                               out=sys.argv[1], no_progress=True))
+generate_dataset.run(generate_dataset.GenerateConfig(task="grid", envs=3, trajectories=1, envs_per_shard=1,
+                                                  split="val", out=sys.argv[1], no_progress=True))
 """
 
 

@@ -1,17 +1,18 @@
 """NavNet network: config, blocks, the recurrent network and its step state, the closed-loop policy and its
 test-time settings, checkpoints."""
 
+from examples.common.integrity import CheckpointError
+
 from .actor import HistoryActor, LinearActor, action_history, center_values, value_history
 from .checkpoint import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_VERSION,
-    CheckpointError,
     load_checkpoint,
     load_model,
     save_checkpoint,
     train_config_of,
 )
-from .config import NavNetConfig, config_for_task, scale_widths
+from .config import MAX_HISTORY, NavNetConfig, config_for_task, scale_widths
 from .encoders import ConeEncoder, ImageEncoder, MapEncoder, RewardModel, images_to_float
 from .navnet import NavNet
 from .policy import NavNetPolicy, OccupancyState
@@ -21,6 +22,7 @@ from .test_time import TestTimeSettings
 __all__ = [
     "CHECKPOINT_FORMAT",
     "CHECKPOINT_VERSION",
+    "MAX_HISTORY",
     "CheckpointError",
     "ConeEncoder",
     "HistoryActor",

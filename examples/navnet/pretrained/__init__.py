@@ -24,15 +24,15 @@ from __future__ import annotations
 import builtins
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Union
+from typing import Any
 
 import torch
 
 from examples.common.cards import ModelCard as BaseCard
-from examples.common.cards import PretrainedError, Registry, sha256_file
+from examples.common.cards import PretrainedError, Registry
 from examples.common.devices import DeviceError, check_device
+from examples.common.integrity import CheckpointError, sha256_file
 
-from ..model.checkpoint import CheckpointError
 from ..model.checkpoint import load_model as _load_checkpoint_model
 from ..model.config import NavNetConfig
 from ..model.navnet import NavNet
