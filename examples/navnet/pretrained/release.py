@@ -22,6 +22,11 @@ Steps:
 
 Choose the checkpoint and the settings on validation results only: this tool records the test
 results, it does not select anything.
+
+It takes the steps of :mod:`examples.common.release` (the release skeleton of VIN and
+QMDP-net) one at a time: NavNet ships its own checkpoint format (the task and the training
+history beside the weights), evaluates the shipped file from the folder before the card is
+written, and records the recipe's steps rather than one training run's log.
 """
 
 from __future__ import annotations
@@ -37,8 +42,9 @@ import torch
 from examples.common.cards import write_card as write_json_card
 from examples.common.cli import int_in, run_cli, workers_count
 from examples.common.config_cli import build_parser as parser_of
-from examples.common.config_cli import check_field, option, parse_config
+from examples.common.config_cli import check_fields, option, parse_config
 from examples.common.integrity import CheckpointError
+from examples.common.release import check_release, release_folder, write_release_card
 from examples.common.splits import SPLIT_SIZE
 from examples.navnet.evaluation.closed_loop import PolicySpec, held_out_seeds
 from examples.navnet.evaluation.task_results import task_results
@@ -49,14 +55,20 @@ from examples.navnet.model.checkpoint import (
     save_checkpoint,
     train_config_of,
 )
-from examples.navnet.pretrained import FOLDER, ModelCard, sha256_of
+from examples.navnet.pretrained import FOLDER, ModelCard
 
-__all__ = ["ReleaseConfig", "build_parser", "dataset_summary", "main", "recipe_steps", "ship_weights", "write_card"]
+__all__ = ["ReleaseConfig", "build_parser", "dataset_summary", "main", "recipe_steps", "ship_weights",
+           "training_record", "write_card"]
 
 PROG = "python -m examples.navnet.pretrained.release"
 
 #: Checkpoint entries a shipped file keeps (the rest is training state).
 KEPT = ("task", "epoch", "config", "model", "history", "best_val_loss")
+#: The training options a card records (as ``train_args``, the cards' name for them).
+TRAIN_ARGS = ("epochs", "batch_size", "lr", "planning_steps", "belief_loss", "seed", "train_only", "mapping",
+              "plan_on_seen_map", "lr_schedule")
+_COUNTS = (("val_envs", int_in(1, SPLIT_SIZE)), ("test_envs", int_in(0, SPLIT_SIZE)),
+           ("regression_envs", int_in(1, SPLIT_SIZE)), ("workers", workers_count))
 
 
 @dataclass(frozen=True)
@@ -69,22 +81,19 @@ class ReleaseConfig(TestTimeSettings):
     recipe: Path | None = option(None, "the pipeline's steps.json (each step's config and wall clock)", type=Path,
                                     required=True)
     description: str = option("", "one line on what this policy is")
-    val_envs: int = option(100, "validation environments to measure on", type=int_in(1, SPLIT_SIZE))
-    test_envs: int = option(200, "test environments to measure on (Table I: 200; 0 = none)",
-                            type=int_in(0, SPLIT_SIZE))
+    val_envs: int = option(100, "validation environments to measure on", type=_COUNTS[0][1])
+    test_envs: int = option(200, "test environments to measure on (Table I: 200; 0 = none)", type=_COUNTS[1][1])
     regression_envs: int = option(5, "first validation environments whose outcomes the card records for the "
-                                     "regression test", type=int_in(1, SPLIT_SIZE))
-    workers: int = option(2, "episode processes", type=workers_count)
+                                     "regression test", type=_COUNTS[2][1])
+    workers: int = option(2, "episode processes", type=_COUNTS[3][1])
     folder: Path = option(FOLDER, "where to write the weights and the card", type=Path)
     pictures_out: Path | None = option(None, "also write the test run's episode pictures here", type=Path)
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        for name, parse in (("val_envs", int_in(1, SPLIT_SIZE)), ("test_envs", int_in(0, SPLIT_SIZE)),
-                            ("regression_envs", int_in(1, SPLIT_SIZE)), ("workers", workers_count)):
-            check_field(parse, getattr(self, name), name)
-        if self.name is not None and not self.name.replace("-", "").replace("_", "").isalnum():
-            raise ValueError(f"--name must be letters, digits, '-' or '_', got {self.name!r}")
+        check_release(self, required=("name", "checkpoint", "recipe"),
+                      paths=("checkpoint", "recipe", "folder", "pictures_out"))
+        check_fields(self, numbers=_COUNTS)
         if self.regression_envs > self.val_envs:
             raise ValueError(f"--regression-envs ({self.regression_envs}) must be at most --val-envs ({self.val_envs})")
 
@@ -176,6 +185,17 @@ def _result(entry: dict, split: str, seeds: list) -> dict:
     return out
 
 
+def training_record(data: dict, steps: list[dict]) -> dict:
+    """The card's ``training``: the checkpoint's epoch and validation loss, its training options and data
+    (their manifests), and the recipe ``steps`` that led to it with their wall clock."""
+    trained = train_config_of(data)
+    return {"epochs": int(data.get("epoch", 0)), "best_val_loss": data.get("best_val_loss"),
+            "train_args": {k: trained.get(k) for k in TRAIN_ARGS if k in trained},
+            "data": [dataset_summary(Path(d)) for d in trained.get("data", [])],
+            "val_data": [dataset_summary(Path(trained["val_data"]))] if trained.get("val_data") else [],
+            "stages": steps, "seconds": sum(float(s.get("seconds") or 0.0) for s in steps)}
+
+
 def write_card(path: Path, card: ModelCard) -> None:
     """Write ``card`` to ``path`` atomically."""
     write_json_card(path, card.to_dict())
@@ -196,16 +216,14 @@ def main(argv: Sequence[str] | None = None) -> ModelCard:
         steps = recipe_steps(args.recipe, args.checkpoint)
     except (OSError, ValueError, KeyError) as err:
         parser.error(f"--recipe: {err}")
-    args.folder.mkdir(parents=True, exist_ok=True)
-    weights = args.folder / f"{args.name}.pt"
+    folder = release_folder(args, FOLDER)
+    weights = folder / f"{args.name}.pt"
     try:
         data = ship_weights(args.checkpoint, weights)
     except (CheckpointError, FileNotFoundError) as err:
         parser.error(f"--checkpoint: {err}")
     task = data["task"]
-    trained = train_config_of(data)
-    datasets = [dataset_summary(Path(d)) for d in trained.get("data", [])]
-    val_data = [dataset_summary(Path(trained["val_data"]))] if trained.get("val_data") else []
+    training = training_record(data, steps)
     model, _ = load_model(weights)
     results = {}
     val = _evaluate(weights, task, settings, "val", args.val_envs, args.workers, None, 0)
@@ -216,19 +234,9 @@ def main(argv: Sequence[str] | None = None) -> ModelCard:
         results["test"] = _result(test["tasks"][task], "test", test["seeds"])
     regression = {"split": "val", "envs": args.regression_envs, "episodes_per_env": 1,
                   "outcomes": results["val"]["navnet"]["outcomes"][: args.regression_envs]}
-    card = ModelCard(
-        name=args.name, file=weights.name, sha256=sha256_of(weights), task=task,
-        parameters=sum(p.numel() for p in model.parameters()), config=dict(data["config"]), evaluation=settings,
-        training={"epochs": int(data.get("epoch", 0)), "best_val_loss": data.get("best_val_loss"),
-                  # The cards' name for the training options they record.
-                  "train_args": {k: trained.get(k) for k in ("epochs", "batch_size", "lr", "planning_steps",
-                                                             "belief_loss", "seed", "train_only", "mapping",
-                                                             "plan_on_seen_map", "lr_schedule")
-                                 if k in trained},
-                  "data": datasets, "val_data": val_data, "stages": steps,
-                  "seconds": sum(float(s.get("seconds") or 0.0) for s in steps)},
-        results=results, regression=regression, description=args.description)
-    write_card(args.folder / f"{args.name}.json", card)
+    card = write_release_card(args, folder, ModelCard, weights, network_config=data["config"],
+                              parameters=sum(p.numel() for p in model.parameters()), training=training,
+                              results=results, regression=regression, task=task, evaluation=settings)
     for split, r in results.items():
         nav, exp = r["navnet"], r.get("expert", {})
         print(f"[release] {args.name} {split}: NavNet {100 * nav['success_rate']:.1f} % "
