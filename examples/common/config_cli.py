@@ -41,7 +41,8 @@ from typing import Any, Callable, Mapping, Optional, Sequence, TypeVar
 from examples.common.integrity import atomic_write
 
 __all__ = ["option", "build_parser", "parse_config", "config_to_dict", "flag_of", "ConfigError", "check_field", "check_choice",
-           "config_from_dict", "read_config_file", "load_config", "write_config", "CONFIG_FLAG", "check_fields"]
+           "config_from_dict", "read_config_file", "load_config", "write_config", "CONFIG_FLAG", "check_fields",
+           "check_sequence"]
 
 Config = TypeVar("Config")
 
@@ -234,6 +235,33 @@ def check_choice(value: Any, choices: Sequence, name: str) -> Any:
     if value is not None and value not in choices:
         raise ValueError(f"{flag_of(name)} must be one of {', '.join(map(repr, choices))}, got {value!r}")
     return value
+
+
+def check_sequence(values: Any, name: str, *, parse: Callable[[str], Any] | None = None,
+                   choices: Sequence | None = None, min_count: int = 1) -> tuple:
+    """The values of a list option (``nargs``) as a tuple, each checked: by its parser, or among ``choices``.
+
+    For ``__post_init__``: text or a single value is no list, and fewer than ``min_count``
+    values (one, as ``nargs="+"`` asks) is refused; each message names the option.
+
+    Example:
+        >>> from examples.common.cli import seed_value
+        >>> check_sequence([3, 4], "seeds", parse=seed_value)
+        (3, 4)
+        >>> check_sequence(["D"], "tasks", choices=("A", "B"))
+        Traceback (most recent call last):
+        ...
+        ValueError: --tasks must be one of 'A', 'B', got 'D'
+    """
+    if isinstance(values, (str, bytes)) or not isinstance(values, (list, tuple)):
+        raise ValueError(f"{flag_of(name)}: expected a list, got {values!r}")
+    if len(values) < min_count:
+        raise ValueError(f"{flag_of(name)}: expected at least {min_count} value(s), got {len(values)}")
+    if parse is not None:
+        return tuple(check_field(parse, value, name) for value in values)
+    if choices is not None:
+        return tuple(check_choice(value, choices, name) for value in values)
+    return tuple(values)
 
 
 def check_fields(config: Any, *, required: Sequence[str] = (), paths: Sequence[str] = (),

@@ -11,6 +11,9 @@ Files:
     ``furniture.png``: the 23 furniture kinds as the camera sees them.
     ``layouts.png``: top views of random layouts (walls, furniture, goal).
     ``env_render_task{T}.png``: ``NavNetEnv.render()`` frames of a short episode.
+
+The options are the fields of :class:`PicturesConfig` (checked when it is made, in Python as
+on the command line); :func:`run` writes the sheets of one.
 """
 
 from __future__ import annotations
@@ -19,11 +22,15 @@ import argparse
 import math
 import os
 import sys
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
 from examples.common.cli import int_in, run_cli, seed_value
+from examples.common.config_cli import ConfigError, check_fields, check_sequence, option, parse_config
+from examples.common.config_cli import build_parser as parser_of
 from examples.navnet.world.draw import topdown_image
 from examples.navnet.world.grid import HEADINGS
 from examples.navnet.world.layout import FURNITURE, Layout, PlacedObject, TextureParams, generate_layout
@@ -33,6 +40,29 @@ from examples.navnet.world.tasks import TASKS, sample_start
 PROG = "python -m examples.navnet.pictures"
 #: Camera views per layout in a sheet (each is a column of the figure).
 MAX_VIEWS = 16
+_COUNTS = (("views", int_in(1, MAX_VIEWS)), ("supersample", int_in(1, MAX_SUPERSAMPLE)))
+
+
+@dataclass(frozen=True)
+class PicturesConfig:
+    """Write PNG sheets of NavNet floor maps and camera views per task (like the paper's Fig. 6)."""
+
+    out: Path = option(Path("docs/_static/navnet"), "output directory (created if missing)", type=Path)
+    seeds: tuple[int, ...] = option((0, 1, 2), "layout seeds of the view sheets", type=seed_value, nargs="+")
+    tasks: tuple[str, ...] = option(tuple(TASKS), "tasks to draw", nargs="+", choices=TASKS)
+    views: int = option(4, "camera views per layout", type=_COUNTS[0][1])
+    layout_seeds: tuple[int, ...] = option(tuple(range(100, 112)), "seeds of the layouts sheet", type=seed_value,
+                                           nargs="+")
+    supersample: int = option(1, "render at this factor and average down (1 = the images the robot gets)",
+                              type=_COUNTS[1][1])
+    no_furniture: bool = option(False, "skip the furniture sheet")
+
+    def __post_init__(self) -> None:
+        check_fields(self, required=("out",), paths=("out",), numbers=_COUNTS, switches=("no_furniture",))
+        for name in ("seeds", "layout_seeds"):
+            object.__setattr__(self, name, check_sequence(getattr(self, name), name, parse=seed_value,
+                                                          min_count=1 if name == "seeds" else 0))
+        object.__setattr__(self, "tasks", check_sequence(self.tasks, "tasks", choices=TASKS))
 
 
 def _matplotlib():
@@ -203,38 +233,39 @@ def env_frames_sheet(out: str, seed: int = 0, task: str = "B") -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog=PROG,
-        description="Write PNG sheets of NavNet floor maps and camera views per task (like the paper's Fig. 6).",
-    )
-    parser.add_argument("--out", default="docs/_static/navnet", help="output directory (created if missing)")
-    parser.add_argument("--seeds", type=seed_value, nargs="+", default=[0, 1, 2],
-                        help="layout seeds of the view sheets")
-    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS, help="tasks to draw")
-    parser.add_argument("--views", type=int_in(1, MAX_VIEWS), default=4, help="camera views per layout")
-    parser.add_argument("--layout-seeds", type=seed_value, nargs="+", default=list(range(100, 112)),
-                        help="seeds of the layouts sheet")
-    parser.add_argument("--supersample", type=int_in(1, MAX_SUPERSAMPLE), default=1,
-                        help="render at this factor and average down (1 = the images the robot gets)")
-    parser.add_argument("--no-furniture", action="store_true", help="skip the furniture sheet")
-    return parser
+    """The command line: one option per field of :class:`PicturesConfig`."""
+    return parser_of(PicturesConfig, prog=PROG, description=PicturesConfig.__doc__)
+
+
+def run(config: PicturesConfig) -> list[str]:
+    """Write the sheets of ``config`` into ``config.out`` (created if missing); their paths.
+
+    Raises:
+        ConfigError: ``--out`` cannot be created or is not writable.
+    """
+    out = str(config.out)
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"cannot create --out {out!r}: {exc}") from None
+    if not os.access(out, os.W_OK):
+        raise ConfigError(f"--out {out!r} is not writable")
+    written = [views_sheet(task, config.seeds, config.views, out, config.supersample) for task in config.tasks]
+    if not config.no_furniture:
+        written.append(furniture_sheet(out, config.supersample))
+    if config.layout_seeds:
+        written.append(layouts_sheet(config.layout_seeds, out))
+    written.append(env_frames_sheet(out, seed=config.seeds[0], task=config.tasks[0]))
+    return written
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    config = parse_config(parser, PicturesConfig, argv)
     try:
-        os.makedirs(args.out, exist_ok=True)
-    except OSError as exc:
-        parser.error(f"cannot create --out {args.out!r}: {exc}")
-    if not os.access(args.out, os.W_OK):
-        parser.error(f"--out {args.out!r} is not writable")
-    written = [views_sheet(task, args.seeds, args.views, args.out, args.supersample) for task in args.tasks]
-    if not args.no_furniture:
-        written.append(furniture_sheet(args.out, args.supersample))
-    if args.layout_seeds:
-        written.append(layouts_sheet(args.layout_seeds, args.out))
-    written.append(env_frames_sheet(args.out, seed=args.seeds[0], task=args.tasks[0]))
+        written = run(config)
+    except ConfigError as err:
+        parser.error(str(err))
     for path in written:
         print(f"wrote {path} ({os.path.getsize(path) / 1024:.0f} KiB)")
     return 0

@@ -6,25 +6,105 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+from pathlib import Path
 
 import pytest
 import torch
 
 from examples.common import release as common_release
 from examples.common.config_cli import flag_of, parse_config, write_config
+from examples.navnet import pictures
 from examples.navnet.model import NavNet, config_for_task, save_checkpoint, scale_widths
 from examples.navnet.pretrained import FOLDER, release
+from examples.navnet.pretrained import __main__ as listing
+from examples.navnet.world import benchmark
 
 _TEST_TIME = {"planning_steps": None, "sample": False, "temperature": 1.0, "sample_seed": 0, "block_obstacles": False,
               "detect_blocked": False}
 #: Each tool's options before its config (``dest``: default): docs, tests and scripts use them.
 RELEASE_OPTIONS = {**_TEST_TIME, "name": None, "checkpoint": None, "recipe": None, "description": "", "val_envs": 100,
-                   "test_envs": 200, "regression_envs": 5, "workers": 2, "folder": FOLDER, "pictures_out": None}
+                   "test_envs": 200, "regression_envs": 5, "workers": 2, "folder": str(FOLDER), "pictures_out": None}
+
+
+PICTURES_OPTIONS = {"out": "docs/_static/navnet", "seeds": [0, 1, 2], "tasks": ["A", "B", "C"], "views": 4,
+                    "layout_seeds": list(range(100, 112)), "supersample": 1, "no_furniture": False}
+BENCHMARK_OPTIONS = {"envs": 10, "frames": 200, "renderer": "tiny", "supersample": 1, "seed": 0, "stats": 0}
+LISTING_OPTIONS = {"split": "test", "recipe": None}
 
 
 def _options(parser: argparse.ArgumentParser) -> dict:
-    return {action.dest: action.default for action in parser._actions
+    def plain(value):
+        return list(value) if isinstance(value, tuple) else str(value) if isinstance(value, Path) else value
+
+    return {action.dest: plain(action.default) for action in parser._actions
             if not isinstance(action, argparse._HelpAction) and action.dest != "config_file"}
+
+
+@pytest.mark.parametrize("module, config_class, options", [
+    (pictures, pictures.PicturesConfig, PICTURES_OPTIONS),
+    (benchmark, benchmark.BenchmarkConfig, BENCHMARK_OPTIONS),
+    (listing, listing.ListConfig, LISTING_OPTIONS),
+])
+def test_the_small_tools_are_typed_configs_with_the_options_and_defaults_of_before(module, config_class, options):
+    parser = module.build_parser()
+    assert _options(parser) == options
+    text = parser.format_help()
+    for field in dataclasses.fields(config_class):
+        assert field.metadata["help"] and flag_of(field.name) in text
+    assert "--config" in text
+    assert parse_config(parser, config_class, []) == config_class()
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: pictures.PicturesConfig(views=17), r"--views: expected an integer in \[1, 16\], got 17"),
+    (lambda: pictures.PicturesConfig(supersample=0), r"--supersample: expected an integer in \[1, 16\], got 0"),
+    (lambda: pictures.PicturesConfig(seeds=[]), r"--seeds: expected at least 1 value\(s\), got 0"),
+    (lambda: pictures.PicturesConfig(seeds=[-1]), r"--seeds: expected an integer in \[0, 4294967295\], got -1"),
+    (lambda: pictures.PicturesConfig(seeds=3), r"--seeds: expected a list, got 3"),
+    (lambda: pictures.PicturesConfig(layout_seeds=[2**32]), r"--layout-seeds: expected an integer in"),
+    (lambda: pictures.PicturesConfig(tasks=["D"]), r"--tasks must be one of 'A', 'B', 'C', got 'D'"),
+    (lambda: pictures.PicturesConfig(tasks=[]), r"--tasks: expected at least 1 value"),
+    (lambda: pictures.PicturesConfig(out=None), r"^--out is required$"),
+    (lambda: pictures.PicturesConfig(no_furniture="yes"), r"--no-furniture: expected True or False"),
+    (lambda: benchmark.BenchmarkConfig(frames=10**9), r"--frames: expected an integer in \[1, 100000\]"),
+    (lambda: benchmark.BenchmarkConfig(envs=0), r"--envs: expected an integer in \[1, 100000\], got 0"),
+    (lambda: benchmark.BenchmarkConfig(stats=-1), r"--stats: expected an integer in \[0, 100000\], got -1"),
+    (lambda: benchmark.BenchmarkConfig(seed=1.5), r"--seed: expected an integer in"),
+    (lambda: benchmark.BenchmarkConfig(renderer="opengl"), r"--renderer must be one of 'tiny', 'egl'"),
+    (lambda: listing.ListConfig(split="train"), r"--split must be one of 'val', 'test', got 'train'"),
+    (lambda: listing.ListConfig(recipe=3), r"--recipe: expected a policy's name, got 3"),
+])
+def test_a_small_tool_config_made_in_python_is_held_to_the_command_line_bounds(make, message):
+    with pytest.raises(ValueError, match=message):
+        make()
+
+
+def test_the_small_tools_run_one_config_from_python_a_file_or_the_command_line(tmp_path, capsys):
+    made = pictures.PicturesConfig(out=str(tmp_path), seeds=[3], tasks=["B"], views=2, layout_seeds=[4, 5],
+                                   no_furniture=True)
+    assert made.out == tmp_path and made.seeds == (3,) and made.tasks == ("B",)
+    argv = ["--out", str(tmp_path), "--seeds", "3", "--tasks", "B", "--views", "2", "--layout-seeds", "4", "5",
+            "--no-furniture"]
+    assert parse_config(pictures.build_parser(), pictures.PicturesConfig, argv) == made
+    path = write_config(tmp_path / "pictures.json", made)
+    assert parse_config(pictures.build_parser(), pictures.PicturesConfig, ["--config", str(path), "--views", "3"]) \
+        == dataclasses.replace(made, views=3)
+    config = benchmark.BenchmarkConfig(envs=1, frames=2, stats=1)
+    assert parse_config(benchmark.build_parser(), benchmark.BenchmarkConfig,
+                        ["--envs", "1", "--frames", "2", "--stats", "1"]) == config
+    result = benchmark.run(config)
+    assert (result["envs"], result["frames"], result["renderer"]) == (1, 2, "tiny")
+    assert set(result["layout_statistics"]) == {"free_cells", "objects", "start_to_goal_cells",
+                                                "start_to_uniform_cell_cells"}
+    assert benchmark.main(["--envs", "1", "--frames", "1"]) == 0
+    assert json.loads(capsys.readouterr().out)["frames"] == 1
+
+
+def test_the_listing_refuses_an_unknown_recipe_as_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as info:
+        listing.main(["--recipe", "no-such-policy"])
+    assert info.value.code == 2 and "--recipe: no shipped policy named 'no-such-policy'" in capsys.readouterr().err
+    assert listing.run(listing.ListConfig()) == listing.main([])
 
 
 def test_the_release_options_and_defaults_are_those_of_before():
