@@ -1,13 +1,16 @@
 """The bookkeeping of a training loop that selects on validation: one log row, one best epoch, one resume.
 
-VIN's and QMDP-net's loops share it. A run's progress is plain data, ``{"epoch", "history",
-"best", "seconds"}`` (:func:`new_state`), held by ``OUT/last.pt`` beside the weights, the
-optimiser and the settings. Every epoch's row has one layout (:func:`epoch_row`), and the best
-epoch is the one whose key, computed by the example from its validation summary, is largest
-as a tuple; a tie keeps the earlier epoch, so selection never depends on the test data or on
-luck in the order of equal scores. :func:`finish_epoch` writes ``best.pt`` (weights only) when
-the epoch is the best so far, then ``last.pt``, then the log from the checkpoint's history:
-a run killed between two writes and resumed neither repeats nor drops a line.
+VIN's and QMDP-net's loops share all of it; NavNet's loop selects through :func:`record_epoch`
+and writes its files in the order of :func:`save_epoch` (its checkpoints and ``log.csv`` keep
+their own layout). A run's progress is plain data, ``{"epoch", "history", "best", "seconds"}``
+(:func:`new_state`), held by ``OUT/last.pt`` beside the weights, the optimiser and the
+settings. Every epoch's row has one layout (:func:`epoch_row`), and the best epoch is the one
+whose key, computed by the example from its validation summary, is largest as a tuple
+(smallest, for a loss: ``lower=True``); a tie keeps the earlier epoch, so selection never
+depends on the test data or on luck in the order of equal scores. :func:`finish_epoch` writes
+``best.pt`` (weights only) when the epoch is the best so far, then ``last.pt``, then the log
+from the checkpoint's history: a run killed between two writes and resumed neither repeats nor
+drops a line.
 
 Example:
     >>> best = None
@@ -20,8 +23,9 @@ Example:
 
 from __future__ import annotations
 
+import math
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +34,8 @@ import torch
 from examples.common.checkpoints import load_checkpoint, refuse_changed_settings, save_checkpoint
 from examples.common.runs import write_log, write_weights_file
 
-__all__ = ["new_state", "epoch_row", "is_better", "finish_epoch", "resume", "out_of_time"]
+__all__ = ["new_state", "epoch_row", "is_better", "record_epoch", "save_epoch", "finish_epoch", "resume",
+           "out_of_time"]
 
 PathLike = str | Path
 _CHECKPOINT_ENTRIES = ("settings", "model", "optimizer", "state")
@@ -56,9 +61,50 @@ def epoch_row(epoch: int, lr: float, train: Mapping[str, Any], val: Mapping[str,
             "val_seconds": round(val_seconds, 2), "elapsed": round(elapsed, 1)}
 
 
-def is_better(key: Sequence[float], best: Mapping[str, Any] | None) -> bool:
-    """Whether an epoch scoring ``key`` beats the ``best`` record so far (None: there is none): strictly larger."""
+def is_better(key: Sequence[float], best: Mapping[str, Any] | None, *, lower: bool = False) -> bool:
+    """Whether an epoch scoring ``key`` beats the ``best`` record so far (None: there is none): strictly larger.
+
+    With ``lower`` (a loss), strictly smaller, and without a record smaller than infinity: a
+    loss that is NaN or infinite is never the best, so a run whose every epoch diverged selects
+    none.
+
+    Example:
+        >>> is_better([0.5], {"key": [0.5]}, lower=True), is_better([float("nan")], None, lower=True)
+        (False, False)
+    """
+    if lower:
+        bound = tuple(best["key"]) if best is not None else (math.inf,) * len(key)
+        return tuple(key) < bound  # NaN compares false: it never improves
     return best is None or tuple(key) > tuple(best["key"])
+
+
+def record_epoch(state: dict, row: Mapping[str, Any], *, key: Sequence[float], val: Mapping[str, Any] | None = None,
+                 lower: bool = False) -> bool:
+    """Record a finished epoch in ``state`` (its ``epoch``, ``history`` and ``best``); whether it is the best so far.
+
+    The best record is ``{"epoch", "key", "val"}``: the epoch, its key (as floats) and its
+    validation summary ``val``; :func:`is_better` (with ``lower``) decides.
+    """
+    state["epoch"] = row["epoch"]
+    state["history"].append(dict(row))
+    improved = is_better(key, state["best"], lower=lower)
+    if improved:
+        state["best"] = {"epoch": row["epoch"], "key": [float(k) for k in key], "val": dict(val or {})}
+    return improved
+
+
+def save_epoch(improved: bool, *, best: Callable[[], Any], last: Callable[[], Any], log: Callable[[], Any]) -> None:
+    """Write a finished epoch's files in the order resuming relies on: ``best()`` (if ``improved``), ``last()``,
+    ``log()``.
+
+    A run killed before ``last()`` finished resumes before this epoch and runs it again, writing
+    the same ``best.pt``; the log is written from the checkpoint's history, so it neither
+    repeats nor drops a line.
+    """
+    if improved:
+        best()
+    last()
+    log()
 
 
 def finish_epoch(out: PathLike, state: dict, row: Mapping[str, Any], *, key: Sequence[float],
@@ -71,16 +117,15 @@ def finish_epoch(out: PathLike, state: dict, row: Mapping[str, Any], *, key: Seq
     the model, the optimiser and ``state``.
     """
     out = Path(out)
-    state["epoch"] = row["epoch"]
-    state["history"].append(dict(row))
-    improved = is_better(key, state["best"])
-    if improved:
-        state["best"] = {"epoch": row["epoch"], "key": [float(k) for k in key], "val": dict(val)}
-        write_weights_file(out / "best.pt", network_config, network.state_dict(), epoch=row["epoch"],
-                           val=state["best"]["val"], settings=dict(settings))
-    save_checkpoint(out / "last.pt", {"settings": dict(settings), "model": network.state_dict(),
-                                      "optimizer": optimizer.state_dict(), "state": state}, format=checkpoint_format)
-    write_log(out, state["history"])  # after the checkpoint, from its history
+    improved = record_epoch(state, row, key=key, val=val)
+    save_epoch(
+        improved,
+        best=lambda: write_weights_file(out / "best.pt", network_config, network.state_dict(), epoch=row["epoch"],
+                                        val=state["best"]["val"], settings=dict(settings)),
+        last=lambda: save_checkpoint(out / "last.pt", {"settings": dict(settings), "model": network.state_dict(),
+                                                       "optimizer": optimizer.state_dict(), "state": state},
+                                     format=checkpoint_format),
+        log=lambda: write_log(out, state["history"]))  # after the checkpoint, from its history
     return improved
 
 

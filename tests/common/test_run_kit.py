@@ -237,3 +237,32 @@ def test_the_training_record_keeps_the_selected_epoch_and_the_logged_fields(tmp_
     assert record == {"data": {"train": {}}, "command": "train it", "settings": {"seed": 0}, "selected_epoch": 2,
                       "selection": "best", "wall_clock_seconds": 20.0,
                       "epochs": [{"epoch": 1, "lr": 0.1, "elapsed": 10.0}, {"epoch": 2, "lr": 0.1, "elapsed": 20.0}]}
+
+
+# ------------------------------------------------------------------ selection on a loss (NavNet's)
+
+_NAN, _INF = float("nan"), float("inf")
+
+
+@pytest.mark.parametrize("losses", [
+    [0.5, 0.4, 0.4, 0.6, 0.3], [_NAN, 0.5, _NAN, 0.5, 0.2], [_INF, _INF, 1.0], [_NAN, _NAN], [_INF],
+    [0.3, -_INF, 0.1], [1.0, _NAN, 0.9],
+])
+def test_the_lowest_loss_is_selected_as_a_strict_minimum_that_never_takes_nan_or_infinity(losses):
+    """``lower=True`` selects as NavNet's loop always has: ``loss < best`` from ``best = inf``, ``min`` after."""
+    state, best, flags, old = epochs.new_state(), _INF, [], []
+    for epoch, loss in enumerate(losses, 1):
+        old.append(loss < best)
+        best = min(best, loss)
+        flags.append(epochs.record_epoch(state, {"epoch": epoch}, key=(loss,), lower=True))
+        assert (state["best"]["key"][0] if state["best"] else _INF) == best
+    assert flags == old
+    assert [row["epoch"] for row in state["history"]] == list(range(1, len(losses) + 1))
+
+
+def test_save_epoch_writes_best_then_last_then_the_log():
+    calls = []
+    for improved in (True, False):
+        epochs.save_epoch(improved, best=lambda: calls.append("best"), last=lambda: calls.append("last"),
+                          log=lambda: calls.append("log"))
+    assert calls == ["best", "last", "log", "last", "log"]

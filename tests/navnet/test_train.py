@@ -421,3 +421,33 @@ def test_plan_on_seen_map_trains_the_actor_on_mapped_plans(tmp_path):
                           *TINY])
     assert np.isfinite(summary["final"]["train_loss"])
     assert train_config_of(load_checkpoint(tmp_path / "C-step" / "last.pt"))["plan_on_seen_map"] == "per-step"
+
+
+def test_a_run_killed_between_best_and_last_resumes_to_the_same_files(grid_data, tmp_path, monkeypatch):
+    """``best.pt`` is written before ``last.pt``: a run killed between the two runs the epoch again on resume, so
+    its best checkpoint is the straight run's (written after, a kill would leave the old best.pt behind)."""
+    common = ["--task", "grid", "--data", str(grid_data), *TINY, "--seed", "1", "--epochs", "3"]
+    straight, killed = tmp_path / "straight", tmp_path / "killed"
+    train.main([*common, "--out", str(straight)])
+    losses = [row["val_loss"] for row in load_checkpoint(straight / "last.pt")["history"]]  # no mapping: monitored
+    best = load_checkpoint(straight / "best.pt")
+    assert best["epoch"] == 1 + losses.index(min(losses)) and best["best_val_loss"] == min(losses)
+    save = loop.save_checkpoint
+
+    def killed_writing_last(path, payload):
+        if path.name == "last.pt" and payload["epoch"] == best["epoch"]:
+            raise KeyboardInterrupt
+        save(path, payload)
+
+    monkeypatch.setattr(loop, "save_checkpoint", killed_writing_last)
+    with pytest.raises(KeyboardInterrupt):
+        train.main([*common, "--out", str(killed)])
+    assert load_checkpoint(killed / "best.pt")["epoch"] == best["epoch"]
+    monkeypatch.setattr(loop, "save_checkpoint", save)
+    train.main([*common, "--out", str(killed), "--resume"])
+    for name in ("best.pt", "last.pt"):
+        a, b = load_checkpoint(straight / name), load_checkpoint(killed / name)
+        assert (a["epoch"], a["best_val_loss"]) == (b["epoch"], b["best_val_loss"]), name
+        for key in a["model"]:
+            assert torch.equal(a["model"][key], b["model"][key]), (name, key)
+    assert (straight / "log.csv").read_text().count("\n") == (killed / "log.csv").read_text().count("\n") == 4

@@ -5,6 +5,11 @@
 monitored loss improved) with the weights, the optimiser, the scheduler, the RNG states, the
 history and the config, so ``resume`` continues exactly: the data order is a function of the
 seed and the epoch.
+
+The best epoch is chosen as VIN's and QMDP-net's are, by :func:`examples.common.epochs.record_epoch`:
+the first with the lowest monitored loss (a NaN or infinite loss is never the best), and the
+files are written in the order of :func:`examples.common.epochs.save_epoch` (``best.pt``, then
+``last.pt``, then ``log.csv``), so a run killed between two writes resumes to the same files.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
+from examples.common import epochs as bookkeeping
 from examples.common.checkpoints import rng_state, set_rng_state
 from examples.common.integrity import write_text_atomically
 from examples.navnet.model import (CheckpointError, NavNet, NavNetConfig, load_checkpoint, save_checkpoint,
@@ -92,6 +98,21 @@ def _resume_from(last: Path, config: "TrainConfig", network: NavNetConfig, model
     return int(ckpt["epoch"]), [dict(r) for r in ckpt.get("history", [])], float(ckpt.get("best_val_loss", float("inf")))
 
 
+def _progress(epoch: int, history: list[dict], best_val_loss: float) -> dict:
+    """The run's progress as :mod:`examples.common.epochs` keeps it, from what ``last.pt`` holds.
+
+    The best record holds the lowest monitored loss so far (none while every epoch's was NaN or
+    infinite); the checkpoint keeps it as ``best_val_loss``, not the epoch it came from.
+    """
+    best = {"epoch": None, "key": [best_val_loss], "val": {}} if best_val_loss < math.inf else None
+    return {**bookkeeping.new_state(), "epoch": epoch, "history": history, "best": best}
+
+
+def _best_val_loss(state: dict) -> float:
+    """The lowest monitored loss so far (infinity before any finite one): ``best_val_loss`` of the checkpoints."""
+    return state["best"]["key"][0] if state["best"] is not None else float("inf")
+
+
 def _train(config: "TrainConfig", dist_: ProcessGroup, wall: float) -> dict:
     threads = config.threads or default_threads(dist_.world)
     torch.set_num_threads(threads)
@@ -129,6 +150,7 @@ def _train(config: "TrainConfig", dist_: ProcessGroup, wall: float) -> dict:
             init_report["init"] = initialise_from(model, config.init)
         if config.init_actor_visual is not None:
             init_report["init_actor_visual"] = initialise_from(model, config.init_actor_visual, actor_visual=True)
+    state = _progress(start_epoch, history, best_val)
     if dist_.main and init_report:
         print(f"[train] initialised from checkpoints: {init_report}", file=sys.stderr)
     if dist_.main and resumed:
@@ -174,9 +196,8 @@ def _train(config: "TrainConfig", dist_: ProcessGroup, wall: float) -> dict:
                "lr": optimizer.param_groups[0]["lr"], "epoch_seconds": seconds,
                "train_steps_per_second": tr["steps"] / seconds if seconds > 0 else nan,
                "skipped_batches": skipped}
-        history.append(row)
-        improved = monitored < best_val
-        best_val = min(best_val, monitored)
+        improved = bookkeeping.record_epoch(state, row, key=(monitored,), lower=True)
+        history, best_val = state["history"], _best_val_loss(state)
         if dist_.main:
             payload = {
                 "task": config.task, "epoch": epoch + 1, "config": network.to_dict(), "model": model.state_dict(),
@@ -184,10 +205,9 @@ def _train(config: "TrainConfig", dist_: ProcessGroup, wall: float) -> dict:
                 "history": history, "best_val_loss": best_val,
                 "train_config": config.to_dict(),
             }
-            save_checkpoint(last, payload)
-            if improved:
-                save_checkpoint(out / "best.pt", payload)
-            write_log(out, history, LOG_FIELDS)
+            bookkeeping.save_epoch(improved, best=functools.partial(save_checkpoint, out / "best.pt", payload),
+                                   last=functools.partial(save_checkpoint, last, payload),
+                                   log=functools.partial(write_log, out, history, LOG_FIELDS))
             if progress:
                 epochs.set_postfix(train=f"{train_loss:.3f}", val=f"{val_loss:.3f}", acc=f"{val_acc:.3f}")
             scores = (f"detector only: train cone bce {tr['cone_bce']:.4f} | val cone bce {va['cone_bce']:.4f}"
