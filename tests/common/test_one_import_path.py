@@ -12,20 +12,11 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+from test_import_cycles import module_files
+
 ROOT = Path(__file__).resolve().parents[2]
 DEFINING = ("algoprior", "examples")
 IMPORTING = ("algoprior", "examples", "tests")
-
-
-def _modules(root: Path, packages) -> dict[str, Path]:
-    found = {}
-    for package in packages:
-        for path in sorted((root / package).rglob("*.py")):
-            parts = list(path.relative_to(root).with_suffix("").parts)
-            if parts[-1] == "__init__":
-                parts.pop()
-            found[".".join(parts)] = path
-    return found
 
 
 def _top_level(body: list[ast.stmt]):
@@ -59,10 +50,10 @@ def _absolute(node: ast.ImportFrom, module: str, is_package: bool) -> str:
 
 def second_paths(root: Path = ROOT) -> list[str]:
     """``FILE:LINE NAME from MODULE`` for each import of a name from a plain module that only imported it."""
-    defining = {name: path for name, path in _modules(root, DEFINING).items() if path.name != "__init__.py"}
+    defining = {name: path for name, path in module_files(root, DEFINING).items() if path.name != "__init__.py"}
     bound = {name: passed_on(path.read_text()) for name, path in defining.items()}
     found = []
-    for module, path in _modules(root, IMPORTING).items():
+    for module, path in module_files(root, IMPORTING).items():
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
             if not isinstance(node, ast.ImportFrom):
                 continue
@@ -103,6 +94,6 @@ def exported_imports(source: str) -> list[str]:
 
 
 def test_a_plain_modules_all_names_only_what_it_defines():
-    found = [f"{path.relative_to(ROOT)}: {', '.join(names)}" for module, path in _modules(ROOT, DEFINING).items()
+    found = [f"{path.relative_to(ROOT)}: {', '.join(names)}" for module, path in module_files(ROOT, DEFINING).items()
              if path.name != "__init__.py" and (names := exported_imports(path.read_text()))]
     assert not found, "__all__ lists imported names (a second import path): " + "; ".join(found)
