@@ -1,10 +1,10 @@
 """The bookkeeping of a training loop that selects on validation: one log row, one best epoch, one resume.
 
-VIN's and QMDP-net's loops share all of it; NavNet's loop selects through :func:`record_epoch`
-and writes its files in the order of :func:`save_epoch` (its checkpoints and ``log.csv`` keep
-their own layout). A run's progress is plain data, ``{"epoch", "history", "best", "seconds"}``
-(:func:`new_state`), held by ``OUT/last.pt`` beside the weights, the optimiser and the
-settings. Every epoch's row has one layout (:func:`epoch_row`), and the best epoch is the one
+VIN's and QMDP-net's loops share all of it; NavNet's loop logs :func:`epoch_row`'s rows, selects
+through :func:`record_epoch` and writes its files in the order of :func:`save_epoch` (its
+checkpoints keep their own layout, the one its shipped weights have). A run's progress is plain
+data, ``{"epoch", "history", "best", "seconds"}`` (:func:`new_state`), held by ``OUT/last.pt``
+beside the weights, the optimiser and the settings. Every epoch's row has one layout (:func:`epoch_row`), and the best epoch is the one
 whose key, computed by the example from its validation summary, is largest as a tuple
 (smallest, for a loss: ``lower=True``); a tie keeps the earlier epoch, so selection never
 depends on the test data or on luck in the order of equal scores. :func:`finish_epoch` writes

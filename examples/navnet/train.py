@@ -24,7 +24,7 @@ detector to a trained Task C network and train only it, on the demonstrations' c
         --init runs/C/best.pt --train-only obstacle_detector
 
 Trained alone, the detector needs nothing but images and cone readings, so those epochs run
-the detector only (the rest of the network is frozen, its loss columns stay empty) at about
+the detector only (the rest of the network is frozen, its losses are logged as NaN) at about
 2.6 times the speed of a pass through the whole network (``benchmarks/train.py --tasks C-map``).
 
 Multi-process (DistributedDataParallel; gloo on CPU, nccl on GPU; only rank 0 writes)::
@@ -33,9 +33,10 @@ Multi-process (DistributedDataParallel; gloo on CPU, nccl on GPU; only rank 0 wr
 
 Outputs in ``--out``: ``last.pt`` (every epoch, atomic), ``best.pt`` (lowest validation
 loss; with ``--mapping`` plus ``--cone-loss`` times the detector's; the detector's alone
-when only it trains), ``log.csv``,
-``curve.png``, ``summary.json``. ``--resume`` continues from ``last.pt`` exactly (weights,
-optimiser, scheduler, epoch, RNG states; the data order is a function of the seed and the epoch).
+when only it trains), ``log.jsonl`` (one JSON line per epoch, the log VIN and QMDP-net
+write), ``curve.png``, ``summary.json``. ``--resume`` continues from ``last.pt`` exactly
+(weights, optimiser, scheduler, epoch, RNG states; the data order is a function of the seed
+and the epoch).
 
 ``--config FILE`` reads the options from a JSON (or TOML) file keyed by field name, e.g. one that
 :func:`~examples.common.config_cli.write_config` wrote; options on the command line override it::

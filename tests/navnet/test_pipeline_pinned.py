@@ -12,12 +12,12 @@ behaviour by far more.
 
 from __future__ import annotations
 
-import csv
 import hashlib
 
 import numpy as np
 import pytest
 
+from examples.common.runs import read_log
 from examples.navnet import pipeline
 
 #: Digest of each dataset's shard (see :func:`shard_digest`).
@@ -59,5 +59,5 @@ def test_tiny_pipeline_gives_the_pinned_datasets_and_losses(tmp_path):
     got = {d.name: shard_digest(d / "shards" / "shard-000000.npz") for d in sorted((out / "data").iterdir())}
     assert got == DATASETS
     for run, pinned in LOSSES.items():
-        (row,) = csv.DictReader((out / "train" / run / "log.csv").open())
-        assert {k: float(row[k]) for k in pinned} == pytest.approx(pinned, rel=1e-5, abs=0)
+        (row,) = read_log(out / "train" / run)
+        assert {k: row[k] for k in pinned} == pytest.approx(pinned, rel=1e-5, abs=0)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import os
 import subprocess
 import sys
@@ -12,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+from examples.common.runs import read_log
 from examples.navnet import data, train
 from examples.navnet.model import (
     CheckpointError,
@@ -26,6 +26,12 @@ from examples.navnet.training import curriculum, datasets, epochs, loop
 from examples.navnet.training.distributed import ProcessGroup
 
 REPO = Path(__file__).resolve().parents[2]
+#: The keys of every line of a run's log.jsonl, in order.
+LOG_KEYS = ["epoch", "train_steps_per_second", "skipped_batches", "lr", "train_loss", "train_accuracy",
+            "train_belief_nll", "train_cone_bce", "val_loss", "val_accuracy", "val_belief_nll", "val_cone_bce",
+            "train_seconds", "val_seconds", "elapsed"]
+#: What depends on the clock, not on the training.
+TIMING = ("train_steps_per_second", "train_seconds", "val_seconds", "elapsed")
 TINY = ["--planning-steps", "3", "--width", "0.25", "--batch-size", "3", "--threads", "1", "--no-progress",
         "--device", "cpu"]
 
@@ -69,11 +75,15 @@ def test_help_runs():
 def test_train_writes_outputs(grid_data, tmp_path):
     out = tmp_path / "run"
     summary = train.main(["--task", "grid", "--data", str(grid_data), "--out", str(out), "--epochs", "2", *TINY])
-    for name in ("last.pt", "best.pt", "log.csv", "curve.png", "summary.json"):
+    for name in ("last.pt", "best.pt", "log.jsonl", "curve.png", "summary.json"):
         assert (out / name).is_file(), name
-    rows = list(csv.DictReader(open(out / "log.csv")))
-    assert [int(r["epoch"]) for r in rows] == [1, 2]
-    assert all(np.isfinite(float(r["train_loss"])) and np.isfinite(float(r["val_loss"])) for r in rows)
+    assert not (out / "log.csv").exists()
+    rows = read_log(out)
+    assert [r["epoch"] for r in rows] == [1, 2] and all(list(r) == LOG_KEYS for r in rows)
+    assert all(np.isfinite(r["train_loss"]) and np.isfinite(r["val_loss"]) for r in rows)
+    assert all(np.isnan(r["train_cone_bce"]) for r in rows)  # no mapping: no detector
+    assert 0 < rows[0]["elapsed"] <= rows[1]["elapsed"]
+    assert _comparable(rows) == _comparable(load_checkpoint(out / "last.pt")["history"]) == _comparable(summary["history"])
     assert summary["val_trajectories"] > 0 and summary["train_trajectories"] > 0
     ckpt = load_checkpoint(out / "last.pt")
     assert ckpt["epoch"] == 2 and ckpt["task"] == "grid"
@@ -92,22 +102,21 @@ def test_validation_split_is_by_environment(grid_data):
 
 @pytest.mark.parametrize("schedule", ["plateau", "cosine"])
 def test_resume_is_exact(grid_data, tmp_path, monkeypatch, schedule):
-    """2 epochs straight == interrupted after the 1st epoch's checkpoint, then the same command
-    with --resume: weights, optimiser, learning rate, RNG, log."""
+    """2 epochs straight == killed after the 1st epoch's checkpoint, before its log, then the same
+    command with --resume: weights, optimiser, learning rate, RNG, log."""
     common = ["--task", "grid", "--data", str(grid_data), *TINY, "--seed", "5", "--lr-schedule", schedule,
               "--epochs", "2"]
     straight, resumed = tmp_path / "straight", tmp_path / "resumed"
     train.main([*common, "--out", str(straight)])
     write_log = loop.write_log
 
-    def interrupted(out, history, fields):
-        write_log(out, history, fields)
+    def killed(out, history):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(loop, "write_log", interrupted)
+    monkeypatch.setattr(loop, "write_log", killed)
     with pytest.raises(KeyboardInterrupt):
         train.main([*common, "--out", str(resumed), "--resume"])
-    assert load_checkpoint(resumed / "last.pt")["epoch"] == 1
+    assert load_checkpoint(resumed / "last.pt")["epoch"] == 1 and not (resumed / "log.jsonl").exists()
     monkeypatch.setattr(loop, "write_log", write_log)
     train.main([*common, "--out", str(resumed), "--resume"])
     a, b = load_checkpoint(straight / "last.pt"), load_checkpoint(resumed / "last.pt")
@@ -122,6 +131,26 @@ def test_resume_is_exact(grid_data, tmp_path, monkeypatch, schedule):
     assert a["rng"]["python"] == b["rng"]["python"]
     assert [r["train_loss"] for r in a["history"]] == [r["train_loss"] for r in b["history"]]
     assert [r["lr"] for r in a["history"]] == [r["lr"] for r in b["history"]]
+    # one line per epoch, none lost or repeated: the straight run's, but for the clock
+    assert _comparable(read_log(straight), TIMING) == _comparable(read_log(resumed), TIMING)
+    assert [r["epoch"] for r in read_log(resumed)] == [1, 2]
+    assert _comparable(read_log(resumed)) == _comparable(b["history"])
+
+
+def _comparable(rows: list[dict], without: tuple = ()) -> list[dict]:
+    """Log rows without the keys ``without``, NaN as a string: equal rows compare equal (NaN != NaN)."""
+    return [{k: "nan" if isinstance(v, float) and np.isnan(v) else v for k, v in r.items() if k not in without}
+            for r in rows]
+
+
+def test_a_resumed_run_logs_its_wall_clock_from_the_history(grid_data, tmp_path):
+    """The run's ``elapsed`` goes on from the last logged epoch's: a resumed run counts the time before it."""
+    common = ["--task", "grid", "--data", str(grid_data), *TINY, "--out", str(tmp_path / "r")]
+    train.main([*common, "--epochs", "1"])
+    (first,) = read_log(tmp_path / "r")
+    train.main([*common, "--epochs", "2", "--resume"])
+    rows = read_log(tmp_path / "r")
+    assert rows[0] == first and rows[1]["elapsed"] > first["elapsed"]
 
 
 def test_cosine_schedule_anneals_to_zero_and_resume_keeps_the_schedule(grid_data, tmp_path):
@@ -328,9 +357,9 @@ def test_mapping_detector_trains_alone_from_a_task_c_network(tmp_path):
     assert np.isfinite(history["train_cone_bce"]) and np.isfinite(history["val_cone_bce"])
     assert np.isnan(history["train_loss"]) and np.isnan(history["val_loss"])  # only the detector ran
     assert summary["best_val_loss"] == pytest.approx(min(r["val_cone_bce"] for r in load_checkpoint(run / "last.pt")["history"]))
-    with open(run / "log.csv") as fh:
-        rows = list(csv.DictReader(fh))
-    assert float(rows[1]["train_cone_bce"]) < float(rows[0]["train_cone_bce"])
+    rows = read_log(run)
+    assert rows[1]["train_cone_bce"] < rows[0]["train_cone_bce"]
+    assert all(np.isnan(r["train_loss"]) and np.isnan(r["val_accuracy"]) for r in rows)  # logged as NaN
     # Initialisation alone copies the actor's image CNN into the detector.
     fresh = NavNet(mapped.config)
     curriculum.initialise_from(fresh, tmp_path / "C" / "last.pt")
@@ -450,4 +479,5 @@ def test_a_run_killed_between_best_and_last_resumes_to_the_same_files(grid_data,
         assert (a["epoch"], a["best_val_loss"]) == (b["epoch"], b["best_val_loss"]), name
         for key in a["model"]:
             assert torch.equal(a["model"][key], b["model"][key]), (name, key)
-    assert (straight / "log.csv").read_text().count("\n") == (killed / "log.csv").read_text().count("\n") == 4
+    assert _comparable(read_log(straight), TIMING) == _comparable(read_log(killed), TIMING)
+    assert [r["epoch"] for r in read_log(killed)] == [1, 2, 3]

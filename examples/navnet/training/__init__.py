@@ -8,7 +8,7 @@
 - :mod:`~examples.navnet.training.losses`: the imitation loss and the auxiliary belief and cone losses.
 - :mod:`~examples.navnet.training.curriculum`: a stage starts from the weights of earlier ones.
 - :mod:`~examples.navnet.training.distributed`: one process per core (``torchrun``) or one alone.
-- :mod:`~examples.navnet.training.log`: ``log.csv`` and ``curve.png`` of a run.
+- :mod:`~examples.navnet.training.log`: ``log.jsonl`` and ``curve.png`` of a run.
 
 ``python -m examples.navnet.train`` is the command line generated from ``TrainConfig``.
 """

@@ -45,7 +45,7 @@ class _Refuse:
 def run(config: TrainConfig) -> dict:
     """Check what ``config`` needs here, then train; the run's summary (also written to ``OUT/summary.json``).
 
-    Writes ``last.pt`` (every epoch), ``best.pt``, ``log.csv``, ``curve.png`` and ``summary.json``
+    Writes ``last.pt`` (every epoch), ``best.pt``, ``log.jsonl``, ``curve.png`` and ``summary.json``
     to ``config.out`` (:func:`~examples.navnet.training.loop.train`). Under ``torchrun`` every
     process calls it; only rank 0 writes.
 

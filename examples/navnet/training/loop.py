@@ -9,7 +9,9 @@ seed and the epoch.
 The best epoch is chosen as VIN's and QMDP-net's are, by :func:`examples.common.epochs.record_epoch`:
 the first with the lowest monitored loss (a NaN or infinite loss is never the best), and the
 files are written in the order of :func:`examples.common.epochs.save_epoch` (``best.pt``, then
-``last.pt``, then ``log.csv``), so a run killed between two writes resumes to the same files.
+``last.pt``, then ``log.jsonl`` and ``curve.png``), so a run killed between two writes resumes to
+the same files. Each epoch's row is :func:`examples.common.epochs.epoch_row`'s, VIN's and
+QMDP-net's layout, with the training throughput and the skipped batches beside it.
 """
 
 from __future__ import annotations
@@ -40,11 +42,10 @@ from examples.navnet.training.log import write_log
 if TYPE_CHECKING:
     from examples.navnet.training.config import TrainConfig
 
-__all__ = ["train", "seed_everything", "LOG_FIELDS"]
+__all__ = ["train", "seed_everything", "LOSSES"]
 
-LOG_FIELDS = ("epoch", "train_loss", "train_accuracy", "val_loss", "val_accuracy", "train_belief_nll",
-              "val_belief_nll", "train_cone_bce", "val_cone_bce", "lr", "epoch_seconds", "train_steps_per_second",
-              "skipped_batches")
+#: What an epoch measures, logged as ``train_<name>`` and ``val_<name>``.
+LOSSES = ("loss", "accuracy", "belief_nll", "cone_bce")
 
 
 def seed_everything(seed: int) -> None:
@@ -102,15 +103,26 @@ def _progress(epoch: int, history: list[dict], best_val_loss: float) -> dict:
     """The run's progress as :mod:`examples.common.epochs` keeps it, from what ``last.pt`` holds.
 
     The best record holds the lowest monitored loss so far (none while every epoch's was NaN or
-    infinite); the checkpoint keeps it as ``best_val_loss``, not the epoch it came from.
+    infinite); the checkpoint keeps it as ``best_val_loss``, not the epoch it came from. The
+    run's wall clock is the last row's ``elapsed`` (zero in a history logged before rows had one).
     """
     best = {"epoch": None, "key": [best_val_loss], "val": {}} if best_val_loss < math.inf else None
-    return {**bookkeeping.new_state(), "epoch": epoch, "history": history, "best": best}
+    seconds = float(history[-1].get("elapsed", 0.0)) if history else 0.0
+    return {**bookkeeping.new_state(), "epoch": epoch, "history": history, "best": best, "seconds": seconds}
 
 
 def _best_val_loss(state: dict) -> float:
     """The lowest monitored loss so far (infinity before any finite one): ``best_val_loss`` of the checkpoints."""
     return state["best"]["key"][0] if state["best"] is not None else float("inf")
+
+
+def _epoch_row(epoch: int, lr: float, tr: dict, va: dict, elapsed: float) -> dict:
+    """The log row of an epoch from its training and validation results (:func:`examples.common.epochs.epoch_row`)."""
+    seconds = tr["seconds"]
+    return bookkeeping.epoch_row(
+        epoch, lr, {k: tr[k] for k in LOSSES}, {k: va[k] for k in LOSSES}, train_seconds=seconds,
+        val_seconds=va.get("seconds", 0.0), elapsed=elapsed,
+        train_steps_per_second=tr["steps"] / seconds if seconds > 0 else float("nan"), skipped_batches=tr["skipped"])
 
 
 def _train(config: "TrainConfig", dist_: ProcessGroup, wall: float) -> dict:
@@ -151,6 +163,7 @@ def _train(config: "TrainConfig", dist_: ProcessGroup, wall: float) -> dict:
         if config.init_actor_visual is not None:
             init_report["init_actor_visual"] = initialise_from(model, config.init_actor_visual, actor_visual=True)
     state = _progress(start_epoch, history, best_val)
+    seconds_before = state["seconds"]  # the wall clock of the processes this run resumes
     if dist_.main and init_report:
         print(f"[train] initialised from checkpoints: {init_report}", file=sys.stderr)
     if dist_.main and resumed:
@@ -189,13 +202,8 @@ def _train(config: "TrainConfig", dist_: ProcessGroup, wall: float) -> dict:
             scheduler.step()
         else:
             scheduler.step(monitored)
-        seconds = tr["seconds"]
-        row = {"epoch": epoch + 1, "train_loss": train_loss, "train_accuracy": tr["accuracy"], "val_loss": val_loss,
-               "val_accuracy": val_acc, "train_belief_nll": tr["belief_nll"], "val_belief_nll": va["belief_nll"],
-               "train_cone_bce": tr["cone_bce"], "val_cone_bce": va["cone_bce"],
-               "lr": optimizer.param_groups[0]["lr"], "epoch_seconds": seconds,
-               "train_steps_per_second": tr["steps"] / seconds if seconds > 0 else nan,
-               "skipped_batches": skipped}
+        state["seconds"] = seconds_before + time.perf_counter() - wall
+        row = _epoch_row(epoch + 1, optimizer.param_groups[0]["lr"], tr, va, state["seconds"])
         improved = bookkeeping.record_epoch(state, row, key=(monitored,), lower=True)
         history, best_val = state["history"], _best_val_loss(state)
         if dist_.main:
@@ -207,7 +215,7 @@ def _train(config: "TrainConfig", dist_: ProcessGroup, wall: float) -> dict:
             }
             bookkeeping.save_epoch(improved, best=functools.partial(save_checkpoint, out / "best.pt", payload),
                                    last=functools.partial(save_checkpoint, last, payload),
-                                   log=functools.partial(write_log, out, history, LOG_FIELDS))
+                                   log=functools.partial(write_log, out, history))
             if progress:
                 epochs.set_postfix(train=f"{train_loss:.3f}", val=f"{val_loss:.3f}", acc=f"{val_acc:.3f}")
             scores = (f"detector only: train cone bce {tr['cone_bce']:.4f} | val cone bce {va['cone_bce']:.4f}"
