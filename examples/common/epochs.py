@@ -4,13 +4,13 @@ VIN's and QMDP-net's loops share all of it; NavNet's loop logs :func:`epoch_row`
 through :func:`record_epoch` and writes its files in the order of :func:`save_epoch` (its
 checkpoints keep their own layout, the one its shipped weights have). A run's progress is plain
 data, ``{"epoch", "history", "best", "seconds"}`` (:func:`new_state`), held by ``OUT/last.pt``
-beside the weights, the optimiser and the settings. Every epoch's row has one layout (:func:`epoch_row`), and the best epoch is the one
-whose key, computed by the example from its validation summary, is largest as a tuple
-(smallest, for a loss: ``lower=True``); a tie keeps the earlier epoch, so selection never
-depends on the test data or on luck in the order of equal scores. :func:`finish_epoch` writes
-``best.pt`` (weights only) when the epoch is the best so far, then ``last.pt``, then the log
-from the checkpoint's history: a run killed between two writes and resumed neither repeats nor
-drops a line.
+beside the weights, the optimiser and the settings. Every epoch's row has one layout
+(:func:`epoch_row`), and the best epoch is the one whose key, computed by the example from its
+validation summary, is largest as a tuple (smallest, for a loss: ``lower=True``); a tie keeps
+the earlier epoch, so selection never depends on the test data or on luck in the order of equal
+scores. :func:`finish_epoch` writes ``best.pt`` (weights only) when the epoch is the best so far,
+then ``last.pt``, then the log from the checkpoint's history: a run killed between two writes and
+resumed neither repeats nor drops a line.
 
 Example:
     >>> best = None

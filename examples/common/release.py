@@ -11,7 +11,8 @@ calls :func:`write_release` with :func:`training_record`.
 
 A release that ships its own weights format and measures the shipped file itself (NavNet's:
 its checkpoint with the task and the history, evaluated from the folder) takes the same steps
-one at a time: :func:`check_release` in its config, :func:`release_folder`, its own weights
+one at a time: its config adds its own options to :class:`ReleaseTarget` (the options every
+release has) and calls :func:`check_release`, then :func:`release_folder`, its own weights
 file, then :func:`write_release_card`.
 """
 
@@ -29,7 +30,7 @@ from examples.common.config_cli import check_fields, option
 from examples.common.integrity import sha256_file
 from examples.common.runs import read_log, write_weights_file
 
-__all__ = ["ReleaseConfig", "check_release", "release_folder", "training_record", "write_release",
+__all__ = ["ReleaseConfig", "ReleaseTarget", "check_release", "release_folder", "training_record", "write_release",
            "write_release_card"]
 
 
@@ -46,19 +47,29 @@ def check_release(config: Any, *, required: Sequence[str] = (), paths: Sequence[
 
 
 @dataclass(frozen=True)
-class ReleaseConfig:
-    """What every release takes; an example's config adds its counts of test and regression episodes."""
+class ReleaseTarget:
+    """What every release names: the shipped name, the folder it writes to, a line on what it ships.
+
+    A binding may declare a field again to say more in its help or to change its default;
+    :func:`check_release` checks them.
+    """
+
+    name: str | None = option(None, "the shipped name", required=True)
+    folder: Path | None = option(None, "where to write (default: the shipped folder)", type=Path)
+    description: str = option("", "one line on what this network is, recorded on the card")
+
+
+@dataclass(frozen=True)
+class ReleaseConfig(ReleaseTarget):
+    """What VIN's and QMDP-net's releases take; an example's config adds its counts of test and regression episodes."""
 
     checkpoint: Path | None = option(None, "train.py's best.pt", positional=True, type=Path)
-    name: str | None = option(None, "the shipped name", required=True)
     train: Path | None = option(None, "the training dataset (its manifest is summarised on the card)",
                                 required=True, type=Path)
     val: Path | None = option(None, "the validation dataset the checkpoint was selected on", required=True,
                               type=Path)
     run: Path | None = option(None, "the run directory (its log.jsonl is summarised on the card)", type=Path)
     command: str = option("", "the training command, recorded on the card")
-    folder: Path | None = option(None, "where to write (default: the shipped folder)", type=Path)
-    description: str = option("", "one line on what this network is, recorded on the card")
 
     def __post_init__(self) -> None:
         check_release(self, required=("checkpoint", "name", "train", "val"),

@@ -83,7 +83,8 @@ def test_train_writes_outputs(grid_data, tmp_path):
     assert all(np.isfinite(r["train_loss"]) and np.isfinite(r["val_loss"]) for r in rows)
     assert all(np.isnan(r["train_cone_bce"]) for r in rows)  # no mapping: no detector
     assert 0 < rows[0]["elapsed"] <= rows[1]["elapsed"]
-    assert _comparable(rows) == _comparable(load_checkpoint(out / "last.pt")["history"]) == _comparable(summary["history"])
+    history = load_checkpoint(out / "last.pt")["history"]
+    assert _comparable(rows) == _comparable(history) == _comparable(summary["history"])
     assert summary["val_trajectories"] > 0 and summary["train_trajectories"] > 0
     ckpt = load_checkpoint(out / "last.pt")
     assert ckpt["epoch"] == 2 and ckpt["task"] == "grid"

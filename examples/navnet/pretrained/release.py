@@ -26,7 +26,9 @@ results, it does not select anything.
 It takes the steps of :mod:`examples.common.release` (the release skeleton of VIN and
 QMDP-net) one at a time: NavNet ships its own checkpoint format (the task and the training
 history beside the weights), evaluates the shipped file from the folder before the card is
-written, and records the recipe's steps rather than one training run's log.
+written, and records the recipe's steps rather than one training run's log. Its options are
+those of every release (:class:`~examples.common.release.ReleaseTarget`: ``--name``,
+``--folder``, ``--description``), the test-time settings and its own.
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ from examples.common.cli import int_in, run_cli, workers_count
 from examples.common.config_cli import build_parser as parser_of
 from examples.common.config_cli import check_fields, option, parse_config
 from examples.common.integrity import CheckpointError
-from examples.common.release import check_release, release_folder, write_release_card
+from examples.common.release import ReleaseTarget, check_release, release_folder, write_release_card
 from examples.common.splits import SPLIT_SIZE
 from examples.navnet.evaluation.closed_loop import PolicySpec, held_out_seeds
 from examples.navnet.evaluation.task_results import task_results
@@ -72,21 +74,21 @@ _COUNTS = (("val_envs", int_in(1, SPLIT_SIZE)), ("test_envs", int_in(0, SPLIT_SI
 
 
 @dataclass(frozen=True)
-class ReleaseConfig(TestTimeSettings):
+class ReleaseConfig(TestTimeSettings, ReleaseTarget):
     """Ship a trained NavNet checkpoint: weights file and measured model card."""
 
     name: str | None = option(None, "the shipped policy's name (pretrained.load(NAME))", required=True)
+    # the package's folder as the default, so that the help names it
+    folder: Path = option(FOLDER, "where to write the weights and the card", type=Path)
     checkpoint: Path | None = option(None, "the selected checkpoint (a train.py best.pt/last.pt)", type=Path,
                                         required=True)
     recipe: Path | None = option(None, "the pipeline's steps.json (each step's config and wall clock)", type=Path,
                                     required=True)
-    description: str = option("", "one line on what this policy is")
     val_envs: int = option(100, "validation environments to measure on", type=_COUNTS[0][1])
     test_envs: int = option(200, "test environments to measure on (Table I: 200; 0 = none)", type=_COUNTS[1][1])
     regression_envs: int = option(5, "first validation environments whose outcomes the card records for the "
                                      "regression test", type=_COUNTS[2][1])
     workers: int = option(2, "episode processes", type=_COUNTS[3][1])
-    folder: Path = option(FOLDER, "where to write the weights and the card", type=Path)
     pictures_out: Path | None = option(None, "also write the test run's episode pictures here", type=Path)
 
     def __post_init__(self) -> None:
