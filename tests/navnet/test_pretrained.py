@@ -13,10 +13,12 @@ import json
 import pytest
 import torch
 
+from examples.common import checkpoints
 from examples.navnet import evaluate, pretrained
 from examples.navnet.evaluation.closed_loop import evaluate as run_policy
 from examples.navnet.evaluation.closed_loop import held_out_seeds
 from examples.navnet.model import NavNet, NavNetPolicy, TestTimeSettings, config_for_task, save_checkpoint
+from examples.navnet.model.checkpoint import CHECKPOINT_FORMAT, CHECKPOINT_VERSION
 from examples.navnet.pretrained import ModelCard, PretrainedError, release
 
 SHIPPED = pretrained.list()
@@ -167,6 +169,16 @@ def test_shipped_file_matches_its_card(name):
     model, _ = pretrained.load_model(name)
     assert sum(p.numel() for p in model.parameters()) == card.parameters
     assert set(card.results) >= {"val"} and card.training["stages"], "a card records its results and recipe"
+
+
+@pytest.mark.skipif(not SHIPPED, reason="no policy ships yet")
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_file_is_read_by_the_one_checkpoint_reader(name):
+    """A shipped file is a NavNet checkpoint of :mod:`examples.common.checkpoints` (as training's ``best.pt``),
+    holding what the release keeps."""
+    data = checkpoints.load_checkpoint(pretrained.weights_path(name), format=CHECKPOINT_FORMAT,
+                                       version=CHECKPOINT_VERSION, required=release.KEPT)
+    assert set(data) == {*release.KEPT, "format", "version"}
 
 
 @pytest.mark.skipif(not SHIPPED, reason="no policy ships yet")
