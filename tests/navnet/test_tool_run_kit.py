@@ -118,6 +118,13 @@ def test_the_release_options_and_defaults_are_those_of_before():
     assert "--config" in text
 
 
+def test_the_release_takes_the_options_every_release_has_from_the_common_config():
+    shared = {field.name for field in dataclasses.fields(common_release.ReleaseTarget)}
+    assert issubclass(release.ReleaseConfig, common_release.ReleaseTarget) and shared == {"name", "folder",
+                                                                                           "description"}
+    assert issubclass(common_release.ReleaseConfig, common_release.ReleaseTarget)  # VIN's and QMDP-net's base
+
+
 @pytest.mark.parametrize("changes, message", [
     (dict(name=None), r"^--name is required$"),
     (dict(name="../A"), r"--name must be letters, digits, '_' and '-'"),
