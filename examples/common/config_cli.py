@@ -42,7 +42,7 @@ from examples.common.integrity import atomic_write
 
 __all__ = ["option", "build_parser", "parse_config", "config_to_dict", "flag_of", "ConfigError", "check_field", "check_choice",
            "config_from_dict", "read_config_file", "load_config", "write_config", "CONFIG_FLAG", "check_fields",
-           "check_sequence"]
+           "check_sequence", "one_or_more_paths", "all_paths"]
 
 Config = TypeVar("Config")
 
@@ -64,8 +64,8 @@ def option(default: Any, help_text: str, *, positional: bool = False, **argparse
 
     A ``False`` default makes a flag (``store_true``); list values are stored as tuples, so
     configs stay hashable and immutable. A ``positional`` field is an argument without a flag
-    (``train DIR``, not ``--train DIR``); it may be left out where ``--config FILE`` gives it, so
-    the config itself must refuse a missing one.
+    (``train DIR``, not ``--train DIR``; ``nargs="*"`` for several); it may be left out where
+    ``--config FILE`` gives it, so the config itself must refuse a missing one.
     """
     if not help_text:
         raise ValueError("every config field needs a help text")
@@ -96,7 +96,8 @@ def build_parser(config_class: type, *, prog: str, description: str = "") -> arg
         if isinstance(default, tuple) and kwargs.get("action") == "append":
             default = []  # argparse appends to a list of its own
         if field.metadata.get("positional"):
-            parser.add_argument(field.name, nargs="?", default=default, help=field.metadata["help"], **kwargs)
+            kwargs.setdefault("nargs", "?")  # never "+": the file may give it
+            parser.add_argument(field.name, default=default, help=field.metadata["help"], **kwargs)
         else:
             parser.add_argument(flag_of(field.name), dest=field.name, default=default, help=field.metadata["help"],
                                 **kwargs)
@@ -264,13 +265,38 @@ def check_sequence(values: Any, name: str, *, parse: Callable[[str], Any] | None
     return tuple(values)
 
 
+def one_or_more_paths(value: Any, label: str) -> Path | tuple[Path, ...] | None:
+    """A field of one path or several: a single one (alone or in a one-item list) as a
+    :class:`~pathlib.Path`, several as a tuple of them, none (None or an empty list) as None.
+
+    A single path stays a path, so that a config of one directory records what it did before
+    several were allowed.
+
+    Example:
+        >>> one_or_more_paths(["data/a"], "train"), one_or_more_paths(("a", "b"), "train")
+        (PosixPath('data/a'), (PosixPath('a'), PosixPath('b')))
+    """
+    if value is None or isinstance(value, (str, os.PathLike)):
+        return None if value is None else Path(value)
+    if not isinstance(value, (list, tuple)) or not all(isinstance(v, (str, os.PathLike)) for v in value):
+        raise ValueError(f"{label}: expected a path or a list of paths, got {value!r}")
+    paths = tuple(Path(v) for v in value)
+    return None if not paths else paths[0] if len(paths) == 1 else paths
+
+
+def all_paths(value: Path | tuple[Path, ...] | None) -> tuple[Path, ...]:
+    """The paths of a :func:`one_or_more_paths` field as a tuple (none for None)."""
+    return () if value is None else value if isinstance(value, tuple) else (value,)
+
+
 def check_fields(config: Any, *, required: Sequence[str] = (), paths: Sequence[str] = (),
                  numbers: Sequence[tuple[str, Callable[[str], Any]]] = (), choices: Sequence[tuple[str, Sequence]] = (),
-                 switches: Sequence[str] = ()) -> None:
+                 switches: Sequence[str] = (), path_lists: Sequence[str] = ()) -> None:
     """Check and normalise the fields of a frozen ``config`` in place, each by the command line's own rule.
 
     For ``__post_init__``, so that a config made in Python or read from a file is held to what
     its command line allows: ``paths`` become :class:`~pathlib.Path` (None stays None),
+    ``path_lists`` one path or a tuple of several (:func:`one_or_more_paths`),
     ``required`` may not be None, ``numbers`` pass their parser (:func:`check_field`),
     ``choices`` are among theirs and ``switches`` are bools. A message names the option (a
     positional argument by its name).
@@ -306,6 +332,8 @@ def check_fields(config: Any, *, required: Sequence[str] = (), paths: Sequence[s
             object.__setattr__(config, name, Path(value))
         elif value is not None:
             raise ValueError(f"{label(name)}: expected a path, got {value!r}")
+    for name in path_lists:
+        object.__setattr__(config, name, one_or_more_paths(getattr(config, name), label(name)))
     for name in required:
         if getattr(config, name) is None:
             raise ValueError(f"{label(name)} is required")

@@ -130,8 +130,12 @@ def finish_epoch(out: PathLike, state: dict, row: Mapping[str, Any], *, key: Seq
 
 
 def resume(out: PathLike, *, network: torch.nn.Module, optimizer: torch.optim.Optimizer,
-           settings: Mapping[str, Any], checkpoint_format: str, kind: str, resumable: Iterable[str] = ()) -> dict:
+           settings: Mapping[str, Any], checkpoint_format: str, kind: str, resumable: Iterable[str] = (),
+           added: Mapping[str, Any] | None = None) -> dict:
     """The progress in ``OUT/last.pt``, its weights and optimiser loaded; :func:`new_state` without one.
+
+    ``added`` names the settings a checkpoint written before they existed lacks, each with the
+    value that trains as such a checkpoint did (an option that is off), so that it resumes.
 
     Raises:
         CheckpointError: the file is not ``checkpoint_format`` (refused unread if it holds
@@ -142,7 +146,7 @@ def resume(out: PathLike, *, network: torch.nn.Module, optimizer: torch.optim.Op
     if not last.is_file():
         return new_state()
     ckpt = load_checkpoint(last, format=checkpoint_format, kind=kind, required=_CHECKPOINT_ENTRIES)
-    refuse_changed_settings(last, ckpt["settings"], settings, resumable=resumable)
+    refuse_changed_settings(last, {**(added or {}), **ckpt["settings"]}, settings, resumable=resumable)
     network.load_state_dict(ckpt["model"])
     optimizer.load_state_dict(ckpt["optimizer"])
     state = ckpt["state"]

@@ -34,6 +34,7 @@ from typing import Iterator, Sequence
 import numpy as np
 import torch
 
+from examples.common.integrity import DataError
 from examples.common.shards import (
     read_json_manifest,
     shard_path,
@@ -44,9 +45,11 @@ from examples.common.splits import split_seeds
 from examples.vin.gridworld import GridworldConfig, sample_environment
 
 __all__ = ["KIND", "GOAL_VALUE", "dataset_settings", "environment_arrays", "write_block",
-           "write_dataset_manifest", "GridworldDataset", "held_out", "network_inputs"]
+           "write_dataset_manifest", "GridworldDataset", "check_one_size", "held_out", "network_inputs"]
 
 KIND = "vin-gridworld"
+#: The arrays a dataset holds (see the module docstring).
+MEMBERS = ("seeds", "grids", "goals", "traj_env", "starts", "costs", "steps", "sample_env", "positions", "actions")
 #: The goal image holds this value at the goal (the reference data's reward prior).
 GOAL_VALUE = 10.0
 
@@ -137,6 +140,21 @@ class GridworldDataset:
         obj._set([arrays], None)
         return obj
 
+    @classmethod
+    def concatenate(cls, datasets: Sequence["GridworldDataset"], *, what: str = "the datasets") -> "GridworldDataset":
+        """The maps of ``datasets`` one after another, e.g. two map distributions trained as one set.
+
+        The maps must have one size (:func:`check_one_size`, naming ``what``); the others may be
+        drawn otherwise, and ``config`` is the first one's. A single dataset is returned as it is.
+        """
+        check_one_size(datasets, what)
+        if len(datasets) == 1:
+            return datasets[0]
+        obj = cls.__new__(cls)
+        obj.root, obj.manifest, obj.config = None, None, datasets[0].config
+        obj._set([{key: getattr(d, key) for key in MEMBERS} for d in datasets], None)
+        return obj
+
     def _set(self, parts: list, limit: int | None) -> None:
         base = np.cumsum([0] + [len(p["seeds"]) for p in parts])[:-1]
         cat = lambda key: np.concatenate([p[key] for p in parts])  # noqa: E731
@@ -195,6 +213,16 @@ class GridworldDataset:
                 "positions": torch.from_numpy(self.positions[rows].astype(np.int64)),
                 "actions": torch.from_numpy(self.actions[rows].astype(np.int64)),
             }
+
+
+def check_one_size(datasets: Sequence[GridworldDataset], what: str) -> None:
+    """DataError unless ``datasets`` (at least one) hold maps of one size; the message names ``what`` and each size."""
+    if not datasets:
+        raise ValueError(f"{what}: no dataset given")
+    sizes = [d.config.size for d in datasets]
+    if len(set(sizes)) > 1:
+        found = ", ".join(f"{s}x{s} in {d.root or 'memory'}" for s, d in zip(sizes, datasets))
+        raise DataError(f"{what} hold maps of different sizes ({found}): one network trains on one map size")
 
 
 def network_inputs(grids: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:

@@ -8,6 +8,13 @@ the expert's move. The learning rate steps through ``--lrs`` (the reference's 0.
 out on the validation maps; the checkpoint with the best validation success (then accuracy)
 is ``best.pt``. Only validation maps are used for any choice.
 
+Several training directories of one map size (e.g. two map distributions) are one training
+set: an epoch visits every map of every directory once, in one shuffle. Several ``--val``
+directories are measured as one (the success that selects is pooled over all their episodes)
+and each directory's success is logged as well (``val_success_by_data``). ``--init-weights``
+starts from a trained network's weights (``best.pt``, ``last.pt`` or a shipped file), with any
+``--k``: VIN's weights do not depend on K. The optimiser starts afresh.
+
 ``OUT/last.pt`` holds everything to resume (weights, optimiser, epoch, history); rerunning the
 same command continues after the last finished epoch, with the same shuffles (seeded by the
 epoch), so an interrupted run ends where an uninterrupted one does. ``OUT/log.jsonl`` has one
@@ -17,6 +24,9 @@ line per epoch (:mod:`examples.common.epochs`, as QMDP-net's). The options are t
 Example::
 
     python -m examples.vin.train data/vin/8/train --val data/vin/8/val --out runs/vin/8 --k 10
+    python -m examples.vin.train data/vin/28/train data/vin/28-reference-test/train \
+        --val data/vin/28/val data/vin/28-reference-test/val --out runs/vin/28-mixed \
+        --init-weights examples/vin/pretrained/28.pt --k 36
 """
 
 from __future__ import annotations
@@ -42,16 +52,17 @@ from examples.common.cli import (
     threads_count,
 )
 from examples.common.config_cli import build_parser as parser_of
-from examples.common.config_cli import check_fields, config_to_dict, option, parse_config
+from examples.common.checkpoints import read_plain
+from examples.common.config_cli import all_paths, check_fields, config_to_dict, option, parse_config
 from examples.common.epochs import epoch_row, finish_epoch, out_of_time, resume
-from examples.common.integrity import DataError
+from examples.common.integrity import CheckpointError, DataError, sha256_file
 from examples.common.splits import SPLIT_SIZE
 from examples.vin.data import GridworldDataset
 from examples.vin.gridworld import PAPER_K
 from examples.vin.metrics import measure, summary_line
 from examples.vin.model import INITS, VIN, VINConfig
 
-__all__ = ["TrainConfig", "train", "lr_at", "build_parser", "main", "RESUMABLE"]
+__all__ = ["TrainConfig", "train", "lr_at", "initial_weights", "build_network", "build_parser", "main", "RESUMABLE"]
 
 PROG = "python -m examples.vin.train"
 CHECKPOINT_FORMAT = "vin-training-checkpoint"
@@ -67,6 +78,8 @@ RESUMABLE = ("out", "max_minutes", "threads", "quiet")
 _NETWORK_FIELDS = ("k", "l_h", "l_q")
 #: What the log and the best record keep of a validation summary.
 _VAL_FIELDS = ("accuracy", "loss", "success", "reached", "collision_rate", "traj_diff", "episodes")
+#: Settings that checkpoints written before them lack, with the value that trained as those did.
+_ADDED_SETTINGS = {"init_weights": None}
 
 
 def _lrs(text: str) -> list[float]:
@@ -85,9 +98,13 @@ def _lrs(text: str) -> list[float]:
 class TrainConfig:
     """Train VIN on shortest-path demonstrations."""
 
-    train: Path | None = option(None, "training dataset directory (examples.vin.generate --split train)",
-                                positional=True, type=Path)
-    val: Path | None = option(None, "validation dataset directory (--split val)", required=True, type=Path)
+    # One directory stays a Path (not a one-item tuple): the settings a run records read as before.
+    train: Path | tuple[Path, ...] | None = option(
+        None, "training dataset directory (examples.vin.generate --split train), or several of one map size "
+              "trained as one set", positional=True, type=Path, nargs="*")
+    val: Path | tuple[Path, ...] | None = option(
+        None, "validation dataset directory (--split val), or several of one map size: success is pooled over "
+              "their episodes, and logged for each", required=True, type=Path, nargs="+")
     out: Path | None = option(None, "run directory (resumed if it holds last.pt)", required=True, type=Path)
     k: int | None = option(None, "value-iteration steps (default: the paper's 10/20/36)",
                            type=planning_steps_count)
@@ -100,7 +117,12 @@ class TrainConfig:
                                     "per update)", type=int_in(1, MAX_MAPS_PER_BATCH))
     init: str = option("reference", "initialisation: the reference's N(0, 0.01^2) or torch's layer defaults",
                        choices=INITS)
-    val_maps: int | None = option(None, "validation maps used (default all)", type=int_in(1, SPLIT_SIZE))
+    init_weights: Path | None = option(None, "start from the weights of this file (train.py's best.pt or last.pt, "
+                                             "a shipped examples/vin/pretrained/*.pt) with any --k; --l-h and --l-q "
+                                             "must be its own; the optimiser starts afresh", type=Path,
+                                       metavar="FILE")
+    val_maps: int | None = option(None, "validation maps used of each --val directory (default all)",
+                                  type=int_in(1, SPLIT_SIZE))
     seed: int = option(0, "initialisation and shuffling seed", type=seed_value)
     max_minutes: float | None = option(None, "stop after the epoch that passes this wall clock (rerun to resume)",
                                        type=positive_float)
@@ -116,7 +138,8 @@ class TrainConfig:
         except (TypeError, ValueError, argparse.ArgumentTypeError) as err:
             raise ValueError(f"--lrs: {err}") from None
         object.__setattr__(self, "lrs", lrs)
-        check_fields(self, required=("train", "val", "out"), paths=("train", "val", "out"),
+        check_fields(self, required=("train", "val", "out"), paths=("out", "init_weights"),
+                     path_lists=("train", "val"),
                      numbers=(("k", planning_steps_count), ("l_h", channels), ("l_q", channels),
                               ("epochs_per_stage", int_in(1, MAX_EPOCHS)),
                               ("maps_per_batch", int_in(1, MAX_MAPS_PER_BATCH)), ("val_maps", int_in(1, SPLIT_SIZE)),
@@ -130,40 +153,111 @@ class TrainConfig:
     def epochs(self) -> int:
         return self.epochs_per_stage * len(self.lrs)
 
+    @property
+    def train_dirs(self) -> tuple[Path, ...]:
+        """The training directories, one or several."""
+        return all_paths(self.train)
+
+    @property
+    def val_dirs(self) -> tuple[Path, ...]:
+        """The validation directories, one or several."""
+        return all_paths(self.val)
+
 
 def lr_at(epoch: int, lrs, epochs_per_stage: int) -> float:
     """The learning rate of (0-based) ``epoch``: stage ``epoch // epochs_per_stage`` of ``lrs``."""
     return lrs[min(epoch // epochs_per_stage, len(lrs) - 1)]
 
 
-def _settings(config: TrainConfig, network: VINConfig) -> dict:
+def _settings(config: TrainConfig, network: VINConfig, init_sha256: str | None = None) -> dict:
     """What a resumed run must share with its checkpoint, keyed by the name of its flag: the network's
-    config and every field but the :data:`RESUMABLE` ones."""
+    config and every field but the :data:`RESUMABLE` ones; ``--init-weights`` with the file's SHA-256,
+    so that a resumed run started from the same weights, not only from the same path."""
     skip = RESUMABLE + _NETWORK_FIELDS
-    return {**network.to_dict(), **{k: v for k, v in config_to_dict(config).items() if k not in skip}}
+    settings = {**network.to_dict(), **{k: v for k, v in config_to_dict(config).items() if k not in skip}}
+    if config.init_weights is not None:
+        settings["init_weights"] = {"file": str(config.init_weights), "sha256": init_sha256}
+    return settings
+
+
+def _validation_sets(config: TrainConfig) -> list[GridworldDataset]:
+    """The ``--val`` directories, each cut to ``--val-maps``; refused unless they hold validation maps."""
+    sets = [GridworldDataset(d, limit=config.val_maps) for d in config.val_dirs]
+    for d in sets:
+        if d.manifest["split"] != "val":
+            raise DataError(f"--val {d.root} holds {d.manifest['split']!r} maps: choices are made on validation "
+                            "data only (examples.vin.generate --split val)")
+    return sets
+
+
+def initial_weights(path: Path, network: VINConfig) -> dict:
+    """The state dict of ``path`` for a ``network`` to start from: train.py's ``best.pt`` or ``last.pt``,
+    or a shipped weights file.
+
+    VIN's weights do not depend on K, so the file's K need not be ``network``'s; its channels must.
+
+    Raises:
+        CheckpointError: the file is none of those, or its channels are not ``network``'s.
+    """
+    data = read_plain(path)
+    if isinstance(data, dict) and data.get("format") == CHECKPOINT_FORMAT:  # last.pt: the settings hold the sizes
+        sizes, weights = data.get("settings"), data.get("model")
+    else:  # best.pt or a shipped file
+        sizes, weights = (data.get("config"), data.get("state_dict")) if isinstance(data, dict) else (None, None)
+    if not (isinstance(sizes, dict) and isinstance(weights, dict)):
+        raise CheckpointError(f"--init-weights {path} is not a VIN's weights (train.py's best.pt or last.pt, or a "
+                              "shipped .pt)")
+    found, wanted = (sizes.get("l_h"), sizes.get("l_q")), (network.l_h, network.l_q)
+    if found != wanted:
+        raise CheckpointError(f"--init-weights {path} holds a VIN of --l-h {found[0]} --l-q {found[1]}; this run "
+                              f"has --l-h {wanted[0]} --l-q {wanted[1]} (give the file's; --k may differ)")
+    return weights
+
+
+def build_network(config: TrainConfig, network: VINConfig, weights: dict | None = None) -> VIN:
+    """The network a run starts from: initialised from ``--seed``, then given ``weights`` if any
+    (:func:`initial_weights`)."""
+    torch.manual_seed(config.seed)
+    net = VIN(network, init=config.init)
+    if weights is not None:
+        try:
+            net.load_state_dict(weights)
+        except RuntimeError as err:
+            raise CheckpointError(f"--init-weights {config.init_weights} does not fit a VIN of {network}: "
+                                  f"{str(err).splitlines()[0]}") from None
+    return net
+
+
+def _success_by_data(m: dict, names: list[str], sets: list[GridworldDataset]) -> dict:
+    """Success on each validation set, from the episodes of :func:`measure` on all of them (ordered by map,
+    so by set)."""
+    bounds = np.cumsum([0] + [len(d.steps) for d in sets])
+    success = np.asarray(m["episode_success"], dtype=float)
+    return {name: float(success[lo:hi].mean()) for name, lo, hi in zip(names, bounds[:-1], bounds[1:])}
 
 
 def train(config: TrainConfig) -> dict:
     """Run (or resume) training; returns the last log entry."""
     torch.set_num_threads(config.threads)
     out = config.out
-    data = GridworldDataset(config.train)
-    val = GridworldDataset(config.val, limit=config.val_maps)
-    if val.manifest["split"] != "val":
-        raise DataError(f"--val holds {val.manifest['split']!r} maps: choices are made on validation data only "
-                        "(examples.vin.generate --split val)")
+    data = GridworldDataset.concatenate([GridworldDataset(d) for d in config.train_dirs],
+                                        what="the train directories")
+    val_sets = _validation_sets(config)
+    val = GridworldDataset.concatenate(val_sets, what="the --val directories")
     if val.config.size != data.config.size:
         raise DataError(f"--val holds {val.config.size}x{val.config.size} maps, the training data "
                         f"{data.config.size}x{data.config.size}")
-    out.mkdir(parents=True, exist_ok=True)  # after the data are read: a bad --train or --val leaves nothing behind
     k = config.k if config.k is not None else PAPER_K.get(data.config.size, 2 * data.config.size)
     network = VINConfig(k=k, l_h=config.l_h, l_q=config.l_q)
-    settings = _settings(config, network)
-    torch.manual_seed(config.seed)
-    net = VIN(network, init=config.init)
+    init = None if config.init_weights is None else initial_weights(config.init_weights, network)
+    # after the data and --init-weights are read: a bad one leaves nothing behind
+    out.mkdir(parents=True, exist_ok=True)
+    settings = _settings(config, network, None if init is None else sha256_file(config.init_weights))
+    net = build_network(config, network, init)
     optimizer = torch.optim.RMSprop(net.parameters(), lr=config.lrs[0], alpha=0.9, eps=1e-6)
     state = resume(out, network=net, optimizer=optimizer, settings=settings, checkpoint_format=CHECKPOINT_FORMAT,
-                   kind="a VIN training checkpoint", resumable=RESUMABLE)
+                   kind="a VIN training checkpoint", resumable=RESUMABLE, added=_ADDED_SETTINGS)
+    val_names = [str(d) for d in config.val_dirs]
     start = time.time()
     seconds_before = state["seconds"]
     while state["epoch"] < config.epochs:
@@ -192,6 +286,8 @@ def train(config: TrainConfig) -> dict:
         t1 = time.time()
         m = measure(net, val)
         summary = {name: m[name] for name in _VAL_FIELDS}
+        if len(val_sets) > 1:
+            summary["success_by_data"] = _success_by_data(m, val_names, val_sets)
         state["seconds"] = seconds_before + time.time() - start
         row = epoch_row(epoch + 1, lr, {"loss": total / n, "accuracy": correct / n}, summary,
                         train_seconds=t1 - t0, val_seconds=time.time() - t1, elapsed=state["seconds"])
@@ -199,7 +295,8 @@ def train(config: TrainConfig) -> dict:
                      network_config=network.to_dict(), optimizer=optimizer, settings=settings,
                      checkpoint_format=CHECKPOINT_FORMAT)
         if not config.quiet:
-            print(f"epoch {epoch + 1} (lr {lr:g}): loss {total / n:.4f}; val {summary_line(m)} "
+            by_data = "".join(f"; {name} {100 * v:.2f} %" for name, v in summary.get("success_by_data", {}).items())
+            print(f"epoch {epoch + 1} (lr {lr:g}): loss {total / n:.4f}; val {summary_line(m)}{by_data} "
                   f"[{row['train_seconds']:.0f} + {row['val_seconds']:.0f} s]", flush=True)
         if out_of_time(config.max_minutes, start, epoch + 1):
             break

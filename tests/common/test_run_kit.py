@@ -33,7 +33,7 @@ COMMANDS = [
 #: The options each command had before its config: docs, tests and scripts use them.
 OPTIONS = {
     v_train: ["train", "--val", "--out", "--k", "--l-h", "--l-q", "--lrs", "--epochs-per-stage", "--maps-per-batch",
-              "--init", "--val-maps", "--seed", "--max-minutes", "--threads", "--quiet"],
+              "--init", "--init-weights", "--val-maps", "--seed", "--max-minutes", "--threads", "--quiet"],
     v_evaluate: ["--pretrained", "--weights", "--data", "--maps", "--split", "--out", "--threads", "--distribution",
                  "--iterations", "--tolerance", "--gamma", "--bins"],
     v_generate: ["out", "--size", "--split", "--distribution", "--maps", "--trajectories", "--first",
