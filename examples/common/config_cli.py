@@ -35,14 +35,31 @@ import difflib
 import json
 import numbers
 import os
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Callable, Mapping, Optional, Sequence, TypeVar
+from typing import Any, TypeVar
 
 from examples.common.integrity import atomic_write
 
-__all__ = ["option", "build_parser", "parse_config", "config_to_dict", "flag_of", "ConfigError", "check_field", "check_choice",
-           "config_from_dict", "read_config_file", "load_config", "write_config", "CONFIG_FLAG", "check_fields",
-           "check_sequence", "one_or_more_paths", "all_paths"]
+__all__ = [
+    "CONFIG_FLAG",
+    "ConfigError",
+    "all_paths",
+    "build_parser",
+    "check_choice",
+    "check_field",
+    "check_fields",
+    "check_sequence",
+    "config_from_dict",
+    "config_to_dict",
+    "flag_of",
+    "load_config",
+    "one_or_more_paths",
+    "option",
+    "parse_config",
+    "read_config_file",
+    "write_config",
+]
 
 Config = TypeVar("Config")
 
@@ -116,7 +133,7 @@ def _frozen(value: Any) -> Any:
 
 
 def parse_config(parser: argparse.ArgumentParser, config_class: type[Config],
-                 argv: Optional[Sequence[str]] = None) -> Config:
+                 argv: Sequence[str] | None = None) -> Config:
     """The config of a command line; a value the config refuses exits with its message (status 2).
 
     With ``--config FILE`` the fields the file names take its values, unless the command line
@@ -147,14 +164,14 @@ class _Lenient(argparse.ArgumentParser):
         raise argparse.ArgumentError(None, message)
 
 
-def _config_file_in(parser: argparse.ArgumentParser, argv: Optional[Sequence[str]]) -> Optional[Path]:
+def _config_file_in(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> Path | None:
     """The ``--config`` of ``argv`` (None without one, or where the parser takes none), before the full parse.
 
     The full parse needs it first: what the file gives, the command line need not. The first
     look reads ``argv`` with copies of the parser's options, unchecked and none required, so
     an abbreviation or an option's values are taken exactly as the full parse takes them.
     """
-    if not any(_CONFIG_DEST == action.dest for action in parser._actions):
+    if not any(action.dest == _CONFIG_DEST for action in parser._actions):
         return None
     first = _Lenient(prog=parser.prog, add_help=False, allow_abbrev=parser.allow_abbrev, exit_on_error=False)
     for action in parser._actions:
@@ -170,7 +187,7 @@ def _config_file_in(parser: argparse.ArgumentParser, argv: Optional[Sequence[str
     return None if path is None else Path(path)
 
 
-def _parse_over_file(parser: argparse.ArgumentParser, config_class: type, argv: Optional[Sequence[str]],
+def _parse_over_file(parser: argparse.ArgumentParser, config_class: type, argv: Sequence[str] | None,
                      from_file: dict) -> dict:
     """The field values of ``argv`` parsed over ``from_file``: an option given on the command line wins.
 

@@ -34,8 +34,16 @@ import torch
 from examples.common.checkpoints import load_checkpoint, refuse_changed_settings, save_checkpoint
 from examples.common.runs import write_log, write_weights_file
 
-__all__ = ["new_state", "epoch_row", "is_better", "record_epoch", "save_epoch", "finish_epoch", "resume",
-           "out_of_time"]
+__all__ = [
+    "epoch_row",
+    "finish_epoch",
+    "is_better",
+    "new_state",
+    "out_of_time",
+    "record_epoch",
+    "resume",
+    "save_epoch",
+]
 
 PathLike = str | Path
 _CHECKPOINT_ENTRIES = ("settings", "model", "optimizer", "state")

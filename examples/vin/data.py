@@ -28,8 +28,8 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Iterator, Sequence
 
 import numpy as np
 import torch
@@ -44,8 +44,18 @@ from examples.common.shards import (
 from examples.common.splits import split_seeds
 from examples.vin.gridworld import GridworldConfig, sample_environment
 
-__all__ = ["KIND", "GOAL_VALUE", "dataset_settings", "environment_arrays", "write_block",
-           "write_dataset_manifest", "GridworldDataset", "check_one_size", "held_out", "network_inputs"]
+__all__ = [
+    "GOAL_VALUE",
+    "KIND",
+    "GridworldDataset",
+    "check_one_size",
+    "dataset_settings",
+    "environment_arrays",
+    "held_out",
+    "network_inputs",
+    "write_block",
+    "write_dataset_manifest",
+]
 
 KIND = "vin-gridworld"
 #: The arrays a dataset holds (see the module docstring).
@@ -133,7 +143,7 @@ class GridworldDataset:
         self._set(parts, limit)
 
     @classmethod
-    def from_arrays(cls, arrays: dict, config: GridworldConfig) -> "GridworldDataset":
+    def from_arrays(cls, arrays: dict, config: GridworldConfig) -> GridworldDataset:
         """A dataset of arrays made by :func:`environment_arrays` (no directory), e.g. test maps drawn from seeds."""
         obj = cls.__new__(cls)
         obj.root, obj.manifest, obj.config = None, None, config
@@ -141,7 +151,7 @@ class GridworldDataset:
         return obj
 
     @classmethod
-    def concatenate(cls, datasets: Sequence["GridworldDataset"], *, what: str = "the datasets") -> "GridworldDataset":
+    def concatenate(cls, datasets: Sequence[GridworldDataset], *, what: str = "the datasets") -> GridworldDataset:
         """The maps of ``datasets`` one after another, e.g. two map distributions trained as one set.
 
         The maps must have one size (:func:`check_one_size`, naming ``what``); the others may be

@@ -26,8 +26,8 @@ import torch
 
 from examples.common.checkpoints import read_weights
 from examples.common.cli import int_in, run_cli
-from examples.common.config_cli import build_parser as parser_of
 from examples.common.config_cli import all_paths, check_fields, option, parse_config
+from examples.common.config_cli import build_parser as parser_of
 from examples.common.release import ReleaseConfig as BaseReleaseConfig
 from examples.common.release import check_release, training_record, write_release
 from examples.vin import pretrained
@@ -37,7 +37,7 @@ from examples.vin.gridworld import PAPER_SUCCESS
 from examples.vin.metrics import measure
 from examples.vin.model import VIN
 
-__all__ = ["ReleaseConfig", "regression_rollouts", "build_parser", "main"]
+__all__ = ["ReleaseConfig", "build_parser", "main", "regression_rollouts"]
 
 PROG = "python -m examples.vin.release"
 #: What the card keeps of each epoch of ``log.jsonl``.

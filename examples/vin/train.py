@@ -42,6 +42,7 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
+from examples.common.checkpoints import read_plain
 from examples.common.cli import (
     MAX_EPOCHS,
     int_in,
@@ -51,9 +52,8 @@ from examples.common.cli import (
     seed_value,
     threads_count,
 )
-from examples.common.config_cli import build_parser as parser_of
-from examples.common.checkpoints import read_plain
 from examples.common.config_cli import all_paths, check_fields, config_to_dict, option, parse_config
+from examples.common.config_cli import build_parser as parser_of
 from examples.common.epochs import epoch_row, finish_epoch, out_of_time, resume
 from examples.common.integrity import CheckpointError, DataError, sha256_file
 from examples.common.splits import SPLIT_SIZE
@@ -62,7 +62,7 @@ from examples.vin.gridworld import PAPER_K
 from examples.vin.metrics import measure, summary_line
 from examples.vin.model import INITS, VIN, VINConfig
 
-__all__ = ["TrainConfig", "train", "lr_at", "initial_weights", "build_network", "build_parser", "main", "RESUMABLE"]
+__all__ = ["RESUMABLE", "TrainConfig", "build_network", "build_parser", "initial_weights", "lr_at", "main", "train"]
 
 PROG = "python -m examples.vin.train"
 CHECKPOINT_FORMAT = "vin-training-checkpoint"
