@@ -148,6 +148,10 @@ class TrainConfig:
         if self.epochs > MAX_EPOCHS:
             raise ValueError(f"--epochs-per-stage {self.epochs_per_stage} x {len(self.lrs)} stages of --lrs is "
                              f"{self.epochs} epochs; at most {MAX_EPOCHS}")
+        for label, dirs in (("train", self.train_dirs), ("--val", self.val_dirs)):
+            twice = sorted({str(d) for d in dirs if dirs.count(d) > 1})
+            if twice:  # an epoch visits each map once, and each --val directory has its own figure
+                raise ValueError(f"{label}: each directory once, got {', '.join(twice)} more than once")
 
     @property
     def epochs(self) -> int:
@@ -204,7 +208,7 @@ def initial_weights(path: Path, network: VINConfig) -> dict:
         sizes, weights = data.get("settings"), data.get("model")
     else:  # best.pt or a shipped file
         sizes, weights = (data.get("config"), data.get("state_dict")) if isinstance(data, dict) else (None, None)
-    if not (isinstance(sizes, dict) and isinstance(weights, dict)):
+    if not (isinstance(sizes, dict) and {"l_h", "l_q"} <= sizes.keys() and isinstance(weights, dict)):
         raise CheckpointError(f"--init-weights {path} is not a VIN's weights (train.py's best.pt or last.pt, or a "
                               "shipped .pt)")
     found, wanted = (sizes.get("l_h"), sizes.get("l_q")), (network.l_h, network.l_q)

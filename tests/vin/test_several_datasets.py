@@ -123,6 +123,16 @@ def test_directories_of_different_map_sizes_are_refused_in_one_line(tiny_data, o
     assert not out.exists(), "nothing is written before the data are checked"
 
 
+@pytest.mark.parametrize("argv, message", [
+    (["T", "T", "--val", "V", "--out", "O"], "train: each directory once, got T more than once"),
+    (["T", "--val", "V", "W", "V", "--out", "O"], "--val: each directory once, got V more than once"),
+])
+def test_a_directory_given_twice_is_a_usage_error(argv, message, capsys):
+    with pytest.raises(SystemExit) as info:
+        train.main(argv)
+    assert info.value.code == 2 and message in capsys.readouterr().err
+
+
 def test_a_config_file_gives_several_directories(tmp_path):
     made = train.TrainConfig(train=["d/a", "d/b"], val=["v/a", "v/b"], out="runs/x", init_weights="w.pt", k=6)
     path = write_config(tmp_path / "run.json", made)
@@ -171,9 +181,10 @@ def test_weights_of_other_channels_or_no_weights_are_refused_in_one_line(tiny_da
     (tmp_path / "junk.pt").write_bytes(b"not a torch file")
     err = _one_line_failure(train.main, argv + ["--init-weights", str(tmp_path / "junk.pt")], capsys)
     assert "not a readable checkpoint" in err
-    torch.save({"weights": [1]}, tmp_path / "other.pt")
-    err = _one_line_failure(train.main, argv + ["--init-weights", str(tmp_path / "other.pt")], capsys)
-    assert "is not a VIN's weights" in err
+    for other in ({"weights": [1]}, {"config": {"K": 30}, "state_dict": {}}):  # no VIN's, e.g. a QMDP-net's
+        torch.save(other, tmp_path / "other.pt")
+        err = _one_line_failure(train.main, argv + ["--init-weights", str(tmp_path / "other.pt")], capsys)
+        assert "is not a VIN's weights" in err
     err = _one_line_failure(train.main, argv + ["--init-weights", str(tmp_path / "missing.pt")], capsys)
     assert "missing.pt" in err
     assert not out.exists(), "nothing is written before the weights are checked"
