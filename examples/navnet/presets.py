@@ -189,11 +189,11 @@ PRESETS = {
                      seen_map_epochs=1),
     # The recipe of the shipped weights: the README-era scale (1,300 environments per image task,
     # 2,000 synthetic grids), with A's one DAgger round; B and C start from A's round; Task C's
-    # detector gets two rounds on rollouts of the calibrated network.
+    # detector gets three rounds on rollouts of the calibrated network.
     "reference": Preset("reference", envs=1300, task_envs={"grid": 2000}, trajectories=5, val_envs=100,
                         test_envs=200, epochs=_epochs(6, 5, 5, 4), batch_size=16, planning_steps=60, width=1.0,
                         generate_workers=2, dagger_rounds={"A": 1, "B": 0, "C": 0}, mapping_epochs=3,
-                        seen_map_epochs=1, detector_rounds=2),
+                        seen_map_epochs=1, detector_rounds=3),
     "paper": Preset("paper", envs=10000, trajectories=5, val_envs=500, test_envs=200, epochs=_epochs(15, 15, 10, 10),
                     batch_size=32, planning_steps=60, width=1.0, generate_workers=2,
                     dagger_rounds={"A": 1, "B": 0, "C": 2}, mapping_epochs=3,
