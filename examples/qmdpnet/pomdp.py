@@ -170,7 +170,8 @@ def sample_environment(seed: int, config: GridConfig, trajectories: int = 1, *, 
         seed: environment seed (any int >= 0).
         config: the POMDP.
         trajectories: episodes ``E`` to draw in this environment.
-        max_tries: redraws of a grid or an episode before giving up (ValueError).
+        max_tries: redraws of a grid before giving up (ValueError), and of an episode's start
+            before it is drawn inside the goal's component (:func:`_start_in`).
 
     Returns:
         An :class:`Environment`.
@@ -198,6 +199,7 @@ def sample_environment(seed: int, config: GridConfig, trajectories: int = 1, *, 
     sizes = sizes[sizes >= 1]
     b0 = np.zeros((trajectories, n * n), dtype=bool)
     start = np.zeros((trajectories, 2), dtype=np.int64)
+    reachable = free[(labels.ravel()[free] == goal_label) & (free != goal_flat)]
     for e in range(trajectories):
         for _ in range(max_tries):
             size = int(rng.choice(sizes))
@@ -205,12 +207,26 @@ def sample_environment(seed: int, config: GridConfig, trajectories: int = 1, *, 
             s = int(rng.choice(support))
             if s != goal_flat and labels.ravel()[s] == goal_label:
                 break
-        else:
-            raise ValueError(f"no start that reaches the goal in {max_tries} draws")
+        else:  # a goal in a small component (about 1 in 8,000 18 x 18 maps): start in it by construction
+            s, support = _start_in(reachable, free, sizes, rng)
         b0[e, support] = True
         start[e] = divmod(s, n)
     noise = rng.random((trajectories, config.step_limit + 1, 5), dtype=np.float32)
     return Environment(int(seed), grid, divmod(goal_flat, n), b0.reshape(trajectories, n, n), start, noise)
+
+
+def _start_in(reachable: np.ndarray, free: np.ndarray, sizes: np.ndarray,
+              rng: np.random.Generator) -> tuple[int, np.ndarray]:
+    """A start drawn from ``reachable`` (flat cells that reach the goal) and a belief support of a
+    size from ``sizes`` that holds it, the rest drawn from the other ``free`` cells.
+
+    The rejection loop of :func:`sample_environment` comes here only when the goal's component is a
+    few cells of a large grid; every environment it draws itself is unchanged.
+    """
+    s = int(rng.choice(reachable))
+    size = int(rng.choice(sizes))
+    others = rng.choice(free[free != s], size - 1, replace=False)
+    return s, np.concatenate([[s], others])
 
 
 def _shifted(grid: torch.Tensor, di: int, dj: int, fill: bool = True) -> torch.Tensor:

@@ -127,6 +127,25 @@ def test_environments_are_valid(seed, size):
     assert np.array_equal(again.grid, g) and np.array_equal(again.noise, env.noise)
 
 
+def test_a_goal_in_a_small_component_still_gets_starts_that_reach_it():
+    # Seed 6235 at 18 x 18 puts the goal in a 2-cell component: 1,000 draws of a start among all
+    # free cells miss it, so the start is drawn inside the component instead of raising.
+    from scipy import ndimage
+
+    config = GridConfig(size=18)
+    env = sample_environment(6235, config, trajectories=5)
+    labels, _ = ndimage.label(~env.grid)
+    goal_label = labels[env.goal]
+    free = int((~env.grid).sum())
+    sizes = {free // 2**j for j in range(20)} - {0}
+    for e in range(5):
+        start = tuple(env.start[e])
+        assert labels[start] == goal_label and start != env.goal
+        assert env.b0[e][start] and not (env.b0[e] & env.grid).any()
+        assert int(env.b0[e].sum()) in sizes
+    assert int((labels == goal_label).sum()) <= 3  # the case the fallback exists for
+
+
 def test_simulate_step_moves_blocks_and_observes():
     grid = torch.ones(1, 5, 5, dtype=torch.bool)
     grid[0, 1:4, 1:4] = False
